@@ -1,0 +1,46 @@
+"""hetcad: adaptive FEA meshes of 2D heterogeneous objects (the material quadtree).
+
+``import hetcad as hc`` gives the whole user-facing API. Names are imported lazily (PEP 562), so that
+``hetcad.errors`` and ``hetcad.tolerances`` stay importable by the lower layers without a cycle, and so
+that ``hetcad --help`` does not pay for loading OpenCASCADE.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from hetcad.errors import ExportError, HetcadError, LoadError, MeshingError, ModelError
+from hetcad.tolerances import Tolerances
+
+__version__ = "0.1.0"
+
+# public name -> module that defines it
+_LAZY: dict[str, str] = {
+    # modelling (features)
+    # meshing
+    "Mesh": "meshing.mesh",
+    "ElementBlock": "meshing.mesh",
+}
+
+__all__ = sorted(
+    ["HetcadError", "ModelError", "MeshingError", "ExportError", "LoadError", "Tolerances", "__version__"]
+    + list(_LAZY)
+)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'hetcad' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__
+
+
+if TYPE_CHECKING:  # pragma: no cover
+    from meshing.mesh import ElementBlock, Mesh
