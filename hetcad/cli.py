@@ -1,0 +1,337 @@
+"""The ``hetcad`` command line: ``mesh``, ``info``, ``export-step``.
+
+``main(argv)`` returns the exit code and is what the tests call: 0 done; 2 bad input (one line on
+stderr saying what and where, no traceback, no output file written); 1 an internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence, TextIO
+
+from hetcad.errors import HetcadError, LoadError
+
+__all__ = ["main", "load_model_file", "build_parser"]
+
+EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class BadInput(HetcadError):
+    """A problem with what the user gave on the command line."""
+
+
+# --------------------------------------------------------------------------------------------------
+# loading MODEL
+# --------------------------------------------------------------------------------------------------
+def load_model_file(path: str | os.PathLike[str]) -> tuple[Any, Any, dict[str, Any]]:
+    """Load MODEL: a Python file defining ``model`` (and optionally ``analysis``, ``mesh_options``),
+    or a ``.step``/``.stp`` file with its JSON sidecar (data only: no code runs).
+
+    Returns ``(model, analysis or None, mesh_options dict)``. Raises :class:`LoadError`.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise LoadError(f"{p}: no such file")
+    if not p.is_file():
+        raise LoadError(f"{p}: not a file")
+    suffix = p.suffix.lower()
+    if suffix in (".step", ".stp"):
+        from hetcad.load import load
+
+        return load(p), None, {}
+    if suffix != ".py":
+        raise LoadError(f"{p}: MODEL must be a Python file (.py) or a STEP file with its sidecar")
+    import runpy
+
+    try:
+        namespace = runpy.run_path(str(p), run_name="__hetcad_model__")
+    except HetcadError as exc:
+        raise LoadError(f"{p}: {exc}") from exc
+    except SyntaxError as exc:
+        raise LoadError(f"{p}:{exc.lineno}: syntax error: {exc.msg}") from exc
+    except BaseException as exc:  # the user's code raised: report where, without a traceback
+        tb = exc.__traceback__
+        line = None
+        while tb is not None:
+            if Path(tb.tb_frame.f_code.co_filename).resolve() == p.resolve():
+                line = tb.tb_lineno
+            tb = tb.tb_next
+        where = f"{p}:{line}" if line else str(p)
+        raise LoadError(f"{where}: the model file raised {type(exc).__name__}: {exc}") from exc
+    if "model" not in namespace:
+        raise LoadError(f"{p}: defines no 'model' (a heterogeneous object built with hetcad)")
+    model = namespace["model"]
+    from meshing.protocol import MeshableModel
+
+    if not isinstance(model, MeshableModel):
+        raise LoadError(
+            f"{p}: 'model' is a {type(model).__name__}, not a heterogeneous object "
+            "(build it with hetcad.Feature(...) and evaluate the tree)"
+        )
+    options = namespace.get("mesh_options", {}) or {}
+    if not isinstance(options, dict):
+        raise LoadError(f"{p}: 'mesh_options' must be a dict, got {type(options).__name__}")
+    return model, namespace.get("analysis"), dict(options)
+
+
+# --------------------------------------------------------------------------------------------------
+# progress
+# --------------------------------------------------------------------------------------------------
+class ProgressBar:
+    """A one-line progress bar on a terminal stream; silent when the stream is not a terminal."""
+
+    def __init__(self, stream: TextIO, enabled: bool) -> None:
+        self.stream = stream
+        self.enabled = enabled and hasattr(stream, "isatty") and stream.isatty()
+        self._last = 0.0
+        self._stage = ""
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if stage == self._stage and done < total and now - self._last < 0.1:
+            return
+        self._stage, self._last = stage, now
+        width = 30
+        frac = 0.0 if total <= 0 else min(1.0, done / total)
+        bar = "#" * int(round(frac * width))
+        self.stream.write(f"\r{stage:<12} [{bar:<{width}}] {done}/{total}")
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled and self._stage:
+            self.stream.write("\r" + " " * 60 + "\r")
+            self.stream.flush()
+
+
+# --------------------------------------------------------------------------------------------------
+# commands
+# --------------------------------------------------------------------------------------------------
+def _check_outputs(paths: Sequence[str], known: Sequence[str]) -> list[Path]:
+    out = []
+    for raw in paths:
+        p = Path(raw)
+        ext = p.suffix.lower()
+        if ext not in known:
+            raise BadInput(f"{raw}: unknown output extension {ext or '(none)'!r}; known: {', '.join(known)}")
+        parent = p.parent if str(p.parent) else Path(".")
+        if not parent.is_dir():
+            raise BadInput(f"{raw}: directory {parent} does not exist")
+        if not os.access(parent, os.W_OK):
+            raise BadInput(f"{raw}: directory {parent} is not writable")
+        if p.exists() and p.is_dir():
+            raise BadInput(f"{raw}: is a directory")
+        out.append(p)
+    return out
+
+
+def _check_resolution(value: Any) -> int:
+    try:
+        r = int(value)
+    except (TypeError, ValueError):
+        raise BadInput(f"--resolution: expected an integer, got {value!r}") from None
+    if r != value and not (isinstance(value, str) and str(r) == value.strip()):
+        raise BadInput(f"--resolution: expected an integer, got {value!r}")
+    if not 1 <= r <= 16:
+        raise BadInput(f"--resolution: must be between 1 and 16, got {r}")
+    return r
+
+
+def _check_alpha(value: Any) -> float:
+    try:
+        a = float(value)
+    except (TypeError, ValueError):
+        raise BadInput(f"--alpha: expected a number, got {value!r}") from None
+    if not math.isfinite(a) or a <= 0:
+        raise BadInput(f"--alpha: must be a positive finite number, got {value!r}")
+    return a
+
+
+def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
+    import hetcad
+    from hetcad import io as hio
+    from hetcad.pipeline import DEFAULT_ALPHA, DEFAULT_RESOLUTION, mesh_model
+    from hetcad.report import build_report
+
+    t0 = time.perf_counter()
+    known = sorted(hio.formats())
+    outputs = _check_outputs(args.output or [], known)
+    aux = _check_outputs([p for p in (args.report, args.plot) if p], [".json", ".png"])
+    if args.report and Path(args.report).suffix.lower() != ".json":
+        raise BadInput(f"{args.report}: the report must be a .json file")
+    if args.plot and Path(args.plot).suffix.lower() != ".png":
+        raise BadInput(f"{args.plot}: the plot must be a .png file")
+    del aux
+    model, analysis, file_options = load_model_file(args.model)
+    t_model = time.perf_counter() - t0
+    resolution = _check_resolution(
+        args.resolution if args.resolution is not None else file_options.get("resolution", DEFAULT_RESOLUTION)
+    )
+    alpha = _check_alpha(args.alpha if args.alpha is not None else file_options.get("alpha", DEFAULT_ALPHA))
+    extra = {k: v for k, v in file_options.items() if k not in ("resolution", "alpha")}
+    if args.element:
+        extra["element"] = args.element
+    bar = ProgressBar(stderr, enabled=not args.quiet)
+    try:
+        result = mesh_model(model, resolution, alpha, progress=bar, **extra)
+    except TypeError as exc:
+        raise BadInput(f"{args.model}: mesh_options: {exc}") from exc
+    finally:
+        bar.close()
+    t = time.perf_counter()
+    for out in outputs:
+        hio.write(result.mesh, out, model=model, analysis=analysis)
+    if args.plot:
+        from hetcad.plots import plot_result
+
+        plot_result(result, model, args.plot)
+    t_export = time.perf_counter() - t
+    seconds = dict(result.seconds)
+    seconds["model"] = t_model
+    seconds["export"] = t_export
+    seconds["total"] = time.perf_counter() - t0
+    report = build_report(result, model, seconds)
+    if args.report:
+        from hetcad.io._atomic import atomic_write_text
+
+        atomic_write_text(args.report, json.dumps(report, indent=2, sort_keys=True) + "\n")
+    if not args.quiet:
+        stdout.write(
+            f"{Path(args.model).name}: {report['n_elements']} elements, {report['n_nodes']} nodes, "
+            f"min angle {report['min_angle_deg']:.1f} deg, max variation "
+            f"{report['max_element_variation']:.3g} (alpha {alpha:g}), "
+            f"{report['seconds']['total']:.2f} s"
+            + (f" -> {', '.join(str(o) for o in outputs)}" if outputs else "")
+            + "\n"
+        )
+    return EXIT_OK
+
+
+def _cmd_info(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
+    model, analysis, options = load_model_file(args.model)
+    stdout.write(model.summary().rstrip("\n") + "\n")
+    if options:
+        stdout.write(f"mesh options: {json.dumps(options, sort_keys=True)}\n")
+    if analysis is not None:
+        stdout.write(f"analysis: {analysis}\n")
+    return EXIT_OK
+
+
+def _cmd_export_step(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
+    from hetcad import io as hio
+
+    (out,) = _check_outputs([args.output], [".step", ".stp"])
+    model, _, _ = load_model_file(args.model)
+    from hetcad.io.step import write_model_step
+
+    written = write_model_step(model, out)
+    if not args.quiet:
+        stdout.write(f"wrote {', '.join(str(w) for w in written)}\n")
+    return EXIT_OK
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error as one line (through BadInput) instead of usage + exit."""
+
+    def error(self, message: str) -> Any:  # type: ignore[override]
+        raise BadInput(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="hetcad",
+        description="Adaptive FEA meshes of 2D heterogeneous objects with the material quadtree "
+        "(Chiu, Kou & Tan 2011): meshes that follow both the geometry and the material composition.",
+        epilog="MODEL is a Python file that defines `model` (and may define `analysis` and "
+        "`mesh_options`), or a .step file with its JSON sidecar (data only: loading it runs no code). "
+        "Exit codes: 0 done, 2 bad input, 1 internal error.",
+    )
+    parser.add_argument("--version", action="version", version=f"hetcad {_version()}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("mesh", help="mesh a model and write the mesh in the formats the -o extensions name",
+                       description="Mesh MODEL and write each OUT in the format its extension names.")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("-o", "--output", action="append", metavar="OUT",
+                   help="output file (.inp CalculiX/Abaqus deck, .msh Gmsh 4.1, .vtu VTK, .step STEP + "
+                   "sidecar); repeat for several")
+    p.add_argument("--resolution", metavar="L", default=None,
+                   help="quadtree resolution: material boundaries are refined to level L (1..16)")
+    p.add_argument("--alpha", metavar="A", default=None,
+                   help="material composition variation threshold: no element varies by more (> 0)")
+    p.add_argument("--element", choices=["triangle", "triangle6", "quad"], default=None,
+                   help="element type: 3-node triangles (default), 6-node triangles, quad-dominant")
+    p.add_argument("--report", metavar="R.json", help="write a JSON report (counts, quality, timings)")
+    p.add_argument("--plot", metavar="P.png",
+                   help="write a picture: quadtree by type, mesh coloured by composition, quality histogram")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary line")
+    p.set_defaults(func=_cmd_mesh)
+
+    p = sub.add_parser("info", help="materials, regions, named edges, bounding box, areas of a model",
+                       description="Print a summary of MODEL.")
+    p.add_argument("model", metavar="MODEL")
+    p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser("export-step", help="write the geometry as STEP with its material sidecar",
+                       description="Write MODEL's regions as a STEP file plus a JSON sidecar that rebuilds "
+                       "the model without running code.")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("-o", "--output", required=True, metavar="PART.step")
+    p.add_argument("--quiet", action="store_true", help="no summary line")
+    p.set_defaults(func=_cmd_export_step)
+    return parser
+
+
+def _version() -> str:
+    from hetcad import __version__
+
+    return __version__
+
+
+def main(argv: Sequence[str] | None = None, *, stdout: TextIO | None = None,
+         stderr: TextIO | None = None) -> int:
+    """Run the CLI; returns the exit code (0 done, 2 bad input, 1 internal error)."""
+    stdout = stdout or sys.stdout
+    stderr = stderr or sys.stderr
+    parser = build_parser()
+    try:
+        args = parser.parse_args(list(argv) if argv is not None else None)
+    except SystemExit as exc:  # argparse: --help / --version
+        return int(exc.code or 0)
+    except BadInput as exc:
+        stderr.write(f"hetcad: error: {_one_line(exc)}\n")
+        return EXIT_BAD_INPUT
+    if not getattr(args, "command", None):
+        parser.print_help(stdout)
+        return EXIT_BAD_INPUT
+    try:
+        return int(args.func(args, stderr, stdout))
+    except HetcadError as exc:
+        stderr.write(f"hetcad: error: {_one_line(exc)}\n")
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        stderr.write("hetcad: interrupted\n")
+        return EXIT_INTERNAL
+    except Exception as exc:  # a bug of ours: one line, exit 1 (HETCAD_DEBUG=1 shows the traceback)
+        if os.environ.get("HETCAD_DEBUG"):
+            raise
+        stderr.write(f"hetcad: internal error: {type(exc).__name__}: {_one_line(exc)} "
+                     "(set HETCAD_DEBUG=1 for a traceback)\n")
+        return EXIT_INTERNAL
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

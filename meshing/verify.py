@@ -1,0 +1,137 @@
+"""Independent checks of a finished mesh: conformity and material fidelity.
+
+These are the checks the tests assert and the ``--report`` prints (``conforming``,
+``max_element_variation``). They look only at the mesh and, for fidelity, at the model's compositions,
+sampled far more densely than the quadtree builder did.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from meshing.mesh import Mesh
+from meshing.protocol import MeshableModel
+
+__all__ = ["conformity_problems", "element_edges", "element_variation", "lattice_barycentric"]
+
+
+def element_edges(mesh: Mesh) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """All corner-to-corner element edges.
+
+    Returns ``edges`` ``(e, 2)`` (node pairs, in element orientation) and ``owner`` ``(e, 2)`` rows
+    (element index, local edge index).
+    """
+    edges, owner = [], []
+    offset = 0
+    for b in mesh.blocks:
+        c = b.corners
+        nc = c.shape[1]
+        for j in range(nc):
+            edges.append(np.column_stack([c[:, j], c[:, (j + 1) % nc]]))
+            owner.append(np.column_stack([offset + np.arange(b.n_elements), np.full(b.n_elements, j)]))
+        offset += b.n_elements
+    if not edges:
+        return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
+    return np.vstack(edges).astype(np.int64), np.vstack(owner).astype(np.int64)
+
+
+def conformity_problems(mesh: Mesh, tol: float | None = None, limit: int = 10) -> list[str]:
+    """Everything that makes ``mesh`` non-conforming; an empty list means conforming.
+
+    Checks: every element counter-clockwise with positive area; no two nodes closer than ``tol``; every
+    edge used by at most two elements, in opposite directions when two; no node strictly inside another
+    element's edge. ``tol`` defaults to 1e-9 of the mesh's bounding size.
+    """
+    problems: list[str] = []
+    pts = mesh.points
+    if mesh.n_elements == 0:
+        return ["mesh has no elements"]
+    size = float(np.ptp(pts, axis=0).max()) or 1.0
+    tol = 1e-9 * size if tol is None else tol
+    areas = mesh.areas()
+    bad = np.flatnonzero(areas <= 0.0)
+    for e in bad[:limit]:
+        problems.append(f"element {e} is not counter-clockwise or has zero area ({areas[e]:.3g})")
+    pairs = cKDTree(pts).query_pairs(tol, output_type="ndarray")
+    for i, j in pairs[:limit]:
+        problems.append(f"nodes {i} and {j} coincide (closer than {tol:.3g})")
+    edges, owner = element_edges(mesh)
+    key = np.sort(edges, axis=1)
+    uniq, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    for u in np.flatnonzero(counts > 2)[:limit]:
+        problems.append(f"edge {tuple(uniq[u])} is shared by {counts[u]} elements")
+    # two users of an edge must traverse it in opposite directions
+    twice = np.flatnonzero(counts[inverse] == 2)
+    if twice.size:
+        order = np.argsort(inverse[twice], kind="stable")
+        t = twice[order].reshape(-1, 2)
+        same = np.all(edges[t[:, 0]] == edges[t[:, 1]], axis=1)
+        for a, _ in t[same][:limit]:
+            problems.append(f"edge {tuple(edges[a])} is used twice in the same direction (overlap)")
+    # hanging nodes: a node strictly inside an edge
+    a, b = pts[uniq[:, 0]], pts[uniq[:, 1]]
+    mid, half = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1)
+    tree = cKDTree(pts)
+    near = tree.query_ball_point(mid, half * (1 - 1e-12))
+    for ei, cand in enumerate(near):
+        if not cand:
+            continue
+        cand = np.asarray([c for c in cand if c != uniq[ei, 0] and c != uniq[ei, 1]], dtype=np.int64)
+        if cand.size == 0:
+            continue
+        d = b[ei] - a[ei]
+        length = np.linalg.norm(d)
+        rel = pts[cand] - a[ei]
+        t = rel @ d / (length * length)
+        dist = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]) / length
+        inside = (t > 1e-9) & (t < 1 - 1e-9) & (dist <= max(tol, 1e-9 * length))
+        for c in cand[inside][:1]:
+            problems.append(f"node {c} lies inside edge {tuple(uniq[ei])} (hanging node)")
+            if len(problems) >= 4 * limit:
+                return problems
+    return problems
+
+
+def lattice_barycentric(order: int) -> NDArray[np.float64]:
+    """``(p, 3)`` barycentric coordinates of the triangular lattice of ``order`` (corners included):
+    ``(order + 1)(order + 2) / 2`` points."""
+    pts = [(i / order, j / order, (order - i - j) / order)
+           for i in range(order + 1) for j in range(order + 1 - i)]
+    return np.asarray(pts, dtype=np.float64)
+
+
+def _max_pairwise(c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``c`` ``(m, p, k)`` -> ``(m,)`` the largest distance between two of the p rows of each element."""
+    diff = c[:, :, None, :] - c[:, None, :, :]
+    return np.sqrt(np.max(np.einsum("mijk,mijk->mij", diff, diff), axis=(1, 2)))
+
+
+def element_variation(mesh: Mesh, model: MeshableModel, order: int = 6,
+                      chunk: int = 2000) -> NDArray[np.float64]:
+    """``(m,)`` the composition variation d_max of every element (eq. 2-3 of the paper), measured on
+    a dense lattice inside the element (``order`` 6: 28 points on a triangle, 49 on a quad), each point
+    evaluated with the element's own region (compositions may jump across interfaces)."""
+    out = np.zeros(mesh.n_elements)
+    offs = mesh.block_offsets
+    for bi, blk in enumerate(mesh.blocks):
+        corners = mesh.points[blk.corners]  # (m, nc, 2)
+        if blk.corners.shape[1] == 3:
+            bary = lattice_barycentric(order)
+            samples = np.einsum("pc,mcd->mpd", bary, corners)
+        else:
+            s = np.linspace(0.0, 1.0, order + 1)
+            u, v = [a.ravel() for a in np.meshgrid(s, s)]
+            w = np.column_stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v])
+            samples = np.einsum("pc,mcd->mpd", w, corners)
+        regions = mesh.element_region[offs[bi]: offs[bi + 1]]
+        p = samples.shape[1]
+        for lo in range(0, blk.n_elements, chunk):
+            hi = min(lo + chunk, blk.n_elements)
+            pts = samples[lo:hi].reshape(-1, 2)
+            reg = np.repeat(regions[lo:hi], p)
+            comp = model.compositions(pts, reg).reshape(hi - lo, p, -1)
+            out[offs[bi] + lo: offs[bi] + hi] = _max_pairwise(comp)
+    return out
