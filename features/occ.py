@@ -16,7 +16,12 @@ try:  # OCP 7.x
     from OCP.TopTools import TopTools_IndexedMapOfShape as IndexedMapOfShape
 except ImportError:  # OCP 8.x
     from OCP.collections import List_TopoDS_Shape as ListOfShape  # type: ignore[no-redef]
-    from OCP.collections import IndexedMap_TopoDS_Shape as IndexedMapOfShape  # type: ignore[no-redef]
+    try:  # the map type TopExp.MapShapes accepts on OCP 8.0
+        from OCP.collections import (  # type: ignore[no-redef]
+            IndexedMap_TopoDS_Shape_TopTools_ShapeMapHasher as IndexedMapOfShape,
+        )
+    except ImportError:
+        from OCP.collections import IndexedMap_TopoDS_Shape as IndexedMapOfShape  # type: ignore[no-redef]
 
 import OCP
 
