@@ -1,0 +1,583 @@
+"""From the balanced material quadtree to a conforming triangulation (paper section 3.4).
+
+Conformity comes from ONE global discretisation of the model's boundary (``model.discretise``) and ONE
+global, deduplicated point set: leaf corners, hanging side midpoints, discretisation vertices and the
+points where the discretised boundaries cross leaf sides. Every polygon that is triangulated first
+gathers all global points lying on its boundary, so two leaves that share a side use the same points on
+it.
+
+Steps (all vectorised with numpy / scipy / shapely):
+
+1. grid points (leaf corners on the finest integer grid; hanging midpoints are corners of the finer
+   neighbours) -> *snapping*: a grid point closer than ``snap * h`` (``h`` the smallest side of the leaves
+   it is a corner of) to a boundary polyline moves onto it (onto a polyline vertex if one is that close,
+   else onto the nearest point of a chord, which is inserted into the polyline). Model vertices never move.
+2. Homo leaves that are not deformed and have no global point on their sides other than their corners and
+   hanging midpoints are triangulated by templates (all 16 hanging-midpoint configurations):
+   no midpoint -> 2 triangles, one midpoint -> 3 triangles (midpoint joined to the two opposite corners),
+   two or more -> a fan around the leaf centre. With ``quads=True`` the leaves without midpoints are
+   returned as one quad each.
+3. Het-Bound leaves, deformed leaves and Homo leaves with extra side points: the region polygons (built from
+   ``disc.region_rings``) are clipped with the (possibly deformed) leaf polygon (``shapely.clip_by_rect``,
+   then ``shapely.intersection`` when deformed); each piece gathers the global points on its boundary and
+   is triangulated with ``shapely.constrained_delaunay_triangles`` (no Steiner points); the triangles get
+   the piece's region.
+
+Discretisation: ``max_segment`` = the finest leaf side (``tree.finest_size``) and ``chord_tolerance``
+defaults to ``1e-3 * tree.finest_size``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from hetcad.errors import MeshingError
+from meshing.protocol import Discretisation, MeshableModel
+from meshing.tree import MaterialQuadtree, QuadrantType
+
+__all__ = ["Triangulation", "triangulate", "TEMPLATES"]
+
+log = logging.getLogger("hetcad")
+
+
+# ---------------------------------------------------------------------------------------------------
+# templates: local nodes 0..3 corners (LL, LR, UR, UL), 4..7 side midpoints (bottom, right, top, left),
+# 8 the centre. Bit s of the configuration mask is set when side s has a hanging midpoint.
+def _make_templates() -> list[NDArray[np.int64]]:
+    out: list[NDArray[np.int64]] = []
+    for mask in range(16):
+        sides = [s for s in range(4) if mask >> s & 1]
+        if not sides:
+            tris = [(0, 1, 2), (0, 2, 3)]
+        elif len(sides) == 1:
+            s = sides[0]
+            c = [(s + i) % 4 for i in range(4)]  # c0 -> c1 is the side with the midpoint
+            m = 4 + s
+            tris = [(c[0], m, c[3]), (m, c[1], c[2]), (m, c[2], c[3])]
+        else:
+            tris = []
+            for s in range(4):
+                a, b = s, (s + 1) % 4
+                if mask >> s & 1:
+                    tris += [(8, a, 4 + s), (8, 4 + s, b)]
+                else:
+                    tris.append((8, a, b))
+        out.append(np.asarray(tris, dtype=np.int64))
+    return out
+
+
+TEMPLATES: list[NDArray[np.int64]] = _make_templates()
+"""Template triangles (local node numbers, CCW) for each of the 16 hanging-midpoint configurations."""
+
+
+@dataclass
+class Triangulation:
+    """The raw conforming triangulation (before smoothing and composition evaluation).
+
+    points : (n, 2) float64
+    triangles : (t, 3) int64 CCW; tri_region : (t,) int64
+    quads : (q, 4) int64 CCW (only with ``quads=True``); quad_region : (q,) int64
+    curve_nodes : one (p_i,) int64 array per ``disc.curves[i]``: the mesh nodes along the curve, in order
+    fixed : (n,) bool, nodes that must never move (model vertices, curve end points)
+    disc : the discretisation used
+    """
+
+    points: NDArray[np.float64]
+    triangles: NDArray[np.int64]
+    tri_region: NDArray[np.int64]
+    quads: NDArray[np.int64]
+    quad_region: NDArray[np.int64]
+    curve_nodes: list[NDArray[np.int64]]
+    fixed: NDArray[np.bool_]
+    disc: Discretisation
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------------------
+class _Points:
+    """The global, deduplicated point table (merge tolerance ``tol``)."""
+
+    def __init__(self, tol: float) -> None:
+        self.tol = tol
+        self.xy = np.zeros((0, 2))
+        self._tree: cKDTree | None = None
+
+    def add(self, xy: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Ids of ``xy`` (n, 2): existing points within ``tol`` are reused, the others appended (merged
+        among themselves: each point takes the lowest-index point within ``tol``)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        ids = np.full(len(xy), -1, dtype=np.int64)
+        if len(xy) == 0:
+            return ids
+        if len(self.xy):
+            d, j = self.tree.query(xy, distance_upper_bound=self.tol)
+            hit = np.isfinite(d)
+            ids[hit] = j[hit]
+        new = np.flatnonzero(ids < 0)
+        if len(new):
+            q = xy[new]
+            t = cKDTree(q)
+            nb = t.query_ball_point(q, self.tol)
+            rep = np.fromiter((min(n) for n in nb), dtype=np.int64, count=len(q))
+            rep = rep[rep]  # one level of path compression
+            uniq, inv = np.unique(rep, return_inverse=True)
+            ids[new] = len(self.xy) + inv
+            self.xy = np.vstack([self.xy, q[uniq]])
+            self._tree = None
+        return ids
+
+    @property
+    def tree(self) -> cKDTree:
+        if self._tree is None:
+            self._tree = cKDTree(self.xy)
+        return self._tree
+
+
+def _segments_points(
+    a: NDArray[np.float64], b: NDArray[np.float64], P: NDArray[np.float64], tree: cKDTree, tol: float,
+    cand: NDArray[np.int64] | None = None,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """Points of ``P`` strictly inside segments ``a[i] -> b[i]`` (within ``tol``).
+
+    Returns (segment index, point index, parameter t) rows sorted by segment then t. ``tree`` indexes
+    ``P`` (or ``P[cand]`` when ``cand`` maps tree indices to point indices).
+    """
+    if len(a) == 0 or tree.n == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return z, z, np.zeros(0)
+    d = b - a
+    L = np.hypot(d[:, 0], d[:, 1])
+    res = tree.query_ball_point(0.5 * (a + b), 0.5 * L + tol)
+    cnt = np.fromiter((len(r) for r in res), dtype=np.int64, count=len(res))
+    if cnt.sum() == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return z, z, np.zeros(0)
+    seg = np.repeat(np.arange(len(a)), cnt)
+    pid = np.fromiter(itertools.chain.from_iterable(res), dtype=np.int64, count=int(cnt.sum()))
+    if cand is not None:
+        pid = cand[pid]
+    v = P[pid] - a[seg]
+    Ls = np.maximum(L[seg], 1e-300)
+    s = (v[:, 0] * d[seg, 0] + v[:, 1] * d[seg, 1]) / Ls  # distance along the segment
+    dist = np.abs(v[:, 0] * d[seg, 1] - v[:, 1] * d[seg, 0]) / Ls
+    keep = (s > tol) & (s < L[seg] - tol) & (dist <= tol)
+    seg, pid, s = seg[keep], pid[keep], s[keep] / Ls[keep]
+    order = np.lexsort((s, seg))
+    return seg[order], pid[order], s[order]
+
+
+def _densify(
+    ids: NDArray[np.int64], offsets: NDArray[np.int64], closed: bool, P: NDArray[np.float64],
+    tree: cKDTree, tol: float, cand: NDArray[np.int64] | None = None,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], int]:
+    """Insert into rings/polylines (flat ``ids`` with ``offsets``) every point of ``P`` lying strictly
+    inside one of their segments. Returns new ids, new offsets and the number of inserted points."""
+    n_r = len(offsets) - 1
+    lens = np.diff(offsets)
+    ring_of = np.repeat(np.arange(n_r), lens)
+    nxt = np.arange(len(ids)) + 1
+    last = offsets[1:] - 1
+    if closed:
+        nxt[last] = offsets[:-1]
+        segmask = np.ones(len(ids), bool)
+    else:
+        segmask = np.ones(len(ids), bool)
+        segmask[last] = False
+    s_idx = np.flatnonzero(segmask)
+    seg, pid, t = _segments_points(P[ids[s_idx]], P[ids[nxt[s_idx]]], P, tree, tol, cand)
+    if len(seg) == 0:
+        return ids, offsets, 0
+    seg_v = s_idx[seg]  # the vertex (flat position) that starts the segment
+    # drop points equal to the segment's own end points
+    ok = (pid != ids[seg_v]) & (pid != ids[nxt[seg_v]])
+    seg_v, pid, t = seg_v[ok], pid[ok], t[ok]
+    all_pos = np.concatenate([np.arange(len(ids), dtype=np.float64), seg_v + 0.5 * (1 + t) * 0.999999])
+    all_ids = np.concatenate([ids, pid])
+    all_ring = np.concatenate([ring_of, ring_of[seg_v]])
+    order = np.argsort(all_pos, kind="stable")
+    new_ids = all_ids[order]
+    new_lens = np.bincount(all_ring, minlength=n_r)
+    return new_ids, np.concatenate([[0], np.cumsum(new_lens)]).astype(np.int64), len(pid)
+
+
+def _gather(flat: NDArray[np.int64], off: NDArray[np.int64], sel: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Concatenate the rings ``sel`` of (flat, off). Returns flat ids and new offsets."""
+    lens = np.diff(off)[sel]
+    new_off = np.concatenate([[0], np.cumsum(lens)]).astype(np.int64)
+    idx = np.repeat(off[sel] - new_off[:-1], lens) + np.arange(int(lens.sum()))
+    return flat[idx], new_off
+
+
+def _clean_rings(ids: NDArray[np.int64], offsets: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    """Drop consecutive duplicate ids (cyclically). Returns ids, offsets, ``valid`` (n_rings,) (>= 3 ids)."""
+    n_r = len(offsets) - 1
+    ring_of = np.repeat(np.arange(n_r), np.diff(offsets))
+    prev = np.arange(len(ids)) - 1
+    prev[offsets[:-1][np.diff(offsets) > 0]] = offsets[1:][np.diff(offsets) > 0] - 1
+    keep = ids != ids[prev]
+    ids2, ring2 = ids[keep], ring_of[keep]
+    lens = np.bincount(ring2, minlength=n_r)
+    return ids2, np.concatenate([[0], np.cumsum(lens)]).astype(np.int64), lens >= 3
+
+
+# ---------------------------------------------------------------------------------------------------
+def triangulate(
+    model: MeshableModel,
+    tree: MaterialQuadtree,
+    *,
+    chord_tolerance: float | None = None,
+    snap: float = 0.2,
+    quads: bool = False,
+) -> Triangulation:
+    """Triangulate the kept leaves of a BALANCED material quadtree into a conforming mesh.
+
+    ``chord_tolerance`` defaults to ``1e-3 * tree.finest_size``; ``max_segment`` is ``tree.finest_size``.
+    ``snap`` (fraction of the local leaf side, 0 disables) controls the snapping of grid points onto the
+    boundary. See the module docstring for the algorithm. Raises :class:`MeshingError` on bad options.
+    """
+    t0 = time.perf_counter()
+    if not (0.0 <= snap < 0.5):
+        raise MeshingError(f"triangulate: snap must be in [0, 0.5), got {snap!r}")
+    if tree.n_leaves == 0:
+        raise MeshingError("triangulate: the quadtree has no kept leaves (empty model?)")
+    tol = model.tolerances.merge
+    h_min = float(tree.finest_size)
+    if chord_tolerance is None:
+        chord_tolerance = 1e-3 * h_min
+    if not (chord_tolerance > 0):
+        raise MeshingError(f"triangulate: chord_tolerance must be positive, got {chord_tolerance!r}")
+    disc = model.discretise(chord_tolerance, h_min)
+    timings: dict[str, float] = {}
+
+    M = 2 ** tree.max_level
+    W = M + 1
+    fs = tree.finest_size
+    origin = np.asarray(tree.origin, dtype=np.float64)
+    lvl = tree.level.astype(np.int64)
+    side = (2 ** (tree.max_level - lvl)).astype(np.int64)
+    ax, ay = tree.anchor[:, 0].astype(np.int64), tree.anchor[:, 1].astype(np.int64)
+    n_leaves = tree.n_leaves
+
+    # ---- grid points: leaf corners (keys on the finest grid) ---------------------------------------
+    cx = np.stack([ax, ax + side, ax + side, ax], axis=1)
+    cy = np.stack([ay, ay, ay + side, ay + side], axis=1)
+    ckeys = cx * W + cy  # (n, 4)
+    gkeys, ginv = np.unique(ckeys.ravel(), return_inverse=True)
+    corner_g = ginv.reshape(-1, 4)
+    # hanging midpoints: the side midpoint is a corner of some leaf
+    half = side // 2
+    mx = np.stack([ax + half, ax + side, ax + half, ax], axis=1)
+    my = np.stack([ay, ay + half, ay + side, ay + half], axis=1)
+    mkeys = mx * W + my
+    pos = np.searchsorted(gkeys, mkeys)
+    pos_c = np.minimum(pos, len(gkeys) - 1)
+    has_mid = (gkeys[pos_c] == mkeys) & (side[:, None] >= 2)
+    mid_g = np.where(has_mid, pos_c, -1)
+    gxy0 = origin + np.column_stack([gkeys // W, gkeys % W]).astype(np.float64) * fs
+    # local size h of each grid point: smallest side of the leaves it is a corner of
+    gh = np.full(len(gkeys), np.inf)
+    np.minimum.at(gh, corner_g.ravel(), np.repeat(side.astype(np.float64) * fs, 4))
+
+    # ---- boundary polylines -------------------------------------------------------------------------
+    curve_pts = [np.asarray(c.points, dtype=np.float64).reshape(-1, 2) for c in disc.curves]
+    verts = np.asarray(disc.vertices, dtype=np.float64).reshape(-1, 2)
+    all_curve = np.vstack(curve_pts) if curve_pts else np.zeros((0, 2))
+
+    # ---- snapping -------------------------------------------------------------------------------------
+    gxy = gxy0.copy()
+    moved = np.zeros(len(gkeys), bool)
+    if snap > 0 and len(all_curve) >= 2:
+        rad = snap * gh
+        rmax = float(rad.max())
+        # 1) onto a polyline vertex
+        vt = cKDTree(all_curve)
+        dv, jv = vt.query(gxy0, distance_upper_bound=rmax)
+        tgt = np.full_like(gxy0, np.nan)
+        hitv = np.isfinite(dv) & (dv < rad)
+        tgt[hitv] = all_curve[jv[hitv]]
+        # 2) onto the nearest point of a chord
+        segs_a = np.vstack([p[:-1] for p in curve_pts if len(p) >= 2])
+        segs_b = np.vstack([p[1:] for p in curve_pts if len(p) >= 2])
+        rest = np.flatnonzero(~hitv)
+        if len(rest):
+            st = shapely.STRtree(shapely.linestrings(np.stack([segs_a, segs_b], axis=1)))
+            (qi, si), dd = st.query_nearest(shapely.points(gxy0[rest]), max_distance=rmax, return_distance=True, all_matches=False)
+            ok = dd < rad[rest[qi]]
+            qi, si = qi[ok], si[ok]
+            g = rest[qi]
+            a, b = segs_a[si], segs_b[si]
+            d = b - a
+            t = np.clip(np.einsum("ij,ij->i", gxy0[g] - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0, 1)
+            tgt[g] = a + t[:, None] * d
+        has = np.isfinite(tgt[:, 0])
+        # only points inside the union of the kept leaves move (all four quadrants around them kept), so
+        # that no area moves into a Void quadrant: a corner covers one quadrant, a hanging midpoint two
+        cov = np.bincount(corner_g.ravel(), minlength=len(gkeys))
+        cov += 2 * np.bincount(mid_g[mid_g >= 0], minlength=len(gkeys))
+        has &= cov == 4
+        # never move a point that is already on the boundary; two points never share a target
+        dist = np.hypot(*(tgt - gxy0).T)
+        has &= ~(dist <= tol)
+        idx = np.flatnonzero(has)
+        if len(idx) > 1:
+            pairs = cKDTree(tgt[idx]).query_pairs(max(tol, 1e-6 * h_min), output_type="ndarray")
+            if len(pairs):
+                i, j = idx[pairs[:, 0]], idx[pairs[:, 1]]
+                far = np.where(dist[i] >= dist[j], i, j)
+                has[far] = False
+        gxy[has] = tgt[has]
+        moved = has
+    n_snapped = int(moved.sum())
+
+    # ---- the global point table -----------------------------------------------------------------------
+    Pt = _Points(tol)
+    vid = Pt.add(verts)
+    curve_ids_flat = Pt.add(all_curve)
+    gid = Pt.add(gxy)  # grid points (snapped ones coincide with boundary vertices where they were snapped)
+    c_off = np.concatenate([[0], np.cumsum([len(p) for p in curve_pts])]).astype(np.int64)
+    # region rings as ids
+    ring_list = [np.asarray(r, dtype=np.float64).reshape(-1, 2) for rr in disc.region_rings for r in rr]
+    ring_reg = np.concatenate([[ri] * len(rr) for ri, rr in enumerate(disc.region_rings)] or [[]]).astype(np.int64)
+    ring_hole = np.concatenate([[0] + [1] * (len(rr) - 1) for rr in disc.region_rings if len(rr)] or [[]]).astype(bool)
+    r_off = np.concatenate([[0], np.cumsum([len(r) for r in ring_list])]).astype(np.int64)
+    r_ids = Pt.add(np.vstack(ring_list)) if ring_list else np.zeros(0, np.int64)
+    # insert snapped points into rings and curves
+    snapped_ids = np.unique(gid[moved])
+    if len(snapped_ids):
+        st_tree = cKDTree(Pt.xy[snapped_ids])
+        r_ids, r_off, _ = _densify(r_ids, r_off, True, Pt.xy, st_tree, tol, snapped_ids)
+        curve_ids_flat, c_off, _ = _densify(curve_ids_flat, c_off, False, Pt.xy, st_tree, tol, snapped_ids)
+    r_ids, r_off, r_valid = _clean_rings(r_ids, r_off)
+    timings["snap"] = time.perf_counter() - t0
+
+    # ---- region polygons ---------------------------------------------------------------------------
+    region_polys = []
+    for r in range(model.n_regions):
+        rings = np.flatnonzero(ring_reg == r)
+        shells = [Pt.xy[r_ids[r_off[i]:r_off[i + 1]]] for i in rings if not ring_hole[i] and r_valid[i]]
+        holes = [Pt.xy[r_ids[r_off[i]:r_off[i + 1]]] for i in rings if ring_hole[i] and r_valid[i]]
+        if not shells:
+            region_polys.append(shapely.Polygon())
+            continue
+        shell_polys = [shapely.Polygon(s) for s in shells]
+        poly = shapely.union_all(shell_polys) if len(shell_polys) > 1 else shell_polys[0]
+        if holes:
+            poly = shapely.difference(poly, shapely.union_all([shapely.Polygon(h) for h in holes]))
+        region_polys.append(poly)
+    region_polys_a = np.asarray(region_polys, dtype=object)
+    for p in region_polys:
+        shapely.prepare(p)
+
+    # ---- leaf rings (ids of corners and hanging midpoints, CCW) -------------------------------------
+    lr = np.full((n_leaves, 8), -1, dtype=np.int64)
+    lr[:, 0::2] = gid[corner_g]
+    lr[:, 1::2] = np.where(mid_g >= 0, gid[np.maximum(mid_g, 0)], -1)
+    lmask = (lr >= 0)
+    leaf_ids = lr[lmask]
+    leaf_off = np.concatenate([[0], np.cumsum(lmask.sum(1))]).astype(np.int64)
+    g_moved_leaf = np.zeros(n_leaves, bool)
+    for k in range(4):
+        g_moved_leaf |= moved[corner_g[:, k]]
+        g_moved_leaf |= (mid_g[:, k] >= 0) & moved[np.maximum(mid_g[:, k], 0)]
+
+    is_homo = tree.type == int(QuadrantType.HOMO)
+    # which Homo, undeformed leaves have extra global points on their sides?
+    cand = np.flatnonzero(is_homo & ~g_moved_leaf)
+    sub_ids, sub_off = _gather(leaf_ids, leaf_off, cand)
+    _, new_off, _ = _densify(sub_ids, sub_off, True, Pt.xy, Pt.tree, tol)
+    extra = np.diff(new_off) > np.diff(sub_off)
+    template = np.zeros(n_leaves, bool)
+    template[cand[~extra]] = True
+    to_cdt_homo = cand[extra]
+    timings["leaf_rings"] = time.perf_counter() - t0
+
+    # ---- pieces: clip region polygons with the leaf polygons ---------------------------------------
+    clip = np.flatnonzero(~template)
+    boxes = tree.boxes()
+    piece_geoms: list[Any] = []
+    piece_reg: list[NDArray[np.int64]] = []
+    # (a) Homo leaves with extra side points and no deformation: the leaf polygon itself is the piece
+    homo_extra = np.zeros(n_leaves, bool)
+    homo_extra[to_cdt_homo] = True
+    clip = clip[~homo_extra[clip]]
+    if len(to_cdt_homo):
+        flat, off = _gather(leaf_ids, leaf_off, to_cdt_homo)
+        rings = shapely.linearrings(Pt.xy[flat], indices=np.repeat(np.arange(len(to_cdt_homo)), np.diff(off)))
+        piece_geoms.append(shapely.polygons(rings))
+        piece_reg.append(tree.region[to_cdt_homo].astype(np.int64))
+    # (b) the others: clip with every region whose bbox meets the leaf
+    if len(clip):
+        rb = np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf) for p in region_polys])
+        deformed = g_moved_leaf[clip]
+        # bounding boxes of deformed leaves (of their moved ring)
+        bx = boxes[clip].copy()
+        if deformed.any():
+            dl = clip[deformed]
+            flat, off = _gather(leaf_ids, leaf_off, dl)
+            owner = np.repeat(np.arange(len(dl)), np.diff(off))
+            xy = Pt.xy[flat]
+            lo = np.full((len(dl), 2), np.inf)
+            hi = np.full((len(dl), 2), -np.inf)
+            np.minimum.at(lo, owner, xy)
+            np.maximum.at(hi, owner, xy)
+            bx[deformed] = np.hstack([lo, hi])
+            def_polys = shapely.polygons(shapely.linearrings(xy, indices=owner))
+        for r in range(model.n_regions):
+            if region_polys[r].is_empty:
+                continue
+            hit = ~((bx[:, 0] >= rb[r, 2]) | (bx[:, 2] <= rb[r, 0]) | (bx[:, 1] >= rb[r, 3]) | (bx[:, 3] <= rb[r, 1]))
+            sel = np.flatnonzero(hit)
+            if len(sel) == 0:
+                continue
+            g = shapely.intersection(region_polys[r], shapely.box(bx[sel, 0], bx[sel, 1], bx[sel, 2], bx[sel, 3]))
+            dsel = deformed[sel]
+            if dsel.any():
+                dpos = np.cumsum(deformed) - 1  # index into def_polys
+                g[dsel] = shapely.intersection(g[dsel], def_polys[dpos[sel[dsel]]])
+            piece_geoms.append(g)
+            piece_reg.append(np.full(len(sel), r, dtype=np.int64))
+    if piece_geoms:
+        geoms = np.concatenate(piece_geoms)
+        regs = np.concatenate(piece_reg)
+        parts, pidx = shapely.get_parts(geoms, return_index=True)
+        ispoly = shapely.get_type_id(parts) == 3
+        parts, preg = parts[ispoly], regs[pidx[ispoly]]
+        big = shapely.area(parts) > model.tolerances.area
+        parts, preg = parts[big], preg[big]
+    else:
+        parts, preg = np.zeros(0, dtype=object), np.zeros(0, np.int64)
+    timings["clip"] = time.perf_counter() - t0
+
+    # ---- gather global points on every piece ring, then CDT ------------------------------------------
+    rings, ring_piece = shapely.get_rings(parts, return_index=True)
+    coords, cidx = shapely.get_coordinates(rings, return_index=True)
+    # drop the closing point of each ring
+    last = np.r_[cidx[1:] != cidx[:-1], True]
+    coords, cidx = coords[~last], cidx[~last]
+    pc_ids = Pt.add(coords)
+    p_off = np.concatenate([[0], np.cumsum(np.bincount(cidx, minlength=len(rings)))]).astype(np.int64)
+    pc_ids, p_off, n_ins = _densify(pc_ids, p_off, True, Pt.xy, Pt.tree, tol)
+    pc_ids, p_off, p_valid = _clean_rings(pc_ids, p_off)
+    lens = np.diff(p_off)
+    ring_of = np.repeat(np.arange(len(rings)), lens)
+    keep_r = p_valid[ring_of]
+    compact = np.cumsum(p_valid) - 1
+    ring_geom = np.empty(len(rings), dtype=object)
+    if keep_r.any():
+        ring_geom[p_valid] = shapely.linearrings(Pt.xy[pc_ids[keep_r]], indices=compact[ring_of[keep_r]])
+    # group rings into polygons: first ring of each piece is the exterior
+    first = np.r_[True, ring_piece[1:] != ring_piece[:-1]] if len(ring_piece) else np.zeros(0, bool)
+    n_holes = np.bincount(ring_piece, minlength=len(parts)) - 1
+    polys = np.empty(len(parts), dtype=object)
+    simple = np.flatnonzero(n_holes == 0)
+    ext_ring = np.flatnonzero(first)
+    ok_simple = p_valid[ext_ring[simple]]
+    polys[simple[ok_simple]] = shapely.polygons(ring_geom[ext_ring[simple[ok_simple]]])
+    for pi in np.flatnonzero(n_holes > 0):
+        rr = np.flatnonzero(ring_piece == pi)
+        if not p_valid[rr[0]]:
+            continue
+        polys[pi] = shapely.Polygon(ring_geom[rr[0]], [ring_geom[j] for j in rr[1:] if p_valid[j]])
+    okp = np.array([p is not None for p in polys], dtype=bool)
+    polys, preg = polys[okp], preg[okp]
+    timings["gather"] = time.perf_counter() - t0
+    tri_coll = shapely.constrained_delaunay_triangles(polys)
+    tris, tidx = shapely.get_parts(tri_coll, return_index=True)
+    tc = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3]
+    d, j = Pt.tree.query(tc.reshape(-1, 2), distance_upper_bound=tol)
+    if not np.all(np.isfinite(d)):
+        raise MeshingError("triangulate: a CDT triangle vertex is not a global point (internal error)")
+    cdt_tri = j.reshape(-1, 3).astype(np.int64)
+    cdt_reg = preg[tidx]
+    timings["cdt"] = time.perf_counter() - t0
+
+    # ---- templates -----------------------------------------------------------------------------------
+    tl = np.flatnonzero(template)
+    conf = (has_mid[tl] * (1 << np.arange(4))).sum(1)
+    loc = np.zeros((len(tl), 9), dtype=np.int64)
+    loc[:, 0:4] = lr[tl, 0::2]
+    loc[:, 4:8] = np.maximum(lr[tl, 1::2], 0)
+    need_c = np.isin(conf, [m for m in range(16) if bin(m).count("1") >= 2])
+    if need_c.any():
+        b = boxes[tl[need_c]]
+        centres = np.column_stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2])
+        loc[need_c, 8] = len(Pt.xy) + np.arange(need_c.sum())
+        Pt.xy = np.vstack([Pt.xy, centres])
+        Pt._tree = None
+    tpl_tris, tpl_reg, quad_list, quad_reg = [], [], [], []
+    for m in range(16):
+        sel = np.flatnonzero(conf == m)
+        if len(sel) == 0:
+            continue
+        if m == 0 and quads:
+            quad_list.append(loc[sel][:, [0, 1, 2, 3]])
+            quad_reg.append(tree.region[tl[sel]])
+            continue
+        T = TEMPLATES[m]
+        tpl_tris.append(loc[sel][:, T].reshape(-1, 3))
+        tpl_reg.append(np.repeat(tree.region[tl[sel]], len(T)))
+    triangles = np.vstack([cdt_tri] + tpl_tris) if tpl_tris else cdt_tri
+    tri_region = np.concatenate([cdt_reg] + tpl_reg).astype(np.int64) if tpl_reg else cdt_reg
+    Q = np.vstack(quad_list).astype(np.int64) if quad_list else np.zeros((0, 4), np.int64)
+    Qr = np.concatenate(quad_reg).astype(np.int64) if quad_reg else np.zeros(0, np.int64)
+
+    # orientation: CCW; drop degenerate triangles
+    P = Pt.xy
+    e1 = P[triangles[:, 1]] - P[triangles[:, 0]]
+    e2 = P[triangles[:, 2]] - P[triangles[:, 0]]
+    ar = 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    flip = ar < 0
+    triangles[flip] = triangles[flip][:, [0, 2, 1]]
+    nondeg = np.abs(ar) > model.tolerances.area * 1e-3
+    n_degenerate = int((~nondeg).sum())
+    triangles, tri_region = triangles[nondeg], tri_region[nondeg]
+
+    # ---- compact ---------------------------------------------------------------------------------------
+    used = np.zeros(len(P), bool)
+    used[triangles.ravel()] = True
+    used[Q.ravel()] = True
+    new_index = np.cumsum(used) - 1
+    points = P[used]
+    triangles = new_index[triangles]
+    Q = new_index[Q]
+    # curve nodes: densify the curves with every mesh node on them
+    pt_tree = cKDTree(points)
+    cids = np.where(used[curve_ids_flat], new_index[curve_ids_flat], -1)
+    # curve vertices not used by the mesh (outside every leaf?) would be an error; keep as -1 and drop
+    cur_ids, cur_off = curve_ids_flat, c_off
+    cur_ids = cids
+    keepc = cur_ids >= 0
+    cur_ids2 = cur_ids[keepc]
+    cur_off2 = np.concatenate([[0], np.cumsum(np.bincount(np.repeat(np.arange(len(c_off) - 1), np.diff(c_off))[keepc], minlength=len(c_off) - 1))]).astype(np.int64)
+    cur_ids2, cur_off2, _ = _densify(cur_ids2, cur_off2, False, points, pt_tree, tol)
+    curve_nodes = [cur_ids2[cur_off2[i]:cur_off2[i + 1]] for i in range(len(c_off) - 1)]
+    fixed = np.zeros(len(points), bool)
+    vt_used = vid[used[vid]] if len(vid) else vid
+    fixed[new_index[vt_used]] = True
+    for cn in curve_nodes:
+        if len(cn):
+            fixed[cn[0]] = True
+            fixed[cn[-1]] = True
+    timings["total"] = time.perf_counter() - t0
+    info = {
+        "chord_tolerance": float(chord_tolerance),
+        "max_segment": float(h_min),
+        "snap": float(snap),
+        "n_snapped": n_snapped,
+        "n_template_leaves": int(template.sum()),
+        "n_cdt_pieces": int(len(polys)),
+        "n_degenerate_dropped": n_degenerate,
+        "timings": timings,
+    }
+    log.debug("triangulate: %s", info)
+    return Triangulation(points, triangles.astype(np.int64), tri_region, Q.astype(np.int64), Qr,
+                         curve_nodes, fixed, disc, info)
