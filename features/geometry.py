@@ -1,0 +1,211 @@
+"""Accepting 2D faces from every front end, and small OCCT geometry helpers.
+
+:func:`as_face` turns whatever a user holds (build123d ``Face`` / ``Sketch`` / ``BuildSketch``, cadquery
+``Workplane`` / ``Sketch`` / ``Face``, a raw ``TopoDS_Face`` or a closed planar ``TopoDS_Wire``) into one
+validated ``TopoDS_Face`` in the plane z = 0 whose normal is +Z. Every problem is a
+:class:`hetcad.errors.ModelError` whose message starts with ``where`` (e.g. ``"feature 'plate'"``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from OCP.Bnd import Bnd_Box
+from OCP.BRep import BRep_Tool
+from OCP.BRepAdaptor import BRepAdaptor_Surface
+from OCP.BRepBndLib import BRepBndLib
+from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace
+from OCP.BRepCheck import BRepCheck_Analyzer
+from OCP.BRepGProp import BRepGProp
+from OCP.GeomAbs import GeomAbs_Plane
+from OCP.GProp import GProp_GProps
+from OCP.ShapeAnalysis import ShapeAnalysis_Wire
+from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_REVERSED, TopAbs_SHELL, TopAbs_SOLID, TopAbs_WIRE
+from OCP.TopAbs import TopAbs_COMPSOLID, TopAbs_ShapeEnum
+from OCP.TopExp import TopExp, TopExp_Explorer
+from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape, TopoDS_Wire
+
+from features.occ import IndexedMapOfShape, unwrap
+from hetcad.errors import ModelError
+
+__all__ = [
+    "as_face",
+    "face_area",
+    "shape_bounds",
+    "face_edges",
+    "face_wires",
+    "count_shapes",
+    "to_face",
+    "to_edge",
+    "to_wire",
+    "to_vertex",
+]
+
+_PLANE_TOL = 1e-7  # relative to the face size
+
+# downcasts: ``TopoDS.Face_s`` on OCP 7.9, ``TopoDS.Face`` on OCP 8.0
+to_face = getattr(TopoDS, "Face_s", None) or getattr(TopoDS, "Face")
+to_edge = getattr(TopoDS, "Edge_s", None) or getattr(TopoDS, "Edge")
+to_wire = getattr(TopoDS, "Wire_s", None) or getattr(TopoDS, "Wire")
+to_vertex = getattr(TopoDS, "Vertex_s", None) or getattr(TopoDS, "Vertex")
+
+
+def count_shapes(shape: TopoDS_Shape, kind: TopAbs_ShapeEnum) -> int:
+    """Number of distinct sub-shapes of type ``kind`` (TopExp.MapShapes)."""
+    m = IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, kind, m)
+    return m.Extent()
+
+
+def _sub_shapes(shape: TopoDS_Shape, kind: TopAbs_ShapeEnum) -> list[TopoDS_Shape]:
+    m = IndexedMapOfShape()
+    TopExp.MapShapes_s(shape, kind, m)
+    return [m.FindKey(i) for i in range(1, m.Extent() + 1)]
+
+
+def face_area(face: TopoDS_Shape) -> float:
+    """Exact area (GProp surface properties) of a face or compound of faces."""
+    props = GProp_GProps()
+    BRepGProp.SurfaceProperties_s(face, props)
+    return float(props.Mass())
+
+
+def shape_bounds(shape: TopoDS_Shape, optimal: bool = True) -> tuple[float, float, float, float]:
+    """``(xmin, ymin, xmax, ymax)`` of a shape (optimal bounding box, no enlargement gap)."""
+    box = Bnd_Box()
+    if optimal:
+        BRepBndLib.AddOptimal_s(shape, box, False, False)
+    else:
+        BRepBndLib.Add_s(shape, box)
+    xmin, ymin, _zmin, xmax, ymax, _zmax = _box_get(box)
+    return (float(xmin), float(ymin), float(xmax), float(ymax))
+
+
+def _bounds3(shape: TopoDS_Shape) -> tuple[float, ...]:
+    box = Bnd_Box()
+    BRepBndLib.AddOptimal_s(shape, box, False, False)
+    return _box_get(box)
+
+
+def _box_get(box: Bnd_Box) -> tuple[float, float, float, float, float, float]:
+    """``Bnd_Box.Get()`` without it (OCP 8 cannot convert its return value): corners."""
+    lo, hi = box.CornerMin(), box.CornerMax()
+    return (lo.X(), lo.Y(), lo.Z(), hi.X(), hi.Y(), hi.Z())
+
+
+def face_edges(face: TopoDS_Shape) -> list[TopoDS_Edge]:
+    """The distinct edges of a face, in the deterministic order of ``TopExp.MapShapes``."""
+    return [to_edge(e) for e in _sub_shapes(face, TopAbs_EDGE)]
+
+
+def face_wires(face: TopoDS_Face) -> list[TopoDS_Wire]:
+    """The wires of a face, in explorer order."""
+    out = []
+    exp = TopExp_Explorer(face, TopAbs_WIRE)
+    while exp.More():
+        out.append(to_wire(exp.Current()))
+        exp.Next()
+    return out
+
+
+def face_normal_z(face: TopoDS_Face) -> float:
+    """z component of the topological normal of a planar face (sign includes the face orientation)."""
+    surf = BRepAdaptor_Surface(face, False)
+    nz = surf.Plane().Axis().Direction().Z()
+    if face.Orientation() == TopAbs_REVERSED:
+        nz = -nz
+    return float(nz)
+
+
+def _wire_to_face(wire: TopoDS_Wire, where: str) -> TopoDS_Face:
+    if not BRep_Tool.IsClosed_s(wire):
+        raise ModelError(f"{where}: the wire is open (not closed), cannot make a face from it")
+    mk = BRepBuilderAPI_MakeFace(wire, True)
+    if not mk.IsDone():
+        raise ModelError(f"{where}: the closed wire is not planar, cannot make a face from it")
+    return mk.Face()
+
+
+def as_face(obj: Any, where: str = "face") -> TopoDS_Face:
+    """One validated planar face in z = 0 with normal +Z from any front-end object.
+
+    Raises :class:`ModelError` (message starting with ``where``) when ``obj`` is not a shape, is a solid
+    or shell, holds several faces (the count is given) or none, is not planar or not in z = 0, has an
+    open or self-intersecting boundary, is invalid for OCCT, or has zero area.
+    """
+    try:
+        shape = unwrap(obj)
+    except TypeError as exc:
+        raise ModelError(f"{where}: expected a 2D face, got {exc}") from None
+    if shape is None or shape.IsNull():
+        raise ModelError(f"{where}: the shape is empty (null)")
+
+    st = shape.ShapeType()
+    if st in (TopAbs_SOLID, TopAbs_COMPSOLID) or count_shapes(shape, TopAbs_SOLID) > 0:
+        raise ModelError(f"{where}: a 3D solid where a 2D face is expected")
+    if st == TopAbs_SHELL or count_shapes(shape, TopAbs_SHELL) > 0:
+        raise ModelError(f"{where}: a shell where a single 2D face is expected")
+
+    n_faces = count_shapes(shape, TopAbs_FACE)
+    if n_faces > 1:
+        raise ModelError(f"{where}: expected one face, got {n_faces} faces (use one feature per face)")
+    if n_faces == 1:
+        face = to_face(_sub_shapes(shape, TopAbs_FACE)[0])
+    else:
+        wires = _sub_shapes(shape, TopAbs_WIRE)
+        if len(wires) == 1:
+            face = _wire_to_face(to_wire(wires[0]), where)
+        elif len(wires) > 1:
+            raise ModelError(f"{where}: expected one face or one closed wire, got {len(wires)} wires")
+        else:
+            n_edges = count_shapes(shape, TopAbs_EDGE)
+            if n_edges:
+                raise ModelError(f"{where}: {n_edges} loose edge(s), not a closed wire or a face")
+            raise ModelError(f"{where}: the shape holds no face")
+
+    # planar and in z = 0
+    surf = BRepAdaptor_Surface(face, False)
+    if surf.GetType() != GeomAbs_Plane:
+        raise ModelError(f"{where}: the face is not planar (surface type {surf.GetType().name})")
+    b = _bounds3(face)
+    size = max(b[3] - b[0], b[4] - b[1], 1e-300)
+    tol = _PLANE_TOL * size + 1e-9
+    dz = surf.Plane().Axis().Direction()
+    if abs(abs(dz.Z()) - 1.0) > 1e-9 or abs(b[2]) > tol or abs(b[5]) > tol:
+        raise ModelError(
+            f"{where}: the face is not in the plane z = 0 (normal ({dz.X():.3g}, {dz.Y():.3g}, "
+            f"{dz.Z():.3g}), z in [{b[2]:.6g}, {b[5]:.6g}])"
+        )
+
+    # closed, non-self-intersecting wires
+    wires = face_wires(face)
+    if not wires:
+        raise ModelError(f"{where}: the face has no boundary wire")
+    for i, w in enumerate(wires):
+        if not BRep_Tool.IsClosed_s(w):
+            raise ModelError(f"{where}: boundary wire {i} is open (not closed)")
+        saw = ShapeAnalysis_Wire(w, face, tol)
+        if saw.CheckSelfIntersection():
+            raise ModelError(f"{where}: boundary wire {i} is self-intersecting")
+    if len(wires) > 1 and not BRepCheck_Analyzer(face).IsValid():
+        raise ModelError(f"{where}: the face is invalid (holes intersect the outer boundary or each other)")
+    if not BRepCheck_Analyzer(face).IsValid():
+        raise ModelError(f"{where}: the face is invalid for OpenCASCADE (BRepCheck_Analyzer)")
+
+    area = face_area(face)
+    if not (abs(area) > 1e-12 * size * size) or size <= 1e-300:
+        raise ModelError(f"{where}: the face has zero area")
+
+    if face_normal_z(face) < 0:
+        face = to_face(face.Reversed())
+    return face
+
+
+def discretise_wire_points(points: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """Concatenate oriented edge polylines into one ring ``(p, 2)`` without repeated join points."""
+    parts = []
+    for k, p in enumerate(points):
+        parts.append(p[:-1])
+    return np.concatenate(parts, axis=0) if parts else np.zeros((0, 2))

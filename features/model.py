@@ -1,0 +1,684 @@
+"""The evaluated heterogeneous object: region faces sharing their edges, each with a material function.
+
+:class:`HetObject` implements :class:`meshing.protocol.MeshableModel` structurally. ``features`` must
+not import ``meshing`` (tests/test_layers.py), so the :class:`Cell`, :class:`Curve` and
+:class:`Discretisation` returned here are this module's own frozen dataclasses with exactly the fields and
+meaning of ``meshing.protocol``'s (duck-typed), and box states are the plain ints of ``BoxState``.
+
+Costs (2-core machine, see the H2 report): ``classify_boxes`` settles most boxes with shapely
+(STRtree over a fine boundary discretisation); doubtful boxes cost one OCCT Common per candidate region
+(~1 ms); ``box_cells`` costs one Common per region whose bounding box meets the box.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+from OCP.BRep import BRep_Tool
+from OCP.BRepAdaptor import BRepAdaptor_Curve, BRepAdaptor_Surface
+from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
+from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakePolygon
+from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
+from OCP.IntTools import IntTools_FClass2d
+from OCP.Extrema import Extrema_ExtPC
+from OCP.GCPnts import GCPnts_UniformDeflection
+from OCP.GeomAbs import GeomAbs_Line
+from OCP.gp import gp_Pnt, gp_Pnt2d
+from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_FORWARD, TopAbs_IN, TopAbs_ON, TopAbs_REVERSED, TopAbs_VERTEX
+from OCP.TopExp import TopExp, TopExp_Explorer
+from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face
+
+from features.geometry import to_edge, to_face, to_vertex, to_wire, face_area, face_wires, shape_bounds
+from features.hft import edge_lies_on
+from features.occ import IndexedMapOfShape, _compound
+from hetcad.errors import ModelError
+from hetcad.tolerances import Tolerances
+
+__all__ = ["HetObject", "Cell", "Curve", "Discretisation", "BoxState"]
+
+log = logging.getLogger("hetcad")
+
+# BoxState values of meshing.protocol (IntEnum there; plain ints here, same values)
+OUTSIDE, INSIDE, CUT = 0, 1, 2
+
+
+class BoxState:  # mirror of meshing.protocol.BoxState values (features must not import meshing)
+    OUTSIDE = OUTSIDE
+    INSIDE = INSIDE
+    CUT = CUT
+
+
+@dataclass(frozen=True)
+class Cell:
+    """Same fields and meaning as ``meshing.protocol.Cell``."""
+
+    region: int
+    area: float
+    rings: tuple[NDArray[np.float64], ...]
+
+
+@dataclass(frozen=True)
+class Curve:
+    """Same fields and meaning as ``meshing.protocol.Curve``."""
+
+    points: NDArray[np.float64]
+    regions: tuple[int, int]
+    names: tuple[str, ...] = ()
+    straight: bool = False
+
+
+@dataclass(frozen=True)
+class Discretisation:
+    """Same fields and meaning as ``meshing.protocol.Discretisation``."""
+
+    curves: tuple[Curve, ...]
+    region_rings: tuple[tuple[NDArray[np.float64], ...], ...]
+    chord_tolerance: float
+    max_segment: float
+    vertices: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+def _signed_area(ring: NDArray[np.float64]) -> float:
+    x, y = ring[:, 0], ring[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def _box_face(box: Sequence[float]) -> TopoDS_Face:
+    x0, y0, x1, y1 = (float(v) for v in box)
+    poly = BRepBuilderAPI_MakePolygon(
+        gp_Pnt(x0, y0, 0), gp_Pnt(x1, y0, 0), gp_Pnt(x1, y1, 0), gp_Pnt(x0, y1, 0), True
+    )
+    return BRepBuilderAPI_MakeFace(poly.Wire(), True).Face()
+
+
+def _curve_params(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float, closed: bool) -> np.ndarray:
+    """Parameters of a deflection-bounded discretisation of a curved edge."""
+    d = GCPnts_UniformDeflection(c, deflection, u0, u1)
+    if d.IsDone() and d.NbPoints() >= 2:
+        us = np.array([d.Parameter(i) for i in range(1, d.NbPoints() + 1)])
+    else:  # pragma: no cover - OCCT failure fallback
+        us = np.linspace(u0, u1, 65)
+    us = np.clip(us, u0, u1)
+    us[0], us[-1] = u0, u1
+    us = np.unique(us)
+    minimum = 4 if closed else 2  # a closed curve needs a proper polygon
+    if len(us) < minimum + 1:
+        us = np.linspace(u0, u1, minimum + 1)
+    return us
+
+
+def _eval(c: BRepAdaptor_Curve, us: np.ndarray) -> np.ndarray:
+    out = np.empty((len(us), 2))
+    for i, u in enumerate(us):
+        p = c.Value(float(u))
+        out[i] = (p.X(), p.Y())
+    return out
+
+
+class HetObject:
+    """An evaluated heterogeneous object (implements ``meshing.protocol.MeshableModel``).
+
+    Built by :func:`features.hft.Model` / ``Node.evaluate``; not normally constructed directly.
+    ``regions`` are OCCT faces sharing their common edges (one compound); ``functions[r]`` is region
+    ``r``'s material function; ``named_source_edges`` maps edge names to the user's edges, matched to the
+    final edges by geometry.
+    """
+
+    def __init__(
+        self,
+        regions: Sequence[TopoDS_Face],
+        functions: Sequence[Any],
+        region_names: Sequence[str],
+        materials: Sequence[Any],
+        named_source_edges: Mapping[str, Sequence[TopoDS_Edge]] | None = None,
+        name: str = "model",
+        description: str = "",
+    ) -> None:
+        if not (len(regions) == len(functions) == len(region_names)) or not regions:
+            raise ModelError(f"model {name!r}: needs as many functions and names as regions (at least one)")
+        self.name = name
+        self.description = description
+        self._regions = tuple(regions)
+        self._functions = tuple(functions)
+        self._region_names = tuple(region_names)
+        self._materials = tuple(materials)
+        self._compound = _compound(list(self._regions))
+        self._bounds = shape_bounds(self._compound)
+        xmin, ymin, xmax, ymax = self._bounds
+        self._tol = Tolerances(size=max(xmax - xmin, ymax - ymin))
+        self._region_bounds = tuple(shape_bounds(f) for f in self._regions)
+        self._region_areas = tuple(face_area(f) for f in self._regions)
+
+        # unique edges of the compound: curve id = map index - 1
+        emap = IndexedMapOfShape()
+        TopExp.MapShapes_s(self._compound, TopAbs_EDGE, emap)
+        self._edge_map = emap
+        self._edges = tuple(
+            to_edge(emap.FindKey(i).Oriented(TopAbs_FORWARD)) for i in range(1, emap.Extent() + 1)
+        )
+        left = [-1] * len(self._edges)
+        right = [-1] * len(self._edges)
+        for r, face in enumerate(self._regions):
+            exp = TopExp_Explorer(face, TopAbs_EDGE)
+            while exp.More():
+                e = exp.Current()
+                k = emap.FindIndex(e) - 1
+                if e.Orientation() == TopAbs_FORWARD:
+                    left[k] = r
+                elif e.Orientation() == TopAbs_REVERSED:
+                    right[k] = r
+                exp.Next()
+        self._edge_regions = tuple(zip(left, right))
+        self._adaptors = tuple(BRepAdaptor_Curve(e) for e in self._edges)
+        self._straight = tuple(a.GetType() == GeomAbs_Line for a in self._adaptors)
+        ends = []
+        for e in self._edges:
+            v0 = BRep_Tool.Pnt_s(TopExp.FirstVertex_s(e, True))
+            v1 = BRep_Tool.Pnt_s(TopExp.LastVertex_s(e, True))
+            ends.append(((v0.X(), v0.Y()), (v1.X(), v1.Y())))
+        self._ends = tuple(ends)
+        vmap = IndexedMapOfShape()
+        TopExp.MapShapes_s(self._compound, TopAbs_VERTEX, vmap)
+        self._vertices = np.array(
+            [(lambda p: (p.X(), p.Y()))(BRep_Tool.Pnt_s(to_vertex(vmap.FindKey(i))))
+             for i in range(1, vmap.Extent() + 1)],
+            dtype=float,
+        ).reshape(-1, 2)
+
+        # named edges -> curve ids (geometric match of the final edges on the user's edges)
+        tol = max(self._tol.geometry * 10, 1e-9)
+        names_of: list[list[str]] = [[] for _ in self._edges]
+        self._named: dict[str, tuple[int, ...]] = {}
+        for ename in sorted(named_source_edges or {}):
+            ids = []
+            for src in (named_source_edges or {})[ename]:
+                sb = shape_bounds(src)
+                for k, e in enumerate(self._edges):
+                    eb = shape_bounds(e)
+                    if (eb[0] > sb[2] + tol or eb[2] < sb[0] - tol or eb[1] > sb[3] + tol
+                            or eb[3] < sb[1] - tol):
+                        continue
+                    if e.IsSame(src) or edge_lies_on(e, src, tol):
+                        if k not in ids:
+                            ids.append(k)
+            ids.sort()
+            self._named[ename] = tuple(ids)
+            for k in ids:
+                names_of[k].append(ename)
+            if not ids:
+                log.warning("model %r: named edge %r does not survive in the evaluated object", name, ename)
+        self._edge_names = tuple(tuple(n) for n in names_of)
+
+        self._disc_cache: dict[tuple[float, float], Discretisation] = {}
+        self._classifiers: dict[int, Any] = {}
+        self._fine: Any = None
+
+    # ------------------------------------------------------------------------------------------------
+    # properties
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` of the object."""
+        return self._bounds
+
+    @property
+    def tolerances(self) -> Tolerances:
+        return self._tol
+
+    @property
+    def n_materials(self) -> int:
+        return len(self._materials)
+
+    @property
+    def n_regions(self) -> int:
+        return len(self._regions)
+
+    @property
+    def region_names(self) -> tuple[str, ...]:
+        return self._region_names
+
+    @property
+    def material_names(self) -> tuple[str, ...]:
+        return tuple(str(getattr(m, "name", m)) for m in self._materials)
+
+    @property
+    def materials(self) -> tuple[Any, ...]:
+        return self._materials
+
+    @property
+    def regions(self) -> tuple[TopoDS_Face, ...]:
+        """The region faces (they share their common edges; see :attr:`compound`)."""
+        return self._regions
+
+    @property
+    def compound(self) -> Any:
+        """All regions in one ``TopoDS_Compound`` (TopExp.MapShapes gives each shared edge once)."""
+        return self._compound
+
+    @property
+    def region_functions(self) -> tuple[Any, ...]:
+        return self._functions
+
+    @property
+    def region_areas(self) -> tuple[float, ...]:
+        return self._region_areas
+
+    @property
+    def named_edges(self) -> dict[str, tuple[int, ...]]:
+        """Edge name -> curve ids (indices into ``discretise(...).curves``)."""
+        return dict(self._named)
+
+    @property
+    def edges(self) -> tuple[TopoDS_Edge, ...]:
+        """The unique boundary edges, indexed by curve id (FORWARD orientation)."""
+        return self._edges
+
+    @property
+    def edge_regions(self) -> tuple[tuple[int, int], ...]:
+        """``(left, right)`` region of each curve id (-1 outside)."""
+        return self._edge_regions
+
+    def area(self) -> float:
+        """Exact (GProp) area of the whole object."""
+        return face_area(self._compound)
+
+    def edge_curves_for_name(self, name: str) -> tuple[int, ...]:
+        """Curve ids of the edges named ``name``; unknown name -> ModelError listing the known ones."""
+        if name not in self._named:
+            raise ModelError(
+                f"model {self.name!r}: no edge named {name!r}; known edge names: {sorted(self._named)}"
+            )
+        return self._named[name]
+
+    def summary(self) -> str:
+        """A human-readable description (used by ``hetcad info``)."""
+        xmin, ymin, xmax, ymax = self._bounds
+        lines = [f"model {self.name!r}: {self.n_regions} region(s), {self.n_materials} material(s)"]
+        lines.append(f"  bounds: x [{xmin:.6g}, {xmax:.6g}], y [{ymin:.6g}, {ymax:.6g}]")
+        lines.append(f"  area: {self.area():.9g}")
+        lines.append("  materials:")
+        for i, m in enumerate(self.material_names):
+            lines.append(f"    {i}: {m}")
+        lines.append("  regions:")
+        for r, (n, a) in enumerate(zip(self._region_names, self._region_areas)):
+            fn = self._functions[r]
+            desc = fn.describe() if hasattr(fn, "describe") else type(fn).__name__
+            lines.append(f"    {r}: {n}  area {a:.9g}  {desc}")
+        lines.append(f"  edges: {len(self._edges)} ({sum(self._straight)} straight)")
+        if self._named:
+            lines.append("  named edges:")
+            for n, ids in self._named.items():
+                lines.append(f"    {n}: curves {list(ids)}")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return f"HetObject({self.name!r}, regions={list(self._region_names)}, materials={list(self.material_names)})"
+
+    # ------------------------------------------------------------------------------------------------
+    # compositions and point location
+
+    def compositions(
+        self, points: NDArray[np.float64], regions: NDArray[np.int64] | None = None
+    ) -> NDArray[np.float64]:
+        """Compositions ``(n, k)`` at ``points`` ``(n, 2)``; NaN rows outside (see the protocol)."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        reg = self.regions_of(pts) if regions is None else np.asarray(regions, dtype=np.int64).reshape(-1)
+        if reg.shape[0] != pts.shape[0]:
+            raise ModelError(f"compositions: {pts.shape[0]} points but {reg.shape[0]} regions")
+        out = np.full((pts.shape[0], self.n_materials), np.nan)
+        size = self._tol.size
+        for r in np.unique(reg):
+            if r < 0:
+                continue
+            if r >= self.n_regions:
+                raise ModelError(f"compositions: region index {int(r)} out of range 0..{self.n_regions - 1}")
+            m = reg == r
+            out[m] = np.asarray(self._functions[int(r)].compositions(pts[m], scale=size), dtype=float)
+        return out
+
+    def _fine_data(self) -> Any:
+        """Shapely image of the regions on a fine discretisation (built once)."""
+        if self._fine is None:
+            delta = self._tol.size * 2e-5
+            disc = self.discretise(delta, math.inf)
+            polys = []
+            for rings in disc.region_rings:
+                poly = shapely.Polygon(rings[0], [r for r in rings[1:]])
+                shapely.prepare(poly)
+                polys.append(poly)
+            segs = []
+            for c in disc.curves:
+                p = c.points
+                segs.append(np.stack([p[:-1], p[1:]], axis=1))
+            seg = np.concatenate(segs, axis=0)
+            lines = shapely.linestrings(seg)
+            tree = shapely.STRtree(lines)
+            self._fine = (delta, polys, tree, lines)
+        return self._fine
+
+    def _classifier(self, r: int) -> tuple[Any, tuple[float, ...]]:
+        if r not in self._classifiers:
+            face = self._regions[r]
+            pos = BRepAdaptor_Surface(face, False).Plane().Position()
+            o, xd, yd = pos.Location(), pos.XDirection(), pos.YDirection()
+            frame = (o.X(), o.Y(), xd.X(), xd.Y(), yd.X(), yd.Y())
+            self._classifiers[r] = (IntTools_FClass2d(face, self._tol.geometry), frame)
+        return self._classifiers[r]
+
+    def _exact_region(self, x: float, y: float) -> int:
+        g = self._tol.geometry
+        for r, b in enumerate(self._region_bounds):
+            if x < b[0] - g or x > b[2] + g or y < b[1] - g or y > b[3] + g:
+                continue
+            cls, (ox, oy, xx, xy, yx, yy) = self._classifier(r)
+            u = (x - ox) * xx + (y - oy) * xy
+            v = (x - ox) * yx + (y - oy) * yy
+            if cls.Perform(gp_Pnt2d(u, v)) in (TopAbs_IN, TopAbs_ON):
+                return r
+        return -1
+
+    def regions_of(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Region ``(n,)`` of each point ``(n, 2)``, -1 outside; on an interface the lowest index.
+
+        Shapely point-in-polygon on a fine discretisation; points within a band of the boundary are
+        settled exactly by OCCT (``IntTools_FClass2d``, a few microseconds each).
+        """
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        out = np.full(pts.shape[0], -1, dtype=np.int64)
+        if pts.shape[0] == 0:
+            return out
+        delta, polys, tree, _lines = self._fine_data()
+        x, y = pts[:, 0], pts[:, 1]
+        for r, poly in enumerate(polys):
+            free = out < 0
+            if not free.any():
+                break
+            hit = np.zeros_like(free)
+            hit[free] = shapely.contains_xy(poly, x[free], y[free])
+            out[hit] = r
+        band = 2.0 * delta + 10 * self._tol.geometry
+        near = tree.query(shapely.points(pts), predicate="dwithin", distance=band)
+        for i in np.unique(near[0]):
+            out[i] = self._exact_region(float(x[i]), float(y[i]))
+        return out
+
+    # ------------------------------------------------------------------------------------------------
+    # boxes
+
+    def _candidates(self, box: Sequence[float]) -> list[int]:
+        x0, y0, x1, y1 = box
+        g = self._tol.geometry
+        return [
+            r for r, b in enumerate(self._region_bounds)
+            if b[0] < x1 - g and b[2] > x0 + g and b[1] < y1 - g and b[3] > y0 + g
+        ]
+
+    def _common_faces(self, box_face: TopoDS_Face, r: int) -> list[TopoDS_Face]:
+        op = BRepAlgoAPI_Common(box_face, self._regions[r])
+        if not op.IsDone():
+            raise ModelError(f"model {self.name!r}: OCCT Common of a box with region {r} failed")
+        out = []
+        exp = TopExp_Explorer(op.Shape(), TopAbs_FACE)
+        while exp.More():
+            out.append(to_face(exp.Current()))
+            exp.Next()
+        return out
+
+    def _exact_box_state(self, box: Sequence[float]) -> tuple[int, int]:
+        x0, y0, x1, y1 = box
+        full = (x1 - x0) * (y1 - y0)
+        bf = _box_face(box)
+        tiny = self._tol.area
+        found = []
+        for r in self._candidates(box):
+            a = sum(face_area(f) for f in self._common_faces(bf, r))
+            if a > tiny:
+                found.append((r, a))
+        if not found:
+            return OUTSIDE, -1
+        if len(found) == 1 and abs(found[0][1] - full) <= max(tiny, 1e-9 * full):
+            return INSIDE, found[0][0]
+        return CUT, -1
+
+    def classify_boxes(self, boxes: NDArray[np.float64]) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
+        """``state`` ``(m,)`` (BoxState values) and ``region`` ``(m,)`` of boxes ``(m, 4)``.
+
+        Conservative and exact: boxes farther than the discretisation deflection from every boundary
+        segment are classified by their centre; boxes whose interior, shrunk by that margin, is crossed
+        by a segment are CUT; the rest (a boundary on or tangent to a side, through a corner) pay for an
+        OCCT Common with the candidate regions.
+        """
+        b = np.asarray(boxes, dtype=float).reshape(-1, 4)
+        m = b.shape[0]
+        state = np.full(m, OUTSIDE, dtype=np.int8)
+        region = np.full(m, -1, dtype=np.int64)
+        if m == 0:
+            return state, region
+        delta, _polys, tree, _lines = self._fine_data()
+        margin = 2.0 * delta + 10 * self._tol.geometry
+        geoms = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
+        near_pairs = tree.query(geoms, predicate="dwithin", distance=margin)
+        near = np.zeros(m, dtype=bool)
+        near[near_pairs[0]] = True
+        far = np.nonzero(~near)[0]
+        if far.size:
+            centres = 0.5 * (b[far, :2] + b[far, 2:])
+            rc = self.regions_of(centres)
+            state[far] = np.where(rc >= 0, INSIDE, OUTSIDE)
+            region[far] = rc
+        cand = np.nonzero(near)[0]
+        sure = np.zeros(m, dtype=bool)
+        if cand.size:
+            bc = b[cand]
+            ok = ((bc[:, 2] - bc[:, 0]) > 2 * margin) & ((bc[:, 3] - bc[:, 1]) > 2 * margin)
+            idx = cand[ok]
+            if idx.size:
+                shrunk = shapely.box(b[idx, 0] + margin, b[idx, 1] + margin, b[idx, 2] - margin, b[idx, 3] - margin)
+                hits = tree.query(shrunk, predicate="intersects")
+                sure[idx[np.unique(hits[0])]] = True
+        state[sure] = CUT
+        doubtful = np.nonzero(near & ~sure)[0]
+        for i in doubtful:
+            s, r = self._exact_box_state(tuple(float(v) for v in b[i]))
+            state[i] = s
+            region[i] = r
+        log.debug("classify_boxes: %d boxes, %d far, %d surely cut, %d exact", m, far.size, int(sure.sum()),
+                  doubtful.size)
+        return state, region
+
+    def _face_rings(self, face: TopoDS_Face, deflection: float) -> tuple[NDArray[np.float64], ...]:
+        outer = BRepTools.OuterWire_s(face)
+        rings = []
+        wires = [outer] + [w for w in face_wires(face) if not w.IsSame(outer)]
+        for wi, w in enumerate(wires):
+            pts = []
+            we = BRepTools_WireExplorer(w, face)
+            while we.More():
+                e = we.Current()
+                c = BRepAdaptor_Curve(e)
+                u0, u1 = c.FirstParameter(), c.LastParameter()
+                if c.GetType() == GeomAbs_Line:
+                    us = np.array([u0, u1])
+                else:
+                    closed = BRep_Tool.IsClosed_s(e)
+                    us = _curve_params(c, u0, u1, deflection, closed)
+                p = _eval(c, us)
+                if e.Orientation() == TopAbs_REVERSED:
+                    p = p[::-1]
+                pts.append(p[:-1])
+                we.Next()
+            if not pts:
+                continue
+            ring = np.concatenate(pts, axis=0)
+            # drop consecutive duplicates
+            keep = np.ones(len(ring), dtype=bool)
+            keep[1:] = np.any(np.abs(np.diff(ring, axis=0)) > self._tol.merge, axis=1)
+            ring = ring[keep]
+            if len(ring) > 1 and np.all(np.abs(ring[-1] - ring[0]) <= self._tol.merge):
+                ring = ring[:-1]
+            sa = _signed_area(ring)
+            if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
+                ring = ring[::-1].copy()
+            rings.append(np.ascontiguousarray(ring))
+        return tuple(rings)
+
+    def box_cells(self, box: NDArray[np.float64]) -> list[Cell]:
+        """Cells of box ``[x0, y0, x1, y1]``: OCCT Common of the box face with each candidate region.
+
+        Each cell: its region, its exact area (GProp) and its rings (exterior CCW, holes CW, ``(p, 2)``
+        each, curved edges discretised with deflection 1e-3 of the box side). Cells with an area below
+        ``tolerances.area`` are dropped.
+        """
+        bx = tuple(float(v) for v in np.asarray(box, dtype=float).reshape(4))
+        side = max(bx[2] - bx[0], bx[3] - bx[1])
+        bf = _box_face(bx)
+        defl = max(1e-3 * side, self._tol.geometry)
+        cells = []
+        for r in self._candidates(bx):
+            for f in self._common_faces(bf, r):
+                a = face_area(f)
+                if a < self._tol.area:
+                    continue
+                cells.append(Cell(region=r, area=a, rings=self._face_rings(f, defl)))
+        return cells
+
+    def lipschitz(self, region: int) -> float | None:
+        """Lipschitz bound of region ``region``'s function over its bounding box (None if unknown)."""
+        fn = self._functions[int(region)]
+        if not hasattr(fn, "lipschitz"):
+            return None
+        return fn.lipschitz(self._tol.size, self._region_bounds[int(region)])
+
+    # ------------------------------------------------------------------------------------------------
+    # discretisation and projection
+
+    def _edge_points(self, k: int, chord_tolerance: float, max_segment: float) -> NDArray[np.float64]:
+        c = self._adaptors[k]
+        u0, u1 = c.FirstParameter(), c.LastParameter()
+        (a0, a1) = self._ends[k]
+        if self._straight[k]:
+            length = math.hypot(a1[0] - a0[0], a1[1] - a0[1])
+            n = max(1, int(math.ceil(length / max_segment))) if math.isfinite(max_segment) else 1
+            t = np.linspace(0.0, 1.0, n + 1)[:, None]
+            pts = (1 - t) * np.asarray(a0) + t * np.asarray(a1)
+        else:
+            closed = BRep_Tool.IsClosed_s(self._edges[k])
+            us = _curve_params(c, u0, u1, chord_tolerance, closed)
+            pts = _eval(c, us)
+            if math.isfinite(max_segment):
+                for _ in range(60):
+                    seg = np.hypot(*(np.diff(pts, axis=0).T))
+                    long = seg > max_segment
+                    if not long.any():
+                        break
+                    new_us = [us[:1]]
+                    for j in range(len(seg)):
+                        if long[j]:
+                            n = int(math.ceil(seg[j] / max_segment))
+                            new_us.append(np.linspace(us[j], us[j + 1], n + 1)[1:])
+                        else:
+                            new_us.append(us[j + 1:j + 2])
+                    us = np.concatenate(new_us)
+                    pts = _eval(c, us)
+            pts[0] = a0
+            pts[-1] = a1
+        return np.ascontiguousarray(pts, dtype=float)
+
+    def discretise(self, chord_tolerance: float, max_segment: float) -> Discretisation:
+        """Every boundary edge discretised once; region rings assembled from the same points (cached)."""
+        if not (chord_tolerance > 0) or not (max_segment > 0):
+            raise ModelError(
+                f"discretise: chord_tolerance and max_segment must be positive, got {chord_tolerance}, {max_segment}"
+            )
+        key = (float(chord_tolerance), float(max_segment))
+        if key in self._disc_cache:
+            return self._disc_cache[key]
+        curve_pts = [self._edge_points(k, *key) for k in range(len(self._edges))]
+        curves = tuple(
+            Curve(points=p, regions=self._edge_regions[k], names=self._edge_names[k], straight=self._straight[k])
+            for k, p in enumerate(curve_pts)
+        )
+        for p in curve_pts:
+            p.setflags(write=False)
+        all_rings = []
+        for r, face in enumerate(self._regions):
+            outer = BRepTools.OuterWire_s(face)
+            wires = [outer] + [w for w in face_wires(face) if not w.IsSame(outer)]
+            rings = []
+            for wi, w in enumerate(wires):
+                parts = []
+                we = BRepTools_WireExplorer(w, face)
+                while we.More():
+                    e = we.Current()
+                    k = self._edge_map.FindIndex(e) - 1
+                    p = curve_pts[k]
+                    if e.Orientation() == TopAbs_REVERSED:
+                        p = p[::-1]
+                    parts.append(p[:-1])
+                    we.Next()
+                ring = np.concatenate(parts, axis=0)
+                sa = _signed_area(ring)
+                if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
+                    log.warning("discretise: ring %d of region %d had the wrong orientation", wi, r)
+                    ring = ring[::-1]
+                ring = np.ascontiguousarray(ring)
+                ring.setflags(write=False)
+                rings.append(ring)
+            all_rings.append(tuple(rings))
+        disc = Discretisation(
+            curves=curves,
+            region_rings=tuple(all_rings),
+            chord_tolerance=key[0],
+            max_segment=key[1],
+            vertices=self._vertices.copy(),
+        )
+        self._disc_cache[key] = disc
+        return disc
+
+    def project(self, points: NDArray[np.float64], curve_ids: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Closest points ``(n, 2)`` on the true edges ``curve_ids`` ``(n,)`` (clamped to the edge ends).
+
+        Straight edges are projected in numpy; curved ones with ``Extrema_ExtPC`` point by point
+        (about 10-20 us a point).
+        """
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        ids = np.asarray(curve_ids, dtype=np.int64).reshape(-1)
+        if ids.shape[0] != pts.shape[0]:
+            raise ModelError(f"project: {pts.shape[0]} points but {ids.shape[0]} curve ids")
+        if ids.size and (ids.min() < 0 or ids.max() >= len(self._edges)):
+            raise ModelError(f"project: curve ids must be in 0..{len(self._edges) - 1}")
+        out = np.empty_like(pts)
+        for k in np.unique(ids):
+            m = ids == k
+            p = pts[m]
+            a0, a1 = (np.asarray(v) for v in self._ends[k])
+            if self._straight[k]:
+                d = a1 - a0
+                t = np.clip(((p - a0) @ d) / float(d @ d), 0.0, 1.0)
+                out[m] = a0 + t[:, None] * d
+                continue
+            c = self._adaptors[k]
+            u0, u1 = c.FirstParameter(), c.LastParameter()
+            res = np.empty_like(p)
+            for i, (x, y) in enumerate(p):
+                g = gp_Pnt(float(x), float(y), 0.0)
+                best = a0 if (x - a0[0]) ** 2 + (y - a0[1]) ** 2 <= (x - a1[0]) ** 2 + (y - a1[1]) ** 2 else a1
+                bd2 = (x - best[0]) ** 2 + (y - best[1]) ** 2
+                bp = (float(best[0]), float(best[1]))
+                ext = Extrema_ExtPC(g, c, u0, u1)
+                if ext.IsDone():
+                    for j in range(1, ext.NbExt() + 1):
+                        if ext.SquareDistance(j) < bd2:
+                            bd2 = ext.SquareDistance(j)
+                            q = ext.Point(j).Value()
+                            bp = (q.X(), q.Y())
+                res[i] = bp
+            out[m] = res
+        return out
+
