@@ -1,0 +1,597 @@
+"""Building the material quadtree (Chiu, Kou & Tan 2011, sections 3.1-3.2), level by level, as arrays.
+
+How we read the paper
+---------------------
+- Root: the bounding square of ``model.bounds``: lower-left corner at ``(xmin, ymin)``, side
+  ``max(width, height)``; a narrower object is *not* centred (it touches the left and bottom sides of the
+  root; the extra strip is Void and costs one classification per level at most).
+- Quadrant types (3.1.3): ``classify_boxes`` says OUTSIDE -> **Void**; INSIDE one region -> **Homo** if
+  ``d_max <= alpha`` else **Het-In**; CUT (a material boundary passes through the open quadrant) ->
+  **Het-Bound**, whatever its d_max: a cut quadrant cannot be triangulated by the Homo templates, so the
+  paper's "d_max > alpha and part of the material boundary is inside" is read as "a material boundary is
+  inside". Its cells come from ``model.box_cells`` (one OCCT Common); a cell is **Homo-C** if its
+  ``d_max <= alpha`` else **Het-C``; Void-C cells (the part of the box outside every region) are not
+  returned by the model and are never stored (``counts["void_c"]`` counts Het-Bound quadrants with a
+  void part, i.e. whose cells' area is less than the box's).
+- Rules (3.2): 1 Void omitted; 2 Homo kept; 3 Het-In subdivided; 4a Het-Bound at level >= resolution with
+  only Homo-C cells kept; 4b Het-Bound below the resolution subdivided *without* computing its cells (they
+  are not needed to decide); 4c a Het-C cell -> subdivide.
+- Depth limit (beyond the paper): nothing is subdivided past ``max_level``; a Het-In quadrant stopped
+  there is kept as a Homo leaf and a Het-Bound quadrant with Het-C cells is kept with its cells, both
+  flagged ``above_alpha``; their number and area are in ``info``.
+- d_max (eq. 2-3): the largest Euclidean distance between the compositions of the samples of
+  :mod:`meshing.sampling` (``samples_per_side**2`` grid points per quadrant; for a cell the grid points
+  in the closed cell plus its ring vertices). Each sample of a cell is evaluated with the cell's region.
+- Certified mode (beyond the paper): with ``L = model.lipschitz(region)``, every point of a quadrant is
+  within ``r = h / sqrt(2)`` of a sample (``h`` the grid spacing), so the true d_max is at most
+  ``sampled d_max + 2 L r``; cells add the ring/grid-line crossings to their samples and use
+  ``r = h * sqrt(2)``. A quadrant or cell is Homo(-C) only when that bound is ``<= alpha``; the stored
+  ``dmax`` is then the bound.
+
+Work is level by level: all boxes of a level in one ``classify_boxes`` call, all samples of a level (of
+quadrants and of cells) in one ``compositions`` call, one ``box_cells`` call per cut quadrant at level >=
+resolution. No Python object per quadrant.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hetcad.errors import MeshingError
+from meshing.protocol import BoxState, Cell, MeshableModel
+from meshing.sampling import (
+    _dmax_block,
+    cell_cover_radius,
+    cell_samples,
+    quadrant_cover_radius,
+    quadrant_samples,
+    segment_dmax,
+)
+from meshing.tree import CellType, MaterialQuadtree, QuadrantType
+
+__all__ = ["build_quadtree", "reference_quadtree", "tree_statistics", "Options"]
+
+log = logging.getLogger("hetcad")
+
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True)
+class Options:
+    """Validated build options (shared with balancing)."""
+
+    resolution: int
+    alpha: float
+    max_level: int
+    samples_per_side: int
+    certified: bool
+
+
+def _validate(
+    model: MeshableModel, resolution: int, alpha: float, max_level: int | None, samples_per_side: int,
+    certified: bool,
+) -> Options:
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
+        raise MeshingError(f"build_quadtree: resolution must be an integer, got {resolution!r}")
+    if not 1 <= int(resolution) <= 16:
+        raise MeshingError(f"build_quadtree: resolution must be in 1..16, got {resolution}")
+    try:
+        a = float(alpha)
+    except (TypeError, ValueError):
+        raise MeshingError(f"build_quadtree: alpha must be a number, got {alpha!r}") from None
+    if not math.isfinite(a) or a <= 0.0:
+        raise MeshingError(f"build_quadtree: alpha must be positive and finite, got {alpha!r}")
+    ml = min(int(resolution) + 4, 20) if max_level is None else max_level
+    if isinstance(ml, bool) or not isinstance(ml, (int, np.integer)) or not int(resolution) <= int(ml) <= 20:
+        raise MeshingError(
+            f"build_quadtree: max_level must be an integer in resolution..20 = {resolution}..20, got {max_level!r}"
+        )
+    if isinstance(samples_per_side, bool) or not isinstance(samples_per_side, (int, np.integer)) or samples_per_side < 2:
+        raise MeshingError(f"build_quadtree: samples_per_side must be an integer >= 2, got {samples_per_side!r}")
+    if model.n_regions < 1:
+        raise MeshingError("build_quadtree: the object has no region (empty object)")
+    area = float(model.area())
+    if not (area > 0.0) or not math.isfinite(area):
+        raise MeshingError(f"build_quadtree: the object is empty (area {area!r})")
+    xmin, ymin, xmax, ymax = (float(v) for v in model.bounds)
+    if not all(math.isfinite(v) for v in (xmin, ymin, xmax, ymax)) or max(xmax - xmin, ymax - ymin) <= 0.0:
+        raise MeshingError(f"build_quadtree: degenerate bounds {model.bounds!r}")
+    return Options(int(resolution), a, int(ml), int(samples_per_side), bool(certified))
+
+
+class _Stats:
+    def __init__(self) -> None:
+        self.counts = {k: 0 for k in ("void", "homo", "het_in", "het_bound", "homo_c", "het_c", "void_c")}
+        self.box_cells_calls = 0
+        self.classify_calls = 0
+        self.composition_calls = 0
+
+
+@dataclass
+class _Level:
+    """Evaluation of a batch of boxes of one level."""
+
+    state: NDArray[np.int8]
+    region: NDArray[np.int64]
+    qdmax: NDArray[np.float64]  # (m,) decision d_max of INSIDE boxes (NaN elsewhere)
+    cells: list[list[Cell]]  # per box (empty unless CUT and cells were computed)
+    cdmax: list[NDArray[np.float64]]  # per box, decision d_max of each cell
+
+
+class _Geometry:
+    def __init__(self, model: MeshableModel, opts: Options) -> None:
+        xmin, ymin, xmax, ymax = (float(v) for v in model.bounds)
+        self.origin = np.array([xmin, ymin], dtype=np.float64)
+        self.size = max(xmax - xmin, ymax - ymin)
+        self.max_level = opts.max_level
+        self.fine = self.size / 2**opts.max_level
+
+    def boxes(self, anchor: NDArray[np.int64], level: int) -> NDArray[np.float64]:
+        lo = self.origin + anchor * self.fine
+        side = self.size / 2**level
+        return np.hstack([lo, lo + side])
+
+    def step(self, level: int) -> int:
+        return 1 << (self.max_level - level)
+
+
+def _lipschitz(model: MeshableModel, regions: NDArray[np.int64]) -> NDArray[np.float64]:
+    out = np.zeros(regions.shape[0])
+    for r in np.unique(regions):
+        L = model.lipschitz(int(r))
+        if L is None:
+            names = list(model.region_names)
+            name = names[int(r)] if 0 <= int(r) < len(names) else str(int(r))
+            raise MeshingError(
+                f"build_quadtree(certified=True): region {int(r)} ({name!r}) has no Lipschitz constant; "
+                "state one on its material law or build without certified"
+            )
+        out[regions == r] = float(L)
+    return out
+
+
+def _evaluate(
+    model: MeshableModel, boxes: NDArray[np.float64], level: int, need_cells: bool, opts: Options, st: _Stats,
+    known: tuple[NDArray[np.int8], NDArray[np.int64]] | None = None,
+) -> _Level:
+    """Classify ``boxes`` ``(m, 4)`` of one level and compute the d_max of their quadrants and cells."""
+    m = boxes.shape[0]
+    n = opts.samples_per_side
+    if known is None:
+        state, region = model.classify_boxes(boxes)
+        st.classify_calls += 1
+        state = np.asarray(state, dtype=np.int8)
+        region = np.asarray(region, dtype=np.int64)
+    else:
+        state, region = known
+    inside = np.flatnonzero(state == BoxState.INSIDE)
+    cut = np.flatnonzero(state == BoxState.CUT)
+    cells: list[list[Cell]] = [[] for _ in range(m)]
+    if need_cells:
+        for i in cut:
+            cells[i] = list(model.box_cells(boxes[i]))
+            st.box_cells_calls += 1
+    side = boxes[0, 2] - boxes[0, 0] if m else 0.0
+    # all samples of the level: quadrants first, then cells
+    qpts = quadrant_samples(boxes[inside, :2], np.full(inside.size, side), n).reshape(-1, 2)
+    qreg = np.repeat(region[inside], n * n)
+    cpts, creg, csizes = [], [], []
+    for i in cut:
+        for c in cells[i]:
+            p = cell_samples(c.rings, boxes[i], n, crossings=opts.certified)
+            cpts.append(p)
+            creg.append(np.full(p.shape[0], c.region, dtype=np.int64))
+            csizes.append(p.shape[0])
+    pts = np.vstack([qpts] + cpts) if cpts else qpts
+    regs = np.concatenate([qreg] + creg) if creg else qreg
+    if pts.shape[0]:
+        comp = np.asarray(model.compositions(pts, regs), dtype=np.float64)
+        st.composition_calls += 1
+        if comp.shape != (pts.shape[0], model.n_materials):
+            raise MeshingError(
+                f"build_quadtree: model.compositions returned shape {comp.shape}, "
+                f"expected {(pts.shape[0], model.n_materials)}"
+            )
+        if not np.isfinite(comp).all():
+            bad = int(np.flatnonzero(~np.isfinite(comp).all(axis=1))[0])
+            raise MeshingError(
+                f"build_quadtree: non-finite composition at sample {pts[bad].tolist()} (region {int(regs[bad])})"
+            )
+    else:
+        comp = np.zeros((0, model.n_materials))
+    nq = qpts.shape[0]
+    qdmax = np.full(m, np.nan)
+    if inside.size:
+        d = _dmax_block(comp[:nq].reshape(inside.size, n * n, -1))
+        if opts.certified:
+            d = d + 2.0 * _lipschitz(model, region[inside]) * float(quadrant_cover_radius(side, n))
+        qdmax[inside] = d
+    cdmax: list[NDArray[np.float64]] = [np.zeros(0) for _ in range(m)]
+    if csizes:
+        offs = np.concatenate([[0], np.cumsum(csizes)]).astype(np.int64)
+        d = segment_dmax(comp[nq:], offs)
+        if opts.certified:
+            cregs = np.array([c.region for i in cut for c in cells[i]], dtype=np.int64)
+            d = d + 2.0 * _lipschitz(model, cregs) * float(cell_cover_radius(side, n))
+        k = 0
+        for i in cut:
+            nc = len(cells[i])
+            cdmax[i] = d[k : k + nc]
+            k += nc
+    return _Level(state, region, qdmax, cells, cdmax)
+
+
+class _Leaves:
+    """Accumulates kept leaves (lists of arrays, concatenated once)."""
+
+    def __init__(self) -> None:
+        self.level: list[NDArray] = []
+        self.anchor: list[NDArray] = []
+        self.type: list[NDArray] = []
+        self.region: list[NDArray] = []
+        self.dmax: list[NDArray] = []
+        self.above: list[NDArray] = []
+        self.cells: list[list[Cell]] = []  # one list per leaf, in the same order as the arrays
+        self.cdmax: list[NDArray] = []
+        self.alpha = 0.0
+
+    def add(self, level: int, anchor: NDArray, typ: int, region: NDArray, dmax: NDArray, above: NDArray,
+            cells: list[list[Cell]] | None = None, cdmax: list[NDArray] | None = None) -> None:
+        k = anchor.shape[0]
+        if k == 0:
+            return
+        self.level.append(np.full(k, level, dtype=np.int8))
+        self.anchor.append(anchor.astype(np.int64).reshape(-1, 2))
+        self.type.append(np.full(k, typ, dtype=np.int8))
+        self.region.append(region.astype(np.int64))
+        self.dmax.append(dmax.astype(np.float64))
+        self.above.append(above.astype(bool))
+        if cells is None:
+            self.cells.extend([[] for _ in range(k)])
+            self.cdmax.extend([np.zeros(0) for _ in range(k)])
+        else:
+            self.cells.extend(cells)
+            self.cdmax.extend(cdmax or [])
+
+
+def _assemble(g: _Geometry, opts: Options, lv: _Leaves, counts: dict[str, int], info: dict[str, Any]) -> MaterialQuadtree:
+    if lv.level:
+        level = np.concatenate(lv.level)
+        anchor = np.vstack(lv.anchor)
+        typ = np.concatenate(lv.type)
+        region = np.concatenate(lv.region)
+        dmax = np.concatenate(lv.dmax)
+        above = np.concatenate(lv.above)
+    else:
+        level = np.zeros(0, np.int8)
+        anchor = np.zeros((0, 2), np.int64)
+        typ = np.zeros(0, np.int8)
+        region = np.zeros(0, np.int64)
+        dmax = np.zeros(0)
+        above = np.zeros(0, bool)
+    order = np.lexsort((anchor[:, 1], anchor[:, 0], level)) if level.size else np.zeros(0, np.int64)
+    return make_tree(
+        g.origin, g.size, opts, level[order], anchor[order], typ[order], region[order], dmax[order],
+        above[order], [lv.cells[i] for i in order], [lv.cdmax[i] for i in order], counts, info,
+    )
+
+
+def make_tree(
+    origin: NDArray[np.float64], size: float, opts: Options, level: NDArray, anchor: NDArray, typ: NDArray,
+    region: NDArray, dmax: NDArray, above: NDArray, cells: list[list[Cell]], cdmax: list[NDArray],
+    counts: dict[str, int], info: dict[str, Any],
+) -> MaterialQuadtree:
+    """Pack per-leaf cell lists into the flat cell arrays of :class:`MaterialQuadtree`."""
+    ncell = np.array([len(c) for c in cells], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(ncell)]).astype(np.int64)
+    flat = [c for cs in cells for c in cs]
+    cd = np.concatenate([np.asarray(x, dtype=np.float64) for x in cdmax]) if cdmax else np.zeros(0)
+    if cd.size != len(flat):
+        raise MeshingError("internal: cell d_max and cells disagree")
+    ctype = np.where(cd <= opts.alpha, int(CellType.HOMO_C), int(CellType.HET_C)).astype(np.int8)
+    return MaterialQuadtree(
+        origin=np.asarray(origin, dtype=np.float64),
+        size=float(size),
+        resolution=opts.resolution,
+        max_level=opts.max_level,
+        alpha=opts.alpha,
+        level=np.asarray(level, dtype=np.int8),
+        anchor=np.asarray(anchor, dtype=np.int64).reshape(-1, 2),
+        type=np.asarray(typ, dtype=np.int8),
+        region=np.asarray(region, dtype=np.int64),
+        dmax=np.asarray(dmax, dtype=np.float64),
+        above_alpha=np.asarray(above, dtype=bool),
+        cell_offsets=offsets,
+        cell_region=np.array([c.region for c in flat], dtype=np.int64),
+        cell_area=np.array([c.area for c in flat], dtype=np.float64),
+        cell_type=ctype,
+        cell_dmax=cd,
+        cell_rings=[c.rings for c in flat],
+        counts=dict(counts),
+        info=dict(info),
+    )
+
+
+def _children(anchor: NDArray[np.int64], step: int) -> NDArray[np.int64]:
+    """``(m, 2)`` parents -> ``(4m, 2)`` children (half step ``step``), parent-major, order SW SE NW NE."""
+    off = np.array([[0, 0], [step, 0], [0, step], [step, step]], dtype=np.int64)
+    return (anchor[:, None, :] + off[None, :, :]).reshape(-1, 2)
+
+
+def _finish_info(model: MeshableModel, opts: Options, st: _Stats, tree_leaves: _Leaves, g: _Geometry, t0: float,
+                 builder: str) -> dict[str, Any]:
+    return {
+        "builder": builder,
+        "samples_per_side": opts.samples_per_side,
+        "certified": opts.certified,
+        "n_box_cells_calls": st.box_cells_calls,
+        "n_classify_calls": st.classify_calls,
+        "n_composition_calls": st.composition_calls,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def _above_alpha_info(tree: MaterialQuadtree) -> None:
+    sides = tree.sides()
+    area = 0.0
+    for i in np.flatnonzero(tree.above_alpha):
+        if tree.type[i] == QuadrantType.HOMO:
+            area += float(sides[i] ** 2)
+        else:
+            area += float(tree.cell_area[tree.cell_offsets[i] : tree.cell_offsets[i + 1]].sum())
+    tree.info["n_above_alpha"] = int(tree.above_alpha.sum())
+    tree.info["area_above_alpha"] = area
+    tree.counts["above_alpha"] = int(tree.above_alpha.sum())
+
+
+def build_quadtree(
+    model: MeshableModel,
+    resolution: int,
+    alpha: float,
+    *,
+    max_level: int | None = None,
+    samples_per_side: int = 5,
+    certified: bool = False,
+    progress: Progress | None = None,
+) -> MaterialQuadtree:
+    """The material quadtree of ``model`` (see the module docstring for the rules and our reading).
+
+    Parameters
+    ----------
+    model : a :class:`meshing.protocol.MeshableModel`
+    resolution : the quadtree resolution (geometric level), 1..16; cut quadrants are refined to it
+    alpha : the variation threshold on d_max (> 0)
+    max_level : depth limit, resolution..20 (default ``min(resolution + 4, 20)``)
+    samples_per_side : ``n``; a quadrant is sampled on an ``n x n`` grid with corners (``n >= 2``)
+    certified : use the Lipschitz bound ``d_max + 2 L r`` (needs ``model.lipschitz`` for every region met)
+    progress : called as ``progress("level", level, n_boxes)`` before each level
+
+    Returns the kept leaves (Homo quadrants and Het-Bound quadrants with their Homo-C cells) sorted by
+    (level, anchor x, anchor y). ``info`` holds the call counts (``n_box_cells_calls``...) and timing.
+    Raises :class:`MeshingError` for bad options or an empty object.
+    """
+    t0 = time.perf_counter()
+    opts = _validate(model, resolution, alpha, max_level, samples_per_side, certified)
+    g = _Geometry(model, opts)
+    st = _Stats()
+    lv = _Leaves()
+    active = np.zeros((1, 2), dtype=np.int64)
+    for level in range(0, opts.max_level + 1):
+        if active.shape[0] == 0:
+            break
+        if progress is not None:
+            progress("level", level, int(active.shape[0]))
+        boxes = g.boxes(active, level)
+        ev = _evaluate(model, boxes, level, level >= opts.resolution, opts, st)
+        state = ev.state
+        st.counts["void"] += int((state == BoxState.OUTSIDE).sum())
+        # Homo / Het-In
+        ins = state == BoxState.INSIDE
+        homo = ins & (ev.qdmax <= opts.alpha)
+        het_in = ins & ~homo
+        st.counts["homo"] += int(homo.sum())
+        st.counts["het_in"] += int(het_in.sum())
+        last = level == opts.max_level
+        lv.add(level, active[homo], QuadrantType.HOMO, ev.region[homo], ev.qdmax[homo], np.zeros(int(homo.sum()), bool))
+        if last:
+            lv.add(level, active[het_in], QuadrantType.HOMO, ev.region[het_in], ev.qdmax[het_in],
+                   np.ones(int(het_in.sum()), bool))
+        # Het-Bound
+        cut_idx = np.flatnonzero(state == BoxState.CUT)
+        st.counts["het_bound"] += int(cut_idx.size)
+        split = [het_in] if not last else []
+        split_cut = np.zeros(state.shape[0], dtype=bool)
+        if level < opts.resolution:
+            split_cut[cut_idx] = True  # rule 4b
+        else:
+            keep, keep_above = [], []
+            box_area = (boxes[0, 2] - boxes[0, 0]) ** 2 if boxes.shape[0] else 0.0
+            for i in cut_idx:
+                cd = ev.cdmax[i]
+                if not ev.cells[i]:
+                    st.counts["void"] += 1
+                    continue
+                n_het = int((cd > opts.alpha).sum())
+                st.counts["het_c"] += n_het
+                st.counts["homo_c"] += len(ev.cells[i]) - n_het
+                if box_area - sum(c.area for c in ev.cells[i]) > model.tolerances.area:
+                    st.counts["void_c"] += 1
+                if n_het == 0:
+                    keep.append(i)  # rule 4a
+                elif last:
+                    keep_above.append(i)
+                else:
+                    split_cut[i] = True  # rule 4c
+            for idx, above in ((keep, False), (keep_above, True)):
+                if idx:
+                    ia = np.array(idx, dtype=np.int64)
+                    lv.add(level, active[ia], QuadrantType.HET_BOUND, np.full(ia.size, -1),
+                           np.array([ev.cdmax[i].max() for i in idx]), np.full(ia.size, above),
+                           [ev.cells[i] for i in idx], [ev.cdmax[i] for i in idx])
+        if last:
+            break
+        split.append(split_cut)
+        mask = np.logical_or.reduce(split)
+        active = _children(active[mask], g.step(level + 1))
+    info = _finish_info(model, opts, st, lv, g, t0, "build_quadtree")
+    tree = _assemble(g, opts, lv, st.counts, info)
+    _above_alpha_info(tree)
+    log.debug("build_quadtree: %d leaves, %d box_cells calls", tree.n_leaves, st.box_cells_calls)
+    return tree
+
+
+# ------------------------------------------------------------------------------------------------------
+# the naive reference
+# ------------------------------------------------------------------------------------------------------
+
+
+def reference_quadtree(
+    model: MeshableModel,
+    resolution: int,
+    alpha: float,
+    *,
+    max_level: int | None = None,
+    samples_per_side: int = 5,
+    certified: bool = False,
+) -> MaterialQuadtree:
+    """Naive recursive builder for tests: one quadrant at a time, plain recursion, d_max by
+    ``scipy.spatial.distance.pdist``. Same rules and primitives as :func:`build_quadtree`, so its leaves
+    must be identical."""
+    from scipy.spatial.distance import pdist
+
+    t0 = time.perf_counter()
+    opts = _validate(model, resolution, alpha, max_level, samples_per_side, certified)
+    g = _Geometry(model, opts)
+    st = _Stats()
+    n = opts.samples_per_side
+    out: list[tuple[int, int, int, int, int, float, bool, list[Cell], NDArray]] = []
+
+    def dmax(points: NDArray, regions: NDArray) -> float:
+        c = model.compositions(points, regions)
+        return float(pdist(c).max()) if c.shape[0] > 1 else 0.0
+
+    def lip(r: int) -> float:
+        return float(_lipschitz(model, np.array([r]))[0])
+
+    def visit(level: int, ax: int, ay: int) -> None:
+        box = g.boxes(np.array([[ax, ay]], dtype=np.int64), level)[0]
+        side = box[2] - box[0]
+        state, region = model.classify_boxes(box[None, :])
+        s, r = int(state[0]), int(region[0])
+        last = level == opts.max_level
+        half = g.step(level + 1) if not last else 0
+        kids = [(ax, ay), (ax + half, ay), (ax, ay + half), (ax + half, ay + half)]
+        if s == BoxState.OUTSIDE:
+            return
+        if s == BoxState.INSIDE:
+            pts = box[:2] + side * np.stack(np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n)), -1).reshape(-1, 2)
+            d = dmax(pts, np.full(pts.shape[0], r))
+            if opts.certified:
+                d += 2.0 * lip(r) * side / (n - 1) / math.sqrt(2.0)
+            if d <= opts.alpha or last:
+                out.append((level, ax, ay, int(QuadrantType.HOMO), r, d, d > opts.alpha, [], np.zeros(0)))
+                return
+            for k in kids:
+                visit(level + 1, *k)
+            return
+        if level < opts.resolution:
+            for k in kids:
+                visit(level + 1, *k)
+            return
+        cells = list(model.box_cells(box))
+        if not cells:
+            return
+        cd = []
+        for c in cells:
+            p = cell_samples(c.rings, box, n, crossings=opts.certified)
+            d = dmax(p, np.full(p.shape[0], c.region))
+            if opts.certified:
+                d += 2.0 * lip(c.region) * side / (n - 1) * math.sqrt(2.0)
+            cd.append(d)
+        cda = np.array(cd)
+        if (cda <= opts.alpha).all() or last:
+            out.append((level, ax, ay, int(QuadrantType.HET_BOUND), -1, float(cda.max()),
+                        bool((cda > opts.alpha).any()), cells, cda))
+            return
+        for k in kids:
+            visit(level + 1, *k)
+
+    visit(0, 0, 0)
+    out.sort(key=lambda t: (t[0], t[1], t[2]))
+    info = {"builder": "reference_quadtree", "samples_per_side": n, "certified": opts.certified,
+            "seconds": time.perf_counter() - t0}
+    tree = make_tree(
+        g.origin, g.size, opts,
+        np.array([t[0] for t in out], dtype=np.int8),
+        np.array([[t[1], t[2]] for t in out], dtype=np.int64).reshape(-1, 2),
+        np.array([t[3] for t in out], dtype=np.int8),
+        np.array([t[4] for t in out], dtype=np.int64),
+        np.array([t[5] for t in out]),
+        np.array([t[6] for t in out], dtype=bool),
+        [t[7] for t in out], [t[8] for t in out], {}, info,
+    )
+    _above_alpha_info(tree)
+    return tree
+
+
+# ------------------------------------------------------------------------------------------------------
+# statistics
+# ------------------------------------------------------------------------------------------------------
+
+
+def tree_statistics(tree: MaterialQuadtree, *, bins: int = 10) -> dict[str, Any]:
+    """Counts and areas of a tree, JSON-serialisable (plain ints, floats, lists, dicts).
+
+    Keys: ``n_leaves``; ``n_quadrants`` {void, homo, het_in, het_bound} (everything the build classified,
+    inner quadrants included); ``n_cells`` {homo_c, het_c, void_c}; ``leaves`` {homo, het_bound} kept
+    leaves; ``area`` {homo, homo_c, het_c, total}; ``per_level`` {level: {homo, het_bound, area}};
+    ``dmax`` {min, median, max, histogram: {edges, counts}} over kept leaves (HOMO leaves and cells);
+    ``above_alpha`` {n, area}; ``alpha``, ``resolution``, ``max_level``.
+    """
+    c = tree.counts
+    sides = tree.sides()
+    homo = tree.type == QuadrantType.HOMO
+    hb = tree.type == QuadrantType.HET_BOUND
+    homo_c = tree.cell_type == CellType.HOMO_C
+    per_level: dict[str, dict[str, Any]] = {}
+    cell_leaf = np.repeat(np.arange(tree.n_leaves), np.diff(tree.cell_offsets))
+    cell_level = tree.level[cell_leaf] if cell_leaf.size else np.zeros(0, np.int8)
+    for lvl in np.unique(tree.level):
+        sel = tree.level == lvl
+        per_level[str(int(lvl))] = {
+            "homo": int((sel & homo).sum()),
+            "het_bound": int((sel & hb).sum()),
+            "area": float((sides[sel & homo] ** 2).sum() + tree.cell_area[cell_level == lvl].sum()),
+        }
+    d = np.concatenate([tree.dmax[homo], tree.cell_dmax])
+    if d.size:
+        hi = float(max(d.max(), tree.alpha))
+        counts, edges = np.histogram(d, bins=bins, range=(0.0, hi))
+        dstat = {"min": float(d.min()), "median": float(np.median(d)), "max": float(d.max()),
+                 "histogram": {"edges": [float(e) for e in edges], "counts": [int(x) for x in counts]}}
+    else:
+        dstat = {"min": 0.0, "median": 0.0, "max": 0.0, "histogram": {"edges": [], "counts": []}}
+    a_homo = float((sides[homo] ** 2).sum())
+    a_hc = float(tree.cell_area[homo_c].sum())
+    a_het = float(tree.cell_area[~homo_c].sum())
+    return {
+        "n_leaves": int(tree.n_leaves),
+        "n_quadrants": {k: int(c.get(k, 0)) for k in ("void", "homo", "het_in", "het_bound")},
+        "n_cells": {k: int(c.get(k, 0)) for k in ("homo_c", "het_c", "void_c")},
+        "leaves": {"homo": int(homo.sum()), "het_bound": int(hb.sum()), "cells": int(tree.cell_area.size)},
+        "area": {"homo": a_homo, "homo_c": a_hc, "het_c": a_het, "total": a_homo + a_hc + a_het},
+        "per_level": per_level,
+        "dmax": dstat,
+        "above_alpha": {"n": int(tree.above_alpha.sum()), "area": float(tree.info.get("area_above_alpha", 0.0))},
+        "alpha": float(tree.alpha),
+        "resolution": int(tree.resolution),
+        "max_level": int(tree.max_level),
+        "n_box_cells_calls": int(tree.info.get("n_box_cells_calls", 0)),
+    }

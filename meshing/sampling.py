@@ -1,0 +1,127 @@
+"""Sample points of quadrants and cells, and the d_max of paper eq. (2)-(3), vectorised.
+
+Density (what the builder samples, ``n = samples_per_side``):
+
+- a quadrant of side ``s``: the ``n x n`` regular grid including its four corners and the points on its
+  sides, spacing ``h = s / (n - 1)``. Every point of the quadrant is within ``h / sqrt(2)`` of a sample.
+- a cell of a cut quadrant: the same grid restricted to the *closed* cell polygon
+  (``shapely.intersects_xy``, so grid points on the box sides and on the cell ring count), plus every
+  vertex of the cell's rings. With ``crossings=True`` (certified mode) also the points where the cell's
+  rings cross the grid lines: then every grid square that meets the cell holds a sample of the cell,
+  so every point of the cell is within ``h * sqrt(2)`` of a sample.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+__all__ = [
+    "grid_unit",
+    "quadrant_samples",
+    "cell_samples",
+    "segment_dmax",
+    "quadrant_cover_radius",
+    "cell_cover_radius",
+]
+
+
+def grid_unit(n: int) -> NDArray[np.float64]:
+    """``(n * n, 2)`` the sample grid of the unit square, x fastest, corners and sides included."""
+    t = np.linspace(0.0, 1.0, n)
+    gx, gy = np.meshgrid(t, t, indexing="xy")
+    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+
+def quadrant_samples(lo: NDArray[np.float64], side: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """Samples of ``m`` quadrants: ``lo`` ``(m, 2)`` lower-left corners, ``side`` ``(m,)``.
+
+    Returns ``(m, n * n, 2)``.
+    """
+    u = grid_unit(n)
+    return lo[:, None, :] + side[:, None, None] * u[None, :, :]
+
+
+def quadrant_cover_radius(side: NDArray[np.float64] | float, n: int) -> NDArray[np.float64] | float:
+    """Largest distance from a point of a quadrant to its nearest sample: ``h / sqrt(2)``."""
+    return np.asarray(side) / (n - 1) / math.sqrt(2.0)
+
+
+def cell_cover_radius(side: NDArray[np.float64] | float, n: int) -> NDArray[np.float64] | float:
+    """Covering radius of the certified cell samples: ``h * sqrt(2)`` (one grid square's diagonal)."""
+    return np.asarray(side) / (n - 1) * math.sqrt(2.0)
+
+
+def _ring_grid_crossings(ring: NDArray[np.float64], box: NDArray[np.float64], n: int) -> NDArray[np.float64]:
+    """Points where the closed polyline ``ring`` ``(p, 2)`` crosses the ``n`` vertical and ``n``
+    horizontal grid lines of ``box``."""
+    a = ring
+    b = np.roll(ring, -1, axis=0)
+    out = []
+    for k, (c0, c1) in enumerate(((box[0], box[2]), (box[1], box[3]))):
+        lines = np.linspace(c0, c1, n)
+        lo = np.minimum(a[:, k], b[:, k])
+        hi = np.maximum(a[:, k], b[:, k])
+        d = b[:, k] - a[:, k]
+        ii, jj = np.nonzero((lines[None, :] >= lo[:, None]) & (lines[None, :] <= hi[:, None]) & (d[:, None] != 0))
+        if ii.size:
+            t = (lines[jj] - a[ii, k]) / d[ii]
+            out.append(a[ii] + t[:, None] * (b[ii] - a[ii]))
+    return np.vstack(out) if out else np.zeros((0, 2))
+
+
+def cell_samples(
+    rings: Sequence[NDArray[np.float64]], box: NDArray[np.float64], n: int, *, crossings: bool = False
+) -> NDArray[np.float64]:
+    """Samples ``(p, 2)`` of one cell (``rings``: exterior first) of the quadrant ``box`` ``[x0, y0, x1, y1]``.
+
+    The grid of :func:`quadrant_samples` restricted to the closed cell polygon, then the ring vertices,
+    then (``crossings``) the ring/grid-line crossings. Deterministic order.
+    """
+    poly = shapely.Polygon(rings[0], [r for r in rings[1:]])
+    g = box[:2] + (box[2] - box[0]) * grid_unit(n)
+    keep = shapely.intersects_xy(poly, g[:, 0], g[:, 1])
+    parts = [g[keep]] + [np.asarray(r, dtype=np.float64) for r in rings]
+    if crossings:
+        parts += [_ring_grid_crossings(np.asarray(r, dtype=np.float64), box, n) for r in rings]
+    return np.vstack(parts)
+
+
+def _dmax_block(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``v`` ``(g, s, k)`` -> ``(g,)`` max over pairs of ||v_i - v_j|| (eq. 3)."""
+    g, s, k = v.shape
+    if s < 2:
+        return np.zeros(g)
+    out = np.empty(g)
+    chunk = max(1, int(4_000_000 // max(1, s * s * k)))
+    iu, ju = np.triu_indices(s, 1)
+    for c0 in range(0, g, chunk):
+        w = v[c0 : c0 + chunk]
+        d = w[:, iu, :] - w[:, ju, :]
+        out[c0 : c0 + chunk] = np.sqrt(np.einsum("gpk,gpk->gp", d, d).max(axis=1))
+    return out
+
+
+def segment_dmax(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
+    """d_max of consecutive groups of rows: ``values`` ``(N, k)``, group ``i`` is
+    ``values[offsets[i]:offsets[i + 1]]``. Returns ``(m,)``; a group of fewer than two rows has 0.
+
+    Groups are batched by size (one numpy block per distinct size), so the cost is vectorised.
+    """
+    offsets = np.asarray(offsets, dtype=np.int64)
+    m = offsets.size - 1
+    out = np.zeros(m)
+    if m == 0:
+        return out
+    sizes = np.diff(offsets)
+    for s in np.unique(sizes):
+        if s < 2:
+            continue
+        idx = np.flatnonzero(sizes == s)
+        rows = offsets[idx][:, None] + np.arange(s)[None, :]
+        out[idx] = _dmax_block(values[rows])
+    return out
