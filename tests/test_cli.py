@@ -1,0 +1,171 @@
+"""The command line, called through main(argv) and once through the console script."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hetcad.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "examples" / "paper_h2.py"
+
+
+def run(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    code = main(argv, stdout=out, stderr=err)
+    return code, out.getvalue(), err.getvalue()
+
+
+def assert_bad_input(argv: list[str], *needles: str) -> str:
+    code, _, err = run(argv)
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+def test_help_lists_commands() -> None:
+    code, out, _ = run(["--help"])
+    assert code == 0
+    for cmd in ("mesh", "info", "export-step"):
+        assert cmd in out
+    for sub in ("mesh", "info", "export-step"):
+        code, out, _ = run([sub, "--help"])
+        assert code == 0 and "MODEL" in out
+
+
+def test_no_command_prints_help_and_fails() -> None:
+    code, out, _ = run([])
+    assert code == 2 and "COMMAND" in out
+
+
+def test_unknown_flag_is_one_line() -> None:
+    assert_bad_input(["mesh", str(PAPER), "--frobnicate"], "unrecognized arguments")
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    assert_bad_input(["mesh", str(tmp_path / "nope.py")], "nope.py", "no such file")
+
+
+def test_model_file_without_model(tmp_path: Path) -> None:
+    f = tmp_path / "empty.py"
+    f.write_text("x = 1\n")
+    assert_bad_input(["info", str(f)], "defines no 'model'")
+
+
+def test_model_file_that_raises(tmp_path: Path) -> None:
+    f = tmp_path / "boom.py"
+    f.write_text("a = 1\nraise RuntimeError('kaboom')\n")
+    line = assert_bad_input(["mesh", str(f), "-o", str(tmp_path / "o.vtu")], "kaboom", "boom.py:2")
+    assert "RuntimeError" in line
+    assert not (tmp_path / "o.vtu").exists()
+
+
+def test_model_of_wrong_type(tmp_path: Path) -> None:
+    f = tmp_path / "wrong.py"
+    f.write_text("model = 42\n")
+    assert_bad_input(["info", str(f)], "'model' is a int")
+
+
+def test_syntax_error(tmp_path: Path) -> None:
+    f = tmp_path / "syn.py"
+    f.write_text("model = (\n")
+    assert_bad_input(["info", str(f)], "syntax error")
+
+
+@pytest.mark.parametrize("alpha", ["0", "-0.1", "nan", "inf", "abc"])
+def test_bad_alpha(tmp_path: Path, alpha: str) -> None:
+    out = tmp_path / "m.vtu"
+    assert_bad_input(["mesh", str(PAPER), "--alpha", alpha, "-o", str(out)], "--alpha")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("res", ["0", "17", "-3", "2.5", "x"])
+def test_bad_resolution(tmp_path: Path, res: str) -> None:
+    out = tmp_path / "m.vtu"
+    assert_bad_input(["mesh", str(PAPER), "--resolution", res, "-o", str(out)], "--resolution")
+    assert not out.exists()
+
+
+def test_unknown_output_extension(tmp_path: Path) -> None:
+    out = tmp_path / "m.xyz"
+    assert_bad_input(["mesh", str(PAPER), "-o", str(out)], "unknown output extension", ".xyz")
+    assert not out.exists()
+
+
+def test_unwritable_output_path(tmp_path: Path) -> None:
+    out = tmp_path / "no" / "such" / "dir" / "m.vtu"
+    assert_bad_input(["mesh", str(PAPER), "-o", str(out)], "does not exist")
+
+
+def test_step_without_sidecar(tmp_path: Path) -> None:
+    f = tmp_path / "part.step"
+    f.write_text("ISO-10303-21;\nEND-ISO-10303-21;\n")
+    assert_bad_input(["info", str(f)], "part.step")
+
+
+def test_info_prints_summary() -> None:
+    code, out, err = run(["info", str(PAPER)])
+    assert code == 0, err
+    assert "region" in out.lower() and "material" in out.lower()
+
+
+def test_mesh_writes_every_format_and_report(tmp_path: Path) -> None:
+    outs = [tmp_path / f"paper.{ext}" for ext in ("inp", "msh", "vtu")]
+    report = tmp_path / "report.json"
+    plot = tmp_path / "paper.png"
+    argv = ["mesh", str(PAPER), "--resolution", "5", "--alpha", "0.2", "--report", str(report),
+            "--plot", str(plot), "--quiet"]
+    for o in outs:
+        argv += ["-o", str(o)]
+    code, out, err = run(argv)
+    assert code == 0, err
+    assert out == ""  # --quiet
+    for o in outs:
+        assert o.stat().st_size > 0
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    data = json.loads(report.read_text())
+    for key in ("n_nodes", "n_elements", "n_quadrants", "n_cells", "resolution", "max_level", "alpha",
+                "max_element_variation", "min_angle_deg", "max_aspect_ratio", "area_model",
+                "area_mesh", "conforming", "seconds"):
+        assert key in data, key
+    assert set(data["n_quadrants"]) == {"void", "homo", "het_in", "het_bound"}
+    assert set(data["n_cells"]) == {"homo_c", "het_c"}
+    assert set(data["seconds"]) == {"model", "quadtree", "balance", "triangulate", "smooth", "export",
+                                    "total"}
+    assert data["resolution"] == 5 and data["alpha"] == 0.2
+    assert data["conforming"] is True
+    assert data["max_element_variation"] <= 0.2 + 1e-12
+    assert abs(data["area_mesh"] - data["area_model"]) <= 1e-3 * data["area_model"]
+    import meshio
+
+    m = meshio.read(outs[2])
+    assert sum(len(c.data) for c in m.cells) == data["n_elements"]
+
+
+def test_summary_line_without_quiet(tmp_path: Path) -> None:
+    code, out, err = run(["mesh", str(PAPER), "--resolution", "4", "--alpha", "0.3"])
+    assert code == 0, err
+    assert "elements" in out and len(out.strip().splitlines()) == 1
+    assert err == ""  # not a terminal: no progress bar
+
+
+def test_console_script_and_module(tmp_path: Path) -> None:
+    exe = shutil.which("hetcad", path=os.path.dirname(sys.executable)) or shutil.which("hetcad")
+    assert exe is not None, "console script hetcad is not installed"
+    r = subprocess.run([exe, "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "mesh" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "hetcad", "info", str(tmp_path / "missing.py")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
