@@ -1,0 +1,199 @@
+"""2:1 balancing of a material quadtree (paper section 3.3) and a violation counter.
+
+Neighbours are found without scanning: every leaf is a contiguous range of Morton codes on the finest grid
+(``[code(anchor), code(anchor) + 4**(max_level - level))``); the leaf that covers the finest cell just
+across a side (or corner) of a leaf is found with one ``searchsorted`` on the sorted range starts. A coarse
+leaf that touches a side of a leaf covers that whole side, so one finest cell per direction suffices.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hetcad.errors import MeshingError
+from meshing.protocol import BoxState, Cell, MeshableModel
+from meshing.quadtree import Options, _children, _evaluate, _Geometry, _Stats, _above_alpha_info, make_tree
+from meshing.tree import MaterialQuadtree, QuadrantType
+
+__all__ = ["balanced", "count_violations", "morton"]
+
+log = logging.getLogger("hetcad")
+
+_EDGE_DIRS = ((1, 0), (-1, 0), (0, 1), (0, -1))
+_CORNER_DIRS = ((1, 1), (-1, 1), (1, -1), (-1, -1))
+
+
+def _spread(v: NDArray[np.uint64]) -> NDArray[np.uint64]:
+    x = v.astype(np.uint64) & np.uint64(0xFFFFFFFF)
+    x = (x | (x << np.uint64(16))) & np.uint64(0x0000FFFF0000FFFF)
+    x = (x | (x << np.uint64(8))) & np.uint64(0x00FF00FF00FF00FF)
+    x = (x | (x << np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+    x = (x | (x << np.uint64(2))) & np.uint64(0x3333333333333333)
+    x = (x | (x << np.uint64(1))) & np.uint64(0x5555555555555555)
+    return x
+
+
+def morton(ij: NDArray[np.int64]) -> NDArray[np.uint64]:
+    """Morton (Z-order) codes ``(n,)`` uint64 of non-negative integer points ``(n, 2)`` (< 2**32)."""
+    ij = np.asarray(ij, dtype=np.int64).reshape(-1, 2)
+    return _spread(ij[:, 0].astype(np.uint64)) | (_spread(ij[:, 1].astype(np.uint64)) << np.uint64(1))
+
+
+def _pairs(level: NDArray[np.int8], anchor: NDArray[np.int64], max_level: int, corners: bool) -> tuple[NDArray, NDArray]:
+    """All (fine leaf, coarse leaf) index pairs of neighbours whose levels differ by more than one."""
+    n = level.shape[0]
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    lvl = level.astype(np.int64)
+    start = morton(anchor)
+    length = np.uint64(1) << (np.uint64(2) * (np.uint64(max_level) - lvl.astype(np.uint64)))
+    order = np.argsort(start, kind="stable")
+    s_sorted = start[order]
+    e_sorted = s_sorted + length[order]
+    side = np.int64(1) << (max_level - lvl)
+    limit = np.int64(1) << max_level
+    fine_all, coarse_all = [], []
+    dirs = _EDGE_DIRS + (_CORNER_DIRS if corners else ())
+    for dx, dy in dirs:
+        qx = np.where(dx > 0, anchor[:, 0] + side, anchor[:, 0] - 1) if dx else anchor[:, 0]
+        qy = np.where(dy > 0, anchor[:, 1] + side, anchor[:, 1] - 1) if dy else anchor[:, 1]
+        ok = (qx >= 0) & (qy >= 0) & (qx < limit) & (qy < limit) & (lvl >= 2)
+        idx = np.flatnonzero(ok)
+        if idx.size == 0:
+            continue
+        code = morton(np.stack([qx[idx], qy[idx]], axis=1))
+        pos = np.searchsorted(s_sorted, code, side="right") - 1
+        valid = pos >= 0
+        pos = np.where(valid, pos, 0)
+        valid &= code < e_sorted[pos]
+        other = order[pos]
+        bad = valid & (lvl[other] < lvl[idx] - 1)
+        fine_all.append(idx[bad])
+        coarse_all.append(other[bad])
+    if not fine_all:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    f = np.concatenate(fine_all)
+    c = np.concatenate(coarse_all)
+    key = np.unique(np.stack([f, c], axis=1), axis=0) if f.size else np.zeros((0, 2), np.int64)
+    return key[:, 0], key[:, 1]
+
+
+def count_violations(tree: MaterialQuadtree, corners: bool = False) -> int:
+    """Number of distinct pairs of neighbouring leaves (across an edge; also across a corner when
+    ``corners``) whose levels differ by more than one."""
+    f, _ = _pairs(tree.level, tree.anchor, tree.max_level, corners)
+    return int(f.size)
+
+
+def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = False) -> MaterialQuadtree:
+    """A 2:1-balanced copy of ``tree``: coarse leaves with a neighbour more than one level finer are split,
+    repeatedly, until no violation is left (edge neighbours; also corner neighbours when ``corners``).
+
+    A Homo leaf splits into four Homo children of its region (their d_max re-sampled with the tree's
+    ``samples_per_side`` / ``certified``); a Het-Bound leaf's children are classified with
+    ``model.classify_boxes`` (Void children dropped, Inside ones Homo) and cut children get their cells from
+    ``model.box_cells``. A child whose d_max exceeds alpha is kept and flagged ``above_alpha`` (balancing
+    never re-runs the subdivision rules). Never coarsens; the leaves keep tiling the same area.
+    """
+    t0 = time.perf_counter()
+    opts = Options(
+        resolution=tree.resolution,
+        alpha=tree.alpha,
+        max_level=tree.max_level,
+        samples_per_side=int(tree.info.get("samples_per_side", 5)),
+        certified=bool(tree.info.get("certified", False)),
+    )
+    g = _Geometry.__new__(_Geometry)
+    g.origin, g.size, g.max_level = np.asarray(tree.origin, dtype=np.float64), float(tree.size), tree.max_level
+    g.fine = g.size / 2**tree.max_level
+    st = _Stats()
+    level = tree.level.astype(np.int8).copy()
+    anchor = tree.anchor.copy()
+    typ = tree.type.copy()
+    region = tree.region.copy()
+    dmax = tree.dmax.copy()
+    above = tree.above_alpha.copy()
+    cells: list[list[Cell]] = []
+    cdmax: list[NDArray[np.float64]] = []
+    for i in range(tree.n_leaves):
+        a, b = int(tree.cell_offsets[i]), int(tree.cell_offsets[i + 1])
+        cells.append([Cell(int(tree.cell_region[j]), float(tree.cell_area[j]), tree.cell_rings[j]) for j in range(a, b)])
+        cdmax.append(tree.cell_dmax[a:b].copy())
+    n_split = 0
+    iterations = 0
+    while True:
+        _, coarse = _pairs(level, anchor, tree.max_level, corners)
+        if coarse.size == 0:
+            break
+        iterations += 1
+        if iterations > 64:
+            raise MeshingError("balanced: no convergence after 64 rounds (internal error)")
+        split = np.unique(coarse)
+        if (level[split] >= tree.max_level).any():
+            raise MeshingError("balanced: a leaf at max_level would have to be split (internal error)")
+        n_split += int(split.size)
+        new_level, new_anchor, new_typ, new_region, new_dmax, new_above = [], [], [], [], [], []
+        new_cells: list[list[Cell]] = []
+        new_cdmax: list[NDArray] = []
+        for lv in np.unique(level[split]):
+            par = split[level[split] == lv]
+            cl = int(lv) + 1
+            kids = _children(anchor[par], 1 << (tree.max_level - cl))
+            boxes = g.boxes(kids, cl)
+            ptype = np.repeat(typ[par], 4)
+            preg = np.repeat(region[par], 4)
+            is_homo = ptype == QuadrantType.HOMO
+            state = np.full(kids.shape[0], int(BoxState.INSIDE), dtype=np.int8)
+            creg = preg.copy()
+            hb = np.flatnonzero(~is_homo)
+            if hb.size:
+                s2, r2 = model.classify_boxes(boxes[hb])
+                st.classify_calls += 1
+                state[hb] = np.asarray(s2, dtype=np.int8)
+                creg[hb] = np.asarray(r2, dtype=np.int64)
+            ev = _evaluate(model, boxes, cl, True, opts, st, known=(state, creg))
+            for i in range(kids.shape[0]):
+                s = int(state[i])
+                if s == BoxState.INSIDE:
+                    d = float(ev.qdmax[i])
+                    new_level.append(cl); new_anchor.append(kids[i]); new_typ.append(int(QuadrantType.HOMO))
+                    new_region.append(int(creg[i])); new_dmax.append(d); new_above.append(d > opts.alpha)
+                    new_cells.append([]); new_cdmax.append(np.zeros(0))
+                elif s == BoxState.CUT and ev.cells[i]:
+                    cd = ev.cdmax[i]
+                    new_level.append(cl); new_anchor.append(kids[i]); new_typ.append(int(QuadrantType.HET_BOUND))
+                    new_region.append(-1); new_dmax.append(float(cd.max())); new_above.append(bool((cd > opts.alpha).any()))
+                    new_cells.append(ev.cells[i]); new_cdmax.append(cd)
+        keep = np.ones(level.shape[0], dtype=bool)
+        keep[split] = False
+        kidx = np.flatnonzero(keep)
+        level = np.concatenate([level[kidx], np.array(new_level, dtype=np.int8)])
+        anchor = np.vstack([anchor[kidx], np.array(new_anchor, dtype=np.int64).reshape(-1, 2)])
+        typ = np.concatenate([typ[kidx], np.array(new_typ, dtype=np.int8)])
+        region = np.concatenate([region[kidx], np.array(new_region, dtype=np.int64)])
+        dmax = np.concatenate([dmax[kidx], np.array(new_dmax, dtype=np.float64)])
+        above = np.concatenate([above[kidx], np.array(new_above, dtype=bool)])
+        cells = [cells[i] for i in kidx] + new_cells
+        cdmax = [cdmax[i] for i in kidx] + new_cdmax
+    order = np.lexsort((anchor[:, 1], anchor[:, 0], level)) if level.size else np.zeros(0, np.int64)
+    info = dict(tree.info)
+    info["balance"] = {
+        "corners": bool(corners),
+        "splits": n_split,
+        "iterations": iterations,
+        "n_box_cells_calls": st.box_cells_calls,
+        "n_classify_calls": st.classify_calls,
+        "n_composition_calls": st.composition_calls,
+        "seconds": time.perf_counter() - t0,
+    }
+    out = make_tree(
+        g.origin, g.size, opts, level[order], anchor[order], typ[order], region[order], dmax[order],
+        above[order], [cells[i] for i in order], [cdmax[i] for i in order], dict(tree.counts), info,
+    )
+    _above_alpha_info(out)
+    log.debug("balanced: %d splits in %d rounds", n_split, iterations)
+    return out
