@@ -110,8 +110,9 @@ def face_wires(face: TopoDS_Face) -> list[TopoDS_Wire]:
     return out
 
 
-def face_normal_z(face: TopoDS_Face) -> float:
+def face_normal_z(face: TopoDS_Shape) -> float:
     """z component of the topological normal of a planar face (sign includes the face orientation)."""
+    face = to_face(face)
     surf = BRepAdaptor_Surface(face, False)
     nz = surf.Plane().Axis().Direction().Z()
     if face.Orientation() == TopAbs_REVERSED:
@@ -189,14 +190,14 @@ def as_face(obj: Any, where: str = "face") -> TopoDS_Face:
         saw = ShapeAnalysis_Wire(w, face, tol)
         if saw.CheckSelfIntersection():
             raise ModelError(f"{where}: boundary wire {i} is self-intersecting")
+    area = face_area(face)
+    if not (abs(area) > 1e-12 * size * size) or size <= 1e-300:
+        raise ModelError(f"{where}: the face has zero area")
     if len(wires) > 1 and not BRepCheck_Analyzer(face).IsValid():
         raise ModelError(f"{where}: the face is invalid (holes intersect the outer boundary or each other)")
     if not BRepCheck_Analyzer(face).IsValid():
         raise ModelError(f"{where}: the face is invalid for OpenCASCADE (BRepCheck_Analyzer)")
 
-    area = face_area(face)
-    if not (abs(area) > 1e-12 * size * size) or size <= 1e-300:
-        raise ModelError(f"{where}: the face has zero area")
 
     if face_normal_z(face) < 0:
         face = to_face(face.Reversed())
