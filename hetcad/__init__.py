@@ -21,6 +21,16 @@ _LAZY: dict[str, str] = {
     # meshing
     "Mesh": "meshing.mesh",
     "ElementBlock": "meshing.mesh",
+    # export (hetcad.io) and analysis definitions
+    "write": "hetcad.io",
+    "formats": "hetcad.io",
+    "run_ccx": "hetcad.io.inp",
+    "Analysis": "hetcad.analysis",
+    "Fixed": "hetcad.analysis",
+    "Pressure": "hetcad.analysis",
+    "Traction": "hetcad.analysis",
+    "Temperature": "hetcad.analysis",
+    "Flux": "hetcad.analysis",
 }
 
 __all__ = sorted(
