@@ -21,6 +21,13 @@ _LAZY: dict[str, str] = {
     # meshing
     "Mesh": "meshing.mesh",
     "ElementBlock": "meshing.mesh",
+    "MaterialQuadtree": "meshing.tree",
+    "QuadrantType": "meshing.tree",
+    "CellType": "meshing.tree",
+    "build_quadtree": "meshing.quadtree",
+    "tree_statistics": "meshing.quadtree",
+    "balanced": "meshing.balance",
+    "plot_quadtree": "meshing.plot_tree",
     # export (hetcad.io) and analysis definitions
     "write": "hetcad.io",
     "formats": "hetcad.io",
