@@ -41,6 +41,7 @@ __all__ = [
     "face_containing",
     "edges_through",
     "is_step_file",
+    "upward_face",
 ]
 
 FIXED_TIMESTAMP = "2000-01-01T00:00:00"
@@ -332,9 +333,19 @@ def edges_through(
     from OCP.BRepExtrema import BRepExtrema_DistShapeShape
     from OCP.gp import gp_Pnt
 
-    vertices = [BRepBuilderAPI_MakeVertex(gp_Pnt(float(x), float(y), 0.0)).Vertex() for x, y in points]
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    vertices = [BRepBuilderAPI_MakeVertex(gp_Pnt(float(x), float(y), 0.0)).Vertex() for x, y in pts]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
     hits = []
     for i, e in enumerate(edges):
+        box = Bnd_Box()
+        BRepBndLib.Add_s(e, box)  # cheap, enlarged by the edge tolerance: a prefilter only
+        x0, y0, _z0, x1, y1, _z1 = box.Get()
+        if lo[0] > x1 + tolerance or lo[1] > y1 + tolerance or hi[0] < x0 - tolerance or hi[1] < y0 - tolerance:
+            continue
         ok = True
         for v in vertices:
             d = BRepExtrema_DistShapeShape(v, e)
@@ -344,3 +355,19 @@ def edges_through(
         if ok:
             hits.append(i)
     return hits
+
+
+def upward_face(face: object) -> object:
+    """The face with its normal along +Z (STEP faces keep their orientation; be safe)."""
+    from OCP.BRepGProp import BRepGProp_Face
+    from OCP.gp import gp_Pnt, gp_Vec
+    from OCP.TopoDS import TopoDS
+
+    prop = BRepGProp_Face(face)
+    u0, u1, v0, v1 = prop.Bounds()
+    p, n = gp_Pnt(), gp_Vec()
+    prop.Normal(0.5 * (u0 + u1), 0.5 * (v0 + v1), p, n)
+    if n.Z() >= 0.0:
+        return face
+    cast = getattr(TopoDS, "Face_s", None) or TopoDS.Face
+    return cast(face.Reversed())

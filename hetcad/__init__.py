@@ -38,6 +38,9 @@ _LAZY: dict[str, str] = {
     "Traction": "hetcad.analysis",
     "Temperature": "hetcad.analysis",
     "Flux": "hetcad.analysis",
+    # STEP + sidecar, and loading a model from them
+    "write_step": "hetcad.io.step",
+    "load": "hetcad.load",
 }
 
 __all__ = sorted(
