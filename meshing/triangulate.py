@@ -323,7 +323,37 @@ def triangulate(
         # that no area moves into a Void quadrant: a corner covers one quadrant, a hanging midpoint two
         cov = np.bincount(corner_g.ravel(), minlength=len(gkeys))
         cov += 2 * np.bincount(mid_g[mid_g >= 0], minlength=len(gkeys))
-        has &= cov == 4
+        border = has & (cov < 4)
+        if border.any():
+            # a point on the border of the kept leaves may move only if the area its border sides sweep
+            # holds no material (e.g. the void strip between a tight boundary and the root square)
+            ring_g = np.full((n_leaves, 8), -1, dtype=np.int64)
+            ring_g[:, 0::2] = corner_g
+            ring_g[:, 1::2] = mid_g
+            a_list, b_list = [], []
+            for k in range(8):
+                a = ring_g[:, k]
+                b = ring_g[:, (k + 1) % 8]
+                b2 = ring_g[:, (k + 2) % 8]
+                ok = a >= 0
+                nb = np.where(b >= 0, b, b2)
+                a_list.append(a[ok])
+                b_list.append(nb[ok])
+            sa, sb = np.concatenate(a_list), np.concatenate(b_list)
+            skey = np.sort(np.column_stack([sa, sb]), axis=1)
+            uk, cnt = np.unique(skey, axis=0, return_counts=True)
+            bs = uk[cnt == 1]
+            bs = bs[border[bs[:, 0]] | border[bs[:, 1]]]
+            if len(bs):
+                ta = np.where(border[bs[:, 0]][:, None], tgt[bs[:, 0]], gxy0[bs[:, 0]])
+                tb = np.where(border[bs[:, 1]][:, None], tgt[bs[:, 1]], gxy0[bs[:, 1]])
+                quad = np.stack([gxy0[bs[:, 0]], gxy0[bs[:, 1]], tb, ta], axis=1)
+                obj = shapely.union_all([shapely.Polygon(rr[0], list(rr[1:])) for rr in disc.region_rings if len(rr)])
+                sw = shapely.make_valid(shapely.polygons(quad))
+                lost = shapely.area(shapely.intersection(sw, obj)) > model.tolerances.area
+                bad_pts = np.unique(bs[lost].ravel())
+                border[bad_pts] = False
+            has &= (cov == 4) | border
         # never move a point that is already on the boundary; two points never share a target
         dist = np.hypot(*(tgt - gxy0).T)
         has &= ~(dist <= tol)

@@ -1,0 +1,259 @@
+"""``generate_mesh``: the balanced material quadtree -> a finished :class:`meshing.mesh.Mesh`.
+
+Stages: :func:`meshing.triangulate.triangulate` (conforming triangles, optionally quads), then
+:func:`meshing.smooth.smooth` (quality-driven relocation that keeps fidelity), then element kinds,
+compositions and named node/edge sets.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hetcad.errors import MeshingError
+from meshing.mesh import ElementBlock, Mesh
+from meshing.protocol import MeshableModel
+from meshing.smooth import flip_edges, smooth as _smooth
+from meshing.tree import MaterialQuadtree
+from meshing.triangulate import triangulate
+
+__all__ = ["generate_mesh", "DUNAVANT7"]
+
+log = logging.getLogger("hetcad")
+
+# 7-point Dunavant rule (degree 5): barycentric coordinates (7, 3) and weights (7,) summing to 1
+_a1, _b1 = 0.059715871789770, 0.470142064105115
+_a2, _b2 = 0.797426985353087, 0.101286507323456
+DUNAVANT7 = (
+    np.array([[1 / 3, 1 / 3, 1 / 3],
+              [_a1, _b1, _b1], [_b1, _a1, _b1], [_b1, _b1, _a1],
+              [_a2, _b2, _b2], [_b2, _a2, _b2], [_b2, _b2, _a2]]),
+    np.array([0.225] + [0.132394152788506] * 3 + [0.125939180544827] * 3),
+)
+_g = np.array([-np.sqrt(3 / 5), 0.0, np.sqrt(3 / 5)])
+_gw = np.array([5 / 9, 8 / 9, 5 / 9])
+_GU, _GV = [a.ravel() for a in np.meshgrid(_g, _g)]
+_GW = np.outer(_gw, _gw).ravel()
+
+KINDS = ("triangle", "triangle6", "quad")
+
+
+def _element_composition(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64],
+                         reg: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Mean composition over each element: 7-point Dunavant on triangles, 3x3 Gauss (Jacobian-weighted)
+    on bilinear quads; each point evaluated with the element's region."""
+    k = model.n_materials
+    if len(E) == 0:
+        return np.zeros((0, k))
+    X = P[E]
+    if E.shape[1] == 3:
+        bary, w = DUNAVANT7
+        pts = np.einsum("pc,mcd->mpd", bary, X)
+        wts = np.broadcast_to(w, (len(E), len(w)))
+    else:
+        u, v = (_GU + 1) / 2, (_GV + 1) / 2
+        N = np.column_stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v])
+        dNu = np.column_stack([-(1 - v), 1 - v, v, -v])
+        dNv = np.column_stack([-(1 - u), -u, u, 1 - u])
+        pts = np.einsum("pc,mcd->mpd", N, X)
+        xu = np.einsum("pc,mcd->mpd", dNu, X)
+        xv = np.einsum("pc,mcd->mpd", dNv, X)
+        J = xu[..., 0] * xv[..., 1] - xu[..., 1] * xv[..., 0]
+        wts = _GW[None, :] * J
+        wts = wts / wts.sum(axis=1, keepdims=True)
+    p = pts.shape[1]
+    comp = model.compositions(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, k)
+    return np.einsum("mp,mpk->mk", wts, comp)
+
+
+def generate_mesh(
+    model: MeshableModel,
+    tree: MaterialQuadtree,
+    *,
+    element: str = "triangle",
+    chord_tolerance: float | None = None,
+    snap: float = 0.2,
+    smooth: bool = True,
+    smoothing_iterations: int = 4,
+    progress: Callable[[str, float], None] | None = None,
+) -> Mesh:
+    """Mesh a BALANCED material quadtree of ``model``.
+
+    element : ``"triangle"`` (3-node), ``"triangle6"`` (6-node; mid-side nodes of boundary edges on the
+        true curves via ``model.project``, interior ones at the chord midpoints) or ``"quad"``
+        (quad-dominant: undeformed Homo quadrants without hanging midpoints become one 4-node quad, the
+        rest triangles).
+    chord_tolerance : largest chord-to-curve distance; default ``1e-3 * tree.finest_size``. The largest
+        chord is ``tree.finest_size``.
+    snap : grid points closer than ``snap`` x local leaf side to the boundary move onto it (0 disables).
+    smooth / smoothing_iterations : quality-driven relocation (:func:`meshing.smooth.smooth`) with the
+        tree's ``alpha`` as fidelity limit.
+    progress : optional callback ``progress(stage, fraction)``.
+
+    Returns a :class:`Mesh` with node/element compositions, node_sets and edge_sets for every named
+    curve (edge sets list all elements along the curve, both sides on an interface), and ``info``
+    (options, counts, timings in seconds).
+    """
+    if element not in KINDS:
+        raise MeshingError(f"generate_mesh: element must be one of {KINDS}, got {element!r}")
+    t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+
+    def report(stage: str, f: float) -> None:
+        if progress is not None:
+            progress(stage, f)
+
+    report("triangulate", 0.0)
+    tri = triangulate(model, tree, chord_tolerance=chord_tolerance, snap=snap, quads=(element == "quad"))
+    timings["triangulate"] = time.perf_counter() - t0
+    ctol = tri.info["chord_tolerance"]
+    P = tri.points
+    smooth_stats: dict[str, Any] = {}
+    if smooth and smoothing_iterations > 0:
+        report("smooth", 0.4)
+        t1 = time.perf_counter()
+        cons = np.vstack([np.column_stack([cn[:-1], cn[1:]]) for cn in tri.curve_nodes if len(cn) >= 2]
+                         or [np.zeros((0, 2), np.int64)])
+        T_ = tri.triangles
+        fstats = []
+        for rnd in range(2):
+            T_, fs_ = flip_edges(model, P, T_, tri.tri_region, cons, alpha=float(tree.alpha))
+            fstats.append(fs_)
+            P, smooth_stats = _smooth(model, P, T_, tri.tri_region, tri.curve_nodes, tri.fixed,
+                                      alpha=float(tree.alpha), chord_tolerance=ctol, quads=tri.quads,
+                                      quad_region=tri.quad_region, iterations=smoothing_iterations)
+        tri.triangles = T_
+        smooth_stats = dict(smooth_stats, flips=[f["flips"] for f in fstats])
+        timings["smooth"] = time.perf_counter() - t1
+    report("compositions", 0.8)
+    t2 = time.perf_counter()
+    T, Q = tri.triangles, tri.quads
+    treg, qreg = tri.tri_region, tri.quad_region
+    # curve edges (consecutive nodes along each curve)
+    n_curves = len(tri.curve_nodes)
+    cedges = [np.column_stack([cn[:-1], cn[1:]]) if len(cn) >= 2 else np.zeros((0, 2), np.int64)
+              for cn in tri.curve_nodes]
+    blocks: list[ElementBlock] = []
+    if element == "triangle6":
+        e = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]])
+        key = np.sort(e, axis=1)
+        uk, inv = np.unique(key, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        mids = 0.5 * (P[uk[:, 0]] + P[uk[:, 1]])
+        # boundary/interface edges on a curve: mid-side node on the true curve
+        if n_curves:
+            ce = np.vstack(cedges)
+            cid = np.concatenate([np.full(len(c), i) for i, c in enumerate(cedges)]).astype(np.int64)
+            ck = np.sort(ce, axis=1)
+            W = max(len(P), 1)
+            ukey = uk[:, 0] * W + uk[:, 1]
+            ckey = ck[:, 0] * W + ck[:, 1]
+            pos = np.searchsorted(ukey, ckey)
+            ok = (pos < len(ukey))
+            ok[ok] = ukey[pos[ok]] == ckey[ok]
+            if ok.any():
+                mids[pos[ok]] = model.project(mids[pos[ok]], cid[ok])
+        mid_id = len(P) + inv.reshape(3, -1).T
+        nodes6 = np.column_stack([T, mid_id])
+        P = np.vstack([P, mids])
+        blocks.append(ElementBlock("triangle6", nodes6))
+        block_regs = [treg]
+    else:
+        block_regs = []
+        if len(T):
+            blocks.append(ElementBlock("triangle", T))
+            block_regs.append(treg)
+        if len(Q):
+            blocks.append(ElementBlock("quad", Q))
+            block_regs.append(qreg)
+    reg = np.concatenate(block_regs).astype(np.int64) if block_regs else np.zeros(0, np.int64)
+    n_nodes = len(P)
+    # element compositions (corner geometry)
+    ec = [_element_composition(model, P, b.corners, r) for b, r in zip(blocks, block_regs)]
+    element_composition = np.vstack(ec) if ec else np.zeros((0, model.n_materials))
+    # node composition: region of the node's first element in block order
+    first = np.full(n_nodes, np.iinfo(np.int64).max, dtype=np.int64)
+    off = 0
+    for b in blocks:
+        m = b.n_elements
+        np.minimum.at(first, b.nodes.ravel(), np.repeat(off + np.arange(m), b.nodes.shape[1]))
+        off += m
+    if (first == np.iinfo(np.int64).max).any():
+        raise MeshingError("generate_mesh: a mesh node belongs to no element (internal error)")
+    node_composition = model.compositions(P, reg[first])
+    # named sets
+    edges, owner = [], []
+    off = 0
+    for b in blocks:
+        c = b.corners
+        nc = c.shape[1]
+        for j in range(nc):
+            edges.append(np.sort(np.column_stack([c[:, j], c[:, (j + 1) % nc]]), axis=1))
+            owner.append(np.column_stack([off + np.arange(b.n_elements), np.full(b.n_elements, j)]))
+        off += b.n_elements
+    edges_a = np.vstack(edges)
+    owner_a = np.vstack(owner)
+    W = max(n_nodes, 1)
+    ekey = edges_a[:, 0] * W + edges_a[:, 1]
+    eorder = np.argsort(ekey, kind="stable")
+    ekey_s = ekey[eorder]
+    node_sets: dict[str, list[NDArray[np.int64]]] = {}
+    edge_sets: dict[str, list[NDArray[np.int64]]] = {}
+    for ci, curve in enumerate(tri.disc.curves):
+        if not curve.names or len(cedges[ci]) == 0:
+            continue
+        ce = np.sort(cedges[ci], axis=1)
+        ck = ce[:, 0] * W + ce[:, 1]
+        lo = np.searchsorted(ekey_s, ck, side="left")
+        hi = np.searchsorted(ekey_s, ck, side="right")
+        rows = np.concatenate([eorder[a:b] for a, b in zip(lo, hi)]) if len(ck) else np.zeros(0, np.int64)
+        es = owner_a[rows]
+        nodes = [tri.curve_nodes[ci]]
+        if element == "triangle6" and len(es):
+            bl = blocks[0].nodes
+            j = es[:, 1]
+            nodes.append(bl[es[:, 0], 3 + j])
+        for name in curve.names:
+            node_sets.setdefault(name, []).extend(nodes)
+            edge_sets.setdefault(name, []).append(es)
+    node_sets_f = {k: np.unique(np.concatenate(v)).astype(np.int64) for k, v in sorted(node_sets.items())}
+    edge_sets_f = {}
+    for k, v in sorted(edge_sets.items()):
+        rows = np.vstack(v)
+        edge_sets_f[k] = np.unique(rows, axis=0) if len(rows) else rows.reshape(0, 2)
+    timings["assemble"] = time.perf_counter() - t2
+    timings["total"] = time.perf_counter() - t0
+    info: dict[str, Any] = {
+        "element": element,
+        "chord_tolerance": float(ctol),
+        "max_segment": float(tri.info["max_segment"]),
+        "snap": float(snap),
+        "smooth": bool(smooth),
+        "smoothing_iterations": int(smoothing_iterations),
+        "alpha": float(tree.alpha),
+        "n_nodes": int(n_nodes),
+        "n_elements": int(sum(b.n_elements for b in blocks)),
+        "n_snapped": int(tri.info["n_snapped"]),
+        "n_template_leaves": int(tri.info["n_template_leaves"]),
+        "n_cdt_pieces": int(tri.info["n_cdt_pieces"]),
+        "timings": {k: float(v) for k, v in timings.items()},
+        "smoothing": {k: (v if not isinstance(v, (np.integer, np.floating)) else v.item())
+                      for k, v in smooth_stats.items()},
+    }
+    report("done", 1.0)
+    return Mesh(
+        points=P,
+        blocks=tuple(blocks),
+        element_region=reg,
+        node_composition=node_composition,
+        element_composition=element_composition,
+        region_names=tuple(model.region_names),
+        material_names=tuple(model.material_names),
+        node_sets=node_sets_f,
+        edge_sets=edge_sets_f,
+        info=info,
+    )

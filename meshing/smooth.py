@@ -1,0 +1,376 @@
+"""Quality-driven vertex relocation ("smart Laplacian"), sliding boundary nodes on the true curves and
+keeping every element's composition variation within alpha (the paper's stated future work, section 5).
+
+Algorithm (vectorised by independent sets):
+
+- nodes are coloured greedily into independent sets (deterministic Luby rounds with a fixed-seed
+  priority; quad diagonals count as adjacency, so no element ever has two nodes moving at once);
+- for each set, every movable node proposes the mean of its neighbours (interior nodes) or the mean of
+  its two neighbours along its curve, projected onto the true curve with ``model.project`` (boundary
+  nodes on exactly one curve); the full step and half of it are tried;
+- a move is accepted only if the smallest mean ratio of the node's incident triangles (quads: their four
+  corner triangles) strictly increases (which also forbids inversion), the two new boundary chords stay
+  within ``chord_tolerance`` of the true curve (sliding nodes), and no incident element's composition
+  variation, sampled on 10 points per triangle (16 per quad) with the element's region, rises above
+  ``max(alpha, its variation before the move)``. Elements whose region has a Lipschitz bound ``L`` with
+  ``L * diameter <= alpha`` are certified without sampling.
+
+Fixed: model vertices, curve end points (interface junctions), nodes on two or more curves.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hetcad.errors import MeshingError
+from meshing.protocol import MeshableModel
+
+__all__ = ["smooth", "flip_edges", "independent_sets"]
+
+log = logging.getLogger("hetcad")
+
+_S3 = float(np.sqrt(3.0))
+
+
+def independent_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray[np.int64]:
+    """Colour ``n`` nodes so that no edge ``(e, 2)`` joins two nodes of one colour. Returns ``(n,)``
+    colour per node (deterministic: Luby rounds with a fixed-seed random priority)."""
+    prio = np.random.default_rng(seed).permutation(n).astype(np.int64)
+    colour = np.full(n, -1, dtype=np.int64)
+    a, b = edges[:, 0], edges[:, 1]
+    c = 0
+    while (colour < 0).any():
+        free = colour < 0
+        both = free[a] & free[b]
+        best = np.full(n, -1, dtype=np.int64)
+        np.maximum.at(best, a[both], prio[b[both]])
+        np.maximum.at(best, b[both], prio[a[both]])
+        pick = free & (prio > best)
+        colour[pick] = c
+        c += 1
+    return colour
+
+
+def _mean_ratio(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
+    p0, p1, p2 = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
+    u, v, w = p1 - p0, p2 - p1, p0 - p2
+    area = 0.5 * (u[:, 0] * (-w[:, 1]) - u[:, 1] * (-w[:, 0]))
+    l2 = (u * u).sum(1) + (v * v).sum(1) + (w * w).sum(1)
+    return 4.0 * _S3 * area / np.maximum(l2, 1e-300)
+
+
+_BARY = np.array([(1, 0, 0), (0, 1, 0), (0, 0, 1), (0.5, 0.5, 0), (0, 0.5, 0.5), (0.5, 0, 0.5),
+                  (1 / 3, 1 / 3, 1 / 3), (2 / 3, 1 / 6, 1 / 6), (1 / 6, 2 / 3, 1 / 6), (1 / 6, 1 / 6, 2 / 3)])
+_s = np.linspace(0, 1, 4)
+_U, _V = [a.ravel() for a in np.meshgrid(_s, _s)]
+_BIL = np.column_stack([(1 - _U) * (1 - _V), _U * (1 - _V), _U * _V, (1 - _U) * _V])
+
+
+def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64], reg: NDArray[np.int64]) -> NDArray[np.float64]:
+    """d_max of elements ``E`` (m, 3) or (m, 4) sampled on 10 (16) points with their regions."""
+    if len(E) == 0:
+        return np.zeros(0)
+    W = _BARY if E.shape[1] == 3 else _BIL
+    pts = np.einsum("pc,mcd->mpd", W, P[E])
+    p = W.shape[0]
+    comp = model.compositions(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, -1)
+    diff = comp[:, :, None, :] - comp[:, None, :, :]
+    return np.sqrt(np.max(np.einsum("mijk,mijk->mij", diff, diff), axis=(1, 2)))
+
+
+def smooth(
+    model: MeshableModel,
+    points: NDArray[np.float64],
+    triangles: NDArray[np.int64],
+    tri_region: NDArray[np.int64],
+    curve_nodes: list[NDArray[np.int64]],
+    fixed: NDArray[np.bool_],
+    *,
+    alpha: float,
+    chord_tolerance: float,
+    quads: NDArray[np.int64] | None = None,
+    quad_region: NDArray[np.int64] | None = None,
+    iterations: int = 4,
+) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """Relocate nodes to improve quality (see module docstring). Returns new points ``(n, 2)`` and
+    statistics (moves accepted per iteration, refusals for fidelity, time)."""
+    t0 = time.perf_counter()
+    if iterations < 0:
+        raise MeshingError(f"smooth: iterations must be >= 0, got {iterations}")
+    P = np.array(points, dtype=np.float64, copy=True)
+    n = len(P)
+    T = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    Q = np.zeros((0, 4), np.int64) if quads is None else np.asarray(quads, dtype=np.int64).reshape(-1, 4)
+    qreg = np.zeros(0, np.int64) if quad_region is None else np.asarray(quad_region, dtype=np.int64)
+    # check triangles: the triangles, and the 4 corner triangles of each quad
+    qt = Q[:, [[0, 1, 2], [1, 2, 3], [2, 3, 0], [3, 0, 1]]].reshape(-1, 3)
+    CT = np.vstack([T, qt])
+    ct_elem = np.concatenate([np.arange(len(T)), len(T) + np.repeat(np.arange(len(Q)), 4)])
+    # element list for fidelity: triangles then quads
+    elem_reg = np.concatenate([tri_region, qreg]).astype(np.int64)
+    # incidences node -> check triangle
+    inc_node = CT.ravel()
+    inc_ct = np.repeat(np.arange(len(CT)), 3)
+    order = np.argsort(inc_node, kind="stable")
+    inc_node, inc_ct = inc_node[order], inc_ct[order]
+    # edges (triangle edges, quad edges and quad diagonals)
+    E = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]],
+                   Q[:, [3, 0]], Q[:, [0, 2]], Q[:, [1, 3]]])
+    E = np.unique(np.sort(E, axis=1), axis=0)
+    # Laplacian neighbours: real edges only (no quad diagonals)
+    LE = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]])
+    LE = np.unique(np.sort(LE, axis=1), axis=0)
+    deg = np.bincount(LE.ravel(), minlength=n).astype(np.float64)
+    # node classes
+    on_curves = np.zeros(n, dtype=np.int64)
+    curve_of = np.full(n, -1, dtype=np.int64)
+    prev_n = np.full(n, -1, dtype=np.int64)
+    next_n = np.full(n, -1, dtype=np.int64)
+    for ci, cn in enumerate(curve_nodes):
+        cn = np.asarray(cn, dtype=np.int64)
+        if len(cn) == 0:
+            continue
+        on_curves[cn] += 1
+        curve_of[cn] = ci
+        if len(cn) >= 3:
+            prev_n[cn[1:-1]] = cn[:-2]
+            next_n[cn[1:-1]] = cn[2:]
+    # nodes on the mesh boundary that no curve claims are fixed too
+    key = np.sort(np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]]), axis=1)
+    uk, cnt = np.unique(key, axis=0, return_counts=True)
+    bnd = np.zeros(n, bool)
+    bnd[uk[cnt == 1].ravel()] = True
+    fix = np.asarray(fixed, bool).copy() | (on_curves >= 2) | (bnd & (on_curves == 0))
+    sliding = (~fix) & (on_curves == 1) & (prev_n >= 0)
+    fix |= (on_curves == 1) & (prev_n < 0)
+    interior = (~fix) & (on_curves == 0)
+    movable = sliding | interior
+    colour = independent_sets(n, E)
+    n_col = int(colour.max()) + 1 if n else 0
+    lips = [model.lipschitz(r) for r in range(model.n_regions)]
+    L = np.array([np.inf if l is None else float(l) for l in lips])
+    stats: dict[str, Any] = {"accepted": [], "refused_fidelity": 0, "refused_chord": 0,
+                             "n_movable": int(movable.sum()), "n_sliding": int(sliding.sum()), "n_colours": n_col}
+    starts = np.searchsorted(inc_node, np.arange(n + 1))
+    all_E = [T, Q]
+
+    def elem_nodes(ei: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        return ei[ei < len(T)], ei[ei >= len(T)] - len(T)
+
+    for it in range(iterations):
+        acc_it = 0
+        for c in range(n_col):
+            S = np.flatnonzero(movable & (colour == c))
+            if len(S) == 0:
+                continue
+            # proposals
+            lap = np.zeros((len(S), 2))
+            sl = sliding[S]
+            it_ = ~sl
+            if it_.any():
+                # mean of edge neighbours
+                Si = S[it_]
+                mask = np.zeros(n, bool)
+                mask[Si] = True
+                sel = mask[LE[:, 0]] | mask[LE[:, 1]]
+                le = LE[sel]
+                acc = np.zeros((n, 2))
+                np.add.at(acc, le[:, 0], P[le[:, 1]])
+                np.add.at(acc, le[:, 1], P[le[:, 0]])
+                lap[it_] = acc[Si] / deg[Si, None]
+            if sl.any():
+                Ss = S[sl]
+                mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
+                lap[sl] = mid
+            # incident check triangles of S
+            cnts = starts[S + 1] - starts[S]
+            rows = np.repeat(starts[S], cnts) + (np.arange(cnts.sum()) - np.repeat(np.cumsum(cnts) - cnts, cnts))
+            owner = np.repeat(np.arange(len(S)), cnts)
+            cts = inc_ct[rows]
+            q_old = np.full(len(S), np.inf)
+            np.minimum.at(q_old, owner, _mean_ratio(P, CT[cts]))
+            best_q = q_old.copy()
+            best_pos = P[S].copy()
+            for step in (1.0, 0.5):
+                cand = P[S] + step * (lap - P[S])
+                if sl.any():
+                    Ss = S[sl]
+                    cand[sl] = model.project(cand[sl], curve_of[Ss])
+                Pn = P.copy()
+                Pn[S] = cand
+                q_new = np.full(len(S), np.inf)
+                np.minimum.at(q_new, owner, _mean_ratio(Pn, CT[cts]))
+                better = q_new > best_q + 1e-12
+                if sl.any() and better[sl].any():
+                    # the new chords must stay within the chord tolerance of the true curve
+                    Ss = S[sl]
+                    chk = np.flatnonzero(better[sl])
+                    s_ids = Ss[chk]
+                    m1 = 0.5 * (cand[sl][chk] + P[prev_n[s_ids]])
+                    m2 = 0.5 * (cand[sl][chk] + P[next_n[s_ids]])
+                    cid = curve_of[s_ids]
+                    d1 = np.hypot(*(model.project(m1, cid) - m1).T)
+                    d2 = np.hypot(*(model.project(m2, cid) - m2).T)
+                    bad = (d1 > chord_tolerance) | (d2 > chord_tolerance)
+                    idx_sl = np.flatnonzero(sl)[chk[bad]]
+                    better[idx_sl] = False
+                    stats["refused_chord"] += int(bad.sum())
+                if better.any():
+                    # fidelity of incident elements (only those not certified by Lipschitz)
+                    bi = np.flatnonzero(better)
+                    bmask = np.zeros(len(S), bool)
+                    bmask[bi] = True
+                    rsel = bmask[owner]
+                    els = np.unique(ct_elem[cts[rsel]])
+                    tri_e, quad_e = elem_nodes(els)
+                    refuse_nodes: list[NDArray[np.int64]] = []
+                    Pn2 = P.copy()
+                    Pn2[S[bi]] = cand[bi]
+                    for kind, ids in ((0, tri_e), (1, quad_e)):
+                        if len(ids) == 0:
+                            continue
+                        EN = all_E[kind][ids]
+                        reg = elem_reg[ids + (len(T) if kind else 0)]
+                        X = Pn2[EN]
+                        diam = np.max(np.hypot(*(X[:, :, None, :] - X[:, None, :, :]).transpose(3, 0, 1, 2)).reshape(len(ids), -1), axis=1)
+                        doubt = ~(L[reg] * diam <= alpha)
+                        if not doubt.any():
+                            continue
+                        ENd, rd = EN[doubt], reg[doubt]
+                        v_new = _variation(model, Pn2, ENd, rd)
+                        v_old = _variation(model, P, ENd, rd)
+                        badel = v_new > np.maximum(alpha, v_old) + 1e-12
+                        if badel.any():
+                            refuse_nodes.append(np.unique(ENd[badel].ravel()))
+                    if refuse_nodes:
+                        rn = np.unique(np.concatenate(refuse_nodes))
+                        pos = np.searchsorted(S, rn)
+                        ok = (pos < len(S))
+                        pos = pos[ok][S[pos[ok]] == rn[ok]]
+                        ref = np.zeros(len(S), bool)
+                        ref[pos] = True
+                        stats["refused_fidelity"] += int((better & ref).sum())
+                        better &= ~ref
+                best_q = np.where(better, q_new, best_q)
+                best_pos[better] = cand[better]
+            moved = np.any(best_pos != P[S], axis=1)
+            P[S] = best_pos
+            acc_it += int(moved.sum())
+        stats["accepted"].append(acc_it)
+        if acc_it == 0:
+            break
+    stats["time"] = time.perf_counter() - t0
+    log.debug("smooth: %s", stats)
+    return P, stats
+
+
+def _min_angle(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Smallest interior angle (radians) of triangles ``T`` (t, 3); negative-area triangles get -1."""
+    A, B, C = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
+    out = np.full(len(T), np.inf)
+    for p, q, r in ((A, B, C), (B, C, A), (C, A, B)):
+        u, v = q - p, r - p
+        cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+        dot = (u * v).sum(1)
+        out = np.minimum(out, np.arctan2(np.abs(cross), dot))
+    u, v = B - A, C - A
+    area = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    return np.where(area > 0, out, -1.0)
+
+
+def flip_edges(
+    model: MeshableModel,
+    points: NDArray[np.float64],
+    triangles: NDArray[np.int64],
+    tri_region: NDArray[np.int64],
+    constrained: NDArray[np.int64],
+    *,
+    alpha: float,
+    max_passes: int = 30,
+) -> tuple[NDArray[np.int64], dict[str, Any]]:
+    """Edge flips that raise the smaller minimum angle of the two triangles of an edge (a local
+    max-min-angle / Delaunay criterion), never across a ``constrained`` edge ``(c, 2)`` (the curves) nor
+    between two regions, never producing an inverted triangle, and refused when a new triangle's composition
+    variation would exceed ``max(alpha, the variation of the two old triangles)`` (Lipschitz-certified or
+    sampled like :func:`smooth`). Vectorised: each pass flips an independent set of edges.
+
+    Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
+    """
+    T = np.array(triangles, dtype=np.int64, copy=True)
+    n = len(points)
+    W = np.int64(max(n, 1))
+    ck = np.sort(np.asarray(constrained, dtype=np.int64).reshape(-1, 2), axis=1)
+    ckey = np.unique(ck[:, 0] * W + ck[:, 1])
+    lips = [model.lipschitz(r) for r in range(model.n_regions)]
+    L = np.array([np.inf if l is None else float(l) for l in lips])
+    stats: dict[str, Any] = {"flips": [], "refused_fidelity": 0}
+    nt = len(T)
+    for _ in range(max_passes):
+        # directed edges j: (T[:, j], T[:, j+1]), opposite vertex T[:, j+2]
+        a = T.ravel()
+        b = T[:, [1, 2, 0]].ravel()
+        c = T[:, [2, 0, 1]].ravel()
+        tri = np.repeat(np.arange(nt), 3)
+        key = np.minimum(a, b) * W + np.maximum(a, b)
+        order = np.argsort(key, kind="stable")
+        ks = key[order]
+        same = np.flatnonzero(ks[1:] == ks[:-1])
+        i1, i2 = order[same], order[same + 1]
+        t1, t2 = tri[i1], tri[i2]
+        ok = (tri_region[t1] == tri_region[t2]) & ~np.isin(ks[same], ckey)
+        i1, i2, t1, t2 = i1[ok], i2[ok], t1[ok], t2[ok]
+        if len(i1) == 0:
+            stats["flips"].append(0)
+            break
+        ea, eb, ec, ed = a[i1], b[i1], c[i1], c[i2]  # t1 = (ea, eb, ec), t2 = (eb, ea, ed)
+        new1 = np.column_stack([ea, ed, ec])
+        new2 = np.column_stack([ed, eb, ec])
+        old_q = np.minimum(_min_angle(points, T[t1]), _min_angle(points, T[t2]))
+        new_q = np.minimum(_min_angle(points, new1), _min_angle(points, new2))
+        gain = new_q - old_q
+        cand = gain > 1e-9
+        if not cand.any():
+            stats["flips"].append(0)
+            break
+        ci = np.flatnonzero(cand)
+        # independent set: each triangle keeps its best candidate edge
+        g = gain[ci]
+        best = np.full(nt, -np.inf)
+        np.maximum.at(best, t1[ci], g)
+        np.maximum.at(best, t2[ci], g)
+        pick = ci[(g >= best[t1[ci]]) & (g >= best[t2[ci]])]
+        # ties: keep one edge per triangle
+        used = np.zeros(nt, bool)
+        keep = []
+        for e in pick:  # small after the gain filter; deterministic order
+            if not used[t1[e]] and not used[t2[e]]:
+                used[t1[e]] = used[t2[e]] = True
+                keep.append(e)
+        pick = np.asarray(keep, dtype=np.int64)
+        # fidelity of the new triangles
+        reg = tri_region[t1[pick]]
+        X = np.stack([points[new1[pick]], points[new2[pick]]])
+        diam = np.max(np.linalg.norm(X[:, :, :, None, :] - X[:, :, None, :, :], axis=-1).reshape(2, len(pick), -1), axis=(0, 2))
+        doubt = ~(L[reg] * diam <= alpha)
+        if doubt.any():
+            dp = pick[doubt]
+            rd = reg[doubt]
+            vnew = np.maximum(_variation(model, points, new1[dp], rd), _variation(model, points, new2[dp], rd))
+            vold = np.maximum(_variation(model, points, T[t1[dp]], rd), _variation(model, points, T[t2[dp]], rd))
+            badf = vnew > np.maximum(alpha, vold) + 1e-12
+            stats["refused_fidelity"] += int(badf.sum())
+            keepm = np.ones(len(pick), bool)
+            keepm[np.flatnonzero(doubt)[badf]] = False
+            pick = pick[keepm]
+        if len(pick) == 0:
+            stats["flips"].append(0)
+            break
+        T[t1[pick]] = new1[pick]
+        T[t2[pick]] = new2[pick]
+        stats["flips"].append(int(len(pick)))
+    return T, stats
