@@ -329,7 +329,9 @@ def _loads(data: str | bytes, where: str) -> Any:
         raise LoadError(
             f"{where}: not valid JSON (truncated or corrupt): {exc.msg} at line {exc.lineno} column {exc.colno}"
         ) from None
-    except (ValueError, RecursionError) as exc:
+    except RecursionError:
+        raise LoadError(f"{where}: not valid JSON: nested too deeply (at most {MAX_DEPTH} levels)") from None
+    except ValueError as exc:
         raise LoadError(f"{where}: not valid JSON: {exc}") from None
 
 
