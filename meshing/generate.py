@@ -79,7 +79,7 @@ def generate_mesh(
     snap: float = 0.2,
     smooth: bool = True,
     smoothing_iterations: int = 4,
-    progress: Callable[[str, float], None] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> Mesh:
     """Mesh a BALANCED material quadtree of ``model``.
 
@@ -92,7 +92,8 @@ def generate_mesh(
     snap : grid points closer than ``snap`` x local leaf side to the boundary move onto it (0 disables).
     smooth / smoothing_iterations : quality-driven relocation (:func:`meshing.smooth.smooth`) with the
         tree's ``alpha`` as fidelity limit.
-    progress : optional callback ``progress(stage, fraction)``.
+    progress : optional callback ``progress(stage, done, total)`` (stages triangulate, smooth,
+        compositions, done).
 
     Returns a :class:`Mesh` with node/element compositions, node_sets and edge_sets for every named
     curve (edge sets list all elements along the curve, both sides on an interface), and ``info``
@@ -103,9 +104,11 @@ def generate_mesh(
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
 
+    stages = {"triangulate": 0, "smooth": 1, "compositions": 2, "done": 3}
+
     def report(stage: str, f: float) -> None:
         if progress is not None:
-            progress(stage, f)
+            progress(stage, stages[stage], 3)
 
     report("triangulate", 0.0)
     tri = triangulate(model, tree, chord_tolerance=chord_tolerance, snap=snap, quads=(element == "quad"))
@@ -240,7 +243,7 @@ def generate_mesh(
         "n_snapped": int(tri.info["n_snapped"]),
         "n_template_leaves": int(tri.info["n_template_leaves"]),
         "n_cdt_pieces": int(tri.info["n_cdt_pieces"]),
-        "timings": {k: float(v) for k, v in timings.items()},
+        "seconds": {k: float(v) for k, v in timings.items()},
         "smoothing": {k: (v if not isinstance(v, (np.integer, np.floating)) else v.item())
                       for k, v in smooth_stats.items()},
     }

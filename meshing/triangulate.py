@@ -250,7 +250,10 @@ def triangulate(
     if tree.n_leaves == 0:
         raise MeshingError("triangulate: the quadtree has no kept leaves (empty model?)")
     tol = model.tolerances.merge
-    h_min = float(tree.finest_size)
+    # the finest leaf side at the boundary (Het-Bound leaves), else the finest leaf side
+    sides_all = tree.sides()
+    hb = tree.type == int(QuadrantType.HET_BOUND)
+    h_min = float(sides_all[hb].min() if hb.any() else sides_all.min())
     if chord_tolerance is None:
         chord_tolerance = 1e-3 * h_min
     if not (chord_tolerance > 0):
@@ -289,6 +292,11 @@ def triangulate(
 
     # ---- boundary polylines -------------------------------------------------------------------------
     curve_pts = [np.asarray(c.points, dtype=np.float64).reshape(-1, 2) for c in disc.curves]
+    # straight edges need no interior points (their chords are exact): the crossings with the leaf sides
+    # provide the vertices, so Homo leaves along a straight boundary keep their templates
+    drop = [p[1:-1] for c, p in zip(disc.curves, curve_pts) if c.straight and len(p) > 2]
+    drop_tree = cKDTree(np.vstack(drop)) if drop else None
+    curve_pts = [p[[0, -1]] if (c.straight and len(p) > 2) else p for c, p in zip(disc.curves, curve_pts)]
     verts = np.asarray(disc.vertices, dtype=np.float64).reshape(-1, 2)
     all_curve = np.vstack(curve_pts) if curve_pts else np.zeros((0, 2))
 
@@ -376,6 +384,16 @@ def triangulate(
     c_off = np.concatenate([[0], np.cumsum([len(p) for p in curve_pts])]).astype(np.int64)
     # region rings as ids
     ring_list = [np.asarray(r, dtype=np.float64).reshape(-1, 2) for rr in disc.region_rings for r in rr]
+    if drop_tree is not None:
+        vt_keep = cKDTree(verts) if len(verts) else None
+        def _keep(r: NDArray[np.float64]) -> NDArray[np.float64]:
+            d, _ = drop_tree.query(r, distance_upper_bound=tol)
+            rm = np.isfinite(d)
+            if vt_keep is not None and rm.any():
+                dv, _ = vt_keep.query(r[rm], distance_upper_bound=tol)
+                rm[np.flatnonzero(rm)[np.isfinite(dv)]] = False
+            return r[~rm]
+        ring_list = [_keep(r) for r in ring_list]
     ring_reg = np.concatenate([[ri] * len(rr) for ri, rr in enumerate(disc.region_rings)] or [[]]).astype(np.int64)
     ring_hole = np.concatenate([[0] + [1] * (len(rr) - 1) for rr in disc.region_rings if len(rr)] or [[]]).astype(bool)
     r_off = np.concatenate([[0], np.cumsum([len(r) for r in ring_list])]).astype(np.int64)
@@ -491,7 +509,7 @@ def triangulate(
     rings, ring_piece = shapely.get_rings(parts, return_index=True)
     coords, cidx = shapely.get_coordinates(rings, return_index=True)
     # drop the closing point of each ring
-    last = np.r_[cidx[1:] != cidx[:-1], True]
+    last = np.r_[cidx[1:] != cidx[:-1], True] if len(cidx) else np.zeros(0, bool)
     coords, cidx = coords[~last], cidx[~last]
     pc_ids = Pt.add(coords)
     p_off = np.concatenate([[0], np.cumsum(np.bincount(cidx, minlength=len(rings)))]).astype(np.int64)
