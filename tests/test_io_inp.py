@@ -129,6 +129,12 @@ def test_unwritable_and_missing_directory(tmp_path: Path) -> None:
     missing = tmp_path / "nope" / "deck.inp"
     with pytest.raises(ExportError, match="does not exist"):
         hc.write(m, missing, materials=MATS)
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(ExportError, match="is not a directory"):
+        hc.write(m, tmp_path / "afile" / "deck.inp", materials=MATS)
+    (tmp_path / "dir.inp").mkdir()
+    with pytest.raises(ExportError, match="is a directory"):
+        hc.write(m, tmp_path / "dir.inp", materials=MATS)
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o500)
@@ -247,3 +253,28 @@ def test_run_ccx_reports_errors(tmp_path: Path) -> None:
     p.write_text("*NODE\n1, 0, 0\n*ELEMENT, TYPE=NOPE\n1, 1\n*STEP\n*STATIC\n*END STEP\n")
     with pytest.raises(ExportError, match="ccx failed"):
         run_ccx(p)
+
+
+@pytest.mark.ccx
+@needs_ccx
+@pytest.mark.parametrize("akind,ekind,factor", [
+    ("plane_stress", "triangle", 1.0),          # sigma_yy = E eps
+    ("plane_stress", "quad", 1.0),
+    ("plane_strain", "quad", 1.0 / (1 - 0.09)),  # sigma_xx = 0, eps_zz = 0
+    ("axisymmetric", "triangle6", 1.0),        # free radial surface: uniaxial bar
+    ("axisymmetric", "quad", 1.0),
+])
+def test_ccx_uniaxial_exact(tmp_path: Path, akind: str, ekind: str, factor: float) -> None:
+    """Uniform material (c_B = 3/7, Voigt E = 4): stretch eps = 0.01, lateral faces free."""
+    m = rectangle_mesh(W=1.0, H=2.0, nx=3, ny=4, kind=ekind,
+                       composition=two_material(lambda p: np.full(len(p), 3.0 / 7.0)))
+    an = Analysis(akind, thickness=0.3, loads=[Fixed("bottom", uy=0.0), Fixed("top", uy=0.02),
+                                               Fixed("left", ux=0.0)])
+    p = tmp_path / "bar.inp"
+    hc.write(m, p, materials=MATS, analysis=an)
+    r = run_ccx(p, n_nodes=m.n_nodes)
+    # ccx solves the 2D elements as expanded 3D ones: exact to ~4e-5 (measured), not to round-off
+    assert np.allclose(r.stress[:, 1], 4.0 * 0.01 * factor, rtol=2e-4)
+    assert np.abs(r.stress[:, 0]).max() < 1e-5
+    nu_eff = 0.3 / 0.7 if akind == "plane_strain" else 0.3
+    assert np.allclose(r.displacement[:, 0], -nu_eff * 0.01 * m.points[:, 0], atol=1e-6)

@@ -23,8 +23,10 @@ def check_target(path: str | os.PathLike[str]) -> Path:
     parent = p.parent if str(p.parent) else Path(".")
     if p.exists() and p.is_dir():
         raise ExportError(f"cannot write {str(p)!r}: it is a directory")
-    if not parent.is_dir():
+    if not parent.exists():
         raise ExportError(f"cannot write {str(p)!r}: directory {str(parent)!r} does not exist")
+    if not parent.is_dir():
+        raise ExportError(f"cannot write {str(p)!r}: {str(parent)!r} is not a directory")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise ExportError(f"cannot write {str(p)!r}: directory {str(parent)!r} is not writable")
     return p

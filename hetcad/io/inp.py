@@ -32,6 +32,11 @@ Material modes (``material_mode=``), properties from the compositions through a 
   ccx 2.20 rejects ``*INITIAL CONDITIONS, TYPE=FIELD`` ("unknown type", checked); without ``*EXPANSION``
   the carrier temperature causes no thermal strain, and without a ``*TEMPERATURE`` card the step keeps the
   initial temperatures. Not possible for heat analyses (temperature is the unknown there).
+  Measured in ccx 2.20: for 6-node triangles the modulus varies between integration points; for the
+  linear CPE3/CPS3/CPE4/... elements ccx evaluates the table once per element, at the mean of its nodal
+  temperatures, so there the graded mode is an element mode with nodal-average compositions. Use
+  ``triangle6`` meshes to profit from it (VM305: 16 six-node triangles reach 1 %).
+  Nodes on an interface where the composition jumps get one value (``mesh.node_composition``).
 
 Sets: ``NSET`` per ``mesh.node_sets`` name, ``*SURFACE, TYPE=ELEMENT`` (faces ``S1..S4``) per
 ``mesh.edge_sets`` name, ``ELSET`` per region, ``ELSET=EALL`` with every element. Names are upper-cased
