@@ -89,6 +89,29 @@ def _quiet_occt() -> Iterator[None]:
             p.SetTraceLevel(level)
 
 
+@contextlib.contextmanager
+def _static_values(values: dict[str, int | str]) -> Iterator[None]:
+    """Set OCCT's global ``Interface_Static`` parameters for the duration, then restore them."""
+    from OCP.Interface import Interface_Static
+
+    saved: dict[str, int | str] = {}
+    for key, value in values.items():
+        if isinstance(value, int):
+            saved[key] = Interface_Static.IVal_s(key)
+            Interface_Static.SetIVal_s(key, value)
+        else:
+            saved[key] = Interface_Static.CVal_s(key)
+            Interface_Static.SetCVal_s(key, value)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if isinstance(value, int):
+                Interface_Static.SetIVal_s(key, value)
+            else:
+                Interface_Static.SetCVal_s(key, value)
+
+
 def _faces_of(shape: object) -> list[object]:
     from OCP.TopAbs import TopAbs_FACE
     from OCP.TopExp import TopExp_Explorer
@@ -139,7 +162,6 @@ def write_step_faces(
     from OCP.APIHeaderSection import APIHeaderSection_MakeHeader
     from OCP.BRep import BRep_Builder
     from OCP.IFSelect import IFSelect_ReturnStatus
-    from OCP.Interface import Interface_Static
     from OCP.Quantity import Quantity_Color, Quantity_TOC_sRGB
     from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Writer
     from OCP.STEPControl import STEPControl_AsIs
@@ -163,9 +185,12 @@ def write_step_faces(
     _ascii(part_name, "STEP export: part name")
 
     STEPCAFControl_Controller.Init_s()
-    Interface_Static.SetIVal_s("write.stepcaf.subshapes.name", 1)
-    Interface_Static.SetCVal_s("write.step.unit", "MM")
-    Interface_Static.SetCVal_s("write.step.schema", "AP214IS")
+    ap242 = hasattr(STEPCAFControl_Writer, "SetMetadataMode")  # OCP 8 (OCCT 8): AP242 user properties
+    statics: dict[str, int | str] = {
+        "write.stepcaf.subshapes.name": 1,
+        "write.step.unit": "MM",
+        "write.step.schema": "AP242DIS" if ap242 else "AP214IS",
+    }
 
     shell = TopoDS_Shell()
     builder = BRep_Builder()
@@ -186,20 +211,19 @@ def write_step_faces(
         TDataStd_Name.Set_s(sub, TCollection_ExtendedString(name))
         color_tool.SetColor(sub, Quantity_Color(rgb[0], rgb[1], rgb[2], Quantity_TOC_sRGB), XCAFDoc_ColorSurf)
 
-    writer = STEPCAFControl_Writer()
-    writer.SetNameMode(True)
-    writer.SetColorMode(True)
-    writer.SetLayerMode(False)
-    if metadata and hasattr(writer, "SetMetadataMode"):  # OCP 8 (OCCT 8): AP242 user properties
-        from OCP.TDataStd import TDataStd_NamedData
+    with _quiet_occt(), _static_values(statics):  # the writer reads the schema when it is created
+        writer = STEPCAFControl_Writer()
+        writer.SetNameMode(True)
+        writer.SetColorMode(True)
+        writer.SetLayerMode(False)
+        if metadata and ap242:
+            from OCP.TDataStd import TDataStd_NamedData
 
-        named = TDataStd_NamedData.Set_s(label)
-        for key in sorted(metadata):
-            named.SetString(TCollection_ExtendedString(_ascii(key, "STEP metadata key")),
-                            TCollection_ExtendedString(_ascii(metadata[key], "STEP metadata value")))
-        writer.SetMetadataMode(True)
-
-    with _quiet_occt():
+            named = TDataStd_NamedData.Set_s(label)
+            for key in sorted(metadata):
+                named.SetString(TCollection_ExtendedString(_ascii(key, "STEP metadata key")),
+                                TCollection_ExtendedString(_ascii(metadata[key], "STEP metadata value")))
+            writer.SetMetadataMode(True)
         if not writer.Transfer(doc, STEPControl_AsIs):
             raise ModelError("STEP export: OCCT could not transfer the region shell")
         model = writer.ChangeWriter().Model()
@@ -230,7 +254,6 @@ def read_step_faces(path: str | os.PathLike[str]) -> list[StepFace]:
     Raises LoadError naming the file if it is not a STEP file, cannot be read or holds no face.
     """
     from OCP.IFSelect import IFSelect_ReturnStatus
-    from OCP.Interface import Interface_Static
     from OCP.Quantity import Quantity_Color
     from OCP.STEPCAFControl import STEPCAFControl_Controller, STEPCAFControl_Reader
     from OCP.TCollection import TCollection_ExtendedString
@@ -249,13 +272,12 @@ def read_step_faces(path: str | os.PathLike[str]) -> list[StepFace]:
     if not is_step_file(spath):
         raise LoadError(f"{spath}: not a STEP file (it does not start with 'ISO-10303-21;')")
     STEPCAFControl_Controller.Init_s()
-    Interface_Static.SetIVal_s("read.stepcaf.subshapes.name", 1)
     reader = STEPCAFControl_Reader()
     reader.SetNameMode(True)
     reader.SetColorMode(True)
     doc = TDocStd_Document(TCollection_ExtendedString("MDTV-XCAF"))
     XCAFApp_Application.GetApplication_s().InitDocument(doc)
-    with _quiet_occt():
+    with _quiet_occt(), _static_values({"read.stepcaf.subshapes.name": 1}):
         status = reader.ReadFile(spath)
         if status != IFSelect_ReturnStatus.IFSelect_RetDone:
             raise LoadError(f"{spath}: OCCT could not read the STEP file ({status.name})")
@@ -343,7 +365,8 @@ def edges_through(
     for i, e in enumerate(edges):
         box = Bnd_Box()
         BRepBndLib.Add_s(e, box)  # cheap, enlarged by the edge tolerance: a prefilter only
-        x0, y0, _z0, x1, y1, _z1 = box.Get()
+        pmin, pmax = box.CornerMin(), box.CornerMax()  # (Bnd_Box.Get() is not wrapped on OCP 8)
+        x0, y0, x1, y1 = pmin.X(), pmin.Y(), pmax.X(), pmax.Y()
         if lo[0] > x1 + tolerance or lo[1] > y1 + tolerance or hi[0] < x0 - tolerance or hi[1] < y0 - tolerance:
             continue
         ok = True
