@@ -374,7 +374,23 @@ def _general_fuse(shapes: list[TopoDS_Shape], fuzzy: float) -> BOPAlgo_Builder:
     return builder
 
 
-def _images(builder: BOPAlgo_Builder, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+class _NoFuse:
+    """Stand-in for a general fuse of a single shape (BOPAlgo_Builder refuses one argument)."""
+
+    def __init__(self, shape: TopoDS_Shape) -> None:
+        self._shape = shape
+
+    def Shape(self) -> TopoDS_Shape:
+        return self._shape
+
+    def Modified(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
+        return []
+
+    def IsDeleted(self, shape: TopoDS_Shape) -> bool:
+        return False
+
+
+def _images(builder: Any, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
     mod = list(builder.Modified(shape))
     if mod:
         return mod
@@ -450,7 +466,7 @@ def _evaluate(tree: Node, materials: Sequence[Any], name: str) -> "HetObject":
     tol = _REL_TOL * size
 
     # 1. atoms
-    gf = _general_fuse([leaf.face for leaf in leaves], 0.0)
+    gf: Any = _general_fuse([leaf.face for leaf in leaves], 0.0) if len(leaves) > 1 else _NoFuse(leaves[0].face)
     atom_map = IndexedMapOfShape()
     TopExp.MapShapes_s(gf.Shape(), TopAbs_FACE, atom_map)
     inside: list[set[int]] = [set() for _ in range(atom_map.Extent())]
