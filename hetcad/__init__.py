@@ -18,6 +18,15 @@ __version__ = "0.1.0"
 # public name -> module that defines it
 _LAZY: dict[str, str] = {
     # modelling (features)
+    "Feature": "features.hft",
+    "Union": "features.hft",
+    "Difference": "features.hft",
+    "Intersection": "features.hft",
+    "union": "features.hft",
+    "intersection": "features.hft",
+    "Model": "features.hft",
+    "HetObject": "features.model",
+    "as_face": "features.geometry",
     # meshing
     "Mesh": "meshing.mesh",
     "ElementBlock": "meshing.mesh",
