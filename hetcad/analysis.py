@@ -65,7 +65,11 @@ class Fixed:
 
 @dataclass(frozen=True)
 class Pressure:
-    """Pressure ``p`` (force per area, > 0 into the body) on an edge set."""
+    """Pressure ``p`` (force per area, > 0 into the element) on an edge set.
+
+    Applied to every element face of the set: on an interface edge listed from both sides the two
+    pressures cancel (name an outer edge).
+    """
 
     edge: str
     p: float

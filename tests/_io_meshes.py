@@ -70,6 +70,9 @@ def rectangle_mesh(W: float = 1.0, H: float = 1.0, nx: int = 8, ny: int = 8, kin
         "top": [(c, 2) for c, (i, j) in enumerate(cell_ij) if j == ny - 1],
         "left": [(c, 3) for c, (i, j) in enumerate(cell_ij) if i == 0],
     }
+    if two_regions and nx % 2 == 0:  # the line x = W/2 between the regions, listed from both sides
+        sides["interface"] = ([(c, 1) for c, (i, j) in enumerate(cell_ij) if i == nx // 2 - 1]
+                              + [(c, 3) for c, (i, j) in enumerate(cell_ij) if i == nx // 2])
     if kind == "quad":
         elems = quads
         edge_sets = {k: np.array(v, dtype=np.int64) for k, v in sides.items()}
@@ -106,6 +109,8 @@ def rectangle_mesh(W: float = 1.0, H: float = 1.0, nx: int = 8, ny: int = 8, kin
     node_sets["right"] = np.flatnonzero(np.abs(pts[:, 0] - W) < tol)
     node_sets["bottom"] = np.flatnonzero(np.abs(pts[:, 1]) < tol)
     node_sets["top"] = np.flatnonzero(np.abs(pts[:, 1] - H) < tol)
+    if "interface" in edge_sets:
+        node_sets["interface"] = np.flatnonzero(np.abs(pts[:, 0] - W / 2) < tol)
     del n, cell_of
     return Mesh(
         points=pts,

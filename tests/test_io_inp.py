@@ -213,6 +213,24 @@ def test_ccx_traction_equals_pressure(tmp_path: Path, ekind: str) -> None:
     assert np.allclose(up, ut, rtol=1e-6, atol=1e-12 * np.abs(up).max())
 
 
+def test_traction_on_interface_counted_once(tmp_path: Path) -> None:
+    """Equivalent nodal forces of a traction sum to t * length * thickness, also on an edge set that lists
+    its edges from both sides (an interface)."""
+    for kind in ("triangle", "triangle6"):
+        m = rectangle_mesh(W=2.0, H=1.5, nx=4, ny=3, kind=kind, two_regions=True)
+        an = Analysis("plane_stress", thickness=0.5, loads=[Fixed("bottom", ux=0.0, uy=0.0),
+                                                            Traction("interface", 0.2, -0.4),
+                                                            Traction("top", 1.0, 0.0)])
+        p = tmp_path / f"{kind}.inp"
+        hc.write(m, p, materials=MATS, analysis=an)
+        block = p.read_text().split("*CLOAD\n")[1].split("*")[0].splitlines()
+        f = np.zeros(2)
+        for ln in block:
+            node, dof, val = ln.split(",")
+            f[int(dof) - 1] += float(val)
+        assert f == pytest.approx([0.2 * 1.5 * 0.5 + 1.0 * 2.0 * 0.5, -0.4 * 1.5 * 0.5])
+
+
 @pytest.mark.ccx
 @needs_ccx
 def test_ccx_graded_heat_plate(tmp_path: Path) -> None:

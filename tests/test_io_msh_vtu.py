@@ -63,10 +63,24 @@ def test_msh_gmsh_opens(tmp_path: Path, kind: str) -> None:
         views = gmsh.view.getTags()
     finally:
         gmsh.finalize()
-    assert names == {"west": 2, "east": 2, "left": 1, "right": 1, "bottom": 1, "top": 1}
+    assert names == {"west": 2, "east": 2, "left": 1, "right": 1, "bottom": 1, "top": 1, "interface": 1}
     assert len(tags) == m.n_nodes
     assert sum(len(t) for t in etags) == m.n_elements
     assert len(views) == m.n_materials
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_msh_interface_edges_once(tmp_path: Path, kind: str) -> None:
+    """The interface edge set lists each edge from both sides; .msh has one line element per edge."""
+    m = rectangle_mesh(nx=4, ny=3, kind=kind, two_regions=True)
+    assert m.edge_sets["interface"].shape[0] == 6
+    hc.write(m, tmp_path / "m.msh")
+    r = meshio.read(tmp_path / "m.msh")
+    tag = r.field_data["interface"][0]
+    lines = [(c, d) for c, d in zip(r.cells, r.cell_data["gmsh:physical"]) if c.type == LINE[kind]]
+    conn = np.concatenate([c.data[d == tag] for c, d in lines])
+    assert conn.shape[0] == 3
+    assert np.allclose(r.points[conn[:, :2].ravel(), 0], 0.5)
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -472,6 +472,12 @@ def _steps(mesh: Any, analysis: Analysis, nset_names: dict[str, str], ip_output:
             elif isinstance(ld, Traction):
                 rows = edge_rows(ld)
                 pairs, mids = _edge_nodes(mesh, rows)
+                # an edge set on an interface lists the edge from both sides: load each edge once
+                _, first = np.unique(np.sort(pairs, axis=1), axis=0, return_index=True)
+                first = np.sort(first)
+                pairs = pairs[first]
+                mids = mids[first] if mids is not None else None
+                rows = rows[first]
                 L = np.linalg.norm(mesh.points[pairs[:, 1]] - mesh.points[pairs[:, 0]], axis=1)
                 f = L * analysis.thickness
                 t = np.array([ld.tx, ld.ty])

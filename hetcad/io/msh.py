@@ -77,7 +77,12 @@ def write_msh(mesh: Any, path: str | os.PathLike[str], *, materials: Any = None,
     offs = mesh.block_offsets
     regions = [r for r in range(len(mesh.region_names)) if np.any(mesh.element_region == r)]
     edge_names = sorted(k for k, v in mesh.edge_sets.items() if v.size)
-    lines = {name: _edge_lines(mesh, mesh.edge_sets[name]) for name in edge_names}
+    lines = {}
+    for name in edge_names:
+        conn, gtype = _edge_lines(mesh, mesh.edge_sets[name])
+        # an edge set on an interface lists the edge from both sides: one line element per edge
+        _, first = np.unique(np.sort(conn[:, :2], axis=1), axis=0, return_index=True)
+        lines[name] = (conn[np.sort(first)], gtype)
     # surface element blocks: (region, kind) in region order then block order
     sblocks = []
     for r in regions:
