@@ -193,7 +193,10 @@ def dump_sidecar(sidecar: Sidecar) -> str:
     except (TypeError, ValueError) as exc:
         raise ModelError(f"sidecar: the model holds data that JSON cannot store: {exc}") from exc
     # the writer's own output must pass the reader's checks (caps, keys): refuse to write what we can't read
-    _Checker("sidecar").check(json.loads(text), "")
+    try:
+        _Checker("sidecar").check(json.loads(text), "")
+    except LoadError as exc:
+        raise ModelError(f"the model does not fit in a sidecar: {exc}") from None
     # one line per point instead of one line per coordinate (same JSON value)
     num = r"-?[0-9][0-9.eE+-]*"
     text = re.sub(rf"\[\s*({num}),\s*({num})\s*\]", r"[\1, \2]", text)

@@ -202,3 +202,24 @@ def test_callable_law_cannot_be_stored_and_nothing_is_left(tmp_path: Path) -> No
     with pytest.raises(ExportError, match="cannot be stored without code"):
         hc.write_step(m, target)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_byte_identical_across_processes(written: Path, tmp_path: Path) -> None:
+    """No dependence on object ids, hashes or the clock: another interpreter writes the same bytes."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.path.insert(0, %r)\n"
+        "import hetcad as hc, test_step\n"
+        "hc.write_step(test_step._model(), %r)\n" % (str(Path(__file__).parent), str(tmp_path / "part.step"))
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, timeout=300)
+    assert (tmp_path / "part.step").read_bytes() == written.read_bytes()
+    assert (tmp_path / "part.step.json").read_bytes() == Path(str(written) + ".json").read_bytes()
+
+
+def test_registry_with_a_mesh_and_model(model, tmp_path: Path) -> None:
+    p = tmp_path / "m.step"
+    hc.write(object(), p, model=model)  # the mesh is not needed: the STEP file describes the model
+    assert hc.load(p).n_regions == model.n_regions
