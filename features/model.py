@@ -23,20 +23,20 @@ from numpy.typing import NDArray
 from OCP.BRep import BRep_Tool
 from OCP.BRepAdaptor import BRepAdaptor_Curve, BRepAdaptor_Surface
 from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
-from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace, BRepBuilderAPI_MakePolygon
+from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace
 from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
 from OCP.IntTools import IntTools_FClass2d
 from OCP.Extrema import Extrema_ExtPC
 from OCP.GCPnts import GCPnts_UniformDeflection
 from OCP.GeomAbs import GeomAbs_Line
-from OCP.gp import gp_Pnt, gp_Pnt2d
+from OCP.gp import gp_Pln, gp_Pnt, gp_Pnt2d
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_FORWARD, TopAbs_IN, TopAbs_ON, TopAbs_REVERSED, TopAbs_VERTEX
 from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face
 
 from features.geometry import to_edge, to_face, to_vertex, to_wire, face_area, face_wires, shape_bounds
 from features.hft import edge_lies_on
-from features.occ import IndexedMapOfShape, _compound
+from features.occ import IndexedMapOfShape, _compound, list_of_shapes
 from hetcad.errors import ModelError
 from hetcad.tolerances import Tolerances
 
@@ -90,11 +90,9 @@ def _signed_area(ring: NDArray[np.float64]) -> float:
 
 
 def _box_face(box: Sequence[float]) -> TopoDS_Face:
+    """The planar face of box ``[x0, y0, x1, y1]`` (on ``gp_Pln()``: u = x, v = y; normal +Z)."""
     x0, y0, x1, y1 = (float(v) for v in box)
-    poly = BRepBuilderAPI_MakePolygon(
-        gp_Pnt(x0, y0, 0), gp_Pnt(x1, y0, 0), gp_Pnt(x1, y1, 0), gp_Pnt(x0, y1, 0), True
-    )
-    return BRepBuilderAPI_MakeFace(poly.Wire(), True).Face()
+    return BRepBuilderAPI_MakeFace(gp_Pln(), x0, x1, y0, y1).Face()
 
 
 def _curve_params(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float, closed: bool) -> np.ndarray:
@@ -353,13 +351,15 @@ class HetObject:
                 shapely.prepare(poly)
                 polys.append(poly)
             segs = []
-            for c in disc.curves:
+            seg_straight = []
+            for k, c in enumerate(disc.curves):
                 p = c.points
                 segs.append(np.stack([p[:-1], p[1:]], axis=1))
+                seg_straight.append(np.full(len(p) - 1, self._straight[k]))
             seg = np.concatenate(segs, axis=0)
             lines = shapely.linestrings(seg)
             tree = shapely.STRtree(lines)
-            self._fine = (delta, polys, tree, lines)
+            self._fine = (delta, polys, tree, np.concatenate(seg_straight))
         return self._fine
 
     def _classifier(self, r: int) -> tuple[Any, tuple[float, ...]]:
@@ -393,7 +393,7 @@ class HetObject:
         out = np.full(pts.shape[0], -1, dtype=np.int64)
         if pts.shape[0] == 0:
             return out
-        delta, polys, tree, _lines = self._fine_data()
+        delta, polys, tree, _straight = self._fine_data()
         x, y = pts[:, 0], pts[:, 1]
         for r, poly in enumerate(polys):
             free = out < 0
@@ -420,7 +420,12 @@ class HetObject:
         ]
 
     def _common_faces(self, box_face: TopoDS_Face, r: int) -> list[TopoDS_Face]:
-        op = BRepAlgoAPI_Common(box_face, self._regions[r])
+        op = BRepAlgoAPI_Common()
+        op.SetArguments(list_of_shapes([box_face]))
+        op.SetTools(list_of_shapes([self._regions[r]]))
+        op.SetRunParallel(False)
+        op.SetUseOBB(True)
+        op.Build()
         if not op.IsDone():
             raise ModelError(f"model {self.name!r}: OCCT Common of a box with region {r} failed")
         out = []
@@ -446,6 +451,26 @@ class HetObject:
             return INSIDE, found[0][0]
         return CUT, -1
 
+    def _polygon_box_state(
+        self, b: NDArray[np.float64], geoms: NDArray[Any], polys: list[Any]
+    ) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
+        """Exact state of boxes whose nearby boundary is straight (exact polygon edges), with shapely."""
+        full = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+        tiny = self._tol.area
+        areas = np.stack([shapely.area(shapely.intersection(geoms, p)) for p in polys], axis=1)  # (f, R)
+        hit = areas > tiny
+        nhit = hit.sum(axis=1)
+        state = np.full(len(b), CUT, dtype=np.int8)
+        region = np.full(len(b), -1, dtype=np.int64)
+        state[nhit == 0] = OUTSIDE
+        one = nhit == 1
+        r1 = np.argmax(hit, axis=1)
+        a1 = areas[np.arange(len(b)), r1]
+        inside = one & (np.abs(a1 - full) <= np.maximum(tiny, 1e-9 * full))
+        state[inside] = INSIDE
+        region[inside] = r1[inside]
+        return state, region
+
     def classify_boxes(self, boxes: NDArray[np.float64]) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
         """``state`` ``(m,)`` (BoxState values) and ``region`` ``(m,)`` of boxes ``(m, 4)``.
 
@@ -460,7 +485,7 @@ class HetObject:
         region = np.full(m, -1, dtype=np.int64)
         if m == 0:
             return state, region
-        delta, _polys, tree, _lines = self._fine_data()
+        delta, polys, tree, seg_straight = self._fine_data()
         margin = 2.0 * delta + 10 * self._tol.geometry
         geoms = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
         near_pairs = tree.query(geoms, predicate="dwithin", distance=margin)
@@ -483,13 +508,22 @@ class HetObject:
                 hits = tree.query(shrunk, predicate="intersects")
                 sure[idx[np.unique(hits[0])]] = True
         state[sure] = CUT
-        doubtful = np.nonzero(near & ~sure)[0]
-        for i in doubtful:
+        doubtful = near & ~sure
+        # doubtful boxes near straight edges only: the polygons are exact there, shapely decides exactly
+        curved_near = np.zeros(m, dtype=bool)
+        curved_near[near_pairs[0][~seg_straight[near_pairs[1]]]] = True
+        flat = np.nonzero(doubtful & ~curved_near)[0]
+        if flat.size:
+            fs, fr = self._polygon_box_state(b[flat], geoms[flat], polys)
+            state[flat] = fs
+            region[flat] = fr
+        occt = np.nonzero(doubtful & curved_near)[0]
+        for i in occt:
             s, r = self._exact_box_state(tuple(float(v) for v in b[i]))
             state[i] = s
             region[i] = r
-        log.debug("classify_boxes: %d boxes, %d far, %d surely cut, %d exact", m, far.size, int(sure.sum()),
-                  doubtful.size)
+        log.debug("classify_boxes: %d boxes, %d far, %d surely cut, %d by exact polygons, %d by OCCT", m,
+                  far.size, int(sure.sum()), flat.size, occt.size)
         return state, region
 
     def _face_rings(self, face: TopoDS_Face, deflection: float) -> tuple[NDArray[np.float64], ...]:
