@@ -57,11 +57,13 @@ analysis = hc.Analysis(
     loads=[hc.Fixed("bottom", uy=0.0), hc.Fixed("top", uy=EPS), hc.Fixed("left", ux=0.0)],
 )
 
-# per material mode: mesh options and deck options that reach 1 % at the three check lines
+# per material mode: mesh options and deck options that reach 1 % at the three check lines (measured:
+# graded 1240 six-node triangles, max error 0.64 %; element and bins 16384 quads (the depth limit,
+# uniform 128 x 128), 0.81 %: element-constant moduli need cells of width < 0.01 at x = 0 and x = 1)
 mesh_options = {
-    "graded": dict(resolution=3, alpha=0.05, element="triangle6"),
-    "element": dict(resolution=3, alpha=0.0025, element="triangle"),
-    "bins": dict(resolution=3, alpha=0.0025, element="triangle"),
+    "graded": dict(resolution=3, alpha=0.1, element="triangle6"),
+    "element": dict(resolution=3, alpha=0.005, element="quad"),
+    "bins": dict(resolution=3, alpha=0.005, element="quad"),
 }
 deck_options = {
     "graded": dict(material_mode="graded"),
@@ -84,10 +86,17 @@ def sigma_yy_at(mesh: "hc.Mesh", stress: np.ndarray, x: float, band: float = 0.0
     return float(coef[0])
 
 
+def _mesher():
+    fn = getattr(hc, "mesh", None)
+    if fn is None:  # the facade name may not be registered yet
+        from hetcad.pipeline import mesh as fn
+    return fn
+
+
 def solve(mode: str, workdir: Path, mesh: "hc.Mesh | None" = None) -> tuple["hc.Mesh", list[float]]:
     """Mesh (unless given), write the deck of ``mode``, run ccx; sigma_yy at X_CHECK."""
     if mesh is None:
-        mesh = hc.mesh(model, **mesh_options[mode])
+        mesh = _mesher()(model, **mesh_options[mode])
     deck = workdir / f"vm305_{mode}.inp"
     hc.write(mesh, deck, materials=materials, analysis=analysis, **deck_options[mode])
     res = hc.run_ccx(deck, workdir, n_nodes=mesh.n_nodes)

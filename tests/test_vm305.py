@@ -4,7 +4,8 @@ Exact: sigma_yy(x) = E(x) 0.2 / (1 - nu^2), E(x) = exp(ln 8 x): 0.2198, 0.6216, 
 Per material mode, the structured meshes below are the coarsest (in steps tried) that reach 1 %
 (measured: graded 8 x 1 columns of 6-node triangles = 16 elements, max error 0.54 %; element mode 120 x 1
 cells of 3-node triangles = 240 elements, 0.73 %; bins of width 0.002, same mesh, 0.73 %).
-With the real pipeline, the meshes come from ``examples/vm305_plate.py``.
+``test_vm305_real_mesh`` solves the example ``examples/vm305_plate.py``: the build123d plate meshed by the
+material quadtree (graded: 1240 six-node triangles, element / bins: 16384 quads).
 """
 
 from __future__ import annotations
@@ -73,12 +74,15 @@ def test_graded_beats_element_mode_on_the_same_mesh(tmp_path: Path) -> None:
     assert err["graded"] < 0.01 < err["element"]
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("mode", ["graded", "element", "bins"])
+@pytest.mark.parametrize("mode", [
+    "graded",
+    pytest.param("element", marks=pytest.mark.slow),  # 16384 quads: ~13 s
+    pytest.param("bins", marks=pytest.mark.slow),
+])
 def test_vm305_real_mesh(tmp_path: Path, mode: str) -> None:
-    """The example: the plate modelled with build123d, meshed by the material quadtree."""
-    if "mesh" not in getattr(hc, "_LAZY", {}):
-        pytest.skip("hetcad.mesh (the meshing pipeline) is not available yet")
+    """The example: the plate modelled with build123d, meshed by the material quadtree, solved by ccx."""
+    pytest.importorskip("hetcad.pipeline")
+    pytest.importorskip("build123d")
     sys.path.insert(0, str(Path(__file__).parents[1] / "examples"))
     import vm305_plate
 
