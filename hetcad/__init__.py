@@ -27,6 +27,11 @@ _LAZY: dict[str, str] = {
     "Model": "features.hft",
     "HetObject": "features.model",
     "as_face": "features.geometry",
+    # the pipeline: one call from a model to a mesh
+    "mesh": "hetcad.pipeline",
+    "mesh_model": "hetcad.pipeline",
+    "MeshingResult": "hetcad.pipeline",
+    "plot_result": "hetcad.plots",
     # meshing
     "Mesh": "meshing.mesh",
     "ElementBlock": "meshing.mesh",

@@ -163,7 +163,7 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
     from hetcad.report import build_report
 
     t0 = time.perf_counter()
-    known = sorted(hio.formats())
+    known = sorted(f.extension for f in hio.formats())
     outputs = _check_outputs(args.output or [], known)
     aux = _check_outputs([p for p in (args.report, args.plot) if p], [".json", ".png"])
     if args.report and Path(args.report).suffix.lower() != ".json":
@@ -188,8 +188,10 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
     finally:
         bar.close()
     t = time.perf_counter()
+    materials = getattr(model, "materials", None)
     for out in outputs:
-        hio.write(result.mesh, out, model=model, analysis=analysis)
+        extra_args = {"model": model} if out.suffix.lower() in (".step", ".stp") else {}
+        hio.write(result.mesh, out, materials=materials, analysis=analysis, **extra_args)
     if args.plot:
         from hetcad.plots import plot_result
 
@@ -231,11 +233,9 @@ def _cmd_export_step(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -
 
     (out,) = _check_outputs([args.output], [".step", ".stp"])
     model, _, _ = load_model_file(args.model)
-    from hetcad.io.step import write_model_step
-
-    written = write_model_step(model, out)
+    hio.write(model, out)
     if not args.quiet:
-        stdout.write(f"wrote {', '.join(str(w) for w in written)}\n")
+        stdout.write(f"wrote {out} and its sidecar {out}.json\n")
     return EXIT_OK
 
 
