@@ -1,0 +1,81 @@
+"""The example H2 of Chiu, Kou & Tan (2011), section 4 (its figure 10 is lost; this is our reconstruction).
+
+What the paper states: three materials; edge e4 has composition (0, 1, 0), vertex v1 (1, 0, 0) and vertex
+v2 (0, 0, 1); quadratic and exponential distance functions are used in node H2 and in e3; meshed with
+quadtree resolution 7 and variation threshold 0.1.
+
+What we chose (the paper does not say):
+
+* the shape: a plate 100 x 60 whose top edge is a circular arc through (50, 75) (a curved material
+  boundary); e1 is the bottom edge, e2 the right edge, e3 the top arc and e4 the left edge;
+  v1 = (100, 0) and v2 = (100, 60), the two corners that are not on e4 (so that the compositions given on
+  e4 and at v1, v2 do not contradict each other);
+* the node law: Quadratic on the object node (the Graded function's law, applies to every source);
+* "exponential in e3": e3 is a material source of its own with the law ``Exponential(rate=4)``
+  (distance measured in units of the model size, 100). The paper gives e3 no composition; we give it
+  v2's (0, 0, 1), the only choice that keeps every stated composition exact at v2 (which lies on e3).
+  The one point where two sources disagree is the corner (0, 60) shared by e3 and e4 (the
+  composition jumps there);
+* the materials: a titanium alloy, zirconia and alumina (isotropic, MPa / t mm^-3 / W mm^-1 K^-1).
+
+``model`` is built at import; ``mesh_options`` are the paper's meshing parameters.
+``python examples/paper_h2.py`` prints the model summary.
+"""
+
+from __future__ import annotations
+
+import build123d as bd
+
+from features.functions import Graded
+from features.hft import Feature, Model
+from features.laws import Exponential, Quadratic
+from features.materials import Material
+from features.sources import Source
+
+WIDTH, HEIGHT, RISE = 100.0, 60.0, 15.0
+
+materials = [
+    Material("Ti6Al4V", E=110e3, nu=0.34, density=4.43e-9, conductivity=6.7e-3, expansion=8.6e-6, color="#8c8c9c"),
+    Material("ZrO2", E=200e3, nu=0.30, density=5.68e-9, conductivity=2.0e-3, expansion=10.5e-6, color="#e0d090"),
+    Material("Al2O3", E=380e3, nu=0.22, density=3.95e-9, conductivity=30.0e-3, expansion=8.1e-6, color="#c05040"),
+]
+
+mesh_options = {"resolution": 7, "alpha": 0.1}
+
+
+def build_shape() -> tuple[bd.Face, dict[str, bd.Edge], dict[str, tuple[float, float]]]:
+    """The plate face, its edges e1..e4 and its vertices v1, v2."""
+    p0, p1, p2, p3 = (0.0, 0.0), (WIDTH, 0.0), (WIDTH, HEIGHT), (0.0, HEIGHT)
+    e1 = bd.Edge.make_line(p0, p1)
+    e2 = bd.Edge.make_line(p1, p2)
+    e3 = bd.Edge.make_three_point_arc(p2, (WIDTH / 2, HEIGHT + RISE), p3)
+    e4 = bd.Edge.make_line(p3, p0)
+    face = bd.Face(bd.Wire([e1, e2, e3, e4]))
+    return face, {"e1": e1, "e2": e2, "e3": e3, "e4": e4}, {"v1": p1, "v2": p2}
+
+
+def build_model():
+    face, edges, vertices = build_shape()
+    function = Graded(
+        [
+            Source(edges["e4"], (0.0, 1.0, 0.0), name="e4"),
+            Source(vertices["v1"], (1.0, 0.0, 0.0), name="v1"),
+            Source(vertices["v2"], (0.0, 0.0, 1.0), name="v2"),
+            Source(edges["e3"], (0.0, 0.0, 1.0), law=Exponential(rate=4.0), name="e3"),
+        ],
+        law=Quadratic(),
+        name="H2",
+    )
+    plate = Feature(face, function, "H2", edges=edges)
+    return Model(plate, materials, name="paper_H2")
+
+
+model = build_model()
+
+
+def main() -> None:
+    print(model.summary())
+
+
+if __name__ == "__main__":
+    main()
