@@ -41,6 +41,15 @@ def tangent():
 
 
 @pytest.fixture(scope="module")
+def corners():
+    """Boundaries through box corners: a triangle whose hypotenuse runs along grid diagonals, and a
+    circle through the grid points (1, 1), (3, 1), (3, 3), (1, 3)."""
+    tri = Feature(bd.Polygon((0, 0), (4, 0), (0, 4), align=None), UA, "tri")
+    ring = Feature(bd.Pos(2, 2) * bd.Circle(math.sqrt(2.0)), UB, "ring")
+    return Model(Union(tri, ring), MATS)
+
+
+@pytest.fixture(scope="module")
 def dyadic():
     """Two rectangles on grid lines sharing the interface x = 2, plus a hole on grid lines."""
     a = Feature(rect(0.5, 0.5, 1.5, 3.0), UA, "a")
@@ -97,7 +106,7 @@ def test_is_meshable_model(disc, dyadic, mixed) -> None:
     assert "disc" in disc.summary() and "named edges" in mixed.summary()
 
 
-@pytest.mark.parametrize("name", ["disc", "tangent", "dyadic", "mixed"])
+@pytest.mark.parametrize("name", ["disc", "tangent", "dyadic", "mixed", "corners"])
 def test_classify_boxes_vs_brute_force(name, request) -> None:
     obj = request.getfixturevalue(name)
     boxes = grid_boxes(0.0, 4.0, [1, 2, 3, 4])
@@ -120,7 +129,7 @@ def test_classify_boxes_tangent_and_corner_cases(tangent, dyadic) -> None:
     assert r.tolist() == [0, 1, -1, -1, -1]
 
 
-@pytest.mark.parametrize("name", ["disc", "dyadic", "mixed"])
+@pytest.mark.parametrize("name", ["disc", "dyadic", "mixed", "corners"])
 def test_box_cells_areas(name, request) -> None:
     obj = request.getfixturevalue(name)
     boxes = grid_boxes(0.0, 4.0, [2, 3])
@@ -163,7 +172,7 @@ def _ref_regions(obj, pts) -> np.ndarray:
     return out
 
 
-@pytest.mark.parametrize("name", ["disc", "dyadic", "mixed"])
+@pytest.mark.parametrize("name", ["disc", "dyadic", "mixed", "corners"])
 def test_regions_of_vs_occt(name, request) -> None:
     obj = request.getfixturevalue(name)
     rng = np.random.default_rng(1)
@@ -196,7 +205,7 @@ def test_compositions_dispatch(mixed) -> None:
     assert lp is None or lp > 0
 
 
-@pytest.mark.parametrize("name", ["disc", "dyadic", "mixed"])
+@pytest.mark.parametrize("name", ["disc", "dyadic", "mixed", "corners"])
 def test_discretise(name, request) -> None:
     obj = request.getfixturevalue(name)
     ct, ms = 1e-3, 0.2
