@@ -259,3 +259,18 @@ def test_twin_part_cadquery_equals_build123d() -> None:
     np.testing.assert_array_equal(np.isnan(ca), np.isnan(cb))
     np.testing.assert_allclose(ca, cb, atol=1e-12, equal_nan=True)
     assert sorted(a.named_edges) == sorted(b.named_edges) == ["hole", "left"]
+
+
+def test_atoms_of_one_leaf_merge_back_into_one_region() -> None:
+    a = Feature(square(0, 0, 4, 4), UA, "a")
+    b = Feature(square(1, 1, 2, 2), UB, "b")
+    c = Feature(square(2, 1, 3, 2), UB, "c")  # leaves of a in and outside c are several atoms
+    obj = Model(a | (b - c), MATS)
+    assert obj.region_names == ("a", "b")
+    assert obj.region_areas == pytest.approx((14.0, 2.0))
+    d = obj.discretise(1e-3, 10.0)
+    assert len(d.region_rings[0]) == 2  # one face with one hole, not several atoms
+    # the outer square keeps 4 edges (merged back), the hole boundary is shared with b
+    shared = [k for k, (l, r) in enumerate(obj.edge_regions) if min(l, r) >= 0]
+    assert len(shared) >= 3
+    assert sum(1 for l, r in obj.edge_regions if -1 in (l, r)) == 4
