@@ -1,0 +1,519 @@
+"""Material sources: reference geometry carrying a composition, and fast distances to it.
+
+A :class:`Source` is a point or a curve (an edge or a wire of build123d, cadquery or raw OCCT) in the
+plane z = 0, a composition and optionally its own gradation law. Curves are discretised ONCE, at
+construction, into polylines with OCCT ``GCPnts_UniformDeflection`` (deflection ``tol`` = 1e-7 x the
+source's bounding size, or ``tolerance=``); straight edges keep their two end points. The polylines are the
+source from then on: distances are exact distances to them, ``to_dict`` stores them and ``from_dict``
+rebuilds a source that gives the same distances bit for bit, without OCCT.
+
+Distances to a polyline with many segments (:func:`polyline_distances`) use a k-d tree on the vertices:
+for each point the ``K`` nearest vertices are found and the exact distances to the segments adjacent to
+them are taken; call their minimum ``d_c``. Correctness: the true nearest segment ``s*`` (length
+``l <= h``, ``h`` the longest segment) lies at distance ``d* <= d_c``; the foot of the perpendicular is
+within ``l / 2`` of one end point of ``s*``, so by Pythagoras that end point is at distance
+``<= sqrt(d*^2 + h^2/4) <= sqrt(d_c^2 + h^2/4)``. If the K-th nearest vertex is farther than that, the end
+point is among the K found, ``s*`` was examined, and ``d_c`` is exact. Rows where the test fails (points
+near a centre of curvature, where many vertices are nearly equidistant) are recomputed by brute force over
+all segments.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hetcad.errors import ModelError
+
+from features.laws import Law, law_from_dict
+from features.materials import check_compositions
+
+__all__ = ["Source", "polyline_distances", "discretise_edge"]
+
+REL_DEFLECTION = 1e-7
+"""Deflection of a curved source's polyline, relative to the source's bounding size."""
+
+_KS = (4, 16, 64)  # nearest vertices examined per point, escalating for points that fail the test
+_BRUTE_MAX_SEGMENTS = 32  # below this, brute force is faster than the tree
+_CHUNK = 1 << 16
+
+
+# ----------------------------------------------------------------------------------------- distances
+def _segment_arrays(paths: Sequence[NDArray[np.float64]]) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Segments ``A, B`` ``(m, 2)``, vertices ``V`` ``(v, 2)`` and for each vertex its two adjacent
+    segment indices ``(v, 2)`` (a path end repeats its only segment; a one-point path is a zero-length
+    segment)."""
+    a_list, b_list, v_list, adj_list = [], [], [], []
+    m = 0
+    for p in paths:
+        q = len(p)
+        if q == 1:
+            a_list.append(p)
+            b_list.append(p)
+            v_list.append(p)
+            adj_list.append(np.array([[m, m]], dtype=np.int64))
+            m += 1
+            continue
+        a_list.append(p[:-1])
+        b_list.append(p[1:])
+        v_list.append(p)
+        idx = np.arange(q, dtype=np.int64)
+        prev = m + np.maximum(idx - 1, 0)
+        nxt = m + np.minimum(idx, q - 2)
+        adj_list.append(np.stack([prev, nxt], axis=1))
+        m += q - 1
+    return (
+        np.concatenate(a_list),
+        np.concatenate(b_list),
+        np.concatenate(v_list),
+        np.concatenate(adj_list),
+    )
+
+
+def _brute_sq(points: NDArray[np.float64], A: NDArray[np.float64], B: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Squared distance ``(n,)`` from each point to the nearest of all segments, looping over segments."""
+    px, py = points[:, 0], points[:, 1]
+    best = np.full(len(points), np.inf)
+    for (ax, ay), (bx, by) in zip(A.tolist(), B.tolist()):
+        ex, ey = bx - ax, by - ay
+        ll = ex * ex + ey * ey
+        dx = px - ax
+        dy = py - ay
+        if ll > 0.0:
+            t = np.clip((dx * ex + dy * ey) * (1.0 / ll), 0.0, 1.0)
+            dx = dx - t * ex
+            dy = dy - t * ey
+        np.minimum(best, dx * dx + dy * dy, out=best)
+    return best
+
+
+def _cand_sq(points: NDArray[np.float64], A: NDArray, B: NDArray, cand: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Squared distance ``(n,)`` from each point to the nearest of its candidate segments ``(n, c)``."""
+    a = A[cand]  # (n, c, 2)
+    e = B[cand] - a
+    d = points[:, None, :] - a
+    ll = np.einsum("ijk,ijk->ij", e, e)
+    dot = np.einsum("ijk,ijk->ij", d, e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(ll > 0.0, dot / ll, 0.0)
+    np.clip(t, 0.0, 1.0, out=t)
+    d -= t[:, :, None] * e
+    return np.einsum("ijk,ijk->ij", d, d).min(axis=1)
+
+
+class _PolylineIndex:
+    """Segments of a set of polylines with a k-d tree on their vertices (see the module docstring)."""
+
+    def __init__(self, paths: Sequence[NDArray[np.float64]]) -> None:
+        self.A, self.B, self.V, self.adj = _segment_arrays(paths)
+        self.h = float(np.sqrt(((self.B - self.A) ** 2).sum(axis=1)).max())
+        self._tree: Any = None
+
+    def distances(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Exact distances ``(n,)`` from ``points`` ``(n, 2)`` to the union of the segments."""
+        n = len(points)
+        if n == 0:
+            return np.zeros(0)
+        if len(self.A) <= _BRUTE_MAX_SEGMENTS:
+            return np.sqrt(_brute_sq(points, self.A, self.B))
+        if self._tree is None:
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self.V)
+        out = np.empty(n)
+        for s in range(0, n, _CHUNK):
+            p = points[s : s + _CHUNK]
+            out[s : s + len(p)] = np.sqrt(self._tree_sq(p))
+        return out
+
+    def _tree_sq(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Squared distances of ``p`` ``(n, 2)``: K nearest vertices, certified, K escalating for the rows
+        that fail the test, brute force for what is left."""
+        quarter_h2 = 0.25 * self.h * self.h
+        nv = len(self.V)
+        dc2 = np.empty(len(p))
+        todo = np.arange(len(p))
+        for k in _KS:
+            k = min(k, nv)
+            q = p[todo]
+            r, idx = self._tree.query(q, k=k, workers=-1)
+            if k == 1:
+                r, idx = r[:, None], idx[:, None]
+            d2 = _cand_sq(q, self.A, self.B, self.adj[idx].reshape(len(q), -1))
+            dc2[todo] = d2
+            if k == nv:
+                return dc2
+            rk = r[:, -1]
+            bad = ~(rk * rk > (d2 + quarter_h2) * (1.0 + 1e-9) + 1e-300)
+            todo = todo[bad]
+            if len(todo) == 0:
+                return dc2
+        dc2[todo] = _brute_sq(p[todo], self.A, self.B)
+        return dc2
+
+
+def polyline_distances(points: ArrayLike, paths: Sequence[ArrayLike]) -> NDArray[np.float64]:
+    """Exact distances ``(n,)`` from ``points`` ``(n, 2)`` to the union of polylines ``paths`` (each
+    ``(p, 2)``). Convenience wrapper (builds the index each call)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    return _PolylineIndex([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in paths]).distances(pts)
+
+
+def arc_polyline(arc: Sequence[float], tol: float) -> NDArray[np.float64]:
+    """Points ``(p, 2)`` on the circular arc ``(cx, cy, R, start, span)`` (counter-clockwise from angle
+    ``start`` by ``span``), uniform in angle, chord sagitta <= ``tol``."""
+    cx, cy, r, start, span = (float(v) for v in arc)
+    if tol >= r:
+        n = 2
+    else:
+        n = max(2, int(math.ceil(span / (2.0 * math.acos(1.0 - tol / r)))) + 1)
+    a = start + span * np.linspace(0.0, 1.0, n)
+    return np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], axis=1)
+
+
+def arc_distances(points: NDArray[np.float64], arc: Sequence[float]) -> NDArray[np.float64]:
+    """Exact distances ``(n,)`` from ``points`` ``(n, 2)`` to the circular arc ``(cx, cy, R, start,
+    span)``: | |p - c| - R | where the polar angle of p lies in the arc's range, else the distance to the
+    nearer end point."""
+    cx, cy, r, start, span = (float(v) for v in arc)
+    dx = points[:, 0] - cx
+    dy = points[:, 1] - cy
+    rel = np.mod(np.arctan2(dy, dx) - start, 2.0 * math.pi)
+    radial = np.abs(np.hypot(dx, dy) - r)
+    e0 = (cx + r * math.cos(start), cy + r * math.sin(start))
+    e1 = (cx + r * math.cos(start + span), cy + r * math.sin(start + span))
+    ends = np.minimum(
+        np.hypot(points[:, 0] - e0[0], points[:, 1] - e0[1]),
+        np.hypot(points[:, 0] - e1[0], points[:, 1] - e1[1]),
+    )
+    return np.where(rel <= span, radial, ends)
+
+
+# ----------------------------------------------------------------------------------------- OCCT side
+def discretise_edge(edge: Any, deflection: float) -> tuple[NDArray[np.float64], bool]:
+    """Points ``(p, 3)`` along a ``TopoDS_Edge`` in parameter order, and whether the edge is a line.
+
+    Straight edges (``GeomAbs_Line``) give their two end points; others ``GCPnts_UniformDeflection``.
+    """
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+    from OCP.GCPnts import GCPnts_UniformDeflection
+    from OCP.GeomAbs import GeomAbs_Line
+
+    curve = BRepAdaptor_Curve(edge)
+    u0, u1 = curve.FirstParameter(), curve.LastParameter()
+    if curve.GetType() == GeomAbs_Line:
+        pts = [curve.Value(u0), curve.Value(u1)]
+        straight = True
+    else:
+        disc = GCPnts_UniformDeflection(curve, deflection, u0, u1)
+        if not disc.IsDone() or disc.NbPoints() < 2:
+            raise ModelError(f"OCCT could not discretise an edge with deflection {deflection:g}")
+        pts = [disc.Value(i) for i in range(1, disc.NbPoints() + 1)]
+        straight = False
+    return np.array([[p.X(), p.Y(), p.Z()] for p in pts], dtype=np.float64), straight
+
+
+def _circle_arc(edge: Any, tol: float) -> tuple[float, float, float, float, float] | None:
+    """``(cx, cy, R, start, span)`` if the edge is a circular arc in a plane z = const with axis +-Z."""
+    from OCP.BRepAdaptor import BRepAdaptor_Curve
+    from OCP.GeomAbs import GeomAbs_Circle
+
+    curve = BRepAdaptor_Curve(edge)
+    if curve.GetType() != GeomAbs_Circle:
+        return None
+    circ = curve.Circle()
+    ax = circ.Position()
+    z = ax.Direction().Z()
+    if abs(abs(z) - 1.0) > 1e-12:
+        return None
+    c = circ.Location()
+    xd = ax.XDirection()
+    a0 = math.atan2(xd.Y(), xd.X())
+    u0, u1 = curve.FirstParameter(), curve.LastParameter()
+    span = u1 - u0
+    if not (0.0 < span <= 2.0 * math.pi + 1e-12):
+        return None
+    span = min(span, 2.0 * math.pi)
+    start = a0 + u0 if z > 0 else a0 - u1
+    start = math.fmod(start, 2.0 * math.pi)
+    return (c.X(), c.Y(), circ.Radius(), start, span)
+
+
+def _bounding_size(shape: Any) -> float:
+    from OCP.Bnd import Bnd_Box
+    from OCP.BRepBndLib import BRepBndLib
+
+    box = Bnd_Box()
+    BRepBndLib.AddOptimal_s(shape, box, False, False)
+    lo, hi = box.CornerMin(), box.CornerMax()  # Bnd_Box.Get() is not wrapped in OCP 8
+    return max(hi.X() - lo.X(), hi.Y() - lo.Y(), hi.Z() - lo.Z())
+
+
+def _shape_paths(
+    shape: Any, tolerance: float | None, label: str
+) -> tuple[list[NDArray[np.float64]], list[tuple[float, ...]], bool, float]:
+    """Polylines ``(p, 3)`` of a TopoDS vertex / edge / wire (circular arcs apart, as
+    ``(cx, cy, R, start, span)``), whether all edges are straight, and the tolerance used."""
+    from OCP.BRep import BRep_Tool
+    from OCP.TopAbs import TopAbs_EDGE, TopAbs_VERTEX, TopAbs_WIRE
+    from OCP.TopExp import TopExp_Explorer
+    from OCP.TopoDS import TopoDS
+
+    to_vertex = getattr(TopoDS, "Vertex_s", None) or TopoDS.Vertex  # OCP 7.9 / OCP 8
+    to_edge = getattr(TopoDS, "Edge_s", None) or TopoDS.Edge
+    st = shape.ShapeType()
+    if st == TopAbs_VERTEX:
+        p = BRep_Tool.Pnt_s(to_vertex(shape))
+        xyz = np.array([[p.X(), p.Y(), p.Z()]])
+        tol = tolerance if tolerance is not None else REL_DEFLECTION * max(1.0, float(np.abs(xyz).max()))
+        return [xyz], [], True, tol
+    if st == TopAbs_EDGE:
+        edges = [to_edge(shape)]
+    elif st == TopAbs_WIRE:
+        edges = []
+        exp = TopExp_Explorer(shape, TopAbs_EDGE)
+        while exp.More():
+            edges.append(to_edge(exp.Current()))
+            exp.Next()
+        if not edges:
+            raise ModelError(f"{label}: the wire has no edges")
+    else:
+        raise ModelError(f"{label}: geometry must be a point, vertex, edge or wire, got a {st}")
+    if tolerance is None:
+        size = _bounding_size(shape)
+        if not size > 0.0:
+            raise ModelError(f"{label}: the curve has zero size")
+        tol = REL_DEFLECTION * size
+    else:
+        tol = float(tolerance)
+    paths, arcs, straight = [], [], True
+    for e in edges:
+        pts, is_line = discretise_edge(e, tol)
+        zmax = float(np.abs(pts[:, 2]).max())
+        if zmax > tol:
+            raise ModelError(f"{label} is outside the plane z = 0 (|z| up to {zmax:g}, tolerance {tol:g})")
+        arc = _circle_arc(e, tol)
+        if arc is not None:
+            arcs.append(arc)
+        else:
+            paths.append(pts)
+        straight = straight and is_line
+    return paths, arcs, straight, tol
+
+
+class Source:
+    """A material source: a point or a curve in the plane z = 0 carrying a composition.
+
+    ``geometry``: a point (``(x, y)``, ``(x, y, 0)`` or a ``(2,)`` array), a build123d / cadquery
+    ``Vertex``, ``Edge`` or ``Wire``, or a raw ``TopoDS_Vertex`` / ``Edge`` / ``Wire``.
+    ``composition`` ``(k,)`` (checked: in [0, 1], sums to 1). ``law`` overrides the material function's
+    law for this source. ``tolerance`` is the deflection of the discretisation and the tolerance of the
+    z = 0 check (default 1e-7 x the source's bounding size).
+
+    Attributes: ``paths`` (list of ``(p, 2)`` polylines; one ``(1, 2)`` path for a point),
+    ``is_point``, ``straight`` (every edge is a line segment, the polylines are exact), ``tolerance``.
+    """
+
+    def __init__(
+        self,
+        geometry: Any,
+        composition: ArrayLike,
+        law: Law | None = None,
+        name: str = "",
+        tolerance: float | None = None,
+    ) -> None:
+        self.name = str(name)
+        label = f"source {self.name!r}" if self.name else "source"
+        if law is not None and not isinstance(law, Law):
+            raise ModelError(f"{label}: law {law!r} is not a Law")
+        self.law = law
+        comp = np.asarray(composition, dtype=np.float64) if _is_numeric(composition) else composition
+        if not isinstance(comp, np.ndarray) or comp.ndim != 1 or comp.size < 1:
+            raise ModelError(f"{label}: composition {composition!r} must be a 1D sequence of fractions")
+        self.composition: NDArray[np.float64] = check_compositions(comp, comp.size, label)[0]
+        if tolerance is not None and not (math.isfinite(tolerance) and tolerance > 0.0):
+            raise ModelError(f"{label}: tolerance {tolerance!r} must be positive and finite")
+        paths3, arcs, straight, tol = self._geometry_paths(geometry, tolerance, label)
+        for p in paths3:
+            zmax = float(np.abs(p[:, 2]).max())
+            if zmax > tol:
+                raise ModelError(
+                    f"{label} is outside the plane z = 0 (|z| up to {zmax:g}, tolerance {tol:g})"
+                )
+        self._init_paths([np.ascontiguousarray(p[:, :2]) for p in paths3], arcs, straight, tol)
+
+    def _init_paths(
+        self, paths: list[NDArray[np.float64]], arcs: Sequence[Sequence[float]], straight: bool, tol: float
+    ) -> None:
+        for p in paths:
+            p.setflags(write=False)
+        self.arcs: list[tuple[float, float, float, float, float]] = [
+            tuple(float(v) for v in a) for a in arcs  # type: ignore[misc]
+        ]
+        self.paths: list[NDArray[np.float64]] = paths
+        self.is_point = not self.arcs and len(paths) == 1 and len(paths[0]) == 1
+        self.straight = bool(straight)
+        self.tolerance = float(tol)
+        self._index: _PolylineIndex | None = None
+        self._shapely: Any = None
+
+    @staticmethod
+    def _geometry_paths(
+        geometry: Any, tolerance: float | None, label: str
+    ) -> tuple[list[NDArray], list[tuple[float, ...]], bool, float]:
+        if _is_numeric(geometry):
+            p = np.asarray(geometry, dtype=np.float64).ravel()
+            if p.size not in (2, 3) or not np.isfinite(p).all():
+                raise ModelError(f"{label}: point {geometry!r} must be finite (x, y) or (x, y, z)")
+            xyz = np.array([[p[0], p[1], p[2] if p.size == 3 else 0.0]])
+            tol = tolerance if tolerance is not None else REL_DEFLECTION * max(1.0, float(np.abs(xyz).max()))
+            return [xyz], [], True, tol
+        from features.occ import unwrap
+
+        try:
+            shape = unwrap(geometry)
+        except TypeError as exc:
+            raise ModelError(f"{label}: unsupported geometry ({exc})") from None
+        return _shape_paths(shape, tolerance, label)
+
+    # --------------------------------------------------------------------------------- queries
+    @property
+    def n_materials(self) -> int:
+        return int(self.composition.size)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` of the (discretised) source."""
+        allp = np.concatenate(self._all_polylines())
+        lo, hi = allp.min(axis=0), allp.max(axis=0)
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+    def distances(self, points: ArrayLike) -> NDArray[np.float64]:
+        """Distances ``(n,)`` from ``points`` ``(n, 2)`` to the source (exact for its polylines)."""
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise ModelError(f"source {self.name!r}: points must have shape (n, 2), got {pts.shape}")
+        if self.is_point:
+            q = self.paths[0][0]
+            return np.hypot(pts[:, 0] - q[0], pts[:, 1] - q[1])
+        out: NDArray[np.float64] | None = None
+        if self.paths:
+            if self._index is None:
+                self._index = _PolylineIndex(self.paths)
+            out = self._index.distances(pts)
+        for arc in self.arcs:
+            d = arc_distances(pts, arc)
+            out = d if out is None else np.minimum(out, d)
+        assert out is not None
+        return out
+
+    def _all_polylines(self) -> list[NDArray[np.float64]]:
+        """The polylines plus a discretisation of each circular arc (sagitta <= tolerance)."""
+        return list(self.paths) + [arc_polyline(a, self.tolerance) for a in self.arcs]
+
+    def box_distance_range(self, box: Sequence[float]) -> tuple[float, float]:
+        """``(lo, hi)`` with ``lo <= d(p) <= hi`` for every p in the box ``(x0, y0, x1, y1)``.
+
+        Point: exact. Curve: ``lo`` exact (shapely distance from the box to the polylines); ``hi`` =
+        d(centre) + half diagonal (d is 1-Lipschitz).
+        """
+        x0, y0, x1, y1 = (float(v) for v in box)
+        if self.is_point:
+            qx, qy = self.paths[0][0]
+            dx = max(x0 - qx, 0.0, qx - x1)
+            dy = max(y0 - qy, 0.0, qy - y1)
+            fx = max(abs(qx - x0), abs(qx - x1))
+            fy = max(abs(qy - y0), abs(qy - y1))
+            return math.hypot(dx, dy), math.hypot(fx, fy)
+        import shapely
+
+        if self._shapely is None:
+            geoms = [shapely.Point(p[0]) if len(p) == 1 else shapely.LineString(p) for p in self._all_polylines()]
+            self._shapely = shapely.GeometryCollection(geoms) if len(geoms) > 1 else geoms[0]
+        lo = float(shapely.distance(shapely.box(x0, y0, x1, y1), self._shapely))
+        if self.arcs:  # chords of an arc lie within tolerance of the true arc
+            lo = max(0.0, lo - self.tolerance)
+        c = np.array([[0.5 * (x0 + x1), 0.5 * (y0 + y1)]])
+        hi = float(self.distances(c)[0]) + 0.5 * math.hypot(x1 - x0, y1 - y0)
+        return lo, max(hi, lo)
+
+    # --------------------------------------------------------------------------------- storage
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-safe: the polylines, composition, law and name (the polylines are the source)."""
+        d: dict[str, Any] = {
+            "name": self.name,
+            "composition": self.composition.tolist(),
+            "law": None if self.law is None else self.law.to_dict(),
+            "tolerance": self.tolerance,
+            "straight": self.straight,
+        }
+        if self.is_point:
+            d["point"] = self.paths[0][0].tolist()
+        else:
+            d["paths"] = [p.tolist() for p in self.paths]
+            d["arcs"] = [list(a) for a in self.arcs]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "Source":
+        """Inverse of :meth:`to_dict` (no OCCT): identical polylines, hence identical distances."""
+        allowed = {"name", "composition", "law", "tolerance", "straight", "point", "paths", "arcs"}
+        if not isinstance(d, Mapping):
+            raise ModelError(f"source: expected a mapping, got {type(d).__name__}")
+        unknown = sorted(str(k) for k in d if k not in allowed)
+        if unknown:
+            raise ModelError(f"source {d.get('name', '?')!r}: unknown keys {unknown}")
+        if ("point" in d) == ("paths" in d):
+            raise ModelError(f"source {d.get('name', '?')!r}: exactly one of 'point' and 'paths' is required")
+        name = d.get("name", "")
+        if not isinstance(name, str):
+            raise ModelError(f"source: name {name!r} must be a string")
+        law = None if d.get("law") is None else law_from_dict(d["law"])
+        if "composition" not in d:
+            raise ModelError(f"source {name!r}: missing key 'composition'")
+        if "point" in d:
+            return cls(d["point"], d["composition"], law=law, name=name, tolerance=d.get("tolerance"))
+        obj = cls.__new__(cls)
+        obj.name = name
+        obj.law = law
+        label = f"source {name!r}"
+        comp = np.asarray(d["composition"], dtype=np.float64)
+        if comp.ndim != 1:
+            raise ModelError(f"{label}: composition must be 1D")
+        obj.composition = check_compositions(comp, comp.size, label)[0]
+        paths = []
+        for p in d.get("paths", []):
+            a = np.array(p, dtype=np.float64)
+            if a.ndim != 2 or a.shape[1] != 2 or len(a) < 1 or not np.isfinite(a).all():
+                raise ModelError(f"{label}: a stored path must be a finite (p, 2) array")
+            paths.append(a)
+        arcs = []
+        for a in d.get("arcs", []):
+            a = np.array(a, dtype=np.float64)
+            if a.shape != (5,) or not np.isfinite(a).all() or a[2] <= 0 or not (0 < a[4] <= 2 * math.pi):
+                raise ModelError(f"{label}: a stored arc must be finite (cx, cy, R > 0, start, 0 < span <= 2 pi)")
+            arcs.append(tuple(a.tolist()))
+        if not paths and not arcs:
+            raise ModelError(f"{label}: no paths")
+        tol = d.get("tolerance", REL_DEFLECTION)
+        obj._init_paths(paths, arcs, bool(d.get("straight", False)), float(tol))
+        return obj
+
+    def describe(self) -> str:
+        kind = "point" if self.is_point else f"{'straight' if self.straight else 'curved'} curve"
+        law = "" if self.law is None else f", law {self.law.describe()}"
+        return f"{self.name or 'source'}: {kind} -> {np.round(self.composition, 6).tolist()}{law}"
+
+    def __repr__(self) -> str:
+        return f"Source({self.describe()})"
+
+
+def _is_numeric(obj: Any) -> bool:
+    if isinstance(obj, np.ndarray):
+        return obj.dtype.kind in "iuf"
+    if isinstance(obj, (list, tuple)):
+        return all(isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool) for v in obj)
+    return False
