@@ -438,6 +438,15 @@ def _evaluate(tree: Node, materials: Sequence[Any], name: str) -> "HetObject":
     if not materials:
         raise ModelError(f"model {name!r}: needs at least one material")
     n_mat = len(materials)
+    mat_names = []
+    for i, m in enumerate(materials):
+        mname = getattr(m, "name", None)
+        if not isinstance(mname, str) or not mname:
+            raise ModelError(f"model {name!r}: material {i} ({m!r}) is not a Material with a name")
+        mat_names.append(mname)
+    dup_m = sorted({n for n in mat_names if mat_names.count(n) > 1})
+    if dup_m:
+        raise ModelError(f"model {name!r}: several materials are named {dup_m}; names must be unique")
     leaves = tree.leaves()
     names = [leaf.name for leaf in leaves]
     dup = sorted({n for n in names if names.count(n) > 1})

@@ -481,6 +481,10 @@ class HetObject:
         """
         b = np.asarray(boxes, dtype=float).reshape(-1, 4)
         m = b.shape[0]
+        bad = ~((b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1]))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ModelError(f"classify_boxes: box {i} {b[i].tolist()} is empty (need x0 < x1 and y0 < y1)")
         state = np.full(m, OUTSIDE, dtype=np.int8)
         region = np.full(m, -1, dtype=np.int64)
         if m == 0:

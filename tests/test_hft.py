@@ -274,3 +274,13 @@ def test_atoms_of_one_leaf_merge_back_into_one_region() -> None:
     shared = [k for k, (l, r) in enumerate(obj.edge_regions) if min(l, r) >= 0]
     assert len(shared) >= 3
     assert sum(1 for l, r in obj.edge_regions if -1 in (l, r)) == 4
+
+
+def test_bad_materials() -> None:
+    a = Feature(square(0, 0), UA, "a")
+    with pytest.raises(ModelError, match="at least one material"):
+        Model(a, [])
+    with pytest.raises(ModelError, match="material 1 .*not a Material"):
+        Model(a, [MATS[0], 3.0])
+    with pytest.raises(ModelError, match=r"materials are named \['A'\]"):
+        Model(a, [MATS[0], MATS[0]])

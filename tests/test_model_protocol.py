@@ -267,3 +267,12 @@ def test_project_on_arc_and_clamp() -> None:
     (line,) = [k for k, c in enumerate(d.curves) if c.straight]
     ql = obj.project(np.array([[2.5, 0.0], [5.0, 1.0]]), np.array([line, line]))
     np.testing.assert_allclose(ql, [[2.5, 2.0], [3.0, 2.0]], atol=1e-12)
+
+
+def test_empty_box_rejected(disc) -> None:
+    from hetcad.errors import ModelError
+
+    with pytest.raises(ModelError, match=r"box 1 .* is empty"):
+        disc.classify_boxes(np.array([[0.0, 0.0, 1.0, 1.0], [1.0, 1.0, 1.0, 2.0]]))
+    s, r = disc.classify_boxes(np.zeros((0, 4)))
+    assert s.shape == r.shape == (0,)
