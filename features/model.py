@@ -28,7 +28,7 @@ from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
 from OCP.IntTools import IntTools_FClass2d
 from OCP.Extrema import Extrema_ExtPC
 from OCP.GCPnts import GCPnts_UniformDeflection
-from OCP.GeomAbs import GeomAbs_Line
+from OCP.GeomAbs import GeomAbs_Circle, GeomAbs_Line
 from OCP.gp import gp_Pln, gp_Pnt, gp_Pnt2d
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_FORWARD, TopAbs_IN, TopAbs_ON, TopAbs_REVERSED, TopAbs_VERTEX
 from OCP.TopExp import TopExp, TopExp_Explorer
@@ -109,6 +109,31 @@ def _curve_params(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float,
     if len(us) < minimum + 1:
         us = np.linspace(u0, u1, minimum + 1)
     return us
+
+
+def _project_circle(
+    c: BRepAdaptor_Curve, p: NDArray[np.float64], a0: NDArray[np.float64], a1: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Closest points ``(n, 2)`` of ``p`` ``(n, 2)`` on a circular arc edge (clamped to its ends a0, a1)."""
+    circ = c.Circle()
+    pos = circ.Position()
+    o, xd, yd = pos.Location(), pos.XDirection(), pos.YDirection()
+    centre = np.array([o.X(), o.Y()])
+    X = np.array([xd.X(), xd.Y()])
+    Y = np.array([yd.X(), yd.Y()])
+    R = circ.Radius()
+    u0, u1 = c.FirstParameter(), c.LastParameter()
+    d = p - centre
+    u = np.arctan2(d @ Y, d @ X)
+    u = u0 + np.mod(u - u0, 2.0 * math.pi)  # in [u0, u0 + 2 pi)
+    q = centre + R * (np.cos(u)[:, None] * X + np.sin(u)[:, None] * Y)
+    outside = u > u1
+    if outside.any():
+        po = p[outside]
+        d0 = np.sum((po - a0) ** 2, axis=1)
+        d1 = np.sum((po - a1) ** 2, axis=1)
+        q[outside] = np.where((d0 <= d1)[:, None], a0, a1)
+    return q
 
 
 def _eval(c: BRepAdaptor_Curve, us: np.ndarray) -> np.ndarray:
@@ -214,6 +239,7 @@ class HetObject:
         self._edge_names = tuple(tuple(n) for n in names_of)
 
         self._disc_cache: dict[tuple[float, float], Discretisation] = {}
+        self._exact_projection = False  # True: Extrema for circles too (the reference path of the tests)
         self._classifiers: dict[int, Any] = {}
         self._fine: Any = None
 
@@ -682,8 +708,8 @@ class HetObject:
     def project(self, points: NDArray[np.float64], curve_ids: NDArray[np.int64]) -> NDArray[np.float64]:
         """Closest points ``(n, 2)`` on the true edges ``curve_ids`` ``(n,)`` (clamped to the edge ends).
 
-        Straight edges are projected in numpy; curved ones with ``Extrema_ExtPC`` point by point
-        (about 10-20 us a point).
+        Straight edges and circular arcs are projected in numpy (closed form); other curves with
+        ``Extrema_ExtPC`` point by point (about 10-20 us a point).
         """
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         ids = np.asarray(curve_ids, dtype=np.int64).reshape(-1)
@@ -703,6 +729,9 @@ class HetObject:
                 continue
             c = self._adaptors[k]
             u0, u1 = c.FirstParameter(), c.LastParameter()
+            if c.GetType() == GeomAbs_Circle and not self._exact_projection:
+                out[m] = _project_circle(c, p, a0, a1)
+                continue
             res = np.empty_like(p)
             for i, (x, y) in enumerate(p):
                 g = gp_Pnt(float(x), float(y), 0.0)

@@ -276,3 +276,21 @@ def test_empty_box_rejected(disc) -> None:
         disc.classify_boxes(np.array([[0.0, 0.0, 1.0, 1.0], [1.0, 1.0, 1.0, 2.0]]))
     s, r = disc.classify_boxes(np.zeros((0, 4)))
     assert s.shape == r.shape == (0,)
+
+
+def test_project_circle_closed_form_matches_extrema(mixed, disc) -> None:
+    rng = np.random.default_rng(3)
+    for obj in (mixed, disc):
+        d = obj.discretise(1e-3, 0.5)
+        arcs = [k for k, c in enumerate(d.curves) if not c.straight]
+        assert arcs
+        pts = rng.uniform(-0.5, 4.5, size=(300, 2))
+        for k in arcs:
+            ids = np.full(len(pts), k)
+            fast = obj.project(pts, ids)
+            obj._exact_projection = True
+            try:
+                ref = obj.project(pts, ids)
+            finally:
+                obj._exact_projection = False
+            np.testing.assert_allclose(fast, ref, atol=1e-9)
