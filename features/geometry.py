@@ -10,8 +10,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
 from OCP.Bnd import Bnd_Box
 from OCP.BRep import BRep_Tool
 from OCP.BRepAdaptor import BRepAdaptor_Surface
@@ -202,11 +200,3 @@ def as_face(obj: Any, where: str = "face") -> TopoDS_Face:
     if face_normal_z(face) < 0:
         face = to_face(face.Reversed())
     return face
-
-
-def discretise_wire_points(points: list[NDArray[np.float64]]) -> NDArray[np.float64]:
-    """Concatenate oriented edge polylines into one ring ``(p, 2)`` without repeated join points."""
-    parts = []
-    for k, p in enumerate(points):
-        parts.append(p[:-1])
-    return np.concatenate(parts, axis=0) if parts else np.zeros((0, 2))

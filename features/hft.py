@@ -38,9 +38,9 @@ from OCP.gp import gp_Pnt
 from OCP.ShapeUpgrade import ShapeUpgrade_UnifySameDomain
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
 from OCP.TopExp import TopExp
-from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape
+from OCP.TopoDS import TopoDS_Edge, TopoDS_Face, TopoDS_Shape
 
-from features.geometry import to_edge, to_face, to_vertex, to_wire, as_face, count_shapes, face_area, face_edges, face_normal_z, shape_bounds
+from features.geometry import as_face, face_area, face_edges, face_normal_z, shape_bounds, to_edge, to_face
 from features.occ import IndexedMapOfShape, _compound, unwrap
 from hetcad.errors import ModelError
 

@@ -32,9 +32,9 @@ from OCP.GeomAbs import GeomAbs_Circle, GeomAbs_Line
 from OCP.gp import gp_Pln, gp_Pnt, gp_Pnt2d
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_FORWARD, TopAbs_IN, TopAbs_ON, TopAbs_REVERSED, TopAbs_VERTEX
 from OCP.TopExp import TopExp, TopExp_Explorer
-from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face
+from OCP.TopoDS import TopoDS_Edge, TopoDS_Face
 
-from features.geometry import to_edge, to_face, to_vertex, to_wire, face_area, face_wires, shape_bounds
+from features.geometry import face_area, face_wires, shape_bounds, to_edge, to_face, to_vertex
 from features.hft import edge_lies_on
 from features.occ import IndexedMapOfShape, _compound, list_of_shapes
 from hetcad.errors import ModelError
