@@ -204,6 +204,7 @@ def test_callable_law_cannot_be_stored_and_nothing_is_left(tmp_path: Path) -> No
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_byte_identical_across_processes(written: Path, tmp_path: Path) -> None:
     """No dependence on object ids, hashes or the clock: another interpreter writes the same bytes."""
     import subprocess
