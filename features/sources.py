@@ -90,18 +90,34 @@ def _brute_sq(points: NDArray[np.float64], A: NDArray[np.float64], B: NDArray[np
     return best
 
 
-def _cand_sq(points: NDArray[np.float64], A: NDArray, B: NDArray, cand: NDArray[np.int64]) -> NDArray[np.float64]:
+def _cand_sq(points: NDArray[np.float64], seg: "_SegmentTable", cand: NDArray[np.int64]) -> NDArray[np.float64]:
     """Squared distance ``(n,)`` from each point to the nearest of its candidate segments ``(n, c)``."""
-    a = A[cand]  # (n, c, 2)
-    e = B[cand] - a
-    d = points[:, None, :] - a
-    ll = np.einsum("ijk,ijk->ij", e, e)
-    dot = np.einsum("ijk,ijk->ij", d, e)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(ll > 0.0, dot / ll, 0.0)
+    dx = points[:, 0:1] - seg.ax[cand]
+    dy = points[:, 1:2] - seg.ay[cand]
+    ex = seg.ex[cand]
+    ey = seg.ey[cand]
+    t = (dx * ex + dy * ey) * seg.inv_ll[cand]
     np.clip(t, 0.0, 1.0, out=t)
-    d -= t[:, :, None] * e
-    return np.einsum("ijk,ijk->ij", d, d).min(axis=1)
+    dx -= t * ex
+    dy -= t * ey
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return dx.min(axis=1)
+
+
+class _SegmentTable:
+    """Segments as separate coordinate arrays ``(m,)``: start (ax, ay), direction (ex, ey), 1/length^2
+    (0 for a zero-length segment)."""
+
+    def __init__(self, A: NDArray[np.float64], B: NDArray[np.float64]) -> None:
+        self.ax = np.ascontiguousarray(A[:, 0])
+        self.ay = np.ascontiguousarray(A[:, 1])
+        self.ex = np.ascontiguousarray(B[:, 0] - A[:, 0])
+        self.ey = np.ascontiguousarray(B[:, 1] - A[:, 1])
+        ll = self.ex * self.ex + self.ey * self.ey
+        with np.errstate(divide="ignore"):
+            self.inv_ll = np.where(ll > 0.0, 1.0 / np.where(ll > 0.0, ll, 1.0), 0.0)
 
 
 class _PolylineIndex:
@@ -109,6 +125,7 @@ class _PolylineIndex:
 
     def __init__(self, paths: Sequence[NDArray[np.float64]]) -> None:
         self.A, self.B, self.V, self.adj = _segment_arrays(paths)
+        self.seg = _SegmentTable(self.A, self.B)
         self.h = float(np.sqrt(((self.B - self.A) ** 2).sum(axis=1)).max())
         self._tree: Any = None
 
@@ -122,7 +139,8 @@ class _PolylineIndex:
         if self._tree is None:
             from scipy.spatial import cKDTree
 
-            self._tree = cKDTree(self.V)
+            # sliding-midpoint tree: several times faster than the balanced default on curve vertices
+            self._tree = cKDTree(self.V, leafsize=64, balanced_tree=False, compact_nodes=False)
         out = np.empty(n)
         for s in range(0, n, _CHUNK):
             p = points[s : s + _CHUNK]
@@ -142,7 +160,7 @@ class _PolylineIndex:
             r, idx = self._tree.query(q, k=k, workers=-1)
             if k == 1:
                 r, idx = r[:, None], idx[:, None]
-            d2 = _cand_sq(q, self.A, self.B, self.adj[idx].reshape(len(q), -1))
+            d2 = _cand_sq(q, self.seg, self.adj[idx].reshape(len(q), -1))
             dc2[todo] = d2
             if k == nv:
                 return dc2
