@@ -57,6 +57,22 @@ def test_meshio_reads_sets_back(tmp_path: Path, kind: str) -> None:
         assert len(block.strip().splitlines()) == rows.shape[0]
 
 
+def test_names_never_collide(tmp_path: Path) -> None:
+    """Regions named like material sets or like each other (after upper-casing) get distinct ELSETs."""
+    import dataclasses
+
+    m = rectangle_mesh(nx=4, ny=2, two_regions=True)
+    m = dataclasses.replace(m, region_names=("M1", "m1"))
+    p = tmp_path / "n.inp"
+    hc.write(m, p, materials=MATS, kind="plane_stress")
+    r = meshio.read(p)
+    sets = {k: sum(len(x) for x in v) for k, v in r.cell_sets.items()}
+    assert sets["M1_2"] == int(np.sum(m.element_region == 0))
+    assert sets["M1_3"] == int(np.sum(m.element_region == 1))
+    mats = [k for k in sets if k.startswith("M") and "_" not in k]
+    assert sum(sets[k] for k in mats) == m.n_elements  # material sets partition the elements
+
+
 def test_element_types_by_analysis(tmp_path: Path) -> None:
     expect = {
         ("plane_stress", "triangle"): "CPS3", ("plane_strain", "triangle6"): "CPE6",

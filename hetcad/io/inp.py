@@ -327,12 +327,9 @@ def write_inp(mesh: Any, path: str | os.PathLike[str], *, materials: Any = None,
             raise ExportError(f"inp: heat analysis needs conductivity > 0; zero in material(s) {bad[:5]}")
     types = [element_type(akind, b.kind, heat_elements) for b in mesh.blocks]
 
-    nsets, elsets, surfs = _Names(["EALL", "NALL"]), _Names(["EALL"]), _Names()
-    region_elsets = [(elsets.get(r, "R_" if r.upper() in ("EALL",) else ""), i)
-                     for i, r in enumerate(mesh.region_names)]
-    for d in dmats:
-        elsets.used.discard(d.name)  # material names double as their elset names
-        elsets.get(d.name)
+    # material names (M<i>, BIN<i>, GRADED) double as their ELSET names: reserved before the regions'
+    nsets, elsets, surfs = _Names(["EALL", "NALL"]), _Names(["EALL"] + [d.name for d in dmats]), _Names()
+    region_elsets = [(elsets.get(r), i) for i, r in enumerate(mesh.region_names)]
     nset_names = {name: nsets.get(name) for name in sorted(mesh.node_sets)}
     surf_names = {name: surfs.get(name) for name in sorted(mesh.edge_sets)}
     # edge sets without a node set of the same name get one (for *BOUNDARY on an edge set)
