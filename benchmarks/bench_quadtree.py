@@ -1,0 +1,155 @@
+"""Benchmark of the material quadtree on the paper example (examples/paper_h2.py ``model``).
+
+    /work/venv/bin/python benchmarks/bench_quadtree.py [--max-res 10] [--no-write]
+
+Measures build_quadtree + balanced at resolution 7, alpha 0.1 (the paper's setting), then a table for
+resolutions 6..max-res: leaves, box_cells calls, seconds of the build, of balancing, and the share of the
+time spent inside the model's methods (OCCT), with fitted growth exponents (leaves ~ 2**(a * res),
+seconds ~ leaves**b). Appends (or replaces) a "## Quadtree" section of benchmarks/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import math
+import os
+import pathlib
+import platform
+import sys
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from meshing.balance import balanced, count_violations  # noqa: E402
+from meshing.quadtree import build_quadtree  # noqa: E402
+
+
+class Timed:
+    """Wraps a model and adds up the time spent in its methods (to separate OCCT from the mesher)."""
+
+    METHODS = ("classify_boxes", "box_cells", "compositions", "regions_of", "area", "lipschitz")
+
+    def __init__(self, model: Any) -> None:
+        self._model = model
+        self.seconds = {m: 0.0 for m in self.METHODS}
+        self.calls = {m: 0 for m in self.METHODS}
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(self._model, name)
+        if name not in self.METHODS:
+            return attr
+
+        def wrapped(*a: Any, **k: Any) -> Any:
+            t = time.perf_counter()
+            try:
+                return attr(*a, **k)
+            finally:
+                self.seconds[name] += time.perf_counter() - t
+                self.calls[name] += 1
+
+        return wrapped
+
+    def reset(self) -> None:
+        for m in self.METHODS:
+            self.seconds[m] = 0.0
+            self.calls[m] = 0
+
+
+def load_model() -> Any:
+    spec = importlib.util.spec_from_file_location("paper_h2", ROOT / "examples" / "paper_h2.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    return mod.model
+
+
+def run(model: Timed, res: int, alpha: float) -> dict[str, Any]:
+    model.reset()
+    t0 = time.perf_counter()
+    tree = build_quadtree(model, res, alpha)
+    t1 = time.perf_counter()
+    occ_build = sum(model.seconds.values())
+    cells_build = model.calls["box_cells"]
+    out = balanced(tree, model)
+    t2 = time.perf_counter()
+    assert count_violations(out) == 0
+    return {
+        "res": res,
+        "leaves": tree.n_leaves,
+        "balanced_leaves": out.n_leaves,
+        "box_cells": cells_build,
+        "box_cells_balance": model.calls["box_cells"] - cells_build,
+        "above_alpha": int(tree.above_alpha.sum()),
+        "build_s": t1 - t0,
+        "balance_s": t2 - t1,
+        "model_s": sum(model.seconds.values()),
+        "box_cells_s": model.seconds["box_cells"],
+        "occ_build_s": occ_build,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--max-res", type=int, default=10)
+    ap.add_argument("--alpha", type=float, default=0.1)
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args(argv)
+    model = Timed(load_model())
+    build_quadtree(model, 3, args.alpha)  # warm-up (imports, caches)
+    head = run(model, 7, args.alpha)
+    rows = [run(model, r, args.alpha) for r in range(6, args.max_res + 1)]
+    res = np.array([r["res"] for r in rows], dtype=float)
+    leaves = np.array([r["leaves"] for r in rows], dtype=float)
+    secs = np.array([r["build_s"] + r["balance_s"] for r in rows])
+    a = float(np.polyfit(res, np.log2(leaves), 1)[0])
+    b = float(np.polyfit(np.log(leaves), np.log(secs), 1)[0])
+    lines = [
+        "## Quadtree",
+        "",
+        f"`{' '.join(['python', 'benchmarks/bench_quadtree.py'] + (argv if argv is not None else sys.argv[1:]))}` "
+        f"on {platform.machine()} / Python {platform.python_version()} ({os.cpu_count()} cores), "
+        f"paper example H2 (examples/paper_h2.py), alpha {args.alpha:g}, samples 5 x 5, max_level = res + 4.",
+        "",
+        f"Resolution 7: build {head['build_s']:.2f} s + balancing {head['balance_s']:.2f} s = "
+        f"{head['build_s'] + head['balance_s']:.2f} s (target < 0.5 s); {head['leaves']} leaves "
+        f"({head['balanced_leaves']} balanced), {head['box_cells']} + {head['box_cells_balance']} box_cells calls "
+        f"taking {head['box_cells_s']:.2f} s; time inside the model (OCCT + its numpy) {head['model_s']:.2f} s of "
+        f"{head['build_s'] + head['balance_s']:.2f} s; {head['above_alpha']} leaves stopped above alpha at max_level.",
+        "",
+        "| res | leaves | balanced | box_cells (build + balance) | above alpha | build s | balance s | in model s | box_cells s |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['res']} | {r['leaves']} | {r['balanced_leaves']} | {r['box_cells']} + {r['box_cells_balance']} | "
+            f"{r['above_alpha']} | {r['build_s']:.2f} | {r['balance_s']:.2f} | {r['model_s']:.2f} | {r['box_cells_s']:.2f} |"
+        )
+    lines += [
+        "",
+        f"Growth: leaves ~ 2^({a:.2f} res); seconds ~ leaves^{b:.2f}.",
+        "",
+    ]
+    text = "\n".join(lines)
+    print(text)
+    if not args.no_write:
+        path = ROOT / "benchmarks" / "RESULTS.md"
+        old = path.read_text() if path.exists() else "# Benchmarks\n\n"
+        if "## Quadtree" in old:
+            start = old.index("## Quadtree")
+            nxt = old.find("\n## ", start + 3)
+            old = old[:start] + (old[nxt + 1 :] if nxt >= 0 else "")
+        new = old.rstrip("\n") + "\n\n" + text
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".RESULTS.", suffix=".md")
+        with os.fdopen(fd, "w") as f:
+            f.write(new)
+        os.replace(tmp, path)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
