@@ -224,3 +224,31 @@ def test_registry_with_a_mesh_and_model(model, tmp_path: Path) -> None:
     p = tmp_path / "m.step"
     hc.write(object(), p, model=model)  # the mesh is not needed: the STEP file describes the model
     assert hc.load(p).n_regions == model.n_regions
+
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+@pytest.mark.parametrize("name", ["paper_h2", "fibre_cell", "turbine_blade"])
+def test_examples_round_trip(name: str, tmp_path: Path) -> None:
+    """Curved edges, holes, many regions and interface edges survive STEP + sidecar exactly."""
+    import importlib.util
+
+    path = EXAMPLES / f"{name}.py"
+    if not path.is_file():
+        pytest.skip(f"{path} not present")
+    spec = importlib.util.spec_from_file_location(f"_example_{name}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    m = mod.model
+    hc.write_step(m, tmp_path / f"{name}.step")
+    m2 = hc.load(tmp_path / f"{name}.step")
+    assert m2.region_names == m.region_names
+    assert {k: len(v) for k, v in m2.named_edges.items()} == {k: len(v) for k, v in m.named_edges.items()}
+    x0, y0, x1, y1 = m.bounds
+    pts = np.random.default_rng(3).uniform((x0, y0), (x1, y1), (5000, 2))
+    reg = m.regions_of(pts)
+    assert np.array_equal(m2.regions_of(pts), reg)
+    inside = reg >= 0
+    diff = np.abs(m.compositions(pts[inside], reg[inside]) - m2.compositions(pts[inside], reg[inside]))
+    assert diff.max() <= 1e-12
