@@ -335,3 +335,22 @@ def test_lipschitz_none_when_unbounded() -> None:
     assert Graded(two, law=Power(0.5)).lipschitz(1.0, (0.2, 0.2, 0.4, 0.4)) is not None
     # a box touching two sources of different compositions: no finite bound
     assert Graded(two, law=Linear()).lipschitz(1.0, (-0.5, -0.5, 1.5, 0.5)) is None
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: bd.CenterArc((0, 0), 1, 90, -120),  # clockwise
+        lambda: bd.CenterArc((0.5, 0), 2, 200, 300),  # crosses angle 0
+        lambda: bd.ThreePointArc((2, 0), (1, 1), (0, 0)),
+        lambda: bd.CenterArc((0, 0), 1, 0, 360),  # full circle
+        lambda: bd.Edge.make_circle(1.5, bd.Plane((0, 0, 0), (1, 0, 0), (0, 0, -1)), 20, 250),  # axis -Z
+        lambda: bd.Edge.make_circle(1.5, bd.Plane.XY.rotated((0, 0, 37)), 20, 250),  # rotated x axis
+    ],
+)
+def test_circular_arcs_are_exact_in_every_orientation(make: object) -> None:
+    edge = make()  # type: ignore[operator]
+    src = Source(edge, [1, 0])
+    assert len(src.arcs) == 1 and not src.paths
+    p = np.random.default_rng(0).uniform(-3, 3, (120, 2))
+    np.testing.assert_allclose(src.distances(p), _occt_distance(p, edge.wrapped), rtol=0, atol=1e-12)
