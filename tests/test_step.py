@@ -252,3 +252,12 @@ def test_examples_round_trip(name: str, tmp_path: Path) -> None:
     inside = reg >= 0
     diff = np.abs(m.compositions(pts[inside], reg[inside]) - m2.compositions(pts[inside], reg[inside]))
     assert diff.max() <= 1e-12
+
+
+def test_loaded_model_meshes_like_the_original(model, written: Path) -> None:
+    from hetcad.pipeline import mesh_model
+
+    a = mesh_model(model, 5, 0.1).mesh
+    b = mesh_model(hc.load(written), 5, 0.1).mesh
+    assert a.points.shape == b.points.shape
+    assert np.max(np.abs(a.points - b.points)) <= 1e-9 * model.tolerances.size
