@@ -108,9 +108,12 @@ class Graded(MaterialFunction):
     segment between d(p) and d(q) stays in the product of these intervals, so
     |M(p) - M(q)| <= |p - q| sum_k sum_{i!=k} D_ik sup g_k' sup_x x / (x + g_k(lo_k))^2 / scale,
     with x over [g_i(lo_i), g_i(hi_i)] (g non-decreasing; max of x/(x+a)^2 is 1/(4a) at x = a).
-    ``sup g_k'`` is the law's ``derivative_max`` on [lo_k, hi_k] / scale. The bound is infinite (-> None)
-    when the box touches two sources of different compositions, for a Callable law (unknown derivative)
-    and for Power(p < 1) on a box touching its source.
+    ``sup g_k'`` is the law's ``derivative_max`` on [lo_k, hi_k] / scale. Sources i, k at distance s_ik
+    apart satisfy d_i + d_k >= s_ik everywhere (triangle inequality; a half-plane, so the segment in
+    d-space keeps it): the sup is taken over the two cases d_k >= s_ik / 2 and d_i >= s_ik / 2, which
+    keeps the bound finite on boxes touching several disjoint sources. No finite bound (-> None): touching
+    sources of different compositions inside the box, a Callable law (unknown derivative), Power(p < 1)
+    on a box touching its source.
     """
 
     def __init__(self, sources: Sequence[Source], law: Law | None = None, name: str = "") -> None:
@@ -137,6 +140,7 @@ class Graded(MaterialFunction):
         self.n_materials = k
         self._label = label
         self._C = np.stack([s.composition for s in srcs])  # (m, k)
+        self._sep: NDArray[np.float64] | None = None
 
     def _law(self, s: Source) -> Law:
         return s.law if s.law is not None else self.law
@@ -176,6 +180,25 @@ class Graded(MaterialFunction):
         np.clip(M, 0.0, 1.0, out=M)
         return np.ascontiguousarray(M.T)
 
+    def _separations(self) -> NDArray[np.float64]:
+        """``(m, m)`` lower bounds of the distance between sources i and k (0 if they touch)."""
+        if self._sep is None:
+            import shapely
+
+            m = len(self.sources)
+            geoms = []
+            for s in self.sources:
+                parts = [shapely.Point(p[0]) if len(p) == 1 else shapely.LineString(p) for p in s._all_polylines()]
+                geoms.append(shapely.GeometryCollection(parts) if len(parts) > 1 else parts[0])
+            sep = np.zeros((m, m))
+            for i in range(m):
+                for k in range(i + 1, m):
+                    gap = float(shapely.distance(geoms[i], geoms[k]))
+                    gap -= self.sources[i].tolerance + self.sources[k].tolerance  # arcs: chords vs true curve
+                    sep[i, k] = sep[k, i] = max(gap, 0.0)
+            self._sep = sep
+        return self._sep
+
     def lipschitz(self, scale: float, bounds: tuple[float, float, float, float]) -> float | None:
         scale = _scale(scale, self._label)
         m = len(self.sources)
@@ -183,41 +206,40 @@ class Graded(MaterialFunction):
             return 0.0
         C = self._C
         D = np.sqrt(((C[:, None, :] - C[None, :, :]) ** 2).sum(axis=2))  # (m, m)
-        lo = np.empty(m)
-        hi = np.empty(m)
-        for j, s in enumerate(self.sources):
-            lo[j], hi[j] = s.box_distance_range(bounds)
-        glo = np.empty(m)
-        ghi = np.empty(m)
-        dmax = np.empty(m)
-        for j, s in enumerate(self.sources):
-            law = self._law(s)
-            g = law.weight(np.array([lo[j], hi[j]]), scale, where=self._where(j))
-            glo[j], ghi[j] = g
-            dm = law.derivative_max(lo[j] / scale, hi[j] / scale)
-            if dm is None:
-                return None
-            dmax[j] = dm
+        sep = self._separations()
+        rng = [s.box_distance_range(bounds) for s in self.sources]
+        laws = [self._law(s) for s in self.sources]
+
+        def g(j: int, d: float) -> float:
+            return float(laws[j].weight(np.array([d]), scale, where=self._where(j))[0])
+
         total = 0.0
         for k in range(m):
-            a = glo[k]
+            lo_k, hi_k = rng[k]
             for i in range(m):
                 if i == k or D[i, k] == 0.0:
                     continue
-                if dmax[k] == 0.0:
-                    continue
-                xlo, xhi = glo[i], ghi[i]
-                if a <= 0.0:
-                    if xlo <= 0.0:
-                        return None
-                    f = 1.0 / xlo
-                elif xlo <= a <= xhi:
-                    f = 0.25 / a
-                elif a < xlo:
-                    f = xlo / (xlo + a) ** 2
+                lo_i, hi_i = rng[i]
+                # every point has d_i + d_k >= sep, hence d_k >= sep/2 or d_i >= sep/2
+                half = 0.5 * sep[i, k]
+                cases = []
+                if half <= 0.0:
+                    cases.append((lo_k, hi_k, lo_i, hi_i))
                 else:
-                    f = xhi / (xhi + a) ** 2
-                total += D[i, k] * dmax[k] * f
+                    if max(lo_k, half) <= hi_k:
+                        cases.append((max(lo_k, half), hi_k, lo_i, hi_i))
+                    if max(lo_i, half) <= hi_i:
+                        cases.append((lo_k, hi_k, max(lo_i, half), hi_i))
+                worst = 0.0
+                for dk0, dk1, di0, di1 in cases:
+                    dm = laws[k].derivative_max(dk0 / scale, dk1 / scale)
+                    if dm is None:
+                        return None
+                    if dm == 0.0:
+                        continue
+                    f = _sup_fraction(g(i, di0), g(i, di1), g(k, dk0))
+                    worst = max(worst, dm * f)
+                total += D[i, k] * worst
         total /= scale
         return float(total) if math.isfinite(total) else None
 
@@ -232,6 +254,17 @@ class Graded(MaterialFunction):
         return f"graded ({self.law.describe()}) from {len(self.sources)} sources: " + "; ".join(
             s.describe() for s in self.sources
         )
+
+
+def _sup_fraction(xlo: float, xhi: float, a: float) -> float:
+    """max of x / (x + a)^2 over x in [xlo, xhi] (a >= 0); inf when a = xlo = 0."""
+    if a <= 0.0:
+        return math.inf if xlo <= 0.0 else 1.0 / xlo
+    if xlo <= a <= xhi:
+        return 0.25 / a
+    if a < xlo:
+        return xlo / (xlo + a) ** 2
+    return xhi / (xhi + a) ** 2
 
 
 class Blend(MaterialFunction):

@@ -333,8 +333,29 @@ def test_lipschitz_none_when_unbounded() -> None:
     two = [Source((0, 0), [1, 0]), Source((1, 0), [0, 1])]
     assert Graded(two, law=Power(0.5)).lipschitz(1.0, (-0.1, -0.1, 0.1, 0.1)) is None
     assert Graded(two, law=Power(0.5)).lipschitz(1.0, (0.2, 0.2, 0.4, 0.4)) is not None
-    # a box touching two sources of different compositions: no finite bound
-    assert Graded(two, law=Linear()).lipschitz(1.0, (-0.5, -0.5, 1.5, 0.5)) is None
+    # sources that touch each other inside the box, with different compositions: no finite bound
+    touching = [Source(bd.Line((0, 0), (1, 0)), [1, 0]), Source((1.0, 0.0), [0, 1])]
+    assert Graded(touching).lipschitz(1.0, (0.5, -0.5, 1.5, 0.5)) is None
+    assert Graded(touching).lipschitz(1.0, (0.0, 0.5, 1.0, 1.0)) is not None
+
+
+def test_lipschitz_finite_on_boxes_touching_disjoint_sources() -> None:
+    """d_i + d_k >= separation keeps the bound finite on a box that contains both sources."""
+    two = Graded([Source((0, 0), [1, 0]), Source((1, 0), [0, 1])], law=Linear())
+    box = (-0.5, -0.5, 1.5, 0.5)
+    bound = two.lipschitz(1.0, box)
+    assert bound is not None and bound >= _max_ratio(two, box, 1.0)
+    beta = math.log(8.0)
+    vm = Graded(
+        [
+            Source(bd.Line((0, 0), (0, 1)), [1, 0], law=Exponential(beta)),
+            Source(bd.Line((1, 0), (1, 1)), [0, 1], law=SaturatingExponential(beta, 8.0)),
+        ]
+    )
+    exact = math.sqrt(2.0) * beta * 8.0 / 7.0  # max |dM/dx|_2 of M = (1 - c, c), c = (8^x - 1) / 7
+    bound = vm.lipschitz(1.0, (0.0, 0.0, 1.0, 1.0))
+    assert bound is not None and exact <= bound < 10 * exact
+    assert _max_ratio(vm, (0.0, 0.0, 1.0, 1.0), 1.0) <= exact * (1 + 1e-6)
 
 
 @pytest.mark.parametrize(
