@@ -61,6 +61,10 @@ _LAZY: dict[str, str] = {
     "tree_statistics": "meshing.quadtree",
     "balanced": "meshing.balance",
     "plot_quadtree": "meshing.plot_tree",
+    "generate_mesh": "meshing.generate",
+    "quality_summary": "meshing.quality",
+    "plot_mesh": "meshing.plot_mesh",
+    "plot_quality": "meshing.plot_mesh",
     # export (hetcad.io) and analysis definitions
     "write": "hetcad.io",
     "formats": "hetcad.io",

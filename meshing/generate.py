@@ -123,12 +123,21 @@ def generate_mesh(
                          or [np.zeros((0, 2), np.int64)])
         T_ = tri.triangles
         fstats = []
+        V = None
+        nt = len(T_)
         for rnd in range(2):
-            T_, fs_ = flip_edges(model, P, T_, tri.tri_region, cons, alpha=float(tree.alpha))
+            T_, fs_ = flip_edges(model, P, T_, tri.tri_region, cons, alpha=float(tree.alpha),
+                                 variation=None if V is None else V[:nt])
+            Vt = fs_.pop("variation")
+            V = Vt if V is None else np.concatenate([Vt, V[nt:]])
             fstats.append(fs_)
+            if rnd == 1:
+                break
             P, smooth_stats = _smooth(model, P, T_, tri.tri_region, tri.curve_nodes, tri.fixed,
                                       alpha=float(tree.alpha), chord_tolerance=ctol, quads=tri.quads,
-                                      quad_region=tri.quad_region, iterations=smoothing_iterations)
+                                      quad_region=tri.quad_region, iterations=smoothing_iterations,
+                                      variation=None if len(V) != nt + len(tri.quads) else V)
+            V = smooth_stats.pop("variation")
         tri.triangles = T_
         smooth_stats = dict(smooth_stats, flips=[f["flips"] for f in fstats])
         timings["smooth"] = time.perf_counter() - t1

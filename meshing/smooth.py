@@ -79,8 +79,24 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     pts = np.einsum("pc,mcd->mpd", W, P[E])
     p = W.shape[0]
     comp = model.compositions(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, -1)
-    diff = comp[:, :, None, :] - comp[:, None, :, :]
-    return np.sqrt(np.max(np.einsum("mijk,mijk->mij", diff, diff), axis=(1, 2)))
+    best = np.zeros(len(E))
+    for i in range(p - 1):
+        d = comp[:, i + 1:, :] - comp[:, i:i + 1, :]
+        best = np.maximum(best, (d * d).sum(-1).max(axis=1))
+    return np.sqrt(best)
+
+
+def element_variations(model: MeshableModel, points: NDArray[np.float64], triangles: NDArray[np.int64],
+                       tri_region: NDArray[np.int64], quads: NDArray[np.int64] | None = None,
+                       quad_region: NDArray[np.int64] | None = None, chunk: int = 20000) -> NDArray[np.float64]:
+    """``(t + q,)`` the sampled variation (10 points per triangle, 16 per quad) of every element,
+    triangles first, as used by :func:`smooth` and :func:`flip_edges`."""
+    out = [_variation(model, points, triangles[i:i + chunk], tri_region[i:i + chunk])
+           for i in range(0, len(triangles), chunk)]
+    if quads is not None and len(quads):
+        out += [_variation(model, points, quads[i:i + chunk], quad_region[i:i + chunk])  # type: ignore[index]
+                for i in range(0, len(quads), chunk)]
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 def smooth(
@@ -96,9 +112,11 @@ def smooth(
     quads: NDArray[np.int64] | None = None,
     quad_region: NDArray[np.int64] | None = None,
     iterations: int = 4,
+    variation: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """Relocate nodes to improve quality (see module docstring). Returns new points ``(n, 2)`` and
-    statistics (moves accepted per iteration, refusals for fidelity, time)."""
+    statistics (moves accepted per iteration, refusals for fidelity, time; ``stats["variation"]`` is the
+    updated per-element variation cache, computed here when ``variation`` is not given)."""
     t0 = time.perf_counter()
     if iterations < 0:
         raise MeshingError(f"smooth: iterations must be >= 0, got {iterations}")
@@ -158,6 +176,11 @@ def smooth(
                              "n_movable": int(movable.sum()), "n_sliding": int(sliding.sum()), "n_colours": n_col}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
+    if variation is None:
+        variation = element_variations(model, P, T, tri_region, Q, qreg)
+    V = np.array(variation, dtype=np.float64, copy=True)
+    # element node table (triangles padded with the dummy node n)
+    EN_all = np.vstack([np.pad(T, ((0, 0), (0, 1)), constant_values=n), Q])
 
     def elem_nodes(ei: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         return ei[ei < len(T)], ei[ei >= len(T)] - len(T)
@@ -196,6 +219,8 @@ def smooth(
             np.minimum.at(q_old, owner, _mean_ratio(P, CT[cts]))
             best_q = q_old.copy()
             best_pos = P[S].copy()
+            pend_e: list[NDArray[np.int64]] = []
+            pend_v: list[NDArray[np.float64]] = []
             for step in (1.0, 0.5):
                 cand = P[S] + step * (lap - P[S])
                 if sl.any():
@@ -229,6 +254,8 @@ def smooth(
                     els = np.unique(ct_elem[cts[rsel]])
                     tri_e, quad_e = elem_nodes(els)
                     refuse_nodes: list[NDArray[np.int64]] = []
+                    upd_e: list[NDArray[np.int64]] = []
+                    upd_v: list[NDArray[np.float64]] = []
                     Pn2 = P.copy()
                     Pn2[S[bi]] = cand[bi]
                     for kind, ids in ((0, tri_e), (1, quad_e)):
@@ -239,12 +266,22 @@ def smooth(
                         X = Pn2[EN]
                         diam = np.max(np.hypot(*(X[:, :, None, :] - X[:, None, :, :]).transpose(3, 0, 1, 2)).reshape(len(ids), -1), axis=1)
                         doubt = ~(L[reg] * diam <= alpha)
+                        # certified elements: the cache entry becomes stale (NaN, recomputed on demand)
+                        cert = ids[~doubt] + (len(T) if kind else 0)
+                        upd_e.append(cert)
+                        upd_v.append(np.full(len(cert), np.nan))
                         if not doubt.any():
                             continue
                         ENd, rd = EN[doubt], reg[doubt]
+                        gidx = ids[doubt] + (len(T) if kind else 0)
                         v_new = _variation(model, Pn2, ENd, rd)
-                        v_old = _variation(model, P, ENd, rd)
+                        v_old = V[gidx]
+                        stale = np.isnan(v_old)
+                        if stale.any():
+                            v_old[stale] = _variation(model, P, ENd[stale], rd[stale])
                         badel = v_new > np.maximum(alpha, v_old) + 1e-12
+                        upd_e.append(gidx)
+                        upd_v.append(v_new)
                         if badel.any():
                             refuse_nodes.append(np.unique(ENd[badel].ravel()))
                     if refuse_nodes:
@@ -256,9 +293,22 @@ def smooth(
                         ref[pos] = True
                         stats["refused_fidelity"] += int((better & ref).sum())
                         better &= ~ref
+                    # refresh the cache of the elements whose nodes all stay accepted
+                    if upd_e:
+                        ge, gv = np.concatenate(upd_e), np.concatenate(upd_v)
+                        mv = np.zeros(n + 1, bool)
+                        mv[S[better]] = True
+                        # an element is updated if one of its nodes moves (exactly one can: independent set)
+                        hit = mv[EN_all[ge]].any(axis=1)
+                        pend_e.append(ge[hit])
+                        pend_v.append(gv[hit])
                 best_q = np.where(better, q_new, best_q)
                 best_pos[better] = cand[better]
             moved = np.any(best_pos != P[S], axis=1)
+            if pend_e:
+                # keep the cache entries of the step finally taken (the last accepted one wins)
+                ge, gv = np.concatenate(pend_e), np.concatenate(pend_v)
+                V[ge] = gv
             P[S] = best_pos
             acc_it += int(moved.sum())
         stats["accepted"].append(acc_it)
@@ -266,6 +316,7 @@ def smooth(
             break
     stats["time"] = time.perf_counter() - t0
     log.debug("smooth: %s", stats)
+    stats["variation"] = V
     return P, stats
 
 
@@ -292,6 +343,7 @@ def flip_edges(
     *,
     alpha: float,
     max_passes: int = 30,
+    variation: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Edge flips that raise the smaller minimum angle of the two triangles of an edge (a local
     max-min-angle / Delaunay criterion), never across a ``constrained`` edge ``(c, 2)`` (the curves) nor
@@ -299,6 +351,8 @@ def flip_edges(
     variation would exceed ``max(alpha, the variation of the two old triangles)`` (Lipschitz-certified or
     sampled like :func:`smooth`). Vectorised: each pass flips an independent set of edges.
 
+    ``variation`` is the per-triangle variation cache (first ``t`` entries used; computed when None);
+    the updated cache is ``stats["variation"]``.
     Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
     """
     T = np.array(triangles, dtype=np.int64, copy=True)
@@ -310,6 +364,9 @@ def flip_edges(
     L = np.array([np.inf if l is None else float(l) for l in lips])
     stats: dict[str, Any] = {"flips": [], "refused_fidelity": 0}
     nt = len(T)
+    if variation is None:
+        variation = element_variations(model, points, T, tri_region)
+    V = np.array(variation, dtype=np.float64, copy=True)
     for _ in range(max_passes):
         # directed edges j: (T[:, j], T[:, j+1]), opposite vertex T[:, j+2]
         a = T.ravel()
@@ -357,12 +414,22 @@ def flip_edges(
         X = np.stack([points[new1[pick]], points[new2[pick]]])
         diam = np.max(np.linalg.norm(X[:, :, :, None, :] - X[:, :, None, :, :], axis=-1).reshape(2, len(pick), -1), axis=(0, 2))
         doubt = ~(L[reg] * diam <= alpha)
+        cert = pick[~doubt]
         if doubt.any():
             dp = pick[doubt]
             rd = reg[doubt]
-            vnew = np.maximum(_variation(model, points, new1[dp], rd), _variation(model, points, new2[dp], rd))
-            vold = np.maximum(_variation(model, points, T[t1[dp]], rd), _variation(model, points, T[t2[dp]], rd))
+            vn1 = _variation(model, points, new1[dp], rd)
+            vn2 = _variation(model, points, new2[dp], rd)
+            vnew = np.maximum(vn1, vn2)
+            for tt in (t1[dp], t2[dp]):
+                st = np.flatnonzero(np.isnan(V[tt]))
+                if len(st):
+                    V[tt[st]] = _variation(model, points, T[tt[st]], tri_region[tt[st]])
+            vold = np.maximum(V[t1[dp]], V[t2[dp]])
             badf = vnew > np.maximum(alpha, vold) + 1e-12
+            okf = ~badf
+            V[t1[dp[okf]]] = vn1[okf]
+            V[t2[dp[okf]]] = vn2[okf]
             stats["refused_fidelity"] += int(badf.sum())
             keepm = np.ones(len(pick), bool)
             keepm[np.flatnonzero(doubt)[badf]] = False
@@ -372,5 +439,8 @@ def flip_edges(
             break
         T[t1[pick]] = new1[pick]
         T[t2[pick]] = new2[pick]
+        V[t1[cert]] = np.nan
+        V[t2[cert]] = np.nan
         stats["flips"].append(int(len(pick)))
+    stats["variation"] = V
     return T, stats

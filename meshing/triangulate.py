@@ -125,10 +125,14 @@ class _Points:
         new = np.flatnonzero(ids < 0)
         if len(new):
             q = xy[new]
-            t = cKDTree(q)
-            nb = t.query_ball_point(q, self.tol)
-            rep = np.fromiter((min(n) for n in nb), dtype=np.int64, count=len(q))
-            rep = rep[rep]  # one level of path compression
+            pairs = cKDTree(q).query_pairs(self.tol, output_type="ndarray")
+            rep = np.arange(len(q), dtype=np.int64)
+            if len(pairs):
+                lo, hi = pairs.min(axis=1), pairs.max(axis=1)
+                for _ in range(8):  # propagate the smallest index through chains of close points
+                    np.minimum.at(rep, hi, rep[lo])
+                    np.minimum.at(rep, lo, rep[hi])
+                    rep = rep[rep]
             uniq, inv = np.unique(rep, return_inverse=True)
             ids[new] = len(self.xy) + inv
             self.xy = np.vstack([self.xy, q[uniq]])
@@ -305,17 +309,29 @@ def triangulate(
     moved = np.zeros(len(gkeys), bool)
     if snap > 0 and len(all_curve) >= 2:
         rad = snap * gh
+        # only grid points of Het-Bound leaves can be within snap * h of a boundary (else the boundary
+        # would run along a grid line, at distance 0 or at least one local leaf side)
+        near = np.zeros(len(gkeys), bool)
+        hbl = tree.type == int(QuadrantType.HET_BOUND)
+        near[corner_g[hbl].ravel()] = True
+        mh = mid_g[hbl]
+        near[mh[mh >= 0]] = True
+        rad = np.where(near, rad, 0.0)
         rmax = float(rad.max())
+        cidx_near = np.flatnonzero(near)
         # 1) onto a polyline vertex
         vt = cKDTree(all_curve)
-        dv, jv = vt.query(gxy0, distance_upper_bound=rmax)
+        dv = np.full(len(gkeys), np.inf)
+        jv = np.zeros(len(gkeys), dtype=np.int64)
+        dv[cidx_near], jv[cidx_near] = vt.query(gxy0[cidx_near], distance_upper_bound=rmax)
+        jv = np.minimum(jv, len(all_curve) - 1)
         tgt = np.full_like(gxy0, np.nan)
         hitv = np.isfinite(dv) & (dv < rad)
         tgt[hitv] = all_curve[jv[hitv]]
         # 2) onto the nearest point of a chord
         segs_a = np.vstack([p[:-1] for p in curve_pts if len(p) >= 2])
         segs_b = np.vstack([p[1:] for p in curve_pts if len(p) >= 2])
-        rest = np.flatnonzero(~hitv)
+        rest = np.flatnonzero(~hitv & near)
         if len(rest):
             st = shapely.STRtree(shapely.linestrings(np.stack([segs_a, segs_b], axis=1)))
             (qi, si), dd = st.query_nearest(shapely.points(gxy0[rest]), max_distance=rmax, return_distance=True, all_matches=False)

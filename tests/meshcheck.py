@@ -18,7 +18,7 @@ from meshing.verify import conformity_problems, element_edges, element_variation
 
 __all__ = [
     "check_conforming", "check_boundary", "check_regions", "check_area", "check_fidelity",
-    "boundary_edges", "grid_tree", "tree_from_leaves",
+    "boundary_edges", "grid_tree", "tree_from_leaves", "in_above_alpha_leaves",
 ]
 
 
@@ -116,15 +116,33 @@ def check_area(mesh: Mesh, model: MeshableModel, rel: float) -> list[str]:
     return out
 
 
-def check_fidelity(mesh: Mesh, model: MeshableModel, alpha: float, order: int = 6) -> list[str]:
+def check_fidelity(mesh: Mesh, model: MeshableModel, alpha: float, order: int = 6,
+                   exclude: NDArray[np.bool_] | None = None) -> list[str]:
     """Every element's composition variation d_max, measured on a dense lattice (order 6: 28 points on a
     triangle incl. corners, independent of the builder's samples) with the element's region, is
-    <= alpha + 1e-12."""
+    <= alpha + 1e-12. ``exclude`` (m,) masks elements not to check (e.g. in above-alpha leaves)."""
     v = element_variation(mesh, model, order=order)
+    if exclude is not None:
+        v = np.where(exclude, 0.0, v)
     bad = np.flatnonzero(v > alpha + 1e-12)
     if len(bad):
         return [f"{len(bad)} elements vary more than alpha={alpha}: max {v.max():.4g} at element {int(np.argmax(v))}"]
     return []
+
+
+def in_above_alpha_leaves(mesh: Mesh, tree: MaterialQuadtree) -> NDArray[np.bool_]:
+    """(m,) elements that meet (touching counts) a leaf flagged ``above_alpha`` (kept only by the depth
+    limit)."""
+    P = mesh.points
+    polys = np.concatenate([shapely.polygons(P[b.corners]) for b in mesh.blocks])
+    bx = tree.boxes()[tree.above_alpha]
+    out = np.zeros(len(polys), bool)
+    if len(bx) == 0:
+        return out
+    t = shapely.STRtree(shapely.box(bx[:, 0], bx[:, 1], bx[:, 2], bx[:, 3]))
+    hit, _ = t.query(polys, predicate="intersects")
+    out[hit] = True
+    return out
 
 
 # ------------------------------------------------------------------------------------ test trees

@@ -1,0 +1,140 @@
+"""meshing.smooth: relocation improves quality, keeps conformity, boundary, fixed vertices and fidelity."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from meshcheck import check_area, check_boundary, check_conforming, check_fidelity, check_regions
+from synthetic import ALL_FACTORIES, disk_in_square, lone_disk, unit_square_linear
+from meshing.balance import balanced
+from meshing.generate import generate_mesh
+from meshing.quadtree import build_quadtree
+from meshing.quality import element_quality
+from meshing.smooth import element_variations, flip_edges, independent_sets, smooth
+from meshing.triangulate import triangulate
+
+
+def _tree(model, res=6, alpha=0.2):
+    return balanced(build_quadtree(model, res, alpha, max_level=res + 2), model)
+
+
+def _tri_mean_ratio(P, T):
+    q = P[T]
+    u, v = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+    a = 0.5 * (u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0])
+    l2 = (u * u).sum(1) + (v * v).sum(1) + ((q[:, 2] - q[:, 1]) ** 2).sum(1)
+    return 4 * np.sqrt(3) * a / l2
+
+
+def test_independent_sets():
+    rng = np.random.default_rng(1)
+    pts = rng.random((300, 2))
+    from scipy.spatial import Delaunay
+
+    T = Delaunay(pts).simplices
+    E = np.unique(np.sort(np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]]), axis=1), axis=0)
+    c = independent_sets(len(pts), E)
+    assert (c >= 0).all()
+    assert not np.any(c[E[:, 0]] == c[E[:, 1]])
+    assert np.array_equal(c, independent_sets(len(pts), E))  # deterministic
+
+
+@pytest.mark.parametrize("name", ["disk_in_square", "lone_disk", "tangent_circle", "sliver"])
+def test_smooth_invariants(name):
+    model = ALL_FACTORIES[name]()
+    tree = _tree(model)
+    tri = triangulate(model, tree)
+    P0 = tri.points
+    q0 = _tri_mean_ratio(P0, tri.triangles)
+    P, stats = smooth(model, P0, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed,
+                      alpha=tree.alpha, chord_tolerance=tri.info["chord_tolerance"])
+    q1 = _tri_mean_ratio(P, tri.triangles)
+    assert (q1 > 0).all()  # nothing inverted
+    assert q1.min() >= q0.min() - 1e-12  # the worst element never gets worse
+    assert q1.mean() > q0.mean()
+    assert sum(stats["accepted"]) > 0
+    # fixed nodes (model vertices, curve ends) did not move
+    assert np.array_equal(P[tri.fixed], P0[tri.fixed])
+    # boundary nodes stay within the chord tolerance of their curve
+    ctol = tri.info["chord_tolerance"]
+    for ci, cn in enumerate(tri.curve_nodes):
+        q = model.project(P[cn], np.full(len(cn), ci))
+        assert np.hypot(*(q - P[cn]).T).max() <= ctol * 1.0001
+    # the cache returned equals a fresh computation where it is not stale (NaN)
+    v = stats["variation"]
+    ok = ~np.isnan(v)
+    assert ok.sum() > 0
+    np.testing.assert_allclose(v[ok], element_variations(model, P, tri.triangles, tri.tri_region)[ok], atol=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(ALL_FACTORIES))
+def test_generate_smoothed_checks(name):
+    model = ALL_FACTORIES[name]()
+    alpha = 0.15
+    tree = _tree(model, 5, alpha)
+    mesh = generate_mesh(model, tree, smooth=True)
+    curved = name in {"disk_in_square", "tangent_circle", "lone_disk"}
+    assert not check_conforming(mesh)
+    assert not check_regions(mesh, model)
+    assert not check_area(mesh, model, 2e-2 if curved else 1e-9)
+    assert not check_boundary(mesh, model, 1.01 * mesh.info["chord_tolerance"])
+    assert not check_fidelity(mesh, model, alpha)
+
+
+def test_fidelity_guard_refuses_moves():
+    """Tree built with alpha 0.3, meshed with a tight alpha 0.02: many elements already exceed it, so the
+    guard must refuse moves, and the largest sampled variation never grows."""
+    model = disk_in_square()  # Lipschitz sqrt(2)/0.4 in the ring
+    tree = _tree(model, 5, 0.3)
+    tree.alpha = 0.02
+    mesh0 = generate_mesh(model, tree, smooth=False)
+    mesh = generate_mesh(model, tree, smooth=True)
+    assert mesh.info["smoothing"]["refused_fidelity"] > 0
+    v0 = element_variations(model, mesh0.points, mesh0.blocks[0].nodes, mesh0.element_region)
+    v1 = element_variations(model, mesh.points, mesh.blocks[0].nodes, mesh.element_region)
+    assert v1.max() <= max(0.02, v0.max()) + 1e-12
+
+
+def test_smoothing_keeps_alpha_on_dense_check():
+    model = disk_in_square()
+    alpha = 0.05
+    tree = _tree(model, 5, alpha)
+    assert not check_fidelity(generate_mesh(model, tree, smooth=False), model, alpha)
+    assert not check_fidelity(generate_mesh(model, tree, smooth=True), model, alpha)
+
+
+def test_flips_respect_constraints():
+    model = lone_disk()
+    tree = _tree(model, 5)
+    tri = triangulate(model, tree)
+    cons = np.vstack([np.column_stack([c[:-1], c[1:]]) for c in tri.curve_nodes])
+    T, stats = flip_edges(model, tri.points, tri.triangles, tri.tri_region, cons, alpha=tree.alpha)
+    assert sum(stats["flips"]) > 0
+    E = np.sort(np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]]), axis=1)
+    ek = set(map(tuple, E))
+    # every constrained edge is still an edge
+    assert all(tuple(sorted(e)) in ek for e in cons)
+    assert (_tri_mean_ratio(tri.points, T) > 0).all()
+    # the smallest angle did not decrease
+    from meshing.smooth import _min_angle
+
+    assert _min_angle(tri.points, T).min() >= _min_angle(tri.points, tri.triangles).min() - 1e-12
+
+
+def test_min_angle_improves_on_curved_model():
+    model = lone_disk()
+    tree = _tree(model, 7)
+    raw = generate_mesh(model, tree, smooth=False)
+    sm = generate_mesh(model, tree, smooth=True)
+    a0 = element_quality(raw)["min_angle"]
+    a1 = element_quality(sm)["min_angle"]
+    assert a1.min() > a0.min()
+    assert np.percentile(a1, 1) > np.percentile(a0, 1)
+
+
+def test_straight_model_keeps_templates_quality():
+    model = unit_square_linear()
+    tree = _tree(model, 5)
+    mesh = generate_mesh(model, tree)
+    assert element_quality(mesh)["min_angle"].min() >= 26.5
