@@ -1,7 +1,7 @@
 """STEP files with one named, coloured face per region (XCAF), and reading them back.
 
 All OpenCASCADE code of the STEP export lives here; ``hetcad/io/step.py`` (atomic write, sidecar, hash)
-and ``hetcad/load.py`` (rebuilding a model) call these functions.
+and ``hetcad/loading.py`` (rebuilding a model) call these functions.
 
 Writing: the region faces go into ONE ``TopoDS_Shell`` built from the faces as they are (the faces of a
 ``HetObject`` already share their common edges, so the shell keeps each shared edge once and the STEP

@@ -77,7 +77,7 @@ _LAZY: dict[str, str] = {
     "Flux": "hetcad.analysis",
     # STEP + sidecar, and loading a model from them
     "write_step": "hetcad.io.step",
-    "load": "hetcad.load",
+    "load": "hetcad.loading",
 }
 
 __all__ = sorted(

@@ -42,7 +42,7 @@ def load_model_file(path: str | os.PathLike[str]) -> tuple[Any, Any, dict[str, A
         raise LoadError(f"{p}: not a file")
     suffix = p.suffix.lower()
     if suffix in (".step", ".stp"):
-        from hetcad.load import load
+        from hetcad.loading import load
 
         return load(p), None, {}
     if suffix != ".py":

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import sys
-import types
 from pathlib import Path
 from typing import Any
 
@@ -189,15 +187,3 @@ def load(path: str | os.PathLike[str]) -> Any:
     if lost:
         raise LoadError(f"{json_path}: named_edges: {lost} not found on the reloaded faces")
     return obj
-
-
-class _CallableModule(types.ModuleType):
-    """``hetcad.load`` is both this module and the function: once ``hetcad.load`` (the module) has been
-    imported, Python binds the package attribute ``hetcad.load`` to the module, so the module itself must
-    be callable for ``hetcad.load(path)`` to keep working."""
-
-    def __call__(self, path: str | os.PathLike[str]) -> Any:
-        return load(path)
-
-
-sys.modules[__name__].__class__ = _CallableModule
