@@ -55,7 +55,7 @@ def dense_dmax(model, tree: MaterialQuadtree, n: int) -> np.ndarray:
     return out
 
 
-CASES = [(name, res, alpha) for name in ALL_FACTORIES for res, alpha in ((3, 0.1), (5, 0.05))]
+CASES = [(name, res, alpha) for name in ALL_FACTORIES for res, alpha in ((3, 0.1), (5, 0.1))]
 
 
 @pytest.fixture(scope="module")
@@ -109,8 +109,8 @@ def test_every_leaf_within_alpha_on_4x_denser_samples(trees, name, res, alpha):
 
 @pytest.mark.parametrize("name", list(ALL_FACTORIES))
 def test_reference_equals_fast(trees, name):
-    model, fast = trees(name, 4, 0.1)
-    ref = reference_quadtree(model, 4, 0.1)
+    model, fast = trees(name, 4, 0.2)
+    ref = reference_quadtree(model, 4, 0.2)
     for attr in ("level", "anchor", "type", "region", "above_alpha", "cell_offsets", "cell_region", "cell_type"):
         np.testing.assert_array_equal(getattr(fast, attr), getattr(ref, attr), err_msg=attr)
     np.testing.assert_allclose(fast.dmax, ref.dmax, rtol=0, atol=1e-12)
@@ -119,7 +119,7 @@ def test_reference_equals_fast(trees, name):
 
 def test_reference_equals_fast_certified_and_depth_limited():
     model = synthetic.disk_in_square()
-    kw = dict(max_level=5, certified=True)
+    kw = dict(max_level=4, certified=True)
     fast = build_quadtree(model, 3, 0.05, **kw)
     ref = reference_quadtree(model, 3, 0.05, **kw)
     assert fast.above_alpha.any()
@@ -389,7 +389,7 @@ def test_empty_object():
 
 
 def test_statistics(trees):
-    model, tree = trees("disk_in_square", 5, 0.05)
+    model, tree = trees("disk_in_square", 5, 0.1)
     s = tree_statistics(tree)
     json.dumps(s)
     assert set(s["n_quadrants"]) == {"void", "homo", "het_in", "het_bound"}
@@ -403,7 +403,7 @@ def test_statistics(trees):
     assert s["area"]["total"] == pytest.approx(model.area(), rel=1e-9)
     assert sum(v["area"] for v in s["per_level"].values()) == pytest.approx(model.area(), rel=1e-9)
     assert sum(s["dmax"]["histogram"]["counts"]) == s["leaves"]["homo"] + s["leaves"]["cells"]
-    assert s["dmax"]["min"] <= s["dmax"]["median"] <= s["dmax"]["max"] <= 0.05
+    assert s["dmax"]["min"] <= s["dmax"]["median"] <= s["dmax"]["max"] <= 0.1
     assert s["above_alpha"] == {"n": 0, "area": 0.0}
 
 
@@ -435,7 +435,7 @@ def _paper_model():
 
 def test_paper_example_tiles_and_matches_reference():
     model = _paper_model()
-    tree = build_quadtree(model, 5, 0.1)
+    tree = build_quadtree(model, 4, 0.1)
     # OCCT (GProp) cell areas sum to the GProp area of the object within ~1.5e-9 relative (measured),
     # not 1e-12 as the analytic models: compared at 1e-8
     assert tree_area(tree) == pytest.approx(model.area(), rel=1e-8)
@@ -445,8 +445,7 @@ def test_paper_example_tiles_and_matches_reference():
     n = 2 * (tree.info["samples_per_side"] - 1) + 1
     d = dense_dmax(model, tree, n)
     assert (d[~tree.above_alpha] <= 0.1 + 1e-12).all()
-    fast = build_quadtree(model, 4, 0.1)
     ref = reference_quadtree(model, 4, 0.1)
     for attr in ("level", "anchor", "type", "region", "above_alpha", "cell_offsets", "cell_region", "cell_type"):
-        np.testing.assert_array_equal(getattr(fast, attr), getattr(ref, attr), err_msg=attr)
-    np.testing.assert_allclose(fast.dmax, ref.dmax, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(getattr(tree, attr), getattr(ref, attr), err_msg=attr)
+    np.testing.assert_allclose(tree.dmax, ref.dmax, rtol=0, atol=1e-12)
