@@ -449,3 +449,18 @@ def test_paper_example_tiles_and_matches_reference():
     for attr in ("level", "anchor", "type", "region", "above_alpha", "cell_offsets", "cell_region", "cell_type"):
         np.testing.assert_array_equal(getattr(tree, attr), getattr(ref, attr), err_msg=attr)
     np.testing.assert_allclose(tree.dmax, ref.dmax, rtol=0, atol=1e-12)
+
+
+def test_box_cells_never_called_below_the_resolution():
+    class Recording(SyntheticModel):
+        sides: list = []
+
+        def box_cells(self, box):
+            self.sides.append(float(box[2] - box[0]))
+            return super().box_cells(box)
+
+    base = synthetic.disk_in_square()
+    m = Recording(base._regions, base._functions, base._lipschitz)
+    tree = build_quadtree(m, 4, 0.1)
+    assert m.sides and max(m.sides) <= tree.size / 2**4 * (1 + 1e-12)
+    assert len(m.sides) == tree.info["n_box_cells_calls"]
