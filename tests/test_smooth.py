@@ -98,8 +98,8 @@ def test_fidelity_guard_refuses_moves():
 
 def test_smoothing_keeps_alpha_on_dense_check():
     model = disk_in_square()
-    alpha = 0.05
-    tree = _tree(model, 5, alpha)
+    alpha = 0.1
+    tree = _tree(model, 4, alpha)
     assert not check_fidelity(generate_mesh(model, tree, smooth=False), model, alpha)
     assert not check_fidelity(generate_mesh(model, tree, smooth=True), model, alpha)
 

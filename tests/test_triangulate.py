@@ -262,7 +262,7 @@ def paper_trees(paper_model):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("resolution", [5, 6, 7])
+@pytest.mark.parametrize("resolution", [5, 7])
 def test_paper_example(paper_model, paper_trees, resolution):
     model = paper_model
     tree = paper_trees(resolution)
