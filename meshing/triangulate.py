@@ -233,6 +233,64 @@ def _clean_rings(ids: NDArray[np.int64], offsets: NDArray[np.int64]) -> tuple[ND
     return ids2, np.concatenate([[0], np.cumsum(lens)]).astype(np.int64), lens >= 3
 
 
+def _decimate_curves(
+    model: MeshableModel, tree: MaterialQuadtree, disc: Discretisation, curve_pts: list[NDArray[np.float64]],
+    ctol: float,
+) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
+    """Greedy thinning of every curved polyline: a chord may skip points while it is not longer than the
+    smallest leaf side along it and the skipped points are within ``0.75 * ctol`` of it; chords whose
+    midpoint is then farther than ``ctol`` from the true curve (``model.project``) get their points back.
+    Returns the new polylines and, per curve, the removed points."""
+    boxes = tree.boxes()
+    sides = tree.sides()
+    st = shapely.STRtree(shapely.box(boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3]))
+    out, removed = [], []
+    for ci, (c, p) in enumerate(zip(disc.curves, curve_pts)):
+        n = len(p)
+        if c.straight or n <= 2:
+            out.append(p)
+            continue
+        qi, li = st.query(shapely.points(p), predicate="intersects")
+        h = np.full(n, float(sides.min()))
+        if len(qi):
+            hh = np.full(n, np.inf)
+            np.minimum.at(hh, qi, sides[li])
+            h = np.where(np.isfinite(hh), hh, h)
+        keep = [0]
+        i = 0
+        while i < n - 1:
+            j = i + 1
+            hmin = min(h[i], h[j])
+            while j + 1 < n:
+                k = j + 1
+                hk = min(hmin, h[k])
+                a, b = p[i], p[k]
+                d = b - a
+                L = float(np.hypot(d[0], d[1]))
+                if L > hk or L == 0.0:
+                    break
+                v = p[i + 1:k] - a
+                dev = np.abs(v[:, 0] * d[1] - v[:, 1] * d[0]) / L
+                if dev.max() > 0.75 * ctol:
+                    break
+                j, hmin = k, hk
+            keep.append(j)
+            i = j
+        keep_a = np.asarray(keep, dtype=np.int64)
+        # verify the new chords against the true curve; restore the points of the bad ones
+        a, b = p[keep_a[:-1]], p[keep_a[1:]]
+        mid = 0.5 * (a + b)
+        err = np.hypot(*(model.project(mid, np.full(len(mid), ci, dtype=np.int64)) - mid).T)
+        bad = np.flatnonzero((err > ctol) & (np.diff(keep_a) > 1))
+        mask = np.zeros(n, bool)
+        mask[keep_a] = True
+        for bi in bad:
+            mask[keep_a[bi]:keep_a[bi + 1] + 1] = True
+        out.append(p[mask])
+        removed.append(p[~mask])
+    return out, removed
+
+
 # ---------------------------------------------------------------------------------------------------
 def triangulate(
     model: MeshableModel,
@@ -241,12 +299,15 @@ def triangulate(
     chord_tolerance: float | None = None,
     snap: float = 0.2,
     quads: bool = False,
+    decimate: bool = True,
 ) -> Triangulation:
     """Triangulate the kept leaves of a BALANCED material quadtree into a conforming mesh.
 
     ``chord_tolerance`` defaults to ``1e-3 * tree.finest_size``; ``max_segment`` is ``tree.finest_size``.
     ``snap`` (fraction of the local leaf side, 0 disables) controls the snapping of grid points onto the
-    boundary. See the module docstring for the algorithm. Raises :class:`MeshingError` on bad options.
+    boundary. ``decimate`` thins curved polylines to the local leaf side (chords stay within
+    ``chord_tolerance``, checked with ``model.project``). See the module docstring for the algorithm.
+    Raises :class:`MeshingError` on bad options.
     """
     t0 = time.perf_counter()
     if not (0.0 <= snap < 0.5):
@@ -299,8 +360,15 @@ def triangulate(
     # straight edges need no interior points (their chords are exact): the crossings with the leaf sides
     # provide the vertices, so Homo leaves along a straight boundary keep their templates
     drop = [p[1:-1] for c, p in zip(disc.curves, curve_pts) if c.straight and len(p) > 2]
-    drop_tree = cKDTree(np.vstack(drop)) if drop else None
     curve_pts = [p[[0, -1]] if (c.straight and len(p) > 2) else p for c, p in zip(disc.curves, curve_pts)]
+    # curved edges: thin the polyline to the LOCAL leaf side (the discretisation used the finest one)
+    # while keeping every chord within the chord tolerance of the true curve
+    n_decimated = 0
+    if decimate:
+        curve_pts, removed = _decimate_curves(model, tree, disc, curve_pts, float(chord_tolerance))
+        drop += removed
+        n_decimated = int(sum(len(r) for r in removed))
+    drop_tree = cKDTree(np.vstack(drop)) if drop else None
     verts = np.asarray(disc.vertices, dtype=np.float64).reshape(-1, 2)
     all_curve = np.vstack(curve_pts) if curve_pts else np.zeros((0, 2))
 
@@ -637,6 +705,7 @@ def triangulate(
         "max_segment": float(h_min),
         "snap": float(snap),
         "n_snapped": n_snapped,
+        "n_decimated": n_decimated,
         "n_template_leaves": int(template.sum()),
         "n_cdt_pieces": int(len(polys)),
         "n_degenerate_dropped": n_degenerate,
