@@ -28,7 +28,8 @@ How we read the paper
   ``r = h * sqrt(2)``. A quadrant or cell is Homo(-C) only when that bound is ``<= alpha``; the stored
   ``dmax`` is then the bound.
 
-Work is level by level: all boxes of a level in one ``classify_boxes`` call, all samples of a level (of
+Work is level by level: all boxes of a level whose state is not known in one ``classify_boxes`` call (the
+children of a Het-In quadrant are known to lie inside its region and are not classified again), all samples of a level (of
 quadrants and of cells) in one ``compositions`` call, one ``box_cells`` call per cut quadrant at level >=
 resolution. No Python object per quadrant.
 """
@@ -383,13 +384,22 @@ def build_quadtree(
     st = _Stats()
     lv = _Leaves()
     active = np.zeros((1, 2), dtype=np.int64)
+    known_region = np.full(1, -1, dtype=np.int64)  # children of a Het-In quadrant lie inside its region
     for level in range(0, opts.max_level + 1):
         if active.shape[0] == 0:
             break
         if progress is not None:
             progress("level", level, int(active.shape[0]))
         boxes = g.boxes(active, level)
-        ev = _evaluate(model, boxes, level, level >= opts.resolution, opts, st)
+        state = np.full(active.shape[0], int(BoxState.INSIDE), dtype=np.int8)
+        region = known_region.copy()
+        unknown = np.flatnonzero(known_region < 0)
+        if unknown.size:
+            s_u, r_u = model.classify_boxes(boxes[unknown])
+            st.classify_calls += 1
+            state[unknown] = np.asarray(s_u, dtype=np.int8)
+            region[unknown] = np.asarray(r_u, dtype=np.int64)
+        ev = _evaluate(model, boxes, level, level >= opts.resolution, opts, st, known=(state, region))
         state = ev.state
         st.counts["void"] += int((state == BoxState.OUTSIDE).sum())
         # Homo / Het-In
@@ -440,6 +450,7 @@ def build_quadtree(
         split.append(split_cut)
         mask = np.logical_or.reduce(split)
         active = _children(active[mask], g.step(level + 1))
+        known_region = np.repeat(np.where(het_in[mask], ev.region[mask], -1), 4)
     info = _finish_info(model, opts, st, lv, g, t0, "build_quadtree")
     tree = _assemble(g, opts, lv, st.counts, info)
     _above_alpha_info(tree)

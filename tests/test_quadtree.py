@@ -143,9 +143,10 @@ def test_call_pattern_one_classify_and_one_compositions_per_level():
     levels = int(tree.level.max()) + 1
     assert [s[1] for s in seen] == list(range(levels))
     assert seen[0] == ("level", 0, 1)
-    assert tree.info["n_classify_calls"] == levels
+    # at most one classify_boxes call per level (children of Het-In quadrants are not re-classified)
+    assert tree.info["n_classify_calls"] <= levels
     assert tree.info["n_composition_calls"] <= levels
-    assert m.n_classify_calls == levels
+    assert m.n_classify_calls == tree.info["n_classify_calls"]
     # box_cells only at level >= resolution, once per cut quadrant there
     assert m.n_box_cells_calls == tree.info["n_box_cells_calls"]
     cut_at_or_below_res = tree.counts["het_bound"]
