@@ -96,9 +96,14 @@ def machine_info() -> dict[str, str]:
 def machine_markdown() -> str:
     """The machine facts as a markdown bullet line."""
     i = machine_info()
+    try:
+        load = " Load average (1/5/15 min) when the report was written: " + " / ".join(
+            f"{v:.1f}" for v in os.getloadavg()) + " (other processes share the CPUs when it exceeds 1)."
+    except OSError:  # pragma: no cover
+        load = ""
     return (f"Machine: {i['nproc']} CPUs ({i['cpu']}), {i['memory']} RAM; Python {i['python']}, "
             f"numpy {i['numpy']}, scipy {i.get('scipy', '?')}, shapely {i.get('shapely', '?')}, "
-            f"OCP {i['OCP']}, gmsh {i['gmsh']}.")
+            f"OCP {i['OCP']}, gmsh {i['gmsh']}.{load}")
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -138,6 +138,8 @@ class GradientSizeField:
         # distance from any point of the cell: centre distance minus half the cell diagonal
         dist = np.maximum(0.0, dist - self.cell * math.sqrt(0.5)).reshape(CX.shape)
         self.h_geom = np.minimum(self.h_max, self.h_boundary + grading * dist)
+        self.inside = (np.asarray(model.regions_of(np.column_stack([CX.ravel(), CY.ravel()])))
+                       >= 0).reshape(CX.shape)
         self.seconds = time.perf_counter() - t0
 
     def sizes(self, factor: float) -> NDArray[np.float64]:
@@ -146,6 +148,12 @@ class GradientSizeField:
             ha = np.where(self.grad > 0, factor * self.alpha / np.where(self.grad > 0, self.grad, 1.0),
                           np.inf)
         return np.minimum(ha, self.h_geom)
+
+    def estimated_elements(self, factor: float) -> float:
+        """About how many triangles the field asks for: sum over cells whose centre is inside of
+        cell area / (area of an equilateral triangle of side h)."""
+        h = self.sizes(factor)
+        return float(np.sum(self.inside * self.cell**2 / (math.sqrt(3) / 4 * h * h)))
 
     def callback(self, factor: float, boundary_factor: float = 1.0):
         """A Gmsh size callback ``(dim, tag, x, y, z, lc) -> size``."""
@@ -286,7 +294,10 @@ def _bisect(attempt_fn, start: float, lo_limit: float, hi_limit: float, steps: i
     best: list[Any] = [None, float("nan"), None]
 
     def attempt(p: float) -> bool:
-        r, g = attempt_fn(p)
+        out = attempt_fn(p)
+        if out is None:  # not tried (too many elements)
+            return False
+        r, g = out
         attempts.append((p, r.mesh.n_elements, g))
         if g.ok and (best[0] is None or p > best[1]):
             best[:] = [r, p, g]
@@ -324,16 +335,19 @@ def _bisect(attempt_fn, start: float, lo_limit: float, hi_limit: float, steps: i
 
 def tuned_gmsh_mesh(model: Any, brep: str | Path, alpha: float, h_boundary: float, *,
                     grid: int = 256, grading: float = 0.5, steps: int = 3,
-                    algorithm: int = 6) -> TuneResult:
+                    algorithm: int = 6, max_elements: int = 1_000_000) -> TuneResult:
     """Gmsh with the gradient size field, its factor bisected to the largest whose mesh passes the
     guarantee (variation <= alpha, material-boundary edges <= h_boundary). When only the boundary part
     fails (Gmsh's 1D mesher may overshoot the requested size slightly), the same factor is retried with
-    the boundary size reduced by 10 % (up to 3 times; the reduction is kept for later attempts)."""
+    the boundary size reduced by 10 % (up to 3 times; the reduction is kept for later attempts).
+    Factors whose field asks for more than ``max_elements`` triangles (estimate) are not tried."""
     t0 = time.perf_counter()
     fld = GradientSizeField(model, alpha, h_boundary, n=grid, grading=grading)
     bfac = [1.0]
 
-    def attempt(f: float) -> tuple[GmshRun, Guarantee]:
+    def attempt(f: float) -> tuple[GmshRun, Guarantee] | None:
+        if fld.estimated_elements(f) > max_elements:
+            return None
         for _ in range(4):
             r = gmsh_mesh(model, brep, callback=fld.callback(f, bfac[0]), algorithm=algorithm)
             r.params.update(factor=f, boundary_factor=bfac[0], grid=grid, grading=grading)
@@ -355,7 +369,7 @@ def uniform_gmsh_mesh(model: Any, brep: str | Path, alpha: float, h_boundary: fl
     area = float(model.area())
     h_min = math.sqrt(4 * area / (math.sqrt(3) * max_elements))
 
-    def attempt(h: float) -> tuple[GmshRun, Guarantee]:
+    def attempt(h: float) -> tuple[GmshRun, Guarantee] | None:
         r = gmsh_mesh(model, brep, constant=h, algorithm=algorithm)
         return r, guarantee(r.mesh, model, alpha, h_boundary)
 

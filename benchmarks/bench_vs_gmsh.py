@@ -1,0 +1,479 @@
+"""hetcad vs Gmsh vs uniform meshes, at the same guarantee, on the shipped example models; and the FEA
+error of each against exact solutions (VM305 and a graded heat-conduction plate), solved by ccx.
+
+Run (from the repository root)::
+
+    /work/venv/bin/python benchmarks/bench_vs_gmsh.py            # full run, writes RESULTS.md sections
+    /work/venv/bin/python benchmarks/bench_vs_gmsh.py --quick    # a fast subset (coarser, fewer models)
+
+The guarantee (what the material quadtree gives by construction): every element's composition
+variation (``meshing.verify.element_variation``, a 28-point lattice in each triangle, each point with the
+element's region) is at most alpha, and no material-boundary edge (outer boundary, holes, interfaces)
+is longer than the quadtree's finest size ``h_b = size / 2**resolution``. For Gmsh the factor of the
+gradient size field (benchmarks/gmsh_peer.py) is bisected to the largest that passes; for the uniform
+mesh a constant Gmsh size is bisected likewise. hetcad's own mesh is measured with the same check and
+reported as it is.
+
+Times (wall, ``time.perf_counter``): "mesh" is model -> hetcad Mesh (with compositions); "deck" adds
+writing the CalculiX .inp (materials per element, the analysis step when the model has one). For Gmsh
+"mesh" is size field + one Gmsh run at the tuned parameter + conversion into a hetcad Mesh; the
+tuning search (several runs, each checked) is reported separately. Memory: see benchmarks/common.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks.common import (  # noqa: E402
+    Guarantee, guarantee, load_example, machine_markdown, measure, quality_figures, replace_sections,
+    table,
+)
+from benchmarks.gmsh_peer import (  # noqa: E402
+    GradientSizeField, constant_for_count, gmsh_mesh, tuned_gmsh_mesh, uniform_gmsh_mesh, write_brep,
+)
+
+# (example, label, settings or None for the example's own mesh_options). VM305's own options are
+# per material mode with alpha 0.0025 at resolution 3, which the depth limit (resolution + 4) cannot
+# reach; resolution 5, alpha 0.05 is used here instead. The paper example's composition jumps at the
+# vertex source v1 (it lies on the edge source e4): every mesh has an element with variation sqrt(2)
+# there, so no size can meet the guarantee; it is meshed by hetcad only (PEERLESS).
+PEERLESS = {"paper_h2": "composition discontinuous at vertex v1 (on edge e4): no mesh meets alpha"}
+MODELS = [
+    ("paper_h2", "paper example H2", {"resolution": 7, "alpha": 0.1}),
+    ("vm305_plate", "VM305 plate", {"resolution": 5, "alpha": 0.05}),
+    ("plate_holes_build123d", "graded plate with holes", None),
+    ("turbine_blade", "turbine-blade section", None),
+]
+
+# VM305 (ANSYS verification manual): 1 x 1 plate, E = exp(beta x), nu = 0.3, plane strain, eps_yy = 0.2
+VM305_X = (0.0, 0.5, 1.0)
+VM305_EXACT = (0.2198, 0.6216, 1.7582)
+BETA = math.log(8.0)
+HEAT_T0, HEAT_TW, HEAT_W = 0.0, 100.0, 1.0
+
+
+def heat_exact(x: np.ndarray) -> np.ndarray:
+    """T(x) = T0 + (TW - T0)(1 - exp(-beta x)) / (1 - exp(-beta W)) for k = k0 exp(beta x)."""
+    return HEAT_T0 + (HEAT_TW - HEAT_T0) * (-np.expm1(-BETA * x)) / (-math.expm1(-BETA * HEAT_W))
+
+
+# ---------------------------------------------------------------------------------------------------
+# models of the FEA checks
+# ---------------------------------------------------------------------------------------------------
+def graded_unit_plate(conductivity: bool) -> tuple[Any, tuple[Any, Any]]:
+    """The unit plate [0, 1]^2 with composition c_B(x) = (exp(beta x) - 1) / 7 (two materials A, B with
+    Voigt mixing: E = exp(beta x) for VM305, k = exp(beta x) for the heat plate), named edges left,
+    right, top, bottom. Built with features (H1/H2) the way VM305 is specified: source A on x = 0 with
+    Exponential(beta), source B on x = 1 with SaturatingExponential(beta, 8), model scale 1."""
+    from build123d import Pos, Rectangle
+
+    from features.functions import Graded
+    from features.hft import Feature, Model
+    from features.laws import Exponential, SaturatingExponential
+    from features.materials import Material
+    from features.sources import Source
+
+    face = (Pos(0.5, 0.5) * Rectangle(1.0, 1.0)).faces()[0]
+    edges = face.edges()
+
+    def edge_at(x: float | None = None, y: float | None = None) -> Any:
+        for e in edges:
+            c = e.center()
+            if (x is not None and abs(c.X - x) < 1e-9) or (y is not None and abs(c.Y - y) < 1e-9):
+                return e
+        raise LookupError((x, y))
+
+    left, right, bottom, top = edge_at(x=0.0), edge_at(x=1.0), edge_at(y=0.0), edge_at(y=1.0)
+    fn = Graded([Source(left, (1.0, 0.0), law=Exponential(BETA), name="A"),
+                 Source(right, (0.0, 1.0), law=SaturatingExponential(BETA, 8.0), name="B")])
+    a = Material("A", E=1.0, nu=0.3, conductivity=1.0 if conductivity else 0.0)
+    b = Material("B", E=8.0, nu=0.3, conductivity=8.0 if conductivity else 0.0)
+    feat = Feature(face, fn, "plate", edges={"left": left, "right": right, "top": top, "bottom": bottom})
+    return Model(feat, [a, b], name="heat_plate" if conductivity else "vm305"), (a, b)
+
+
+def _corner_node(mesh: Any, xy: tuple[float, float]) -> int:
+    return int(np.argmin(np.linalg.norm(mesh.points - np.asarray(xy), axis=1)))
+
+
+def _interp_nodal(mesh: Any, values: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Linear interpolation of nodal ``values`` (n,) at ``pts`` (p, 2) over the mesh's corner triangles."""
+    import matplotlib.tri as mtri
+
+    tri = np.vstack([b.corners[:, :3] for b in mesh.blocks if b.corners.shape[1] == 3] +
+                    [b.corners[:, [0, 1, 2]] for b in mesh.blocks if b.corners.shape[1] == 4] +
+                    [b.corners[:, [0, 2, 3]] for b in mesh.blocks if b.corners.shape[1] == 4])
+    T = mtri.Triangulation(mesh.points[:, 0], mesh.points[:, 1], tri)
+    f = mtri.LinearTriInterpolator(T, values)
+    return np.asarray(f(pts[:, 0], pts[:, 1]).filled(np.nan))
+
+
+def fea_errors(kind: str, mesh: Any, materials: Any, workdir: Path) -> dict[str, Any]:
+    """Solve ``mesh`` (of the unit plate) with ccx and compare with the exact solution.
+
+    ``kind`` "vm305": sigma_yy (ccx nodal stresses, linearly interpolated at (x0, y) for y = 0.1 .. 0.9,
+    averaged; x0 nudged 1e-9 inside) at x0 = 0, 0.5, 1 vs 0.2198, 0.6216, 1.7582; returns the three
+    values and the largest relative error. "heat": nodal temperatures vs T(x): largest error relative
+    to TW - T0.
+    """
+    import hetcad.io as hio
+    from hetcad.analysis import Analysis, Fixed, Temperature
+    from hetcad.io.inp import run_ccx
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    inp = workdir / f"{kind}.inp"
+    if kind == "vm305":
+        an = Analysis("plane_strain", loads=[Fixed("bottom", uy=0.0), Fixed("top", uy=0.2),
+                                             Fixed(_corner_node(mesh, (0.0, 0.0)), ux=0.0)])
+    else:
+        an = Analysis("heat", loads=[Temperature("left", HEAT_T0), Temperature("right", HEAT_TW)])
+    t = time.perf_counter()
+    hio.write(mesh, inp, materials=materials, analysis=an)
+    res = run_ccx(inp, workdir, n_nodes=mesh.n_nodes)
+    seconds = time.perf_counter() - t
+    if kind == "vm305":
+        ys = np.linspace(0.1, 0.9, 9)
+        vals = []
+        for x0 in VM305_X:
+            xs = np.full_like(ys, min(max(x0, 1e-9), 1 - 1e-9))
+            vals.append(float(np.nanmean(_interp_nodal(mesh, res.stress[:, 1], np.column_stack([xs, ys])))))
+        rel = [abs(v - e) / e for v, e in zip(vals, VM305_EXACT)]
+        return {"sigma_yy": vals, "max_rel_error": max(rel), "ccx_seconds": seconds}
+    T = res.temperature
+    err = np.abs(T - heat_exact(mesh.points[:, 0])) / (HEAT_TW - HEAT_T0)
+    return {"max_rel_error": float(np.nanmax(err)), "rms_rel_error": float(np.sqrt(np.nanmean(err**2))),
+            "ccx_seconds": seconds}
+
+
+# ---------------------------------------------------------------------------------------------------
+# one model, three meshers
+# ---------------------------------------------------------------------------------------------------
+def _deck(mesh: Any, model: Any, path: Path, analysis: Any = None) -> None:
+    import hetcad.io as hio
+
+    hio.write(mesh, path, materials=getattr(model, "materials", None), analysis=analysis)
+
+
+def _row(label: str, mesher: str, mesh: Any, g: Guarantee, mesh_s: float, deck_s: float,
+         rss: float | None, trace: float | None, extra: dict[str, Any]) -> dict[str, Any]:
+    q = quality_figures(mesh)
+    return {"model": label, "mesher": mesher, "elements": mesh.n_elements, "nodes": mesh.n_nodes,
+            "mesh_s": mesh_s, "deck_s": deck_s, "rss_mib": rss, "tracemalloc_mib": trace,
+            "min_angle": q["min_angle"], "p01_min_angle": q["p01_min_angle"],
+            "max_variation": g.max_variation, "max_boundary_edge": g.max_boundary_edge,
+            "h_boundary": g.h_boundary, "alpha": g.alpha, "ok": g.ok, **extra}
+
+
+def _analysis_for_deck(ex: Any, mesh: Any) -> Any:
+    """The example's analysis if every set it names exists in ``mesh`` (else None: materials only)."""
+    an = getattr(ex, "analysis", None)
+    if an is None:
+        return None
+    names = set(mesh.node_sets) | set(mesh.edge_sets)
+    for st in an.steps:
+        for ld in st.loads:
+            if isinstance(ld.edge, int) or ld.edge not in names:
+                return None
+    return an
+
+
+def example_options(ex: Any) -> dict[str, Any]:
+    """The example's ``mesh_options``; when they are given per material mode (VM305: ``{"element": {...},
+    "bins": {...}, ...}``) the ``"element"`` entry (one material per element, as our decks use)."""
+    opts = dict(getattr(ex, "mesh_options", {}) or {})
+    if "resolution" not in opts:
+        nested = [v for v in opts.values() if isinstance(v, dict) and "resolution" in v]
+        opts = dict(opts.get("element", nested[0] if nested else {}))
+    return opts
+
+
+def hetcad_mesh(model: Any, resolution: int, alpha: float, **opts: Any) -> Any:
+    from hetcad.pipeline import mesh_model
+
+    return mesh_model(model, resolution, alpha, **opts).mesh
+
+
+def compare_model(name: str, label: str, resolution: int, alpha: float, work: Path, *,
+                  steps: int = 3, grid: int = 256, uniform_cap: int = 1_000_000,
+                  peers: bool = True, example: Any = None, log: Any = print) -> list[dict[str, Any]]:
+    """hetcad, tuned Gmsh and uniform Gmsh on one example model; one result dict per mesher
+    (``peers=False``: hetcad only). ``example``: an object with ``model`` (and optionally ``analysis``)
+    to use instead of importing ``examples/<name>.py``."""
+    ex = example if example is not None else load_example(name)
+    model = ex.model
+    x0, y0, x1, y1 = model.bounds
+    hb = max(x1 - x0, y1 - y0) / 2**resolution
+    rows = []
+    work.mkdir(parents=True, exist_ok=True)
+
+    # hetcad
+    with measure() as m:
+        mesh = hetcad_mesh(model, resolution, alpha)
+    mesh_s = m.seconds
+    an = _analysis_for_deck(ex, mesh)
+    with measure() as d:
+        _deck(mesh, model, work / f"{name}_hetcad.inp", an)
+    with measure(trace=True) as tr:
+        hetcad_mesh(model, resolution, alpha)
+    g = guarantee(mesh, model, alpha, hb)
+    rows.append(_row(label, "hetcad", mesh, g, mesh_s, mesh_s + d.seconds, m.rss_delta_mib,
+                     tr.tracemalloc_mib, {}))
+    log(f"  hetcad: {mesh.n_elements} elements, {mesh_s:.2f} s, variation {g.max_variation:.4f}, "
+        f"boundary edge {g.max_boundary_edge:.4g} (h_b {hb:.4g})")
+    if not peers:
+        for r in rows:
+            r.update(resolution=resolution, alpha=alpha)
+        return rows
+
+    # Gmsh with the gradient size field, tuned (to h_b; and to hetcad's own largest boundary edge when
+    # hetcad's mesh has longer boundary edges than h_b: straight boundaries on quadrant sides are not
+    # refined by the quadtree)
+    brep = write_brep(model.regions, work / f"{name}.brep")
+    variants = [("gmsh (size field)", hb, "gmsh")]
+    h_het = g.max_boundary_edge
+    if h_het > hb * (1 + 1e-6):
+        variants.append(("gmsh (size field, h_b = hetcad's)", h_het, "gmsh_hb"))
+    for mesher, hbv, tag in variants:
+        tune = tuned_gmsh_mesh(model, brep, alpha, hbv, grid=grid, steps=steps, max_elements=uniform_cap)
+        if tune.run is None:
+            log(f"  {mesher}: no factor passed")
+            rows.append({"model": label, "mesher": mesher, "ok": False,
+                         "tuning_s": tune.seconds, "attempts": len(tune.attempts)})
+            continue
+        f, bf = tune.run.params["factor"], tune.run.params["boundary_factor"]
+        with measure() as m:
+            fld = GradientSizeField(model, alpha, hbv, n=grid)
+            run = gmsh_mesh(model, brep, callback=fld.callback(f, bf))
+        an = _analysis_for_deck(ex, run.mesh)
+        with measure() as d:
+            _deck(run.mesh, model, work / f"{name}_{tag}.inp", an)
+        with measure(trace=True) as tr:
+            fld2 = GradientSizeField(model, alpha, hbv, n=grid)
+            gmsh_mesh(model, brep, callback=fld2.callback(f, bf))
+        gg = guarantee(run.mesh, model, alpha, hbv)
+        rows.append(_row(label, mesher, run.mesh, gg, m.seconds, m.seconds + d.seconds,
+                         m.rss_delta_mib, tr.tracemalloc_mib,
+                         {"tuning_s": tune.seconds, "attempts": len(tune.attempts), "factor": f}))
+        log(f"  {mesher}: {run.mesh.n_elements} elements, {m.seconds:.2f} s (tuning {tune.seconds:.1f} s, "
+            f"{len(tune.attempts)} runs, factor {f:.3g}), variation {gg.max_variation:.4f}")
+
+    # uniform (Gmsh, constant size)
+    uni = uniform_gmsh_mesh(model, brep, alpha, hb, steps=steps, max_elements=uniform_cap)
+    if uni.run is None:
+        last = uni.attempts[-1] if uni.attempts else None
+        log(f"  uniform: nothing passed within {uniform_cap} elements"
+            + (f" (last: {last[1]} elements, variation {last[2].max_variation:.3f})" if last else ""))
+        rows.append({"model": label, "mesher": "uniform", "ok": False, "tuning_s": uni.seconds,
+                     "attempts": len(uni.attempts),
+                     "note": f"no constant size passed with <= {uniform_cap} elements"})
+    else:
+        h = uni.parameter
+        with measure() as m:
+            run = gmsh_mesh(model, brep, constant=h)
+        an = _analysis_for_deck(ex, run.mesh)
+        with measure() as d:
+            _deck(run.mesh, model, work / f"{name}_uniform.inp", an)
+        with measure(trace=True) as tr:
+            gmsh_mesh(model, brep, constant=h)
+        g = guarantee(run.mesh, model, alpha, hb)
+        rows.append(_row(label, "uniform", run.mesh, g, m.seconds, m.seconds + d.seconds,
+                         m.rss_delta_mib, tr.tracemalloc_mib,
+                         {"tuning_s": uni.seconds, "attempts": len(uni.attempts), "size": h}))
+        log(f"  uniform: {run.mesh.n_elements} elements, size {h:.4g}, {m.seconds:.2f} s")
+    for r in rows:
+        r.update(resolution=resolution, alpha=alpha)
+    return rows
+
+
+# ---------------------------------------------------------------------------------------------------
+# FEA error
+# ---------------------------------------------------------------------------------------------------
+def fea_study(resolution: int, alphas: list[float], work: Path, *, steps: int = 3,
+              log: Any = print) -> list[dict[str, Any]]:
+    """FEA errors of hetcad, tuned Gmsh, uniform-at-the-guarantee and uniform-at-hetcad's-element-count
+    meshes of the VM305 plate and the heat plate, for each alpha."""
+    out = []
+    work.mkdir(parents=True, exist_ok=True)
+    for kind in ("vm305", "heat"):
+        model, mats = graded_unit_plate(conductivity=(kind == "heat"))
+        hb = 1.0 / 2**resolution
+        brep = write_brep(model.regions, work / f"fea_{kind}.brep")
+        for alpha in alphas:
+            meshes: list[tuple[str, Any]] = []
+            hm = hetcad_mesh(model, resolution, alpha)
+            meshes.append(("hetcad", hm))
+            tune = tuned_gmsh_mesh(model, brep, alpha, hb, steps=steps)
+            if tune.run is not None:
+                meshes.append(("gmsh (size field)", tune.run.mesh))
+            uni = uniform_gmsh_mesh(model, brep, alpha, hb, steps=steps)
+            if uni.run is not None:
+                meshes.append(("uniform (guarantee)", uni.run.mesh))
+            meshes.append(("uniform (same count)", constant_for_count(model, brep, hm.n_elements).mesh))
+            for mesher, mesh in meshes:
+                e = fea_errors(kind, mesh, mats, work / f"fea_{kind}_{alpha}_{mesher.split()[0]}")
+                g = guarantee(mesh, model, alpha, hb)
+                row = {"case": kind, "alpha": alpha, "resolution": resolution, "mesher": mesher,
+                       "elements": mesh.n_elements, "nodes": mesh.n_nodes, "ok": g.ok,
+                       "max_variation": g.max_variation, **e}
+                out.append(row)
+                log(f"  {kind} alpha {alpha} {mesher}: {mesh.n_elements} el, error {e['max_rel_error']:.3e}")
+    return out
+
+
+# ---------------------------------------------------------------------------------------------------
+# report
+# ---------------------------------------------------------------------------------------------------
+def _mib(v: Any) -> Any:
+    return None if v is None else float(v)
+
+
+def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> str:
+    head = ["model", "res", "alpha", "mesher", "elements", "nodes", "mesh s", "mesh+deck s",
+            "RSS delta MiB", "tracemalloc MiB", "min angle", "max variation", "max bnd edge / h_b",
+            "guarantee", "tuning s (runs)"]
+    body = []
+    for r in rows:
+        if "elements" not in r:
+            body.append([r["model"], r.get("resolution"), r.get("alpha"), r["mesher"], "-", "-", "-", "-",
+                         "-", "-", "-", "-", "-", "not met: " + r.get("note", "no passing parameter"),
+                         f"{r.get('tuning_s', float('nan')):.1f} ({r.get('attempts', 0)})"])
+            continue
+        body.append([r["model"], r["resolution"], r["alpha"], r["mesher"], r["elements"], r["nodes"],
+                     float(r["mesh_s"]), float(r["deck_s"]), _mib(r["rss_mib"]), _mib(r["tracemalloc_mib"]),
+                     float(r["min_angle"]), float(r["max_variation"]),
+                     float(r["max_boundary_edge"] / r["h_boundary"]), "met" if r["ok"] else "NOT met",
+                     f"{r['tuning_s']:.1f} ({r['attempts']})" if "tuning_s" in r else "-"])
+    ratios = []
+    by_model: dict[str, dict[str, dict[str, Any]]] = {}
+    for r in rows:
+        by_model.setdefault(r["model"], {})[r["mesher"]] = r
+    for model, d in by_model.items():
+        h = d.get("hetcad")
+        for key in ("gmsh (size field)", "gmsh (size field, h_b = hetcad's)"):
+            gm = d.get(key)
+            if h and gm and "elements" in gm and "elements" in h:
+                ratios.append([model, key, h["elements"] / gm["elements"], h["mesh_s"] / gm["mesh_s"],
+                               h["deck_s"] / gm["deck_s"],
+                               h["mesh_s"] / (gm["mesh_s"] + gm["tuning_s"])])
+    text = [
+        machine_markdown(),
+        "",
+        f"Reproduce: `{command}` (this run: {seconds:.0f} s wall in total).",
+        "",
+        "Guarantee: every element's composition variation (meshing.verify.element_variation: 28-point "
+        "lattice per triangle, each point with the element's region) <= alpha, and no material-boundary "
+        "edge (outer boundary, holes, interfaces) longer than the quadtree's finest size "
+        "h_b = size / 2^resolution. Gmsh: size field h = factor * alpha / |grad M| (finite differences on "
+        "a 256-cell background grid, 3x3 max filter), capped by h_b + 0.5 * distance to the boundaries, "
+        "boundary curves <= h_b; the factor is bisected to the largest passing value (tuning runs listed). "
+        "Where hetcad's own mesh has boundary edges longer than h_b (straight boundaries lying on "
+        "quadrant sides are not refined by the quadtree), a second Gmsh row is tuned to hetcad's largest "
+        "boundary edge instead of h_b (same variation bound). "
+        "Uniform: Gmsh with a constant size, bisected to the largest passing size (<= h_b). hetcad is "
+        "measured with the same check and shown as it comes out (not tuned). "
+        + " ".join(f"{k}: hetcad only ({v})." for k, v in PEERLESS.items()),
+        "",
+        "Times are wall seconds of one run; 'mesh' = model -> Mesh with compositions (Gmsh: size field + "
+        "one Gmsh run at the tuned value + conversion), 'mesh+deck' adds writing the CalculiX .inp. "
+        "'RSS delta' = process peak RSS during the mesh call minus RSS before it (peak reset through "
+        "/proc/self/clear_refs; includes C/C++ memory of OCCT and Gmsh); 'tracemalloc' = peak of "
+        "Python allocations in a second, traced run (does not see OCCT/Gmsh C++ memory). Min angle in "
+        "degrees (meshing.quality).",
+        "",
+        table(head, body),
+    ]
+    if ratios:
+        text += ["", "Ratios hetcad / Gmsh (size field) at the same settings (< 1: hetcad smaller/faster):", "",
+                 table(["model", "vs", "elements", "mesh time", "mesh+deck time",
+                        "mesh time vs Gmsh incl. tuning"],
+                       ratios)]
+    return "\n".join(text)
+
+
+def report_fea(rows: list[dict[str, Any]], command: str) -> str:
+    head = ["case", "alpha", "res", "mesher", "elements", "nodes", "guarantee", "max variation",
+            "result", "max rel. error"]
+    body = []
+    for r in rows:
+        if r["case"] == "vm305":
+            res = "sigma_yy = " + ", ".join(f"{v:.4f}" for v in r["sigma_yy"])
+        else:
+            res = f"rms rel. error {r['rms_rel_error']:.2e}"
+        body.append([r["case"], r["alpha"], r["resolution"], r["mesher"], r["elements"], r["nodes"],
+                     "met" if r["ok"] else "NOT met", float(r["max_variation"]), res,
+                     f"{r['max_rel_error']:.2e}"])
+    return "\n".join([
+        f"Reproduce: `{command}`. Solver: ccx 2.20 through hetcad's deck writer (one material per element "
+        "from its mean composition, Voigt) for every mesh; Gmsh meshes are converted into hetcad Mesh "
+        "objects with compositions from the model.",
+        "",
+        "- vm305: ANSYS VM305, unit plate, E = exp(beta x) (beta = ln 8), nu = 0.3, plane strain, "
+        "u_y = 0 bottom, u_y = 0.2 top, u_x = 0 at (0, 0). sigma_yy: ccx nodal stresses interpolated "
+        "linearly at x = 0, 0.5, 1 (y = 0.1 .. 0.9, averaged) vs exact 0.2198, 0.6216, 1.7582; error = "
+        "largest relative error of the three.",
+        "- heat: unit plate, k = exp(beta x), T = 0 at x = 0, T = 100 at x = 1, insulated sides; exact "
+        "T(x) = 100 (1 - exp(-beta x)) / (1 - exp(-beta)); error = largest nodal |T - T_exact| / 100.",
+        "- 'uniform (same count)': Gmsh constant size chosen for about hetcad's element count.",
+        "",
+        table(head, body),
+    ])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="a fast subset (coarser, two models)")
+    ap.add_argument("--no-results", action="store_true", help="do not edit benchmarks/RESULTS.md")
+    ap.add_argument("--out", default=None, help="work directory for decks (default: a temp dir)")
+    ap.add_argument("--models", default=None, help="comma-separated example names")
+    ap.add_argument("--json", default=None, help="also write all rows to this JSON file")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="hetcad_bench_"))
+    names = [m for m in MODELS if args.models is None or m[0] in args.models.split(",")]
+    if args.quick:
+        names = [m for m in names if m[0] in ("paper_h2", "vm305_plate")] or names[:2]
+    steps = 2 if args.quick else 3
+    rows: list[dict[str, Any]] = []
+    for name, label, fixed in names:
+        try:
+            ex = load_example(name)
+        except FileNotFoundError as exc:
+            print(f"{name}: skipped ({exc})")
+            continue
+        opts = dict(fixed) if fixed else example_options(ex)
+        res, alpha = int(opts.get("resolution", 7)), float(opts.get("alpha", 0.1))
+        if args.quick:
+            res = min(res, 6)
+        print(f"{label} ({name}): resolution {res}, alpha {alpha}")
+        rows += compare_model(name, label, res, alpha, work / name, steps=steps,
+                              uniform_cap=100_000 if args.quick else 300_000,
+                              peers=name not in PEERLESS)
+    fea_res = 4 if args.quick else 5
+    alphas = [0.1] if args.quick else [0.2, 0.1, 0.05]
+    print(f"FEA errors (resolution {fea_res}, alpha {alphas})")
+    fea = fea_study(fea_res, alphas, work / "fea", steps=steps)
+    seconds = time.perf_counter() - t0
+    cmd = "/work/venv/bin/python benchmarks/bench_vs_gmsh.py" + (" --quick" if args.quick else "")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"compare": rows, "fea": fea}, indent=1, default=float))
+    if not args.no_results:
+        replace_sections({"## hetcad vs Gmsh vs uniform": report_compare(rows, cmd, seconds),
+                          "## FEA error": report_fea(fea, cmd)})
+    print(f"done in {seconds:.0f} s; decks in {work}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

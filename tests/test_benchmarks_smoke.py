@@ -1,0 +1,142 @@
+"""A tiny, fast run of the benchmark code paths (benchmarks/), so that they cannot rot.
+
+Small sizes only; the figures themselves are produced by the benchmark scripts, not asserted here.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gmsh")
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from benchmarks import bench_scaling, bench_vs_gmsh  # noqa: E402
+from benchmarks.common import (  # noqa: E402
+    boundary_edge_lengths, fit_exponent, guarantee, measure, mesh_from_triangles, replace_sections,
+)
+from benchmarks.gmsh_peer import (  # noqa: E402
+    GradientSizeField, constant_for_count, gmsh_mesh, tuned_gmsh_mesh, uniform_gmsh_mesh, write_brep,
+)
+
+
+@pytest.fixture(scope="module")
+def plate():
+    return bench_vs_gmsh.graded_unit_plate(conductivity=True)
+
+
+@pytest.fixture(scope="module")
+def brep(plate, tmp_path_factory):
+    model, _ = plate
+    return write_brep(model.regions, tmp_path_factory.mktemp("brep") / "plate.brep")
+
+
+def test_graded_plate_is_the_exact_grading(plate):
+    model, (a, b) = plate
+    p = np.random.default_rng(1).random((500, 2))
+    c = model.compositions(p)
+    assert np.abs(c[:, 1] - np.expm1(bench_vs_gmsh.BETA * p[:, 0]) / 7.0).max() < 1e-12
+    assert b.conductivity / a.conductivity == pytest.approx(8.0)
+
+
+def test_replace_sections_keeps_other_sections(tmp_path):
+    f = tmp_path / "R.md"
+    f.write_text("# title\n\n## Other\n\nkeep me\n\n## Scaling\n\nold\n\n## Tail\n\nlast\n")
+    replace_sections({"## Scaling": "new body", "## FEA error": "fea"}, f)
+    text = f.read_text()
+    assert "keep me" in text and "last" in text and "new body" in text and "old" not in text
+    assert text.index("## Other") < text.index("## Scaling") < text.index("## Tail") < text.index("## FEA")
+    replace_sections({"## Scaling": "newer"}, f)
+    assert f.read_text().count("## Scaling") == 1 and "newer" in f.read_text()
+
+
+def test_fit_exponent_and_measure():
+    x = np.array([10.0, 100.0, 1000.0])
+    assert fit_exponent(x, 3 * x**2) == pytest.approx(2.0)
+    assert math.isnan(fit_exponent([1.0], [1.0]))
+    with measure(trace=True) as m:
+        _ = np.ones(2_000_000)
+    assert m.seconds > 0 and m.tracemalloc_mib is not None and m.tracemalloc_mib >= 15.0
+    assert m.rss_delta_mib is None or m.rss_delta_mib >= 0
+
+
+def test_mesh_from_triangles_structured(plate):
+    model, _ = plate
+    n = 4
+    g = np.linspace(0, 1, n + 1)
+    X, Y = np.meshgrid(g, g)
+    pts = np.column_stack([X.ravel(), Y.ravel()])
+    tri = []
+    for j in range(n):
+        for i in range(n):
+            a, b, c, d = j * (n + 1) + i, j * (n + 1) + i + 1, (j + 1) * (n + 1) + i + 1, (j + 1) * (n + 1) + i
+            tri += [[a, c, b], [a, d, c]]  # clockwise on purpose
+    mesh = mesh_from_triangles(model, pts, np.array(tri))
+    assert (mesh.areas() > 0).all() and mesh.area() == pytest.approx(1.0)
+    assert sorted(mesh.node_sets) == ["bottom", "left", "right", "top"]
+    assert len(mesh.node_sets["left"]) == n + 1 and len(mesh.edge_sets["top"]) == n
+    assert np.allclose(mesh.points[mesh.node_sets["right"], 0], 1.0)
+    np.testing.assert_allclose(mesh.node_composition.sum(axis=1), 1.0)
+    assert boundary_edge_lengths(mesh).max() == pytest.approx(1 / n)
+
+
+def test_gmsh_tuned_and_uniform_meet_the_guarantee(plate, brep):
+    model, _ = plate
+    alpha, hb = 0.3, 1 / 8
+    tune = tuned_gmsh_mesh(model, brep, alpha, hb, grid=32, steps=1)
+    assert tune.run is not None and tune.guarantee.ok
+    g = guarantee(tune.run.mesh, model, alpha, hb)  # independent re-check
+    assert g.max_variation <= alpha + 1e-12 and g.max_boundary_edge <= hb * (1 + 1e-6)
+    # every failing attempt used a larger factor than the chosen one
+    assert all(p > tune.parameter for p, _n, gg in tune.attempts if not gg.ok)
+    uni = uniform_gmsh_mesh(model, brep, alpha, hb, steps=1)
+    assert uni.run is not None and uni.guarantee.ok and uni.parameter <= hb
+    fld = GradientSizeField(model, alpha, hb, n=32)
+    assert fld.sizes(1.0).min() > 0 and fld.estimated_elements(0.5) > fld.estimated_elements(1.0)
+    run = constant_for_count(model, brep, 300)
+    assert 200 < run.mesh.n_elements < 450
+
+
+@pytest.mark.ccx
+@pytest.mark.skipif(shutil.which("ccx") is None, reason="ccx not on PATH")
+def test_fea_errors_on_a_coarse_gmsh_mesh(plate, brep, tmp_path):
+    model, mats = plate
+    mesh = gmsh_mesh(model, brep, constant=0.1).mesh
+    heat = bench_vs_gmsh.fea_errors("heat", mesh, mats, tmp_path / "heat")
+    assert heat["max_rel_error"] < 0.02
+    vm_model, vm_mats = bench_vs_gmsh.graded_unit_plate(conductivity=False)
+    vm_mesh = gmsh_mesh(vm_model, write_brep(vm_model.regions, tmp_path / "vm.brep"), constant=0.1).mesh
+    vm = bench_vs_gmsh.fea_errors("vm305", vm_mesh, vm_mats, tmp_path / "vm")
+    assert len(vm["sigma_yy"]) == 3 and vm["max_rel_error"] < 0.15
+    assert vm["sigma_yy"][0] < vm["sigma_yy"][1] < vm["sigma_yy"][2]
+
+
+def test_compare_and_scaling_code_paths(plate, tmp_path):
+    from types import SimpleNamespace
+
+    model, _ = plate
+    rows = bench_vs_gmsh.compare_model("vm305_plate", "VM305", 3, 0.3, tmp_path, steps=1, grid=32,
+                                       uniform_cap=20_000, example=SimpleNamespace(model=model),
+                                       log=lambda *_: None)
+    assert [r["mesher"] for r in rows][:2] == ["hetcad", "gmsh (size field)"] and rows[-1]["mesher"] == "uniform"
+    for r in rows:
+        assert r["elements"] > 0 and r["mesh_s"] > 0 and r["deck_s"] >= r["mesh_s"]
+    assert all(r["ok"] for r in rows[1:])
+    assert (tmp_path / "vm305_plate_hetcad.inp").exists() and (tmp_path / "vm305_plate_gmsh.inp").exists()
+    text = bench_vs_gmsh.report_compare(rows, "cmd", 1.0)
+    assert "| VM305 |" in text and "Ratios" in text
+    pt = bench_scaling.run_point("heat_plate", 3, 0.3, trace_limit=60, model_object=model)
+    assert pt["elements"] > 0 and pt["tracemalloc_mib"] is not None
+    rep = bench_scaling.report([pt, {**pt, "elements": 2 * pt["elements"], "seconds": 2 * pt["seconds"]}],
+                               "cmd", 1.0)
+    assert "time exponent" in rep and "| 1.00 |" in rep
+    png = tmp_path / "s.png"
+    bench_scaling.plot([pt], png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
