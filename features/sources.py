@@ -276,7 +276,7 @@ def _shape_paths(
     """Polylines ``(p, 3)`` of a TopoDS vertex / edge / wire (circular arcs apart, as
     ``(cx, cy, R, start, span)``), whether all edges are straight, and the tolerance used."""
     from OCP.BRep import BRep_Tool
-    from OCP.TopAbs import TopAbs_EDGE, TopAbs_VERTEX, TopAbs_WIRE
+    from OCP.TopAbs import TopAbs_COMPOUND, TopAbs_EDGE, TopAbs_VERTEX, TopAbs_WIRE
     from OCP.TopExp import TopExp_Explorer
     from OCP.TopoDS import TopoDS
 
@@ -290,16 +290,16 @@ def _shape_paths(
         return [xyz], [], True, tol
     if st == TopAbs_EDGE:
         edges = [to_edge(shape)]
-    elif st == TopAbs_WIRE:
+    elif st in (TopAbs_WIRE, TopAbs_COMPOUND):
         edges = []
         exp = TopExp_Explorer(shape, TopAbs_EDGE)
         while exp.More():
             edges.append(to_edge(exp.Current()))
             exp.Next()
         if not edges:
-            raise ModelError(f"{label}: the wire has no edges")
+            raise ModelError(f"{label}: the {'wire' if st == TopAbs_WIRE else 'compound'} has no edges")
     else:
-        raise ModelError(f"{label}: geometry must be a point, vertex, edge or wire, got a {st}")
+        raise ModelError(f"{label}: geometry must be a point, vertex, edge, wire or compound of edges, got a {st}")
     if tolerance is None:
         size = _bounding_size(shape)
         if not size > 0.0:

@@ -375,3 +375,13 @@ def test_circular_arcs_are_exact_in_every_orientation(make: object) -> None:
     assert len(src.arcs) == 1 and not src.paths
     p = np.random.default_rng(0).uniform(-3, 3, (120, 2))
     np.testing.assert_allclose(src.distances(p), _occt_distance(p, edge.wrapped), rtol=0, atol=1e-12)
+
+
+def test_compound_of_edges_and_bad_geometry() -> None:
+    a, b = bd.Line((0, 0), (1, 0)), bd.CenterArc((3, 0), 1, 0, 180)
+    comp = bd.Compound([a, b])
+    pts = np.random.default_rng(4).uniform(-1, 4, (200, 2))
+    ref = np.minimum(Source(a, [1, 0]).distances(pts), Source(b, [1, 0]).distances(pts))
+    np.testing.assert_allclose(Source(comp, [1, 0]).distances(pts), ref, rtol=0, atol=1e-15)
+    with pytest.raises(ModelError, match="source 'face'.*must be a point, vertex, edge, wire"):
+        Source(bd.Rectangle(1, 1).faces()[0], [1, 0], name="face")
