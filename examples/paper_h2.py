@@ -6,16 +6,15 @@ quadtree resolution 7 and variation threshold 0.1.
 
 What we chose (the paper does not say):
 
-* the shape: a plate 100 x 60 whose top edge is a circular arc through (50, 75) (a curved material
-  boundary); e1 is the bottom edge, e2 the right edge, e3 the top arc and e4 the left edge;
-  v1 = (100, 0) and v2 = (100, 60), the two corners that are not on e4 (so that the compositions given on
-  e4 and at v1, v2 do not contradict each other);
+* the shape: a plate 100 x 60 whose right edge is a circular arc bulging out through (115, 30) (a
+  curved material boundary); e1 is the bottom edge, e2 the top edge, e3 the right arc and e4 the left
+  edge; v1 = (100, 0) and v2 = (100, 60) are the two ends of e3 (so that the compositions given on e4 and
+  at v1, v2 do not contradict each other anywhere: the three sources are disjoint and the composition
+  is continuous over the whole plate);
 * the node law: Quadratic on the object node (the Graded function's law, applies to every source);
-* "exponential in e3": e3 is a material source of its own with the law ``Exponential(rate=4)``
-  (distance measured in units of the model size, 100). The paper gives e3 no composition; we give it
-  v2's (0, 0, 1), the only choice that keeps every stated composition exact at v2 (which lies on e3).
-  The one point where two sources disagree is the corner (0, 60) shared by e3 and e4 (the
-  composition jumps there);
+* "exponential in e3": the distance functions of the sources that lie on e3, v1 and v2, use the law
+  ``Exponential(rate=4)`` (per-source laws override the node's; distances in units of the model size,
+  115), so that the composition along e3 and near it varies exponentially between v1's and v2's;
 * the materials: a titanium alloy, zirconia and alumina (isotropic, MPa / t mm^-3 / W mm^-1 K^-1).
 
 ``model`` is built at import; ``mesh_options`` are the paper's meshing parameters.
@@ -47,10 +46,10 @@ def build_shape() -> tuple[bd.Face, dict[str, bd.Edge], dict[str, tuple[float, f
     """The plate face, its edges e1..e4 and its vertices v1, v2."""
     p0, p1, p2, p3 = (0.0, 0.0), (WIDTH, 0.0), (WIDTH, HEIGHT), (0.0, HEIGHT)
     e1 = bd.Edge.make_line(p0, p1)
-    e2 = bd.Edge.make_line(p1, p2)
-    e3 = bd.Edge.make_three_point_arc(p2, (WIDTH / 2, HEIGHT + RISE), p3)
+    e3 = bd.Edge.make_three_point_arc(p1, (WIDTH + RISE, HEIGHT / 2), p2)
+    e2 = bd.Edge.make_line(p2, p3)
     e4 = bd.Edge.make_line(p3, p0)
-    face = bd.Face(bd.Wire([e1, e2, e3, e4]))
+    face = bd.Face(bd.Wire([e1, e3, e2, e4]))
     return face, {"e1": e1, "e2": e2, "e3": e3, "e4": e4}, {"v1": p1, "v2": p2}
 
 
@@ -59,9 +58,8 @@ def build_model():
     function = Graded(
         [
             Source(edges["e4"], (0.0, 1.0, 0.0), name="e4"),
-            Source(vertices["v1"], (1.0, 0.0, 0.0), name="v1"),
-            Source(vertices["v2"], (0.0, 0.0, 1.0), name="v2"),
-            Source(edges["e3"], (0.0, 0.0, 1.0), law=Exponential(rate=4.0), name="e3"),
+            Source(vertices["v1"], (1.0, 0.0, 0.0), law=Exponential(rate=4.0), name="v1"),
+            Source(vertices["v2"], (0.0, 0.0, 1.0), law=Exponential(rate=4.0), name="v2"),
         ],
         law=Quadratic(),
         name="H2",

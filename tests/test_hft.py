@@ -235,14 +235,17 @@ def test_paper_h2_example() -> None:
     # the compositions the paper states
     c = obj.compositions(np.array([[0.0, 30.0], [100.0, 0.0], [100.0, 60.0]]))
     np.testing.assert_allclose(c, [[0, 1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-12)
-    # on the arc e3 (its source is a fine polyline: exact to the source's discretisation tolerance)
-    np.testing.assert_allclose(obj.compositions(np.array([[50.0, 75.0]])), [[0, 0, 1]], atol=1e-5)
+    # along the arc e3 the composition moves from v1's to v2's, continuously (no source on the arc)
+    arc = obj.discretise(0.001, 1.0).curves[obj.edge_curves_for_name("e3")[0]].points
+    ca = obj.compositions(arc)
+    assert np.all(np.abs(np.diff(ca, axis=0)).max(axis=1) < 0.05)  # no jump along e3
+    np.testing.assert_allclose(ca.sum(axis=1), 1.0, atol=1e-12)
     inner = obj.compositions(np.random.default_rng(0).uniform([1, 1], [99, 59], size=(500, 2)))
     np.testing.assert_allclose(inner.sum(axis=1), 1.0, atol=1e-12)
-    # area: rectangle plus the circular segment of chord 100 and rise 15
-    R = (50.0**2 + 15.0**2) / 30.0
-    half = math.asin(50.0 / R)
-    segment = R * R * half - 50.0 * (R - 15.0)
+    # area: rectangle plus the circular segment of chord 60 and rise 15
+    R = (30.0**2 + 15.0**2) / 30.0
+    half = math.asin(30.0 / R)
+    segment = R * R * half - 30.0 * (R - 15.0)
     assert obj.area() == pytest.approx(6000.0 + segment, rel=1e-9)
     assert "e3" in obj.summary()
 
