@@ -143,7 +143,10 @@ def smooth(
     # Laplacian neighbours: real edges only (no quad diagonals)
     LE = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]])
     LE = np.unique(np.sort(LE, axis=1), axis=0)
-    deg = np.bincount(LE.ravel(), minlength=n).astype(np.float64)
+    deg = np.maximum(np.bincount(LE.ravel(), minlength=n).astype(np.float64), 1.0)
+    from scipy.sparse import csr_matrix
+
+    Adj = csr_matrix((np.ones(2 * len(LE)), (np.r_[LE[:, 0], LE[:, 1]], np.r_[LE[:, 1], LE[:, 0]])), shape=(n, n))
     # node classes
     on_curves = np.zeros(n, dtype=np.int64)
     curve_of = np.full(n, -1, dtype=np.int64)
@@ -198,14 +201,7 @@ def smooth(
             if it_.any():
                 # mean of edge neighbours
                 Si = S[it_]
-                mask = np.zeros(n, bool)
-                mask[Si] = True
-                sel = mask[LE[:, 0]] | mask[LE[:, 1]]
-                le = LE[sel]
-                acc = np.zeros((n, 2))
-                np.add.at(acc, le[:, 0], P[le[:, 1]])
-                np.add.at(acc, le[:, 1], P[le[:, 0]])
-                lap[it_] = acc[Si] / deg[Si, None]
+                lap[it_] = (Adj[Si] @ P) / deg[Si, None]
             if sl.any():
                 Ss = S[sl]
                 mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
@@ -221,7 +217,12 @@ def smooth(
             best_pos = P[S].copy()
             pend_e: list[NDArray[np.int64]] = []
             pend_v: list[NDArray[np.float64]] = []
+            tried = np.ones(len(S), bool)
             for step in (1.0, 0.5):
+                if step < 1.0:
+                    tried = best_q == q_old  # the half step only for nodes the full step did not move
+                    if not tried.any():
+                        break
                 cand = P[S] + step * (lap - P[S])
                 if sl.any():
                     Ss = S[sl]
@@ -230,7 +231,7 @@ def smooth(
                 Pn[S] = cand
                 q_new = np.full(len(S), np.inf)
                 np.minimum.at(q_new, owner, _mean_ratio(Pn, CT[cts]))
-                better = q_new > best_q + 1e-12
+                better = (q_new > best_q + 1e-12) & tried
                 if sl.any() and better[sl].any():
                     # the new chords must stay within the chord tolerance of the true curve
                     Ss = S[sl]
@@ -312,7 +313,7 @@ def smooth(
             P[S] = best_pos
             acc_it += int(moved.sum())
         stats["accepted"].append(acc_it)
-        if acc_it == 0:
+        if acc_it <= 0.01 * max(int(movable.sum()), 1):
             break
     stats["time"] = time.perf_counter() - t0
     log.debug("smooth: %s", stats)

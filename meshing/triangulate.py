@@ -241,8 +241,11 @@ def _decimate_curves(
     smallest leaf side along it and the skipped points are within ``0.75 * ctol`` of it; chords whose
     midpoint is then farther than ``ctol`` from the true curve (``model.project``) get their points back.
     Returns the new polylines and, per curve, the removed points."""
-    boxes = tree.boxes()
-    sides = tree.sides()
+    hb = tree.type == int(QuadrantType.HET_BOUND)
+    if not hb.any():
+        hb = np.ones(tree.n_leaves, bool)
+    boxes = tree.boxes()[hb]
+    sides = tree.sides()[hb]
     st = shapely.STRtree(shapely.box(boxes[:, 0], boxes[:, 1], boxes[:, 2], boxes[:, 3]))
     out, removed = [], []
     for ci, (c, p) in enumerate(zip(disc.curves, curve_pts)):
@@ -256,26 +259,35 @@ def _decimate_curves(
             hh = np.full(n, np.inf)
             np.minimum.at(hh, qi, sides[li])
             h = np.where(np.isfinite(hh), hh, h)
+        # prefix minimum of h is not needed: ok(i, k) takes min(h[i..k]) directly
+        def ok(i: int, k: int) -> bool:
+            a, b = p[i], p[k]
+            d = b - a
+            L = float(np.hypot(d[0], d[1]))
+            if L == 0.0 or L > float(h[i:k + 1].min()):
+                return False
+            if k == i + 1:
+                return True
+            v = p[i + 1:k] - a
+            return bool((np.abs(v[:, 0] * d[1] - v[:, 1] * d[0]) / L).max() <= 0.75 * ctol)
+
         keep = [0]
         i = 0
         while i < n - 1:
-            j = i + 1
-            hmin = min(h[i], h[j])
-            while j + 1 < n:
-                k = j + 1
-                hk = min(hmin, h[k])
-                a, b = p[i], p[k]
-                d = b - a
-                L = float(np.hypot(d[0], d[1]))
-                if L > hk or L == 0.0:
-                    break
-                v = p[i + 1:k] - a
-                dev = np.abs(v[:, 0] * d[1] - v[:, 1] * d[0]) / L
-                if dev.max() > 0.75 * ctol:
-                    break
-                j, hmin = k, hk
-            keep.append(j)
-            i = j
+            # exponential then binary search for the farthest acceptable end point
+            lo, step = i + 1, 1
+            while lo + step < n and ok(i, lo + step):
+                lo += step
+                step *= 2
+            hi = min(lo + step, n)  # first index known (or assumed) not acceptable
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if ok(i, mid):
+                    lo = mid
+                else:
+                    hi = mid
+            keep.append(lo)
+            i = lo
         keep_a = np.asarray(keep, dtype=np.int64)
         # verify the new chords against the true curve; restore the points of the bad ones
         a, b = p[keep_a[:-1]], p[keep_a[1:]]
