@@ -203,9 +203,10 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
     seconds["total"] = time.perf_counter() - t0
     report = build_report(result, model, seconds)
     if args.report:
-        from hetcad.io._atomic import atomic_write_text
+        from hetcad.io._atomic import atomic_open
 
-        atomic_write_text(args.report, json.dumps(report, indent=2, sort_keys=True) + "\n")
+        with atomic_open(args.report) as fh:
+            fh.write(json.dumps(report, indent=2, sort_keys=True) + "\n")
     if not args.quiet:
         stdout.write(
             f"{Path(args.model).name}: {report['n_elements']} elements, {report['n_nodes']} nodes, "
@@ -303,8 +304,11 @@ def main(argv: Sequence[str] | None = None, *, stdout: TextIO | None = None,
     stdout = stdout or sys.stdout
     stderr = stderr or sys.stderr
     parser = build_parser()
+    import contextlib
+
     try:
-        args = parser.parse_args(list(argv) if argv is not None else None)
+        with contextlib.redirect_stdout(stdout):  # --help / --version go to the caller's stream
+            args = parser.parse_args(list(argv) if argv is not None else None)
     except SystemExit as exc:  # argparse: --help / --version
         return int(exc.code or 0)
     except BadInput as exc:

@@ -54,13 +54,10 @@ def _save(fig: Any, path: str | os.PathLike[str], dpi: int) -> None:
 
 
 def plot_mesh(mesh: Mesh, path: str | os.PathLike[str] | None = None, colors: Sequence[Sequence[float]] | None = None,
-              *, edges: bool = True, title: str | None = None, dpi: int = 150) -> Any:
+              *, edges: bool = True, title: str | None = None, dpi: int = 150, ax: Any = None) -> Any:
     """Draw ``mesh`` with every element filled by its composition colour (``colors`` ``(k, 3)`` RGB per
     material, mixed by the element's fractions) and element edges in thin black. Writes a PNG to
-    ``path`` if given; returns the matplotlib Figure."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
+    ``path`` if given; returns the matplotlib Figure. With ``ax`` it draws on those axes instead."""
     from matplotlib.collections import PolyCollection
     from matplotlib.figure import Figure
 
@@ -68,8 +65,11 @@ def plot_mesh(mesh: Mesh, path: str | os.PathLike[str] | None = None, colors: Se
     polys = []
     for b in mesh.blocks:
         polys.extend(list(mesh.points[b.corners]))
-    fig = Figure(figsize=(7, 7))
-    ax = fig.add_subplot(1, 1, 1)
+    if ax is None:
+        fig = Figure(figsize=(7, 7))
+        ax = fig.add_subplot(1, 1, 1)
+    else:
+        fig = ax.figure
     pc = PolyCollection(polys, facecolors=rgb, edgecolors="k" if edges else "face",
                         linewidths=0.15 if edges else 0.0)
     ax.add_collection(pc)
