@@ -278,11 +278,9 @@ def test_paper_example(paper_model, paper_trees, resolution):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(reason="features model classify_boxes calls a box holding ~4.5e-6 of material near the "
-                          "arc e3 OUTSIDE (e.g. [8.8867, 65.1855, 8.9355, 65.2344] at resolution 7), so a "
-                          "sliver of the object is missing from the tree and the mesh boundary leaves e3 "
-                          "there by ~1e-3", strict=False)
 def test_paper_example_boundary(paper_model, paper_trees):
+    """Every boundary edge within the chord tolerance of e1..e4 (this failed while the model's
+    classify_boxes called a box holding ~4.5e-6 of material near e3 OUTSIDE)."""
     tree = paper_trees(7)
     mesh = generate_mesh(paper_model, tree, smooth=False)
     assert not check_boundary(mesh, paper_model, 1.01 * mesh.info["chord_tolerance"])
