@@ -12,7 +12,7 @@ process: "RSS delta" = peak RSS during ``mesh_model`` minus RSS before it (peak 
 /proc/self/clear_refs; includes OCCT's C++ memory); "tracemalloc" = the peak of Python allocations in a
 second, traced run in the same process (skipped when the first run took longer than --trace-limit
 seconds). Time = wall seconds of the untraced run (model already built; the model's import is not
-counted). Points slower than --timeout are reported as such. The growth exponents are least-squares
+counted). Points slower than --timeout (twice that for the large point) are reported as such. The growth exponents are least-squares
 slopes of log(time) and log(memory) against log(elements). Writes the "## Scaling" section of
 benchmarks/RESULTS.md and benchmarks/scaling.png.
 """
@@ -87,15 +87,16 @@ def sweep(model: str, alphas: tuple[float, ...], resolutions: tuple[int, ...], *
           timeout: float, trace_limit: float, inprocess: bool = False, log: Any = print) -> list[dict]:
     specs = [{"model": model, "resolution": r, "alpha": a} for a in alphas for r in resolutions]
     if big:
-        specs.append(dict(big))
+        big = dict(big)
+        specs.append(big)
     rows = []
     for spec in specs:
         if inprocess:
             kw = {k: v for k, v in spec.items() if k in ("max_level", "smooth")}
             row = run_point(spec["model"], spec["resolution"], spec["alpha"], trace_limit=trace_limit, **kw)
         else:
-            row = _subprocess_point(spec, timeout, trace_limit)
-        row["big"] = bool(big) and spec == big
+            row = _subprocess_point(spec, 2 * timeout if spec is big else timeout, trace_limit)
+        row["big"] = spec is big
         rows.append(row)
         if "error" in row:
             log(f"  {spec}: {row['error']}")

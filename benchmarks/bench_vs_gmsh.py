@@ -51,9 +51,9 @@ from benchmarks.gmsh_peer import (  # noqa: E402
 # there, so no size can meet the guarantee; it is meshed by hetcad only (PEERLESS).
 PEERLESS = {"paper_h2": "composition discontinuous at vertex v1 (on edge e4): no mesh meets alpha"}
 MODELS = [
-    ("paper_h2", "paper example H2", {"resolution": 7, "alpha": 0.1}),
     ("vm305_plate", "VM305 plate", {"resolution": 5, "alpha": 0.05}),
     ("plate_holes_build123d", "graded plate with holes", None),
+    ("paper_h2", "paper example H2", {"resolution": 7, "alpha": 0.1}),
     ("turbine_blade", "turbine-blade section", None),
 ]
 
@@ -205,9 +205,22 @@ def hetcad_mesh(model: Any, resolution: int, alpha: float, **opts: Any) -> Any:
     return mesh_model(model, resolution, alpha, **opts).mesh
 
 
+def measure_traced(fn: Any, seconds: float, limit: float) -> Any:
+    """A second run of ``fn`` under tracemalloc (its Python allocation peak), unless the untraced run
+    took longer than ``limit`` seconds (then the figure is left out: tracemalloc slows Python)."""
+    from benchmarks.common import Measured
+
+    if seconds > limit:
+        return Measured()
+    with measure(trace=True) as tr:
+        fn()
+    return tr
+
+
 def compare_model(name: str, label: str, resolution: int, alpha: float, work: Path, *,
                   steps: int = 3, grid: int = 256, uniform_cap: int = 1_000_000,
-                  peers: bool = True, example: Any = None, log: Any = print) -> list[dict[str, Any]]:
+                  peers: bool = True, example: Any = None, trace_limit: float = 60.0,
+                  log: Any = print) -> list[dict[str, Any]]:
     """hetcad, tuned Gmsh and uniform Gmsh on one example model; one result dict per mesher
     (``peers=False``: hetcad only). ``example``: an object with ``model`` (and optionally ``analysis``)
     to use instead of importing ``examples/<name>.py``."""
@@ -225,8 +238,7 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
     an = _analysis_for_deck(ex, mesh)
     with measure() as d:
         _deck(mesh, model, work / f"{name}_hetcad.inp", an)
-    with measure(trace=True) as tr:
-        hetcad_mesh(model, resolution, alpha)
+    tr = measure_traced(lambda: hetcad_mesh(model, resolution, alpha), mesh_s, trace_limit)
     g = guarantee(mesh, model, alpha, hb)
     rows.append(_row(label, "hetcad", mesh, g, mesh_s, mesh_s + d.seconds, m.rss_delta_mib,
                      tr.tracemalloc_mib, {}))
@@ -259,9 +271,8 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
         an = _analysis_for_deck(ex, run.mesh)
         with measure() as d:
             _deck(run.mesh, model, work / f"{name}_{tag}.inp", an)
-        with measure(trace=True) as tr:
-            fld2 = GradientSizeField(model, alpha, hbv, n=grid)
-            gmsh_mesh(model, brep, callback=fld2.callback(f, bf))
+        tr = measure_traced(lambda: gmsh_mesh(model, brep, callback=GradientSizeField(
+            model, alpha, hbv, n=grid).callback(f, bf)), m.seconds, trace_limit)
         gg = guarantee(run.mesh, model, alpha, hbv)
         rows.append(_row(label, mesher, run.mesh, gg, m.seconds, m.seconds + d.seconds,
                          m.rss_delta_mib, tr.tracemalloc_mib,
@@ -285,8 +296,7 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
         an = _analysis_for_deck(ex, run.mesh)
         with measure() as d:
             _deck(run.mesh, model, work / f"{name}_uniform.inp", an)
-        with measure(trace=True) as tr:
-            gmsh_mesh(model, brep, constant=h)
+        tr = measure_traced(lambda: gmsh_mesh(model, brep, constant=h), m.seconds, trace_limit)
         g = guarantee(run.mesh, model, alpha, hb)
         rows.append(_row(label, "uniform", run.mesh, g, m.seconds, m.seconds + d.seconds,
                          m.rss_delta_mib, tr.tracemalloc_mib,
@@ -438,6 +448,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="work directory for decks (default: a temp dir)")
     ap.add_argument("--models", default=None, help="comma-separated example names")
     ap.add_argument("--json", default=None, help="also write all rows to this JSON file")
+    ap.add_argument("--no-fea", action="store_true", help="skip the FEA error study")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="hetcad_bench_"))
@@ -445,7 +456,31 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         names = [m for m in names if m[0] in ("paper_h2", "vm305_plate")] or names[:2]
     steps = 2 if args.quick else 3
+    cmd = "/work/venv/bin/python benchmarks/bench_vs_gmsh.py" + (" --quick" if args.quick else "")
     rows: list[dict[str, Any]] = []
+    fea: list[dict[str, Any]] = []
+
+    def save(final: bool) -> None:
+        # written after every step, so an interrupted run still leaves what it measured
+        seconds = time.perf_counter() - t0
+        if args.json:
+            Path(args.json).write_text(json.dumps({"compare": rows, "fea": fea}, indent=1, default=float))
+        if not args.no_results:
+            secs = {}
+            if rows:
+                secs["## hetcad vs Gmsh vs uniform"] = report_compare(rows, cmd, seconds) + (
+                    "" if final else "\n\n(Run interrupted or still running: models not listed were not measured.)")
+            if fea:
+                secs["## FEA error"] = report_fea(fea, cmd)
+            if secs:
+                replace_sections(secs)
+
+    if not args.no_fea:
+        fea_res = 4 if args.quick else 5
+        alphas = [0.1] if args.quick else [0.2, 0.1, 0.05]
+        print(f"FEA errors (resolution {fea_res}, alpha {alphas})")
+        fea += fea_study(fea_res, alphas, work / "fea", steps=steps)
+        save(False)
     for name, label, fixed in names:
         try:
             ex = load_example(name)
@@ -456,22 +491,12 @@ def main(argv: list[str] | None = None) -> int:
         res, alpha = int(opts.get("resolution", 7)), float(opts.get("alpha", 0.1))
         if args.quick:
             res = min(res, 6)
-        print(f"{label} ({name}): resolution {res}, alpha {alpha}")
+        print(f"{label} ({name}): resolution {res}, alpha {alpha}", flush=True)
         rows += compare_model(name, label, res, alpha, work / name, steps=steps,
                               uniform_cap=100_000 if args.quick else 300_000,
                               peers=name not in PEERLESS)
-    fea_res = 4 if args.quick else 5
-    alphas = [0.1] if args.quick else [0.2, 0.1, 0.05]
-    print(f"FEA errors (resolution {fea_res}, alpha {alphas})")
-    fea = fea_study(fea_res, alphas, work / "fea", steps=steps)
-    seconds = time.perf_counter() - t0
-    cmd = "/work/venv/bin/python benchmarks/bench_vs_gmsh.py" + (" --quick" if args.quick else "")
-    if args.json:
-        Path(args.json).write_text(json.dumps({"compare": rows, "fea": fea}, indent=1, default=float))
-    if not args.no_results:
-        replace_sections({"## hetcad vs Gmsh vs uniform": report_compare(rows, cmd, seconds),
-                          "## FEA error": report_fea(fea, cmd)})
-    print(f"done in {seconds:.0f} s; decks in {work}")
+        save(name == names[-1][0])
+    print(f"done in {time.perf_counter() - t0:.0f} s; decks in {work}")
     return 0
 
 
