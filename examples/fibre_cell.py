@@ -91,7 +91,9 @@ def build_model():
 
 
 model = build_model()
-mesh_options = {"resolution": 7, "alpha": 0.25}
+# max_level caps the refinement by alpha (default resolution + 4): the 0.02 mm rings stay at 1/64 of the
+# cell, about 7800 triangles in about 10 s
+mesh_options = {"resolution": 5, "alpha": 0.5, "max_level": 6}
 
 analysis = hc.Analysis(
     "plane_strain",

@@ -158,7 +158,9 @@ OUTER_PROFILE, INNER_PROFILE = build_wires()
 COOLING_AREA = sum(math.pi * r * r for _, r in COOLING)
 
 model = build_model()
-mesh_options = {"resolution": 7, "alpha": 0.25}
+# max_level caps the refinement by alpha (default resolution + 4) at quadrants of 0.8 mm: about 2000
+# triangles; the OCCT Booleans of quadrants with the B-spline faces dominate the time (about 30 s)
+mesh_options = {"resolution": 4, "alpha": 0.5, "max_level": 6}
 
 analysis = hc.Analysis(
     "heat",

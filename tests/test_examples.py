@@ -34,6 +34,7 @@ OWN = {"plate_holes_build123d", "plate_holes_cadquery", "turbine_blade", "fibre_
 MAIN_ELSEWHERE = {"vm305_plate": "tests/test_vm305.py meshes this example and solves it with ccx"}
 
 _MODULES: dict[Path, ModuleType] = {}
+_MESHES: dict[str, Any] = {}  # stem -> the mesh its main() made (with the example's own options)
 _TOP_LEVEL_CADQUERY = re.compile(r"^(import cadquery|from cadquery\b)", re.MULTILINE)
 
 
@@ -181,6 +182,17 @@ def test_main_runs(example: ModuleType, tmp_path: Path, monkeypatch: pytest.Monk
     out = tmp_path / "results"
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "argv", [example.__file__, str(out)])
+    if hasattr(hc, "mesh"):
+        real_mesh = hc.mesh
+
+        def recording_mesh(model: Any, *args: Any, **kwargs: Any) -> Any:
+            """The real hetcad.mesh; keeps the mesh so that test_example_meshes need not mesh again."""
+            mesh = real_mesh(model, *args, **kwargs)
+            if model is example.model and not args and kwargs == example.mesh_options:
+                _MESHES[stem] = mesh
+            return mesh
+
+        monkeypatch.setattr(hc, "mesh", recording_mesh)
     rc = example.main([str(out)]) if inspect.signature(example.main).parameters else example.main()
     assert rc in (None, 0)
     assert example.model.summary() in capsys.readouterr().out
@@ -329,8 +341,11 @@ def test_example_meshes(example: ModuleType) -> None:
         pytest.skip("hetcad.mesh is not available yet")
     meshcheck = pytest.importorskip("meshcheck")
     model = example.model
-    label, opts = next(iter(_option_sets(example).items()))
-    mesh = hc.mesh(model, **opts)
+    # tests/meshcheck.py checks linear elements: take the first option set without 6-node triangles
+    label, opts = next((k, v) for k, v in _option_sets(example).items() if v.get("element") != "triangle6")
+    mesh = _MESHES.get(_stem(example)) if label == "default" else None
+    if mesh is None:
+        mesh = hc.mesh(model, **opts)
     assert mesh.n_elements > 0
     assert meshcheck.check_conforming(mesh) == [], label
     assert meshcheck.check_regions(mesh, model) == [], label
