@@ -350,3 +350,22 @@ def test_example_meshes(example: ModuleType) -> None:
     assert meshcheck.check_conforming(mesh) == [], label
     assert meshcheck.check_regions(mesh, model) == [], label
     assert meshcheck.check_area(mesh, model, rel=2e-3) == [], label
+
+
+@pytest.mark.ccx
+def test_plate_deck_runs_in_ccx(tmp_path: Path) -> None:
+    """The lug plate's deck (realistic mm-tonne-s data: densities ~4e-9) is accepted by ccx unedited."""
+    import shutil
+    import subprocess
+
+    if shutil.which("ccx") is None:
+        pytest.skip("ccx is not on PATH")
+    if not (hasattr(hc, "mesh") and hasattr(hc, "write")):
+        pytest.skip("hetcad.mesh / hetcad.write are not available yet")
+    ex = _by_name("plate_holes_build123d")
+    mesh = _MESHES.get("plate_holes_build123d") or hc.mesh(ex.model, **ex.mesh_options)
+    deck = hc.write(mesh, tmp_path / "plate.inp", materials=ex.MATERIALS, analysis=ex.analysis)
+    run = subprocess.run(["ccx", "-i", deck.stem], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    errors = [line.strip() for line in run.stdout.splitlines() if "ERROR" in line]
+    assert run.returncode == 0 and not errors, errors[:5]
+    assert (tmp_path / "plate.frd").stat().st_size > 0
