@@ -336,7 +336,8 @@ def fea_study(resolution: int, alphas: list[float], work: Path, *, steps: int = 
                 g = guarantee(mesh, model, alpha, hb)
                 row = {"case": kind, "alpha": alpha, "resolution": resolution, "mesher": mesher,
                        "elements": mesh.n_elements, "nodes": mesh.n_nodes, "ok": g.ok,
-                       "max_variation": g.max_variation, **e}
+                       "max_variation": g.max_variation, "max_boundary_edge": g.max_boundary_edge,
+                       "h_boundary": hb, **e}
                 out.append(row)
                 log(f"  {kind} alpha {alpha} {mesher}: {mesh.n_elements} el, error {e['max_rel_error']:.3e}")
     return out
@@ -347,6 +348,15 @@ def fea_study(resolution: int, alphas: list[float], work: Path, *, steps: int = 
 # ---------------------------------------------------------------------------------------------------
 def _mib(v: Any) -> Any:
     return None if v is None else float(v)
+
+
+def _verdict(r: dict[str, Any]) -> str:
+    var_ok = r["max_variation"] <= r["alpha"] * (1 + 1e-9) + 1e-12
+    bnd_ok = r["max_boundary_edge"] <= r["h_boundary"] * (1 + 1e-6)
+    if var_ok and bnd_ok:
+        return "met"
+    return "NOT met: " + " and ".join(w for w, ok in (("variation", var_ok), ("boundary edges", bnd_ok))
+                                      if not ok)
 
 
 def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> str:
@@ -363,7 +373,7 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
         body.append([r["model"], r["resolution"], r["alpha"], r["mesher"], r["elements"], r["nodes"],
                      float(r["mesh_s"]), float(r["deck_s"]), _mib(r["rss_mib"]), _mib(r["tracemalloc_mib"]),
                      float(r["min_angle"]), float(r["max_variation"]),
-                     float(r["max_boundary_edge"] / r["h_boundary"]), "met" if r["ok"] else "NOT met",
+                     float(r["max_boundary_edge"] / r["h_boundary"]), _verdict(r),
                      f"{r['tuning_s']:.1f} ({r['attempts']})" if "tuning_s" in r else "-"])
     ratios = []
     by_model: dict[str, dict[str, dict[str, Any]]] = {}
@@ -398,7 +408,9 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
         "Times are wall seconds of one run; 'mesh' = model -> Mesh with compositions (Gmsh: size field + "
         "one Gmsh run at the tuned value + conversion), 'mesh+deck' adds writing the CalculiX .inp. "
         "'RSS delta' = process peak RSS during the mesh call minus RSS before it (peak reset through "
-        "/proc/self/clear_refs; includes C/C++ memory of OCCT and Gmsh); 'tracemalloc' = peak of "
+        "/proc/self/clear_refs; includes C/C++ memory of OCCT and Gmsh; all meshers run in one process, "
+        "so memory freed by an earlier run and kept by the allocator is reused and not counted: 0 means "
+        "no growth; bench_scaling.py runs each point in a fresh process); 'tracemalloc' = peak of "
         "Python allocations in a second, traced run (does not see OCCT/Gmsh C++ memory). Min angle in "
         "degrees (meshing.quality).",
         "",
@@ -422,7 +434,7 @@ def report_fea(rows: list[dict[str, Any]], command: str) -> str:
         else:
             res = f"rms rel. error {r['rms_rel_error']:.2e}"
         body.append([r["case"], r["alpha"], r["resolution"], r["mesher"], r["elements"], r["nodes"],
-                     "met" if r["ok"] else "NOT met", float(r["max_variation"]), res,
+                     _verdict(r), float(r["max_variation"]), res,
                      f"{r['max_rel_error']:.2e}"])
     return "\n".join([
         f"Reproduce: `{command}`. Solver: ccx 2.20 through hetcad's deck writer (one material per element "
@@ -493,7 +505,7 @@ def main(argv: list[str] | None = None) -> int:
             res = min(res, 6)
         print(f"{label} ({name}): resolution {res}, alpha {alpha}", flush=True)
         rows += compare_model(name, label, res, alpha, work / name, steps=steps,
-                              uniform_cap=100_000 if args.quick else 300_000,
+                              uniform_cap=100_000 if args.quick else 200_000,
                               peers=name not in PEERLESS)
         save(name == names[-1][0])
     print(f"done in {time.perf_counter() - t0:.0f} s; decks in {work}")
