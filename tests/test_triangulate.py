@@ -270,10 +270,9 @@ def test_paper_example(paper_model, paper_trees, resolution):
     assert not check_conforming(mesh)
     assert not check_regions(mesh, model)
     assert not check_area(mesh, model, 1e-3)
-    # elements in leaves that the depth limit kept above alpha (the composition jumps at the corner
-    # (0, 60) where e3 and e4 disagree) are excluded; 1 % slack because the builder's 5 x 5 sampling
-    # (not certified: the model states no Lipschitz bound) under-estimates a few leaves (0.1008 at
-    # resolution 6, already before smoothing)
+    # elements in leaves that the depth limit kept above alpha are excluded; 1 % slack because the
+    # builder's 5 x 5 sampling (not certified: the model states no Lipschitz bound) can under-estimate a
+    # leaf (seen: 0.1008 at resolution 6 with an earlier version of the example, before smoothing)
     assert not check_fidelity(mesh, model, 0.101, exclude=in_above_alpha_leaves(mesh, tree))
 
 
