@@ -60,16 +60,19 @@ analysis = hc.Analysis(
 # per material mode: mesh options and deck options that reach 1 % at the three check lines (measured:
 # graded 1240 six-node triangles, max error 0.64 %; element and bins 16384 quads (the depth limit,
 # uniform 128 x 128), 0.81 %: element-constant moduli need cells of width < 0.01 at x = 0 and x = 1)
-mesh_options = {
+MESH_MODES = {
     "graded": dict(resolution=3, alpha=0.1, element="triangle6"),
     "element": dict(resolution=3, alpha=0.005, element="quad"),
     "bins": dict(resolution=3, alpha=0.005, element="quad"),
 }
-deck_options = {
+DECK_MODES = {
     "graded": dict(material_mode="graded"),
     "element": dict(material_mode="element"),
     "bins": dict(material_mode="bins", bin_width=0.002),
 }
+# what `hetcad mesh examples/vm305_plate.py -o plate.inp` uses: the graded mode
+mesh_options = MESH_MODES["graded"]
+deck_options = DECK_MODES["graded"]
 
 
 def sigma_yy_at(mesh: "hc.Mesh", stress: np.ndarray, x: float, band: float = 0.05) -> float:
@@ -96,9 +99,9 @@ def _mesher():
 def solve(mode: str, workdir: Path, mesh: "hc.Mesh | None" = None) -> tuple["hc.Mesh", list[float]]:
     """Mesh (unless given), write the deck of ``mode``, run ccx; sigma_yy at X_CHECK."""
     if mesh is None:
-        mesh = _mesher()(model, **mesh_options[mode])
+        mesh = _mesher()(model, **MESH_MODES[mode])
     deck = workdir / f"vm305_{mode}.inp"
-    hc.write(mesh, deck, materials=materials, analysis=analysis, **deck_options[mode])
+    hc.write(mesh, deck, materials=materials, analysis=analysis, **DECK_MODES[mode])
     res = hc.run_ccx(deck, workdir, n_nodes=mesh.n_nodes)
     return mesh, [sigma_yy_at(mesh, res.stress, x) for x in X_CHECK]
 

@@ -12,12 +12,13 @@ import math
 import os
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence, TextIO
 
 from hetcad.errors import HetcadError, LoadError
 
-__all__ = ["main", "load_model_file", "build_parser"]
+__all__ = ["main", "load_model_file", "build_parser", "ModelFile"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -29,11 +30,20 @@ class BadInput(HetcadError):
 # --------------------------------------------------------------------------------------------------
 # loading MODEL
 # --------------------------------------------------------------------------------------------------
-def load_model_file(path: str | os.PathLike[str]) -> tuple[Any, Any, dict[str, Any]]:
-    """Load MODEL: a Python file defining ``model`` (and optionally ``analysis``, ``mesh_options``),
-    or a ``.step``/``.stp`` file with its JSON sidecar (data only: no code runs).
+@dataclass(frozen=True)
+class ModelFile:
+    """What a MODEL file provides: the model, and optionally an analysis, mesh and deck options."""
 
-    Returns ``(model, analysis or None, mesh_options dict)``. Raises :class:`LoadError`.
+    model: Any
+    analysis: Any = None
+    mesh_options: dict[str, Any] = field(default_factory=dict)
+    deck_options: dict[str, Any] = field(default_factory=dict)
+
+
+def load_model_file(path: str | os.PathLike[str]) -> ModelFile:
+    """Load MODEL: a Python file defining ``model`` (and optionally ``analysis``, ``mesh_options`` and
+    ``deck_options``, the options of the ``.inp`` writer such as ``material_mode``), or a
+    ``.step``/``.stp`` file with its JSON sidecar (data only: no code runs). Raises :class:`LoadError`.
     """
     p = Path(path)
     if not p.exists():
@@ -44,7 +54,7 @@ def load_model_file(path: str | os.PathLike[str]) -> tuple[Any, Any, dict[str, A
     if suffix in (".step", ".stp"):
         from hetcad.loading import load
 
-        return load(p), None, {}
+        return ModelFile(load(p))
     if suffix != ".py":
         raise LoadError(f"{p}: MODEL must be a Python file (.py) or a STEP file with its sidecar")
     import runpy
@@ -77,7 +87,10 @@ def load_model_file(path: str | os.PathLike[str]) -> tuple[Any, Any, dict[str, A
     options = namespace.get("mesh_options", {}) or {}
     if not isinstance(options, dict):
         raise LoadError(f"{p}: 'mesh_options' must be a dict, got {type(options).__name__}")
-    return model, namespace.get("analysis"), dict(options)
+    deck = namespace.get("deck_options", {}) or {}
+    if not isinstance(deck, dict):
+        raise LoadError(f"{p}: 'deck_options' must be a dict, got {type(deck).__name__}")
+    return ModelFile(model, namespace.get("analysis"), dict(options), dict(deck))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -171,7 +184,8 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
     if args.plot and Path(args.plot).suffix.lower() != ".png":
         raise BadInput(f"{args.plot}: the plot must be a .png file")
     del aux
-    model, analysis, file_options = load_model_file(args.model)
+    loaded = load_model_file(args.model)
+    model, analysis, file_options = loaded.model, loaded.analysis, loaded.mesh_options
     t_model = time.perf_counter() - t0
     resolution = _check_resolution(
         args.resolution if args.resolution is not None else file_options.get("resolution", DEFAULT_RESOLUTION)
@@ -190,7 +204,12 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
     t = time.perf_counter()
     materials = getattr(model, "materials", None)
     for out in outputs:
-        extra_args = {"model": model} if out.suffix.lower() in (".step", ".stp") else {}
+        suffix = out.suffix.lower()
+        extra_args: dict[str, Any] = {}
+        if suffix in (".step", ".stp"):
+            extra_args = {"model": model}
+        elif suffix == ".inp":
+            extra_args = dict(loaded.deck_options)
         hio.write(result.mesh, out, materials=materials, analysis=analysis, **extra_args)
     if args.plot:
         from hetcad.plots import plot_result
@@ -220,12 +239,14 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
 
 
 def _cmd_info(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
-    model, analysis, options = load_model_file(args.model)
-    stdout.write(model.summary().rstrip("\n") + "\n")
-    if options:
-        stdout.write(f"mesh options: {json.dumps(options, sort_keys=True)}\n")
-    if analysis is not None:
-        stdout.write(f"analysis: {analysis}\n")
+    loaded = load_model_file(args.model)
+    stdout.write(loaded.model.summary().rstrip("\n") + "\n")
+    if loaded.mesh_options:
+        stdout.write(f"mesh options: {json.dumps(loaded.mesh_options, sort_keys=True)}\n")
+    if loaded.deck_options:
+        stdout.write(f"deck options: {json.dumps(loaded.deck_options, sort_keys=True)}\n")
+    if loaded.analysis is not None:
+        stdout.write(f"analysis: {loaded.analysis}\n")
     return EXIT_OK
 
 
@@ -233,8 +254,7 @@ def _cmd_export_step(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -
     from hetcad import io as hio
 
     (out,) = _check_outputs([args.output], [".step", ".stp"])
-    model, _, _ = load_model_file(args.model)
-    hio.write(model, out)
+    hio.write(load_model_file(args.model).model, out)
     if not args.quiet:
         stdout.write(f"wrote {out} and its sidecar {out}.json\n")
     return EXIT_OK

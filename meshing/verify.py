@@ -17,13 +17,16 @@ from meshing.protocol import MeshableModel
 __all__ = ["conformity_problems", "element_edges", "element_variation", "lattice_barycentric"]
 
 
-def element_edges(mesh: Mesh) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+def element_edges(
+    mesh: Mesh, with_mid: bool = False
+) -> tuple[NDArray[np.int64], ...]:
     """All corner-to-corner element edges.
 
     Returns ``edges`` ``(e, 2)`` (node pairs, in element orientation) and ``owner`` ``(e, 2)`` rows
-    (element index, local edge index).
+    (element index, local edge index); with ``with_mid`` also ``mid`` ``(e,)``, the mid-side node of each
+    edge of a 6-node triangle (``-1`` for edges of linear elements).
     """
-    edges, owner = [], []
+    edges, owner, mids = [], [], []
     offset = 0
     for b in mesh.blocks:
         c = b.corners
@@ -31,10 +34,13 @@ def element_edges(mesh: Mesh) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         for j in range(nc):
             edges.append(np.column_stack([c[:, j], c[:, (j + 1) % nc]]))
             owner.append(np.column_stack([offset + np.arange(b.n_elements), np.full(b.n_elements, j)]))
+            mids.append(b.nodes[:, 3 + j] if b.kind == "triangle6" else np.full(b.n_elements, -1))
         offset += b.n_elements
     if not edges:
-        return np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64)
-    return np.vstack(edges).astype(np.int64), np.vstack(owner).astype(np.int64)
+        empty = np.zeros((0, 2), np.int64)
+        return (empty, empty, np.zeros(0, np.int64)) if with_mid else (empty, empty)
+    out = (np.vstack(edges).astype(np.int64), np.vstack(owner).astype(np.int64))
+    return out + (np.concatenate(mids).astype(np.int64),) if with_mid else out
 
 
 def conformity_problems(mesh: Mesh, tol: float | None = None, limit: int = 10) -> list[str]:
@@ -57,10 +63,17 @@ def conformity_problems(mesh: Mesh, tol: float | None = None, limit: int = 10) -
     pairs = cKDTree(pts).query_pairs(tol, output_type="ndarray")
     for i, j in pairs[:limit]:
         problems.append(f"nodes {i} and {j} coincide (closer than {tol:.3g})")
-    edges, owner = element_edges(mesh)
+    edges, owner, mid = element_edges(mesh, with_mid=True)
     key = np.sort(edges, axis=1)
     uniq, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.ravel()
+    # the mid-side node of each unique edge (6-node triangles): both users must agree on it
+    uniq_mid = np.full(len(uniq), -1, dtype=np.int64)
+    has_mid = mid >= 0
+    uniq_mid[inverse[has_mid]] = mid[has_mid]
+    disagree = has_mid & (uniq_mid[inverse] != mid)
+    for e in np.flatnonzero(disagree)[:limit]:
+        problems.append(f"edge {tuple(edges[e])} has two different mid-side nodes")
     for u in np.flatnonzero(counts > 2)[:limit]:
         problems.append(f"edge {tuple(uniq[u])} is shared by {counts[u]} elements")
     # two users of an edge must traverse it in opposite directions
@@ -79,7 +92,8 @@ def conformity_problems(mesh: Mesh, tol: float | None = None, limit: int = 10) -
     for ei, cand in enumerate(near):
         if not cand:
             continue
-        cand = np.asarray([c for c in cand if c != uniq[ei, 0] and c != uniq[ei, 1]], dtype=np.int64)
+        own = (uniq[ei, 0], uniq[ei, 1], uniq_mid[ei])
+        cand = np.asarray([c for c in cand if c not in own], dtype=np.int64)
         if cand.size == 0:
             continue
         d = b[ei] - a[ei]

@@ -74,7 +74,10 @@ def _stem(example: ModuleType) -> str:
 
 
 def _option_sets(example: ModuleType) -> dict[str, dict[str, Any]]:
-    """The example's ``mesh_options``: one set, or (vm305_plate) one set per deck mode."""
+    """The example's ``mesh_options``, and (vm305_plate) one set per deck mode (``MESH_MODES``)."""
+    modes = getattr(example, "MESH_MODES", None)
+    if modes:
+        return {str(k): v for k, v in modes.items()}
     opts = example.mesh_options
     assert isinstance(opts, dict) and opts
     if all(isinstance(v, dict) for v in opts.values()):
