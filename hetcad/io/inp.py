@@ -98,7 +98,10 @@ def _num(x: float) -> str:
         raise ExportError(f"inp: non-finite number {v!r}")
     if v == 0.0:
         return "0"  # also turns -0.0 into 0
-    return repr(v)
+    text = repr(v)  # shortest exact form ...
+    # ... unless it is longer than the 20 characters ccx reads in a field: then 13 significant digits,
+    # which never need more than 20 ("-1.234567890123e-100")
+    return text if len(text) <= 20 else f"{v:.13g}"
 
 
 # -- names --------------------------------------------------------------------------------------------
