@@ -51,6 +51,7 @@ def run_point(model: str, resolution: int, alpha: float, *, max_level: int | Non
 
     m = model_object if model_object is not None else load_example(model).model
     opts: dict[str, Any] = {"smooth": smooth}
+    load1 = os.getloadavg()[0]
     if max_level is not None:
         opts["max_level"] = max_level
     with measure() as me:
@@ -58,7 +59,7 @@ def run_point(model: str, resolution: int, alpha: float, *, max_level: int | Non
     out = {"model": model, "resolution": resolution, "alpha": alpha, "max_level": max_level,
            "smooth": smooth, "elements": r.mesh.n_elements, "nodes": r.mesh.n_nodes,
            "seconds": me.seconds, "stages": dict(r.seconds), "rss_mib": me.rss_delta_mib,
-           "leaves": int(r.balanced.level.size), "tracemalloc_mib": None}
+           "leaves": int(r.balanced.level.size), "tracemalloc_mib": None, "load1": load1}
     del r
     if me.seconds <= trace_limit:
         with measure(trace=True) as tr:
@@ -145,19 +146,21 @@ def plot(rows: list[dict], path: Path = PNG) -> None:
 
 def report(rows: list[dict], command: str, seconds: float) -> str:
     head = ["model", "res", "alpha", "depth limit", "smooth", "elements", "nodes", "seconds",
-            "quadtree / balance / triangulate / smooth s", "RSS delta MiB", "tracemalloc MiB"]
+            "quadtree / balance / triangulate / smooth s", "RSS delta MiB", "tracemalloc MiB",
+            "load avg"]
     body = []
     for r in rows:
         if "error" in r:
             body.append([r["model"], r["resolution"], r["alpha"], r.get("max_level") or "default",
-                         "no" if r.get("smooth") is False else "yes", "-", "-", r["error"], "-", "-", "-"])
+                         "no" if r.get("smooth") is False else "yes", "-", "-", r["error"], "-", "-", "-",
+                         "-"])
             continue
         st = r["stages"]
         body.append([r["model"], r["resolution"], r["alpha"], r.get("max_level") or "res+4",
                      "yes" if r["smooth"] else "no", r["elements"], r["nodes"], float(r["seconds"]),
                      " / ".join(f"{st.get(k, 0.0):.2f}" for k in ("quadtree", "balance", "triangulate",
                                                                    "smooth")),
-                     r["rss_mib"], r["tracemalloc_mib"]])
+                     r["rss_mib"], r["tracemalloc_mib"], f"{r.get('load1', float('nan')):.1f}"])
     ok = [r for r in rows if "error" not in r]
     sw = [r for r in ok if not r.get("big")]
     def ex(rs: list[dict], key: str) -> str:
@@ -175,7 +178,8 @@ def report(rows: list[dict], command: str, seconds: float) -> str:
              "Each point runs in a fresh process; seconds = wall time of hetcad.pipeline.mesh_model (model "
              "built beforehand); RSS delta = peak RSS during the call minus RSS before it (includes OCCT "
              "C++ memory); tracemalloc = Python allocation peak of a second, traced run (skipped for runs "
-             "longer than the trace limit).", "",
+             "longer than the trace limit). 'load avg' = 1-minute load average when the point started "
+             "(this machine has 2 CPUs; above ~2 other processes competed for them).", "",
              table(head, body), "",
              "Growth exponents (least-squares slope of log y against log elements):", "",
              table(["points", "n", "time exponent", "RSS-delta exponent"], fits)]

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import tempfile
 import time
@@ -170,6 +171,7 @@ def _row(label: str, mesher: str, mesh: Any, g: Guarantee, mesh_s: float, deck_s
          rss: float | None, trace: float | None, extra: dict[str, Any]) -> dict[str, Any]:
     q = quality_figures(mesh)
     return {"model": label, "mesher": mesher, "elements": mesh.n_elements, "nodes": mesh.n_nodes,
+            "load1": os.getloadavg()[0],
             "mesh_s": mesh_s, "deck_s": deck_s, "rss_mib": rss, "tracemalloc_mib": trace,
             "min_angle": q["min_angle"], "p01_min_angle": q["p01_min_angle"],
             "max_variation": g.max_variation, "max_boundary_edge": g.max_boundary_edge,
@@ -362,19 +364,20 @@ def _verdict(r: dict[str, Any]) -> str:
 def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> str:
     head = ["model", "res", "alpha", "mesher", "elements", "nodes", "mesh s", "mesh+deck s",
             "RSS delta MiB", "tracemalloc MiB", "min angle", "max variation", "max bnd edge / h_b",
-            "guarantee", "tuning s (runs)"]
+            "guarantee", "tuning s (runs)", "load avg"]
     body = []
     for r in rows:
         if "elements" not in r:
             body.append([r["model"], r.get("resolution"), r.get("alpha"), r["mesher"], "-", "-", "-", "-",
                          "-", "-", "-", "-", "-", "not met: " + r.get("note", "no passing parameter"),
-                         f"{r.get('tuning_s', float('nan')):.1f} ({r.get('attempts', 0)})"])
+                         f"{r.get('tuning_s', float('nan')):.1f} ({r.get('attempts', 0)})", "-"])
             continue
         body.append([r["model"], r["resolution"], r["alpha"], r["mesher"], r["elements"], r["nodes"],
                      float(r["mesh_s"]), float(r["deck_s"]), _mib(r["rss_mib"]), _mib(r["tracemalloc_mib"]),
                      float(r["min_angle"]), float(r["max_variation"]),
                      float(r["max_boundary_edge"] / r["h_boundary"]), _verdict(r),
-                     f"{r['tuning_s']:.1f} ({r['attempts']})" if "tuning_s" in r else "-"])
+                     f"{r['tuning_s']:.1f} ({r['attempts']})" if "tuning_s" in r else "-",
+                     f"{r.get('load1', float('nan')):.1f}"])
     ratios = []
     by_model: dict[str, dict[str, dict[str, Any]]] = {}
     for r in rows:
@@ -412,7 +415,7 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
         "so memory freed by an earlier run and kept by the allocator is reused and not counted: 0 means "
         "no growth; bench_scaling.py runs each point in a fresh process); 'tracemalloc' = peak of "
         "Python allocations in a second, traced run (does not see OCCT/Gmsh C++ memory). Min angle in "
-        "degrees (meshing.quality).",
+        "degrees (meshing.quality). 'load avg' = 1-minute load average after the run (2 CPUs here).",
         "",
         table(head, body),
     ]
