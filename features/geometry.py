@@ -63,10 +63,17 @@ def _sub_shapes(shape: TopoDS_Shape, kind: TopAbs_ShapeEnum) -> list[TopoDS_Shap
     return [m.FindKey(i) for i in range(1, m.Extent() + 1)]
 
 
+AREA_EPS = 1e-10
+"""Relative accuracy asked of OCCT's adaptive area integration. Without it, BRepGProp integrates with a
+fixed Gauss rule that is badly wrong on faces bounded by periodic B-splines (measured on the turbine
+blade's coating: 12.017 instead of 55.066 mm^2; pinned by tests/test_geometry.py)."""
+
+
 def face_area(face: TopoDS_Shape) -> float:
-    """Exact area (GProp surface properties) of a face or compound of faces."""
+    """Exact area (GProp surface properties, adaptive, relative accuracy AREA_EPS) of a face or a
+    compound of faces."""
     props = GProp_GProps()
-    BRepGProp.SurfaceProperties_s(face, props)
+    BRepGProp.SurfaceProperties_s(face, props, AREA_EPS)
     return float(props.Mass())
 
 

@@ -40,7 +40,7 @@ from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE
 from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Edge, TopoDS_Face, TopoDS_Shape
 
-from features.geometry import as_face, face_area, face_edges, face_normal_z, shape_bounds, to_edge, to_face
+from features.geometry import AREA_EPS, as_face, face_area, face_edges, face_normal_z, shape_bounds, to_edge, to_face
 from features.occ import IndexedMapOfShape, _compound, unwrap
 from hetcad.errors import ModelError
 
@@ -416,7 +416,7 @@ def _merge(faces: list[TopoDS_Face]) -> list[TopoDS_Face]:
 
 def _centroid(face: TopoDS_Shape) -> tuple[float, float]:
     props = GProp_GProps()
-    BRepGProp.SurfaceProperties_s(face, props)
+    BRepGProp.SurfaceProperties_s(face, props, AREA_EPS)
     c = props.CentreOfMass()
     return (c.X(), c.Y())
 

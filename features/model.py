@@ -89,6 +89,10 @@ def _signed_area(ring: NDArray[np.float64]) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
+_CHECK_REL = 1e-7
+"""Chord error (relative to the model size) of the polygons that check every OCCT Common."""
+
+
 def _box_face(box: Sequence[float]) -> TopoDS_Face:
     """The planar face of box ``[x0, y0, x1, y1]`` (on ``gp_Pln()``: u = x, v = y; normal +Z)."""
     x0, y0, x1, y1 = (float(v) for v in box)
@@ -175,6 +179,10 @@ class HetObject:
         self._bounds = shape_bounds(self._compound)
         xmin, ymin, xmax, ymax = self._bounds
         self._tol = Tolerances(size=max(xmax - xmin, ymax - ymin))
+        self._check_chord = _CHECK_REL * self._tol.size
+        self._check_polys: dict[int, Any] = {}
+        self.kernel_fallbacks: list[tuple[int, tuple[float, float, float, float]]] = []
+        """(region, box) of every box whose OCCT Common had to be replaced by polygon cells."""
         self._region_bounds = tuple(shape_bounds(f) for f in self._regions)
         self._region_areas = tuple(face_area(f) for f in self._regions)
 
@@ -598,6 +606,13 @@ class HetObject:
         Each cell: its region, its exact area (GProp) and its rings (exterior CCW, holes CW, ``(p, 2)``
         each, curved edges discretised with deflection 1e-3 of the box side). Cells with an area below
         ``tolerances.area`` are dropped.
+
+        Every Common is checked against the region's fine polygonal image clipped to the box (shapely):
+        OCCT's Boolean can return nothing for a box it should cut (seen at the seam of periodic B-spline
+        faces). When the two areas disagree by more than the polygon's own error bound, the cells of that
+        region in that box come from the polygon instead (area from the polygon, accurate to
+        ``_CHECK_REL`` of the model size squared per unit of boundary length), and the box is recorded in
+        ``kernel_fallbacks`` and logged.
         """
         bx = tuple(float(v) for v in np.asarray(box, dtype=float).reshape(4))
         side = max(bx[2] - bx[0], bx[3] - bx[1])
@@ -605,12 +620,41 @@ class HetObject:
         defl = max(1e-3 * side, self._tol.geometry)
         cells = []
         for r in self._candidates(bx):
+            got = []
             for f in self._common_faces(bf, r):
                 a = face_area(f)
                 if a < self._tol.area:
                     continue
-                cells.append(Cell(region=r, area=a, rings=self._face_rings(f, defl)))
+                got.append(Cell(region=r, area=a, rings=self._face_rings(f, defl)))
+            expected = shapely.clip_by_rect(self._check_polygon(r), *bx)
+            bound = 4.0 * self._check_chord * (expected.length + 4.0 * side) + self._tol.area
+            if abs(sum(c.area for c in got) - expected.area) > bound:
+                got = self._polygon_cells(r, expected)
+                self.kernel_fallbacks.append((r, bx))
+                log.warning("model %r: OCCT Common of box %s with region %d (%s) disagrees with the region's "
+                            "polygon; using the polygon's cells", self.name, bx, r, self._region_names[r])
+            cells.extend(got)
         return cells
+
+    def _check_polygon(self, r: int) -> Any:
+        """Region ``r``'s polygonal image with chord error ``_check_chord`` (cached)."""
+        if r not in self._check_polys:
+            disc = self.discretise(self._check_chord, math.inf)
+            rings = disc.region_rings[r]
+            poly = shapely.make_valid(shapely.Polygon(rings[0], rings[1:]))
+            shapely.prepare(poly)
+            self._check_polys[r] = poly
+        return self._check_polys[r]
+
+    def _polygon_cells(self, r: int, piece: Any) -> list[Cell]:
+        out = []
+        for g in getattr(piece, "geoms", [piece]):
+            if g.geom_type != "Polygon" or g.area < self._tol.area:
+                continue
+            g = shapely.geometry.polygon.orient(g, 1.0)
+            rings = (np.asarray(g.exterior.coords)[:-1],) + tuple(np.asarray(i.coords)[:-1] for i in g.interiors)
+            out.append(Cell(region=r, area=float(g.area), rings=rings))
+        return out
 
     def lipschitz(self, region: int) -> float | None:
         """Lipschitz bound of region ``region``'s function over its bounding box (None if unknown)."""

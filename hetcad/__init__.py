@@ -8,12 +8,16 @@ that ``hetcad --help`` does not pay for loading OpenCASCADE.
 from __future__ import annotations
 
 import importlib
+import logging
 from typing import TYPE_CHECKING, Any
 
 from hetcad.errors import ExportError, HetcadError, LoadError, MeshingError, ModelError
 from hetcad.tolerances import Tolerances
 
 __version__ = "0.1.0"
+
+# a library logs; the application decides what is shown
+logging.getLogger("hetcad").addHandler(logging.NullHandler())
 
 # public name -> module that defines it
 _LAZY: dict[str, str] = {

@@ -310,19 +310,23 @@ def test_turbine_blade_coating_and_area() -> None:
     coating = model.region_names.index("coating")
     core = model.region_names.index("core")
     # hot surface: pure YSZ; interface, coating side: pure bond coat; core side: Inconel 718
+    # (the sources are polylines within SOURCE_TOLERANCE of the true splines: a point on the true curve
+    # is up to that far from its source, which in a 0.5 mm linear grading moves the composition by up
+    # to 2 * SOURCE_TOLERANCE / 0.5)
+    atol = 4.0 * ex.SOURCE_TOLERANCE / 0.5
     on_outer = ring[::500]
     n = len(on_outer)
     np.testing.assert_allclose(model.compositions(on_outer, np.full(n, coating, np.int64)),
-                               [[1.0, 0.0, 0.0]] * n, atol=1e-6)
+                               [[1.0, 0.0, 0.0]] * n, atol=atol)
     on_inner = _sample_edge(ex.INNER_PROFILE.edges()[0], 40)
     np.testing.assert_allclose(model.compositions(on_inner, np.full(40, coating, np.int64)),
-                               [[0.0, 1.0, 0.0]] * 40, atol=1e-6)
+                               [[0.0, 1.0, 0.0]] * 40, atol=atol)
     np.testing.assert_array_equal(model.compositions(on_inner, np.full(40, core, np.int64)),
                                   [[0.0, 0.0, 1.0]] * 40)
-    # half-way through the 0.6 mm coating: about half YSZ, half bond coat, no Inconel
+    # half-way through the coating (COATING = 0.5 mm): about half YSZ, half bond coat, no Inconel
     t = _sample_edge(outer, 20000, derivative=True)[::500]
     t /= np.linalg.norm(t, axis=1)[:, None]
-    mid = on_outer + 0.3 * np.c_[-t[:, 1], t[:, 0]]
+    mid = on_outer + 0.5 * ex.COATING * np.c_[-t[:, 1], t[:, 0]]
     assert (model.regions_of(mid) == coating).all()
     comp = model.compositions(mid)
     np.testing.assert_array_equal(comp[:, 2], 0.0)

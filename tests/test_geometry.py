@@ -138,3 +138,4 @@ def test_zero_area() -> None:
 def test_loose_edges_and_empty() -> None:
     with pytest.raises(ModelError, match="loose edge"):
         as_face(bd.Edge.make_line((0, 0), (1, 0)), "feature 'x'")
+

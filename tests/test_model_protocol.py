@@ -294,3 +294,29 @@ def test_project_circle_closed_form_matches_extrema(mixed, disc) -> None:
             finally:
                 obj._exact_projection = False
             np.testing.assert_allclose(fast, ref, atol=1e-9)
+
+
+def test_box_cells_survive_an_empty_occt_common_on_a_bspline_seam() -> None:
+    """OCCT's Common returns nothing for this box at the trailing edge of the turbine blade (periodic
+    B-spline faces); box_cells must notice (the region's polygon says otherwise), use the polygon's
+    cells and record the box, so that no area is lost."""
+    import importlib.util
+    import pathlib
+
+    import shapely
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "examples" / "turbine_blade.py"
+    spec = importlib.util.spec_from_file_location("_tb_for_cells", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    obj = mod.model
+    h = 0.8079205536379489
+    box = np.array([49.8832632972024, -1.648338095737799, 49.8832632972024 + h, -1.648338095737799 + h])
+    cells = obj.box_cells(box)
+    disc = obj.discretise(1e-6 * obj.tolerances.size, math.inf)
+    for r in range(obj.n_regions):
+        rings = disc.region_rings[r]
+        exact = shapely.clip_by_rect(shapely.Polygon(rings[0], rings[1:]), *box).area
+        got = sum(c.area for c in cells if c.region == r)
+        assert got == pytest.approx(exact, rel=1e-4)  # two discretisations of the spline
+    assert {r for r, _ in obj.kernel_fallbacks} == {0, 1}
