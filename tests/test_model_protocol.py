@@ -313,7 +313,7 @@ def test_box_cells_survive_an_empty_occt_common_on_a_bspline_seam() -> None:
     h = 0.8079205536379489
     box = np.array([49.8832632972024, -1.648338095737799, 49.8832632972024 + h, -1.648338095737799 + h])
     cells = obj.box_cells(box)
-    disc = obj.discretise(1e-6 * obj.tolerances.size, math.inf)
+    disc = obj.discretise(1e-9 * obj.tolerances.size, math.inf)
     for r in range(obj.n_regions):
         rings = disc.region_rings[r]
         exact = shapely.clip_by_rect(shapely.Polygon(rings[0], rings[1:]), *box).area
