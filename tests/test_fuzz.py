@@ -157,15 +157,15 @@ def _fuzz(record_property: Any, specs: Any, options: Any, n: int) -> None:
 
 def test_fuzz_single_shapes(record_property: Any) -> None:
     """Polygons and circles, with and without holes."""
-    _fuzz(record_property, model_specs(ops=("single",)), mesh_options(5), 90)
+    _fuzz(record_property, model_specs(ops=("single",)), mesh_options(5), 120)
 
 
 def test_fuzz_unions(record_property: Any) -> None:
-    _fuzz(record_property, model_specs(ops=("union",)), mesh_options(4), 70)
+    _fuzz(record_property, model_specs(ops=("union",)), mesh_options(4), 80)
 
 
 def test_fuzz_differences(record_property: Any) -> None:
-    _fuzz(record_property, model_specs(ops=("difference",)), mesh_options(4), 70)
+    _fuzz(record_property, model_specs(ops=("difference",)), mesh_options(4), 100)
 
 
 def test_fuzz_fine_resolutions(record_property: Any) -> None:
