@@ -453,6 +453,14 @@ class HetObject:
             if b[0] < x1 - g and b[2] > x0 + g and b[1] < y1 - g and b[3] > y0 + g
         ]
 
+    def _common_in_box(self, box_face: TopoDS_Face, box: Sequence[float], r: int) -> list[TopoDS_Face]:
+        """``_common_faces`` with the box named in any failure (so a kernel failure says where)."""
+        try:
+            return self._common_faces(box_face, r)
+        except ModelError as exc:
+            x0, y0, x1, y1 = box
+            raise ModelError(f"{exc} (box [{x0:.9g}, {y0:.9g}, {x1:.9g}, {y1:.9g}])") from exc
+
     def _common_faces(self, box_face: TopoDS_Face, r: int) -> list[TopoDS_Face]:
         op = BRepAlgoAPI_Common()
         op.SetArguments(list_of_shapes([box_face]))
@@ -476,7 +484,7 @@ class HetObject:
         tiny = self._tol.area
         found = []
         for r in self._candidates(box):
-            a = sum(face_area(f) for f in self._common_faces(bf, r))
+            a = sum(face_area(f) for f in self._common_in_box(bf, box, r))
             if a > tiny:
                 found.append((r, a))
         if not found:
@@ -621,7 +629,7 @@ class HetObject:
         cells = []
         for r in self._candidates(bx):
             got = []
-            for f in self._common_faces(bf, r):
+            for f in self._common_in_box(bf, bx, r):
                 a = face_area(f)
                 if a < self._tol.area:
                     continue

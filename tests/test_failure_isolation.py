@@ -126,8 +126,6 @@ def test_kernel_failure_on_one_box_propagates_with_its_location() -> None:
     assert x0 <= 0.5 <= x1 and y0 <= 0.1 <= y1
 
 
-@pytest.mark.xfail(strict=True, reason="features/model.py (H1/H2): OCCT Common failure message names the "
-                   "model and region but not the box ('OCCT Common of a box with region r failed')")
 def test_real_common_failure_names_the_box() -> None:
     """The real code path: ``_common_faces`` (BRepAlgoAPI_Common not done) fails for one box."""
     model = _plate().evaluate(MATS)
