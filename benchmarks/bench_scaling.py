@@ -124,11 +124,12 @@ def plot(rows: list[dict], path: Path = PNG) -> None:
         n = [r["elements"] for r in rs]
         mk = "*" if rs[0].get("big") else "o-"
         axes[0].loglog(n, [r["seconds"] for r in rs], mk, label=key, ms=9 if rs[0].get("big") else 5)
-        axes[1].loglog(n, [r["rss_mib"] or float("nan") for r in rs], mk, label=key + " (RSS delta)",
-                       ms=9 if rs[0].get("big") else 5)
+        (line,) = axes[1].loglog(n, [r["rss_mib"] or float("nan") for r in rs], mk,
+                                 label=key + " (RSS delta)", ms=9 if rs[0].get("big") else 5)
         tm = [(r["elements"], r["tracemalloc_mib"]) for r in rs if r["tracemalloc_mib"]]
         if tm:
-            axes[1].loglog(*zip(*tm), "x--", alpha=0.6, label=key + " (tracemalloc)")
+            axes[1].loglog(*zip(*tm), "x--", alpha=0.6, color=line.get_color(),
+                           label=key + " (tracemalloc)")
     axes[0].set_xlabel("elements")
     axes[0].set_ylabel("wall time, model -> mesh [s]")
     axes[1].set_xlabel("elements")

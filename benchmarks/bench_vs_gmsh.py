@@ -47,10 +47,9 @@ from benchmarks.gmsh_peer import (  # noqa: E402
 
 # (example, label, settings or None for the example's own mesh_options). VM305's own options are
 # per material mode with alpha 0.0025 at resolution 3, which the depth limit (resolution + 4) cannot
-# reach; resolution 5, alpha 0.05 is used here instead. The paper example's composition jumps at the
-# vertex source v1 (it lies on the edge source e4): every mesh has an element with variation sqrt(2)
-# there, so no size can meet the guarantee; it is meshed by hetcad only (PEERLESS).
-PEERLESS = {"paper_h2": "composition discontinuous at vertex v1 (on edge e4): no mesh meets alpha"}
+# reach; resolution 5, alpha 0.05 is used here instead. Models listed in PEERLESS (name -> reason) are
+# meshed by hetcad only (e.g. a composition that jumps inside a region: no mesh can meet alpha there).
+PEERLESS: dict[str, str] = {}
 MODELS = [
     ("vm305_plate", "VM305 plate", {"resolution": 5, "alpha": 0.05}),
     ("plate_holes_build123d", "graded plate with holes", None),
@@ -464,6 +463,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--models", default=None, help="comma-separated example names")
     ap.add_argument("--json", default=None, help="also write all rows to this JSON file")
     ap.add_argument("--no-fea", action="store_true", help="skip the FEA error study")
+    ap.add_argument("--merge", default=None,
+                    help="JSON of an earlier run (--json): keep its rows for the models (and, with "
+                         "--no-fea, the FEA rows) not measured in this run")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
     work = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="hetcad_bench_"))
@@ -472,8 +474,17 @@ def main(argv: list[str] | None = None) -> int:
         names = [m for m in names if m[0] in ("paper_h2", "vm305_plate")] or names[:2]
     steps = 2 if args.quick else 3
     cmd = "/work/venv/bin/python benchmarks/bench_vs_gmsh.py" + (" --quick" if args.quick else "")
+    if args.merge:
+        cmd += f"` merged with an earlier run's rows (`--merge`; models of this run: " + \
+            ", ".join(n for n, _l, _f in names) + ")`"
     rows: list[dict[str, Any]] = []
     fea: list[dict[str, Any]] = []
+    if args.merge:
+        old = json.loads(Path(args.merge).read_text())
+        labels = {label for _n, label, _f in names}
+        rows = [r for r in old.get("compare", []) if r["model"] not in labels]
+        if args.no_fea:
+            fea = list(old.get("fea", []))
 
     def save(final: bool) -> None:
         # written after every step, so an interrupted run still leaves what it measured
