@@ -71,9 +71,44 @@ def build_model():
 model = build_model()
 
 
-def main() -> None:
+PAPER = {"resolution": 7, "alpha": 0.1, "elements": 14919, "seconds": 250.0}
+"""The paper's reported run (section 4: Windows 7 32-bit, 2.66 GHz, UGS NX4.0)."""
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the model, mesh it at resolution 7 with alpha 0.1 and 0.2 (the paper's figure 14), report
+    element counts and times next to the paper's, and draw both meshes side by side into
+    ``OUT/paper_h2_alpha.png`` (OUT = argv[0], default ./out)."""
+    import sys
+    import time
+    from pathlib import Path
+
+    from matplotlib.figure import Figure
+
+    from hetcad.pipeline import mesh_model
+    from meshing.plot_mesh import _save, plot_mesh
+
+    argv = sys.argv[1:] if argv is None else argv
+    out = Path(argv[0]) if argv else Path.cwd() / "out"
     print(model.summary())
+    fig = Figure(figsize=(13, 4.6))
+    print(f"{'alpha':>6} {'elements':>9} {'nodes':>7} {'seconds':>8}   (paper: {PAPER['elements']} elements "
+          f"in {PAPER['seconds']:.0f} s at resolution 7, alpha 0.1)")
+    for i, alpha in enumerate((0.1, 0.2)):
+        t = time.perf_counter()
+        result = mesh_model(model, resolution=7, alpha=alpha)
+        seconds = time.perf_counter() - t
+        mesh = result.mesh
+        print(f"{alpha:>6} {mesh.n_elements:>9} {mesh.n_nodes:>7} {seconds:>8.2f}")
+        ax = fig.add_subplot(1, 2, i + 1)
+        plot_mesh(mesh, ax=ax, colors=[m.color for m in materials],
+                  title=f"resolution 7, alpha {alpha}: {mesh.n_elements} elements")
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    _save(fig, out / "paper_h2_alpha.png", 130)
+    print(f"wrote {out / 'paper_h2_alpha.png'}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

@@ -198,7 +198,13 @@ def test_main_runs(example: ModuleType, tmp_path: Path, monkeypatch: pytest.Monk
         monkeypatch.setattr(hc, "mesh", recording_mesh)
     rc = example.main([str(out)]) if inspect.signature(example.main).parameters else example.main()
     assert rc in (None, 0)
-    assert example.model.summary() in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert example.model.summary() in printed
+    if stem == "paper_h2":  # figure 14 of the paper: a smaller alpha gives the finer mesh
+        assert (out / "paper_h2_alpha.png").read_bytes()[:4] == b"\x89PNG"
+        rows = [line.split() for line in printed.splitlines() if line.strip().startswith(("0.1 ", "0.2 "))]
+        counts = {float(r[0]): int(r[1]) for r in rows}
+        assert counts[0.1] > counts[0.2] > 0
     if stem in OWN:
         if hasattr(hc, "mesh") and hasattr(hc, "write"):
             assert sorted(p.name for p in out.iterdir()) == [f"{stem}{e}" for e in (".inp", ".msh", ".vtu")]
