@@ -475,8 +475,8 @@ def main(argv: list[str] | None = None) -> int:
     steps = 2 if args.quick else 3
     cmd = "/work/venv/bin/python benchmarks/bench_vs_gmsh.py" + (" --quick" if args.quick else "")
     if args.merge:
-        cmd += f"` merged with an earlier run's rows (`--merge`; models of this run: " + \
-            ", ".join(n for n, _l, _f in names) + ")`"
+        cmd += (" --models " + ",".join(n for n, _l, _f in names) + (" --no-fea" if args.no_fea else "")
+                + " --merge EARLIER_RUN.json")
     rows: list[dict[str, Any]] = []
     fea: list[dict[str, Any]] = []
     if args.merge:
