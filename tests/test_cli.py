@@ -169,3 +169,50 @@ def test_console_script_and_module(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "hetcad", "info", str(tmp_path / "missing.py")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("element, kinds", [("triangle6", {"triangle6"}), ("quad", {"quad", "triangle"})])
+def test_element_flag(tmp_path: Path, element: str, kinds: set[str]) -> None:
+    out = tmp_path / "m.vtu"
+    report = tmp_path / "r.json"
+    code, _, err = run(["mesh", str(PAPER), "--resolution", "4", "--alpha", "0.3", "--element", element,
+                        "-o", str(out), "--report", str(report), "--quiet"])
+    assert code == 0, err
+    import meshio
+
+    assert {c.type for c in meshio.read(out).cells} <= kinds
+    assert json.loads(report.read_text())["element"] == element
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_bar_only_on_a_terminal_and_never_with_quiet() -> None:
+    for quiet, expect_bar in ((False, True), (True, False)):
+        out, err = io.StringIO(), _Terminal()
+        argv = ["mesh", str(PAPER), "--resolution", "4", "--alpha", "0.3"] + (["--quiet"] if quiet else [])
+        assert main(argv, stdout=out, stderr=err) == 0
+        assert ("[" in err.getvalue() and "\r" in err.getvalue()) is expect_bar, err.getvalue()
+
+
+def test_export_step_and_mesh_the_step(tmp_path: Path) -> None:
+    step = tmp_path / "part.step"
+    code, out, err = run(["export-step", str(PAPER), "-o", str(step)])
+    assert code == 0, err
+    assert step.exists() and Path(str(step) + ".json").exists()
+    code, out, err = run(["info", str(step)])
+    assert code == 0 and "region" in out.lower(), err
+    code, _, err = run(["mesh", str(step), "--resolution", "4", "--alpha", "0.3", "-o",
+                        str(tmp_path / "m.msh"), "--quiet"])
+    assert code == 0, err
+
+
+def test_corrupt_sidecar_is_one_line(tmp_path: Path) -> None:
+    step = tmp_path / "part.step"
+    assert run(["export-step", str(PAPER), "-o", str(step), "--quiet"])[0] == 0
+    Path(str(step) + ".json").write_text("{ not json")
+    out = tmp_path / "m.vtu"
+    assert_bad_input(["mesh", str(step), "-o", str(out)], "part.step")
+    assert not out.exists()
