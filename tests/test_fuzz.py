@@ -53,8 +53,18 @@ class CaseTimeout(Exception):
     pass
 
 
-def _alarm(signum: int, frame: Any) -> None:
-    raise CaseTimeout(f"case ran past its deadline of {CASE_DEADLINE:g} s")
+def with_deadline(fn: Any, seconds: float) -> Any:
+    """``fn()``, interrupted by :class:`CaseTimeout` after ``seconds`` (SIGALRM; main thread only)."""
+    def _alarm(signum: int, frame: Any) -> None:
+        raise CaseTimeout(f"case ran past its deadline of {seconds:g} s")
+
+    old = signal.signal(signal.SIGALRM, _alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        return fn()
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
 
 
 def check_case(spec: dict[str, Any], opts: dict[str, Any]) -> str:
@@ -132,16 +142,11 @@ def _fuzz(record_property: Any, specs: Any, options: Any, n: int) -> None:
     def one(spec: dict[str, Any], opts: dict[str, Any]) -> None:
         stats["cases"] += 1
         t0 = time.perf_counter()
-        old = signal.signal(signal.SIGALRM, _alarm)
-        signal.setitimer(signal.ITIMER_REAL, CASE_DEADLINE)
         try:
-            outcome = check_case(spec, opts)
+            outcome = with_deadline(lambda: check_case(spec, opts), CASE_DEADLINE)
         except BaseException:
             stats["failed"] += 1
             raise
-        finally:
-            signal.setitimer(signal.ITIMER_REAL, 0)
-            signal.signal(signal.SIGALRM, old)
         stats["passed"] += 1
         stats["errors"] += outcome == "error"
         stats["known"] += outcome == "known"
@@ -176,3 +181,12 @@ def test_fuzz_fine_resolutions(record_property: Any) -> None:
         "resolution": st.integers(6, 8), "alpha": st.sampled_from([0.2, 0.3, 0.5]),
         "element": st.just("triangle"), "smooth": st.booleans()})
     _fuzz(record_property, model_specs(ops=("single", "union")), opts, 6)
+
+
+def test_case_deadline_stops_a_hang() -> None:
+    """The per-case deadline really interrupts a case that does not return."""
+    t0 = time.perf_counter()
+    with pytest.raises(CaseTimeout):
+        with_deadline(lambda: time.sleep(30), 0.2)
+    assert time.perf_counter() - t0 < 5
+    assert with_deadline(lambda: 42, 1.0) == 42
