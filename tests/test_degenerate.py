@@ -227,10 +227,9 @@ def test_nearly_coincident_edges(gap: float) -> None:
 # ------------------------------------------------------------------------------ position and scale
 _TINY_BUG = pytest.mark.xfail(
     strict=True,
-    reason="size 1e-6 (10x OCCT's absolute Precision::Confusion 1e-7): with OCP 7.9 box_cells returns a ring "
-    "of < 4 points and meshing/sampling.py crashes in shapely (ValueError); with OCP 8.0 the mesh silently "
-    "misses 43% of the area and its boundary is off by 5.6e-8. Should mesh or raise a ModelError (too small "
-    "for the kernel)")
+    reason="size 1e-6 (10x OCCT's absolute Precision::Confusion 1e-7): the mesh silently misses 43% of the "
+    "area and its boundary is off by 5.6e-8 (OCP 7.9 and 8.0 at 3a6f7e4; an earlier working-tree state "
+    "crashed in shapely with ValueError). Should mesh or raise a ModelError (too small for the kernel)")
 
 
 @pytest.mark.parametrize("offset,size", [((1e6, -2e6), 1.0), ((0.0, 0.0), 1e-3), ((2e-3, -1e-3), 1e-3),
