@@ -52,6 +52,7 @@ def mesh_model(
     certified: bool = False,
     balance_corners: bool = False,
     chord_tolerance: float | None = None,
+    refine_contact: bool = True,
     progress: Progress | None = None,
 ) -> MeshingResult:
     """Mesh ``model``: build the material quadtree, balance it 2:1, triangulate and smooth.
@@ -69,6 +70,8 @@ def mesh_model(
     balance_corners : also balance across corners
     chord_tolerance : largest distance of a boundary chord from the true curve (default: 1e-3 of the
         finest quadrant size)
+    refine_contact : also refine quadrants that a boundary touches without cutting (a boundary on a
+        quadrant side) to the resolution (default; ``False`` is the paper's rule)
     progress : optional callback ``progress(stage, done, total)``
     """
     from meshing.balance import balanced as balance_tree
@@ -81,12 +84,12 @@ def mesh_model(
         )
     options = dict(resolution=resolution, alpha=alpha, max_level=max_level, element=element,
                    smooth=smooth, certified=certified, balance_corners=balance_corners,
-                   chord_tolerance=chord_tolerance)
+                   chord_tolerance=chord_tolerance, refine_contact=refine_contact)
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
     t = time.perf_counter()
     tree = build_quadtree(model, resolution, alpha, max_level=max_level, certified=certified,
-                          progress=progress)
+                          refine_contact=refine_contact, progress=progress)
     seconds["quadtree"] = time.perf_counter() - t
     t = time.perf_counter()
     btree = balance_tree(tree, model, corners=balance_corners)

@@ -73,11 +73,28 @@ class Options:
     max_level: int
     samples_per_side: int
     certified: bool
+    refine_contact: bool = True
+
+
+CONTACT_GAP = 1e-3
+"""With ``refine_contact``, a boundary closer than this fraction of a quadrant's side to the quadrant
+(lying on its side, through its corner, or just outside) counts as touching it."""
+
+
+def _touching(model: MeshableModel, boxes: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """``(m,)`` True where a material boundary touches the closed box (the box grown by CONTACT_GAP of
+    its side is no longer INSIDE one region)."""
+    if boxes.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    gap = CONTACT_GAP * (boxes[:, 2] - boxes[:, 0])
+    grown = boxes + np.column_stack([-gap, -gap, gap, gap])
+    state, _ = model.classify_boxes(grown)
+    return np.asarray(state) != BoxState.INSIDE
 
 
 def _validate(
     model: MeshableModel, resolution: int, alpha: float, max_level: int | None, samples_per_side: int,
-    certified: bool,
+    certified: bool, refine_contact: bool = True,
 ) -> Options:
     if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
         raise MeshingError(f"build_quadtree: resolution must be an integer, got {resolution!r}")
@@ -104,7 +121,7 @@ def _validate(
     xmin, ymin, xmax, ymax = (float(v) for v in model.bounds)
     if not all(math.isfinite(v) for v in (xmin, ymin, xmax, ymax)) or max(xmax - xmin, ymax - ymin) <= 0.0:
         raise MeshingError(f"build_quadtree: degenerate bounds {model.bounds!r}")
-    return Options(int(resolution), a, int(ml), int(samples_per_side), bool(certified))
+    return Options(int(resolution), a, int(ml), int(samples_per_side), bool(certified), bool(refine_contact))
 
 
 class _Stats:
@@ -360,6 +377,7 @@ def build_quadtree(
     max_level: int | None = None,
     samples_per_side: int = 5,
     certified: bool = False,
+    refine_contact: bool = True,
     progress: Progress | None = None,
 ) -> MaterialQuadtree:
     """The material quadtree of ``model`` (see the module docstring for the rules and our reading).
@@ -372,6 +390,11 @@ def build_quadtree(
     max_level : depth limit, resolution..20 (default ``min(resolution + 4, 20)``)
     samples_per_side : ``n``; a quadrant is sampled on an ``n x n`` grid with corners (``n >= 2``)
     certified : use the Lipschitz bound ``d_max + 2 L r`` (needs ``model.lipschitz`` for every region met)
+    refine_contact : beyond the paper (default): a quadrant *touched* by a material boundary (a boundary
+        lying on its side or through its corner, which does not cut it) is also refined to the resolution,
+        so that no boundary edge of the mesh is longer than the finest quadrant; ``False`` is the paper's
+        rule (only cut quadrants are refined), which leaves large elements along boundaries that happen
+        to lie on quadrant sides
     progress : called as ``progress("level", level, n_boxes)`` before each level
 
     Returns the kept leaves (Homo quadrants and Het-Bound quadrants with their Homo-C cells) sorted by
@@ -379,7 +402,7 @@ def build_quadtree(
     Raises :class:`MeshingError` for bad options or an empty object.
     """
     t0 = time.perf_counter()
-    opts = _validate(model, resolution, alpha, max_level, samples_per_side, certified)
+    opts = _validate(model, resolution, alpha, max_level, samples_per_side, certified, refine_contact)
     g = _Geometry(model, opts)
     st = _Stats()
     lv = _Leaves()
@@ -404,10 +427,14 @@ def build_quadtree(
         st.counts["void"] += int((state == BoxState.OUTSIDE).sum())
         # Homo / Het-In
         ins = state == BoxState.INSIDE
-        homo = ins & (ev.qdmax <= opts.alpha)
-        het_in = ins & ~homo
+        contact = np.zeros(state.shape[0], dtype=bool)
+        if opts.refine_contact and level < opts.resolution:
+            contact[ins] = _touching(model, boxes[ins])
+            st.counts["contact"] = st.counts.get("contact", 0) + int(contact.sum())
+        homo = ins & (ev.qdmax <= opts.alpha) & ~contact
+        het_in = ins & ~homo  # split: d_max > alpha (Het-In), or Homo but touched by a boundary
         st.counts["homo"] += int(homo.sum())
-        st.counts["het_in"] += int(het_in.sum())
+        st.counts["het_in"] += int((ins & ~(ev.qdmax <= opts.alpha)).sum())
         last = level == opts.max_level
         lv.add(level, active[homo], QuadrantType.HOMO, ev.region[homo], ev.qdmax[homo], np.zeros(int(homo.sum()), bool))
         if last:
@@ -471,6 +498,7 @@ def reference_quadtree(
     max_level: int | None = None,
     samples_per_side: int = 5,
     certified: bool = False,
+    refine_contact: bool = True,
 ) -> MaterialQuadtree:
     """Naive recursive builder for tests: one quadrant at a time, plain recursion, d_max by
     ``scipy.spatial.distance.pdist``. Same rules and primitives as :func:`build_quadtree`, so its leaves
@@ -478,7 +506,7 @@ def reference_quadtree(
     from scipy.spatial.distance import pdist
 
     t0 = time.perf_counter()
-    opts = _validate(model, resolution, alpha, max_level, samples_per_side, certified)
+    opts = _validate(model, resolution, alpha, max_level, samples_per_side, certified, refine_contact)
     g = _Geometry(model, opts)
     st = _Stats()
     n = opts.samples_per_side
@@ -506,7 +534,8 @@ def reference_quadtree(
             d = dmax(pts, np.full(pts.shape[0], r))
             if opts.certified:
                 d += 2.0 * lip(r) * side / (n - 1) / math.sqrt(2.0)
-            if d <= opts.alpha or last:
+            touching = opts.refine_contact and level < opts.resolution and bool(_touching(model, box[None, :])[0])
+            if (d <= opts.alpha and not touching) or last:
                 out.append((level, ax, ay, int(QuadrantType.HOMO), r, d, d > opts.alpha, [], np.zeros(0)))
                 return
             for k in kids:

@@ -100,7 +100,7 @@ def test_het_bound_leaves_are_split_with_cells():
 def test_constructed_unbalanced_tree():
     """A hand-made tree: one coarse Homo leaf next to a corner refined three levels deeper."""
     model = synthetic.unit_square_linear()
-    tree = build_quadtree(model, 1, 10.0, max_level=4)  # the root as one leaf
+    tree = build_quadtree(model, 1, 10.0, max_level=4, refine_contact=False)  # the root as one leaf
     assert tree.n_leaves == 1
     # replace it by: three level-1 leaves + the SW level-1 quadrant refined down to level 4 at its NE corner
     levels, anchors = [], []

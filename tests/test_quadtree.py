@@ -139,7 +139,8 @@ def test_build_is_deterministic():
 def test_call_pattern_one_classify_and_one_compositions_per_level():
     m = synthetic.disk_in_square()
     seen = []
-    tree = build_quadtree(m, 4, 0.1, progress=lambda stage, lvl, n: seen.append((stage, lvl, n)))
+    tree = build_quadtree(m, 4, 0.1, refine_contact=False,  # (refine_contact adds one classify call a level)
+                          progress=lambda stage, lvl, n: seen.append((stage, lvl, n)))
     levels = int(tree.level.max()) + 1
     assert [s[1] for s in seen] == list(range(levels))
     assert seen[0] == ("level", 0, 1)
@@ -155,13 +156,22 @@ def test_call_pattern_one_classify_and_one_compositions_per_level():
 
 def test_dyadic_boundaries_on_grid_lines_need_no_cells():
     m = synthetic.dyadic_rectangle()
-    tree = build_quadtree(m, 4, 0.1)
+    tree = build_quadtree(m, 4, 0.1, refine_contact=False)  # the paper's rule
     assert tree.info["n_box_cells_calls"] == 0
     assert (tree.type == QuadrantType.HOMO).all()
     rect = tree.region == 1
     assert (tree.sides()[rect] ** 2).sum() == pytest.approx(0.125, rel=1e-15)
     # uniform rectangle: coarse (level 2 = the grid of its sides), graded part finer
     assert tree.level[rect].min() == 2
+    # beyond the paper (default): quadrants the boundary touches are refined to the resolution, still
+    # without a single Boolean (this rectangle is two finest quadrants thick: all of it is touched)
+    touched = build_quadtree(m, 4, 0.1)
+    assert touched.info["n_box_cells_calls"] == 0
+    assert (touched.type == QuadrantType.HOMO).all()
+    rect = touched.region == 1
+    assert (touched.sides()[rect] ** 2).sum() == pytest.approx(0.125, rel=1e-15)
+    assert (touched.level[rect] == 4).all()
+    assert tree_area(touched) == pytest.approx(m.area(), rel=1e-12)
 
 
 def test_tangent_circle_and_tiny_feature_and_sliver_keep_their_area():
@@ -306,14 +316,14 @@ def _bump_model(x0: float, sigma: float = 0.02, amp: float = 0.5) -> SyntheticMo
 def test_certified_mode_finds_variation_hidden_between_samples():
     peak = (0.28125, 0.28125)  # the centre of a grid square of every level's samples
     m = _bump_model(peak)
-    plain = build_quadtree(m, 1, 0.3)
+    plain = build_quadtree(m, 1, 0.3, refine_contact=False)  # the paper's rule: the root stays one leaf
     # the plain sampler never sees the bump: the root (inside, never cut) is one Homo leaf
     assert plain.n_leaves == 1
     leaf = np.flatnonzero(((plain.boxes()[:, :2] <= peak) & (plain.boxes()[:, 2:] >= peak)).all(axis=1))[0]
     base = m.compositions(plain.boxes()[leaf, :2][None], np.array([0]))
     top = m.compositions(np.array([peak]), np.array([0]))
     assert np.linalg.norm(top - base) > 0.4  # a variation of ~0.5 hides inside one "Homo" leaf
-    cert = build_quadtree(m, 1, 0.3, certified=True, max_level=10)
+    cert = build_quadtree(m, 1, 0.3, certified=True, max_level=10, refine_contact=False)
     assert cert.info["certified"] and cert.n_leaves > plain.n_leaves
     assert not cert.above_alpha.any()
     # every certified leaf: dense samples plus the peak stay within alpha
@@ -363,7 +373,7 @@ def test_bad_options(kw, match):
 
 
 def test_default_max_level_is_capped_at_20():
-    tree = build_quadtree(synthetic.unit_square_linear(), 16, 10.0)
+    tree = build_quadtree(synthetic.unit_square_linear(), 16, 10.0, refine_contact=False)
     assert tree.max_level == 20 and tree.n_leaves == 1  # the root square is the object
 
 
