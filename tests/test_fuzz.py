@@ -37,10 +37,11 @@ from hetcad.errors import HetcadError  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent / "regressions"))
 from test_smooth_corner import SPEC as _SMOOTH_CORNER  # noqa: E402
+from test_vertex_corner import SPEC as _VERTEX_CORNER  # noqa: E402
 
 # fuzz cases that hit a known bug with a strict-xfail regression test in tests/regressions/ (counted as
 # "known", not as passed); any other failure fails the fuzz test
-KNOWN_SPECS = [_SMOOTH_CORNER]
+KNOWN_SPECS = [_SMOOTH_CORNER, _VERTEX_CORNER]
 
 # shrinking re-runs failing cases for minutes: on only when asked (HETCAD_FUZZ_SHRINK=1)
 PHASES = [Phase.explicit, Phase.reuse, Phase.generate] + ([Phase.shrink] if os.environ.get("HETCAD_FUZZ_SHRINK") else [])
@@ -92,7 +93,8 @@ def check_case(spec: dict[str, Any], opts: dict[str, Any]) -> str:
     problems += boundary
     problems += check_regions(mesh, model, margin=btol)  # chords cut the sag of curved boundaries
     rel = 1e-9 if straight else 1e-3
-    problems += check_area(mesh, model, rel)
+    area_problems = check_area(mesh, model, rel)
+    problems += area_problems
     # the model's own area against the independent shapely reference
     A, R = model.area(), float(ref.area)
     if abs(A - R) > (1e-9 if straight else 1e-4) * R:
@@ -105,7 +107,9 @@ def check_case(spec: dict[str, Any], opts: dict[str, Any]) -> str:
     for name, c in (("node", mesh.node_composition), ("element", mesh.element_composition)):
         if not (np.all(c >= -1e-12) and np.all(c <= 1 + 1e-12) and np.allclose(c.sum(axis=1), 1.0, atol=1e-9)):
             problems.append(f"{name} compositions are not fractions summing to one")
-    if problems and problems == boundary and (spec in KNOWN_SPECS or _known_snap_border(mesh, model, result)):
+    if problems and problems == boundary and _known_snap_border(mesh, model, result):
+        return "known"
+    if problems and spec in KNOWN_SPECS and all(p in boundary or p.startswith("mesh area") for p in problems):
         return "known"
     assert not problems, f"spec={spec!r} opts={opts!r}: " + "; ".join(problems)
     return "meshed"
