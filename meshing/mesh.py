@@ -142,6 +142,34 @@ class Mesh:
         b = int(np.searchsorted(offs, element, side="right") - 1)
         return self.blocks[b].nodes[element - offs[b]]
 
+    def edge_nodes(self, rows: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Nodes ``(q, 3)`` of element edges given as rows ``(q, 2)`` (element, local edge): the two
+        corners in the element's direction and the mid-side node (``-1`` for linear elements).
+        Local edge ``j`` joins corners ``j`` and ``j + 1`` (mod corners), as in :attr:`edge_sets`."""
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1, 2)
+        out = np.full((rows.shape[0], 3), -1, dtype=np.int64)
+        if rows.shape[0] == 0:
+            return out
+        offs = self.block_offsets
+        if rows[:, 0].min() < 0 or rows[:, 0].max() >= self.n_elements:
+            raise MeshingError(f"Mesh.edge_nodes: element index outside 0..{self.n_elements - 1}")
+        blk = np.searchsorted(offs, rows[:, 0], side="right") - 1
+        for bi, b in enumerate(self.blocks):
+            sel = np.flatnonzero(blk == bi)
+            if not sel.size:
+                continue
+            nc = CORNERS_PER_ELEMENT[b.kind]
+            loc = rows[sel, 1]
+            if loc.min() < 0 or loc.max() >= nc:
+                raise MeshingError(f"Mesh.edge_nodes: local edge {int(loc.max())} of a {b.kind}")
+            el = b.nodes[rows[sel, 0] - offs[bi]]
+            r = np.arange(sel.size)
+            out[sel, 0] = el[r, loc]
+            out[sel, 1] = el[r, (loc + 1) % nc]
+            if b.kind == "triangle6":
+                out[sel, 2] = el[r, 3 + loc]
+        return out
+
     def element_kind(self) -> NDArray[np.str_]:
         """``(m,)`` kind of each element."""
         return np.concatenate([np.full(b.n_elements, b.kind) for b in self.blocks]) if self.blocks else np.zeros(0, str)

@@ -96,8 +96,12 @@ def test_coordinates_exact_and_deterministic(tmp_path: Path) -> None:
     hc.write(m, b, materials=MATS, analysis=_clamped())
     assert a.read_bytes() == b.read_bytes()
     lines = a.read_text().split("*NODE, NSET=NALL\n")[1].split("*")[0].splitlines()
-    back = np.array([[float(v) for v in ln.split(",")[1:]] for ln in lines])
-    assert np.array_equal(back, m.points)  # repr-exact
+    fields = [[v.strip() for v in ln.split(",")[1:]] for ln in lines]
+    assert max(len(v) for row in fields for v in row) <= 20  # ccx reads at most 20 characters a field
+    back = np.array([[float(v) for v in row] for row in fields])
+    short = np.vectorize(lambda x: len(repr(float(x))) <= 20)(m.points)
+    assert np.array_equal(back[short], m.points[short])  # repr-exact where the shortest repr fits
+    np.testing.assert_allclose(back, m.points, rtol=1e-12, atol=0)  # 13 significant digits elsewhere
 
 
 def test_material_modes(tmp_path: Path) -> None:

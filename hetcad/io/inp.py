@@ -61,7 +61,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hetcad.analysis import MECHANICAL, Analysis, Fixed, Flux, Pressure, Temperature, Traction
-from hetcad.errors import ExportError
+from hetcad.errors import ExportError, MeshingError
 from hetcad.io import register
 from hetcad.io._atomic import atomic_open
 
@@ -274,24 +274,12 @@ def deck_materials(mesh: Any, materials: Any, kind: str, mode: str = "element", 
 def _edge_nodes(mesh: Any, rows: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64] | None]:
     """Corner pairs ``(q, 2)`` and mid-side nodes ``(q,)`` (or None if no element is quadratic; -1 where
     an element is linear) of edge rows ``(q, 2)`` (element, local edge)."""
-    offs = mesh.block_offsets
-    pairs = np.zeros((rows.shape[0], 2), dtype=np.int64)
-    mids = np.full(rows.shape[0], -1, dtype=np.int64)
-    blk = np.searchsorted(offs, rows[:, 0], side="right") - 1
-    for bi, b in enumerate(mesh.blocks):
-        sel = np.flatnonzero(blk == bi)
-        if not sel.size:
-            continue
-        nc = 4 if b.kind == "quad" else 3
-        loc = rows[sel, 1]
-        if loc.min() < 0 or loc.max() >= nc:
-            raise ExportError(f"inp: edge set refers to local edge {int(loc.max())} of a {b.kind}")
-        el = b.nodes[rows[sel, 0] - offs[bi]]
-        pairs[sel, 0] = el[np.arange(sel.size), loc]
-        pairs[sel, 1] = el[np.arange(sel.size), (loc + 1) % nc]
-        if b.kind == "triangle6":
-            mids[sel] = el[np.arange(sel.size), 3 + loc]
-    return pairs, (mids if np.any(mids >= 0) else None)
+    try:
+        nodes = mesh.edge_nodes(rows)
+    except MeshingError as exc:
+        raise ExportError(f"inp: {exc}") from exc
+    mids = nodes[:, 2]
+    return nodes[:, :2], (mids if np.any(mids >= 0) else None)
 
 
 # -- writer --------------------------------------------------------------------------------------------

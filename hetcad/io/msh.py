@@ -18,7 +18,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from hetcad.errors import ExportError
+from hetcad.errors import ExportError, MeshingError
 from hetcad.io import register
 from hetcad.io._atomic import atomic_open
 
@@ -42,27 +42,14 @@ def _quote(name: str) -> str:
 
 def _edge_lines(mesh: Any, rows: np.ndarray) -> tuple[np.ndarray, int]:
     """Line connectivity ``(q, 2 or 3)`` of edge rows and its gmsh type (1 or 8)."""
-    offs = mesh.block_offsets
-    blk = np.searchsorted(offs, rows[:, 0], side="right") - 1
-    quadratic = any(mesh.blocks[int(b)].kind == "triangle6" for b in np.unique(blk))
-    out = np.full((rows.shape[0], 3 if quadratic else 2), -1, dtype=np.int64)
-    for bi, b in enumerate(mesh.blocks):
-        sel = np.flatnonzero(blk == bi)
-        if not sel.size:
-            continue
-        nc = 4 if b.kind == "quad" else 3
-        loc = rows[sel, 1]
-        if loc.min() < 0 or loc.max() >= nc:
-            raise ExportError(f"msh: edge set refers to local edge {int(loc.max())} of a {b.kind}")
-        el = b.nodes[rows[sel, 0] - offs[bi]]
-        r = np.arange(sel.size)
-        out[sel, 0] = el[r, loc]
-        out[sel, 1] = el[r, (loc + 1) % nc]
-        if quadratic:
-            if b.kind != "triangle6":
-                raise ExportError("msh: an edge set mixes edges of linear and quadratic elements")
-            out[sel, 2] = el[r, 3 + loc]
-    return out, (8 if quadratic else 1)
+    try:
+        nodes = mesh.edge_nodes(rows)
+    except MeshingError as exc:
+        raise ExportError(f"msh: {exc}") from exc
+    quadratic = bool(np.any(nodes[:, 2] >= 0))
+    if quadratic and np.any(nodes[:, 2] < 0):
+        raise ExportError("msh: an edge set mixes edges of linear and quadratic elements")
+    return (nodes if quadratic else nodes[:, :2]), (8 if quadratic else 1)
 
 
 def write_msh(mesh: Any, path: str | os.PathLike[str], *, materials: Any = None, analysis: Any = None,
