@@ -86,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     from matplotlib.figure import Figure
 
     from hetcad.pipeline import mesh_model
-    from meshing.plot_mesh import _save, plot_mesh
+    from meshing.plot_mesh import plot_mesh
+    from meshing.png import save_png
 
     argv = sys.argv[1:] if argv is None else argv
     out = Path(argv[0]) if argv else Path.cwd() / "out"
@@ -105,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
                   title=f"resolution 7, alpha {alpha}: {mesh.n_elements} elements")
     fig.tight_layout()
     out.mkdir(parents=True, exist_ok=True)
-    _save(fig, out / "paper_h2_alpha.png", 130)
+    save_png(fig, out / "paper_h2_alpha.png", 130)
     print(f"wrote {out / 'paper_h2_alpha.png'}")
     return 0
 

@@ -48,7 +48,7 @@ def plot_result(result: Any, model: Any, path: str | os.PathLike[str] | None = N
     ax_hist.set_title(f"{mesh.n_elements} elements, smallest angle {worst:.1f} deg")
     fig.tight_layout()
     if path is not None:
-        from meshing.plot_mesh import _save
+        from meshing.png import save_png
 
-        _save(fig, path, dpi)
+        save_png(fig, path, dpi)
     return fig

@@ -7,7 +7,6 @@ the same directory, then ``os.replace``).
 from __future__ import annotations
 
 import os
-import tempfile
 from typing import Any, Sequence
 
 import numpy as np
@@ -15,6 +14,7 @@ from numpy.typing import NDArray
 
 from hetcad.errors import MeshingError
 from meshing.mesh import Mesh
+from meshing.png import save_png
 from meshing.quality import quality_histograms
 
 __all__ = ["plot_mesh", "plot_quality", "composition_colors"]
@@ -40,17 +40,7 @@ def composition_colors(composition: NDArray[np.float64], colors: Any = None) -> 
 
 
 def _save(fig: Any, path: str | os.PathLike[str], dpi: int) -> None:
-    path = os.fspath(path)
-    d = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=d)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=dpi, format="png", metadata={"Software": None})
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    save_png(fig, path, dpi)
 
 
 def plot_mesh(mesh: Mesh, path: str | os.PathLike[str] | None = None, colors: Sequence[Sequence[float]] | None = None,

@@ -7,12 +7,12 @@ leaves and cells kept above alpha (depth limit) red, material boundary curves bl
 from __future__ import annotations
 
 import os
-import tempfile
 from typing import Any
 
 import numpy as np
 
 from meshing.protocol import Discretisation
+from meshing.png import save_png
 from meshing.tree import CellType, MaterialQuadtree, QuadrantType
 
 __all__ = ["plot_quadtree"]
@@ -74,15 +74,5 @@ def plot_quadtree(
     ax.set_title(title or f"material quadtree: {int(homo.sum())} Homo, {int(hb.sum())} Het-Bound "
                  f"(resolution {tree.resolution}, alpha {tree.alpha:g})", fontsize=9)
     if path is not None:
-        path = os.fspath(path)
-        directory = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(suffix=".png", prefix=".tmp_quadtree_", dir=directory)
-        os.close(fd)
-        try:
-            fig.savefig(tmp, dpi=dpi, format="png", metadata={"Software": None})
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        save_png(fig, path, dpi)
     return ax
