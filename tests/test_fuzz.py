@@ -4,7 +4,7 @@ Every random model (star polygons and circles, with holes, unions and difference
 graded with random laws, sizes 0.01..250 at offsets) meshed with random options (resolution 3-5, a few up
 to 8, alpha 0.05-0.5, triangles or quads, smoothing on/off) must either give a mesh that passes every check
 (conforming, closed boundary on the true model boundary, no element across regions, area within 1e-9
-(straight) / 1e-3 (curved) of the model's and of an independent shapely reference, every element's
+(straight) / 1e-3 or chord tolerance x boundary length (curved) of the model's and of an independent shapely reference, every element's
 variation <= alpha on a dense lattice outside the reported above-alpha leaves), or raise a
 ``HetcadError`` with a message. Anything else (another exception, a case running past its deadline, a
 silently broken mesh) fails. The counts are printed in the terminal summary (tests/conftest.py).
@@ -92,7 +92,9 @@ def check_case(spec: dict[str, Any], opts: dict[str, Any]) -> str:
     boundary = check_boundary(mesh, model, btol)
     problems += boundary
     problems += check_regions(mesh, model, margin=btol)  # chords cut the sag of curved boundaries
-    rel = 1e-9 if straight else 1e-3
+    # curved: 1e-3 of the area, or what chords within the chord tolerance can miss along the whole boundary
+    # (a thin or small part has a long boundary for its area), whichever is larger
+    rel = 1e-9 if straight else max(1e-3, 1.01 * mesh.info["chord_tolerance"] * float(ref.length) / float(ref.area))
     area_problems = check_area(mesh, model, rel)
     problems += area_problems
     # the model's own area against the independent shapely reference
