@@ -22,6 +22,13 @@ Steps (all vectorised with numpy / scipy / shapely):
    then ``shapely.intersection`` when deformed); each piece gathers the global points on its boundary and
    is triangulated with ``shapely.constrained_delaunay_triangles`` (no Steiner points); the triangles get
    the piece's region.
+4. Quality (``min_angle``, default 28 degrees): every leaf with a CDT triangle below ``min_angle`` is
+   re-triangulated as one PSLG (its pieces plus the void rest of the leaf) by Shewchuk's Triangle
+   (PyPI ``triangle``; switches ``pq<angle>YYA``: Steiner points strictly inside the pieces, none on any
+   segment, so leaf sides and boundary chords keep exactly their points and the neighbours still
+   conform). Angles forced by the piece boundary itself (a short chord next to a leaf-side crossing, a
+   boundary meeting a leaf side at a shallow angle) stay. Licence: Triangle is free for research and
+   non-commercial use only; commercial use needs its authors' permission.
 
 Discretisation: ``max_segment`` = the finest leaf side (``tree.finest_size``) and ``chord_tolerance``
 defaults to ``1e-3 * tree.finest_size``.
@@ -303,6 +310,130 @@ def _decimate_curves(
     return out, removed
 
 
+
+def _tri_min_angle(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
+    """Smallest interior angle (degrees) of each triangle ``(t, 3)`` (orientation ignored)."""
+    A, B, C = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
+    out = np.full(len(T), np.inf)
+    for p, q, r in ((A, B, C), (B, C, A), (C, A, B)):
+        u, v = q - p, r - p
+        out = np.minimum(out, np.arctan2(np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), (u * v).sum(1)))
+    return np.degrees(out)
+
+
+def _refine_pieces(
+    polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64], leaf_poly: Any,
+    cdt_tri: NDArray[np.int64], tidx: NDArray[np.int64], Pt: _Points, tol: float, min_angle: float,
+    area_tol: float, max_steiner_per_vertex: int = 40,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], int, int]:
+    """Quality re-triangulation of the leaves that have a CDT triangle below ``min_angle`` degrees.
+
+    All pieces of such a leaf (shapely polygons whose vertices are global points; ``pleaf`` (p,) their
+    leaf) plus the void rest of the leaf polygon (``leaf_poly(leaf)``) form one PSLG for Triangle with
+    ``p`` (PSLG), ``A`` (a region attribute per piece, the void gets none and is dropped),
+    ``q<min_angle>`` (quality), ``YY`` (no Steiner points on any segment: leaf sides and boundary chords
+    keep exactly their points) and ``Q`` (quiet). (A single ``Y`` would let Triangle split the chords
+    inside the leaf, both sides being triangulated in one call; measured worse after smoothing, 5.6 deg
+    on paper_h2.) Steiner points lie strictly inside the pieces and are appended to ``Pt`` unmerged. A leaf whose result does not tile its
+    pieces (area per piece off by more than ``area_tol``), references an unknown vertex, or that Triangle
+    refuses keeps its CDT. Returns the new (triangles, regions), the number of re-triangulated leaves and
+    of Steiner points. Triangle may add at most ``max_steiner_per_vertex`` Steiner points per input vertex
+    of a leaf (``S`` switch): small input angles between interface chords would otherwise make it refine
+    without end.
+    """
+    import triangle as _triangle  # Shewchuk's Triangle (see the module docstring for its licence)
+
+    bad_t = _tri_min_angle(Pt.xy, cdt_tri) < min_angle
+    bad_leaves = np.unique(pleaf[np.unique(tidx[bad_t])])
+    if len(bad_leaves) == 0:
+        return cdt_tri, preg[tidx], 0, 0
+    piece_bad = np.isin(pleaf, bad_leaves)
+    keep = ~piece_bad[tidx]
+    out_t: list[NDArray[np.int64]] = [cdt_tri[keep]]
+    out_r: list[NDArray[np.int64]] = [preg[tidx[keep]]]
+    fallback: list[NDArray[np.int64]] = []
+    new_xy: list[NDArray[np.float64]] = []
+    n_next = len(Pt.xy)
+    n_done = 0
+    opts = f"pq{min_angle:.6g}YYAQ"
+    order = np.argsort(pleaf, kind="stable")
+    bounds = np.searchsorted(pleaf[order], bad_leaves)
+    ends = np.searchsorted(pleaf[order], bad_leaves, side="right")
+    for leaf, b0, b1 in zip(bad_leaves, bounds, ends):
+        pcs = order[b0:b1]
+        geoms = [polys[p] for p in pcs]
+        try:
+            void = shapely.difference(leaf_poly(int(leaf)), shapely.union_all(geoms))
+        except shapely.errors.GEOSException:  # pragma: no cover
+            fallback.append(pcs)
+            continue
+        ring_xy = []
+        for g in geoms + [v for v in shapely.get_parts(void) if shapely.get_type_id(v) == 3
+                          and v.area > area_tol]:
+            for r in [g.exterior, *g.interiors]:
+                ring_xy.append(np.asarray(r.coords, dtype=np.float64)[:-1])
+        allxy = np.vstack(ring_xy)
+        d, gid = Pt.tree.query(allxy, distance_upper_bound=tol)
+        if not np.all(np.isfinite(d)):
+            fallback.append(pcs)
+            continue
+        uid, inv = np.unique(gid, return_inverse=True)
+        inv = inv.ravel()
+        segs = []
+        off = 0
+        for c in ring_xy:
+            m = len(c)
+            k = inv[off:off + m]
+            segs.append(np.column_stack([k, np.roll(k, -1)]))
+            off += m
+        S = np.unique(np.sort(np.vstack(segs), axis=1), axis=0)
+        S = S[S[:, 0] != S[:, 1]]
+        seeds = np.array([[*np.asarray(g.representative_point().coords)[0], j + 1, 0.0]
+                          for j, g in enumerate(geoms)])
+        Vx = Pt.xy[uid]
+        n_in = len(Vx)
+        try:
+            res = _triangle.triangulate({"vertices": Vx, "segments": S.astype(np.int32), "regions": seeds},
+                                        f"{opts}S{max_steiner_per_vertex * n_in + 16}")
+        except Exception:  # pragma: no cover - Triangle refused the input: keep the CDT
+            fallback.append(pcs)
+            continue
+        tv = np.asarray(res.get("vertices", np.zeros((0, 2))), dtype=np.float64)
+        tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
+        n_in = len(Vx)
+        ok = len(tt) > 0 and len(tv) >= n_in and np.array_equal(tv[:n_in], Vx)
+        if ok:
+            inside = att > 0
+            tt, att = tt[inside], att[inside] - 1
+            e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
+            ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+            got = np.bincount(att, weights=ar, minlength=len(geoms))
+            want = np.array([g.area for g in geoms])
+            ok = bool(np.all(np.abs(got - want) <= np.maximum(area_tol, 1e-9 * want)))
+        if not ok:
+            fallback.append(pcs)
+            continue
+        used = np.zeros(len(tv), bool)
+        used[tt.ravel()] = True
+        used[:n_in] = True
+        newpos = np.cumsum(used) - 1
+        g = np.concatenate([uid.astype(np.int64), n_next + np.arange(int(used[n_in:].sum()), dtype=np.int64)])
+        new_xy.append(tv[n_in:][used[n_in:]])
+        n_next += int(used[n_in:].sum())
+        out_t.append(g[newpos[tt]])
+        out_r.append(preg[pcs[att]])
+        n_done += 1
+    if fallback:
+        fb = np.isin(tidx, np.concatenate(fallback))
+        out_t.append(cdt_tri[fb])
+        out_r.append(preg[tidx[fb]])
+    n_steiner = n_next - len(Pt.xy)
+    if n_steiner:
+        Pt.xy = np.vstack([Pt.xy, *new_xy])
+        Pt._tree = None
+    return np.vstack(out_t), np.concatenate(out_r), n_done, n_steiner
+
 # ---------------------------------------------------------------------------------------------------
 def triangulate(
     model: MeshableModel,
@@ -312,6 +443,7 @@ def triangulate(
     snap: float = 0.2,
     quads: bool = False,
     decimate: bool = True,
+    min_angle: float = 28.0,
 ) -> Triangulation:
     """Triangulate the kept leaves of a BALANCED material quadtree into a conforming mesh.
 
@@ -319,9 +451,16 @@ def triangulate(
     ``snap`` (fraction of the local leaf side, 0 disables) controls the snapping of grid points onto the
     boundary. ``decimate`` thins curved polylines to the local leaf side (chords stay within
     ``chord_tolerance``, checked with ``model.project``). See the module docstring for the algorithm.
+    ``min_angle`` (degrees, 0 disables; at most 34): the cut pieces whose plain constrained Delaunay
+    triangulation has a triangle below it are re-triangulated by Shewchuk's Triangle (``triangle``
+    package, switches ``pq<min_angle>Y``) with Steiner points strictly inside the piece, never on its
+    boundary, so the neighbours still conform. Angles that the piece boundary itself forces (a boundary
+    crossing a leaf side at a shallow angle) cannot be removed that way.
     Raises :class:`MeshingError` on bad options.
     """
     t0 = time.perf_counter()
+    if not (0.0 <= min_angle <= 34.0):
+        raise MeshingError(f"triangulate: min_angle must be in [0, 34] degrees, got {min_angle!r}")
     if not (0.0 <= snap < 0.5):
         raise MeshingError(f"triangulate: snap must be in [0, 0.5), got {snap!r}")
     if tree.n_leaves == 0:
@@ -549,6 +688,7 @@ def triangulate(
     boxes = tree.boxes()
     piece_geoms: list[Any] = []
     piece_reg: list[NDArray[np.int64]] = []
+    piece_leaf: list[NDArray[np.int64]] = []
     # (a) Homo leaves with extra side points and no deformation: the leaf polygon itself is the piece
     homo_extra = np.zeros(n_leaves, bool)
     homo_extra[to_cdt_homo] = True
@@ -558,6 +698,7 @@ def triangulate(
         rings = shapely.linearrings(Pt.xy[flat], indices=np.repeat(np.arange(len(to_cdt_homo)), np.diff(off)))
         piece_geoms.append(shapely.polygons(rings))
         piece_reg.append(tree.region[to_cdt_homo].astype(np.int64))
+        piece_leaf.append(to_cdt_homo.astype(np.int64))
     # (b) the others: clip with every region whose bbox meets the leaf
     if len(clip):
         rb = np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf) for p in region_polys])
@@ -589,16 +730,18 @@ def triangulate(
                 g[dsel] = shapely.intersection(g[dsel], def_polys[dpos[sel[dsel]]])
             piece_geoms.append(g)
             piece_reg.append(np.full(len(sel), r, dtype=np.int64))
+            piece_leaf.append(clip[sel].astype(np.int64))
     if piece_geoms:
         geoms = np.concatenate(piece_geoms)
         regs = np.concatenate(piece_reg)
+        leafs = np.concatenate(piece_leaf)
         parts, pidx = shapely.get_parts(geoms, return_index=True)
         ispoly = shapely.get_type_id(parts) == 3
-        parts, preg = parts[ispoly], regs[pidx[ispoly]]
+        parts, preg, pleaf = parts[ispoly], regs[pidx[ispoly]], leafs[pidx[ispoly]]
         big = shapely.area(parts) > model.tolerances.area
-        parts, preg = parts[big], preg[big]
+        parts, preg, pleaf = parts[big], preg[big], pleaf[big]
     else:
-        parts, preg = np.zeros(0, dtype=object), np.zeros(0, np.int64)
+        parts, preg, pleaf = np.zeros(0, dtype=object), np.zeros(0, np.int64), np.zeros(0, np.int64)
     timings["clip"] = time.perf_counter() - t0
 
     # ---- gather global points on every piece ring, then CDT ------------------------------------------
@@ -632,7 +775,7 @@ def triangulate(
             continue
         polys[pi] = shapely.Polygon(ring_geom[rr[0]], [ring_geom[j] for j in rr[1:] if p_valid[j]])
     okp = np.array([p is not None for p in polys], dtype=bool)
-    polys, preg = polys[okp], preg[okp]
+    polys, preg, pleaf = polys[okp], preg[okp], pleaf[okp]
     timings["gather"] = time.perf_counter() - t0
     tri_coll = shapely.constrained_delaunay_triangles(polys)
     tris, tidx = shapely.get_parts(tri_coll, return_index=True)
@@ -643,6 +786,15 @@ def triangulate(
     cdt_tri = j.reshape(-1, 3).astype(np.int64)
     cdt_reg = preg[tidx]
     timings["cdt"] = time.perf_counter() - t0
+    n_refined, n_steiner = 0, 0
+
+    def leaf_poly(leaf: int) -> Any:
+        return shapely.Polygon(Pt.xy[leaf_ids[leaf_off[leaf]:leaf_off[leaf + 1]]])
+
+    if min_angle > 0 and len(cdt_tri):
+        cdt_tri, cdt_reg, n_refined, n_steiner = _refine_pieces(polys, preg, pleaf, leaf_poly, cdt_tri, tidx, Pt, tol,
+                                                                float(min_angle), model.tolerances.area)
+    timings["refine"] = time.perf_counter() - t0
 
     # ---- templates -----------------------------------------------------------------------------------
     tl = np.flatnonzero(template)
@@ -720,6 +872,8 @@ def triangulate(
         "n_decimated": n_decimated,
         "n_template_leaves": int(template.sum()),
         "n_cdt_pieces": int(len(polys)),
+        "n_refined_pieces": int(n_refined),
+        "n_steiner": int(n_steiner),
         "n_degenerate_dropped": n_degenerate,
         "timings": timings,
     }

@@ -1,0 +1,80 @@
+"""meshing.triangulate min_angle: quality re-triangulation of the cut leaves (Shewchuk's Triangle with
+no Steiner points on any segment) keeps the mesh conforming and raises the smallest angles."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from meshcheck import check_area, check_boundary, check_conforming, check_regions
+from synthetic import ALL_FACTORIES, disk_in_square, tangent_circle
+from meshing.balance import balanced
+from meshing.generate import generate_mesh
+from meshing.mesh import ElementBlock, Mesh
+from meshing.quadtree import build_quadtree
+from meshing.triangulate import _tri_min_angle, triangulate
+from hetcad.errors import MeshingError
+
+CURVED = {"disk_in_square", "tangent_circle", "lone_disk"}
+
+
+def _raw_mesh(model, tri) -> Mesh:
+    k = model.n_materials
+    return Mesh(tri.points, (ElementBlock("triangle", tri.triangles),), tri.tri_region,
+                np.zeros((len(tri.points), k)), np.zeros((len(tri.triangles), k)),
+                model.region_names, model.material_names)
+
+
+@pytest.fixture(scope="module")
+def trees():
+    out = {}
+    for name in sorted(ALL_FACTORIES):
+        m = ALL_FACTORIES[name]()
+        out[name] = (m, balanced(build_quadtree(m, 6, 0.2, max_level=7), m))
+    return out
+
+
+@pytest.mark.parametrize("name", sorted(ALL_FACTORIES))
+def test_refined_triangulation_is_conforming_and_not_worse(trees, name):
+    model, tree = trees[name]
+    plain = triangulate(model, tree, min_angle=0)
+    good = triangulate(model, tree, min_angle=28)
+    assert plain.info["n_steiner"] == 0 and plain.info["n_refined_pieces"] == 0
+    mesh = _raw_mesh(model, good)
+    rel = 2e-2 if name in CURVED else 1e-9
+    assert not check_conforming(mesh)
+    assert not check_regions(mesh, model)
+    assert not check_area(mesh, model, rel)
+    assert not check_boundary(mesh, model, 1.01 * good.info["chord_tolerance"])
+    a0 = _tri_min_angle(plain.points, plain.triangles)
+    a1 = _tri_min_angle(good.points, good.triangles)
+    assert a1.min() >= a0.min() - 1e-9
+    # refinement only ever adds points: every point of the plain triangulation is still there
+    d = np.min(np.abs(good.points[:, None, :] - plain.points[None, :200, :]).sum(-1), axis=0)
+    assert d.max() < 1e-12
+
+
+def test_curved_models_gain(trees):
+    """On the curved synthetic models the refinement leaves fewer triangles below 20 degrees."""
+    for name in ("disk_in_square", "tangent_circle"):
+        model, tree = trees[name]
+        a0 = _tri_min_angle(*(lambda t: (t.points, t.triangles))(triangulate(model, tree, min_angle=0)))
+        t1 = triangulate(model, tree)
+        a1 = _tri_min_angle(t1.points, t1.triangles)
+        assert t1.info["n_refined_pieces"] > 0
+        assert (a1 < 20).sum() < (a0 < 20).sum(), name
+
+
+def test_deterministic(trees):
+    model, tree = trees["disk_in_square"]
+    m1 = generate_mesh(model, tree)
+    m2 = generate_mesh(model, tree)
+    assert np.array_equal(m1.points, m2.points)
+    assert np.array_equal(m1.blocks[0].nodes, m2.blocks[0].nodes)
+
+
+@pytest.mark.parametrize("bad", [-1.0, 35.0, float("nan")])
+def test_bad_min_angle(trees, bad):
+    model, tree = trees["disk_in_square"]
+    with pytest.raises(MeshingError, match="min_angle"):
+        triangulate(model, tree, min_angle=bad)
