@@ -30,6 +30,7 @@ from OCP.Extrema import Extrema_ExtPC
 from OCP.GCPnts import GCPnts_UniformDeflection
 from OCP.GeomAbs import GeomAbs_Circle, GeomAbs_Line
 from OCP.gp import gp_Pln, gp_Pnt, gp_Pnt2d
+from OCP.Precision import Precision
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_FORWARD, TopAbs_IN, TopAbs_ON, TopAbs_REVERSED, TopAbs_VERTEX
 from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS_Edge, TopoDS_Face
@@ -88,6 +89,9 @@ def _signed_area(ring: NDArray[np.float64]) -> float:
     x, y = ring[:, 0], ring[:, 1]
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
+
+MIN_SIZE = 1e3 * 1e-7
+"""Smallest model size accepted: a thousand times OCCT's absolute Precision::Confusion (1e-7)."""
 
 _CHECK_REL = 1e-7
 """Chord error (relative to the model size) of the polygons that check every OCCT Common."""
@@ -178,7 +182,14 @@ class HetObject:
         self._compound = _compound(list(self._regions))
         self._bounds = shape_bounds(self._compound)
         xmin, ymin, xmax, ymax = self._bounds
-        self._tol = Tolerances(size=max(xmax - xmin, ymax - ymin))
+        size = max(xmax - xmin, ymax - ymin)
+        if size < MIN_SIZE:
+            raise ModelError(
+                f"model {name!r}: its size {size:.3g} is below {MIN_SIZE:g}, too small for OpenCASCADE, whose "
+                f"absolute precision is {Precision.Confusion_s():g}: scale the model up (e.g. work in "
+                "micrometres instead of millimetres)"
+            )
+        self._tol = Tolerances(size=size)
         self._check_chord = _CHECK_REL * self._tol.size
         self._check_polys: dict[int, Any] = {}
         self.kernel_fallbacks: list[tuple[int, tuple[float, float, float, float]]] = []

@@ -179,6 +179,7 @@ class Mesh:
         out = []
         for b in self.blocks:
             c = self.points[b.corners]
+            c = c - c[:, :1]  # relative to the first corner: no cancellation far from the origin
             x, y = c[..., 0], c[..., 1]
             out.append(0.5 * np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
         return np.concatenate(out) if out else np.zeros(0)

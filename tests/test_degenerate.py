@@ -26,7 +26,7 @@ from features.functions import Graded, Uniform  # noqa: E402
 from features.hft import Difference, Feature, Union  # noqa: E402
 from features.materials import Material  # noqa: E402
 from features.sources import Source  # noqa: E402
-from hetcad.errors import HetcadError  # noqa: E402
+from hetcad.errors import HetcadError, ModelError  # noqa: E402
 
 MATS = [Material("a", E=100.0, nu=0.3), Material("b", E=200.0, nu=0.3)]
 
@@ -225,16 +225,7 @@ def test_nearly_coincident_edges(gap: float) -> None:
 
 
 # ------------------------------------------------------------------------------ position and scale
-_TINY_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="size 1e-6 (10x OCCT's absolute Precision::Confusion 1e-7): the mesh silently misses 43% of the "
-    "area and its boundary is off by 5.6e-8 (OCP 7.9 and 8.0 at 3a6f7e4; an earlier working-tree state "
-    "crashed in shapely with ValueError). Should mesh or raise a ModelError (too small for the kernel)")
-
-
 @pytest.mark.parametrize("offset,size", [((1e6, -2e6), 1.0), ((0.0, 0.0), 1e-3), ((2e-3, -1e-3), 1e-3),
-                                         pytest.param((0.0, 0.0), 1e-6, marks=_TINY_BUG),
-                                         pytest.param((3e-6, 5e-6), 1e-6, marks=_TINY_BUG),
                                          ((1e6, 1e6), 1e3)])
 def test_far_from_origin_and_tiny(offset, size) -> None:
     """The same graded plate with a hole, moved to x ~ 1e6 or scaled to 1e-6: same element count as the
@@ -253,6 +244,19 @@ def test_far_from_origin_and_tiny(offset, size) -> None:
     r0 = hc.mesh_model(ref, 4, 0.2)
     assert r.balanced.level.size == r0.balanced.level.size
     assert abs(r.mesh.n_elements - r0.mesh.n_elements) <= 0.05 * r0.mesh.n_elements
+
+
+@pytest.mark.parametrize("offset", [(0.0, 0.0), (3e-6, 5e-6)])
+def test_too_small_for_the_kernel_is_a_clear_error(offset) -> None:
+    """A model of size 1e-6 is ten times OCCT's absolute Precision::Confusion (1e-7): the kernel's
+    Booleans and classifications lose whole cells there (seen: 43 % of the area silently missing), so
+    the model is refused with a ModelError that says why and what to do, never meshed wrongly."""
+    ox, oy = offset
+    s = 1e-6
+    plate = Feature(rect(ox, oy, ox + 2 * s, oy + s), graded((ox, oy), (ox + 2 * s, oy + s)), "plate")
+    hole = Feature(disk(ox + 0.7 * s, oy + 0.5 * s, 0.25 * s), Uniform((1, 0)), "hole")
+    with pytest.raises(ModelError, match="too small for OpenCASCADE.*scale the model up"):
+        Difference(plate, hole).evaluate(MATS)
 
 
 # ------------------------------------------------------------------------------ names
