@@ -78,3 +78,23 @@ def test_bad_min_angle(trees, bad):
     model, tree = trees["disk_in_square"]
     with pytest.raises(MeshingError, match="min_angle"):
         triangulate(model, tree, min_angle=bad)
+
+
+def test_paper_example_after_smoothing():
+    """examples/paper_h2.py with its mesh_options: measured 18.75 deg, 2 elements below 20 (before the
+    quality re-triangulation: 15.2 deg, 9 below 20). Guard against regressions."""
+    import importlib.util
+    import pathlib
+
+    import hetcad
+    from meshing.quality import element_quality
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "examples" / "paper_h2.py"
+    spec = importlib.util.spec_from_file_location("paper_h2_min_angle", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mesh = hetcad.mesh_model(mod.model, **mod.mesh_options).mesh
+    q = element_quality(mesh)["min_angle"]
+    assert q.min() > 18.0
+    assert (q < 20).sum() <= 4
+    assert not check_conforming(mesh)
