@@ -96,6 +96,9 @@ MIN_SIZE = 1e3 * 1e-7
 _CHECK_REL = 1e-7
 """Chord error (relative to the model size) of the polygons that check every OCCT Common."""
 
+_FALLBACK_REL = 1e-10
+"""Chord error (relative to the model size) of the polygons whose cells replace a failed OCCT Common."""
+
 
 def _box_face(box: Sequence[float]) -> TopoDS_Face:
     """The planar face of box ``[x0, y0, x1, y1]`` (on ``gp_Pln()``: u = x, v = y; normal +Z)."""
@@ -191,7 +194,7 @@ class HetObject:
             )
         self._tol = Tolerances(size=size)
         self._check_chord = _CHECK_REL * self._tol.size
-        self._check_polys: dict[int, Any] = {}
+        self._check_polys: dict[tuple[int, bool], Any] = {}
         self.kernel_fallbacks: list[tuple[int, tuple[float, float, float, float]]] = []
         """(region, box) of every box whose OCCT Common had to be replaced by polygon cells."""
         self._region_bounds = tuple(shape_bounds(f) for f in self._regions)
@@ -629,8 +632,8 @@ class HetObject:
         Every Common is checked against the region's fine polygonal image clipped to the box (shapely):
         OCCT's Boolean can return nothing for a box it should cut (seen at the seam of periodic B-spline
         faces). When the two areas disagree by more than the polygon's own error bound, the cells of that
-        region in that box come from the polygon instead (area from the polygon, accurate to
-        ``_CHECK_REL`` of the model size squared per unit of boundary length), and the box is recorded in
+        region in that box come from a finer polygon instead (chord error ``_FALLBACK_REL`` of the model
+        size, so its area is within 1e-9 of the model's), and the box is recorded in
         ``kernel_fallbacks`` and logged.
         """
         bx = tuple(float(v) for v in np.asarray(box, dtype=float).reshape(4))
@@ -648,22 +651,26 @@ class HetObject:
             expected = shapely.clip_by_rect(self._check_polygon(r), *bx)
             bound = 4.0 * self._check_chord * (expected.length + 4.0 * side) + self._tol.area
             if abs(sum(c.area for c in got) - expected.area) > bound:
-                got = self._polygon_cells(r, expected)
+                fine = shapely.clip_by_rect(self._check_polygon(r, fine=True), *bx)
+                got = self._polygon_cells(r, fine)
                 self.kernel_fallbacks.append((r, bx))
                 log.warning("model %r: OCCT Common of box %s with region %d (%s) disagrees with the region's "
                             "polygon; using the polygon's cells", self.name, bx, r, self._region_names[r])
             cells.extend(got)
         return cells
 
-    def _check_polygon(self, r: int) -> Any:
-        """Region ``r``'s polygonal image with chord error ``_check_chord`` (cached)."""
-        if r not in self._check_polys:
-            disc = self.discretise(self._check_chord, math.inf)
-            rings = disc.region_rings[r]
+    def _check_polygon(self, r: int, fine: bool = False) -> Any:
+        """Region ``r``'s polygonal image (cached): chord error ``_check_chord`` for the check of every
+        Common, ``_FALLBACK_REL`` of the size for the cells that replace a failed one (area error below
+        1e-9 of the model's)."""
+        key = (r, fine)
+        if key not in self._check_polys:
+            chord = _FALLBACK_REL * self._tol.size if fine else self._check_chord
+            rings = self.discretise(chord, math.inf).region_rings[r]
             poly = shapely.make_valid(shapely.Polygon(rings[0], rings[1:]))
             shapely.prepare(poly)
-            self._check_polys[r] = poly
-        return self._check_polys[r]
+            self._check_polys[key] = poly
+        return self._check_polys[key]
 
     def _polygon_cells(self, r: int, piece: Any) -> list[Cell]:
         out = []

@@ -53,6 +53,7 @@ def mesh_model(
     balance_corners: bool = False,
     chord_tolerance: float | None = None,
     refine_contact: bool = True,
+    min_angle: float = 28.0,
     progress: Progress | None = None,
 ) -> MeshingResult:
     """Mesh ``model``: build the material quadtree, balance it 2:1, triangulate and smooth.
@@ -69,7 +70,9 @@ def mesh_model(
     certified : bound d_max with the laws' Lipschitz constants instead of trusting the samples
     balance_corners : also balance across corners
     chord_tolerance : largest distance of a boundary chord from the true curve (default: 1e-3 of the
-        finest quadrant size)
+        side of the smallest Het-Bound leaf)
+    min_angle : re-triangulate cut pieces with angles below this (degrees) with Triangle, Steiner points
+        inside the pieces only (0 turns it off; Triangle's licence terms: see the README)
     refine_contact : also refine quadrants that a boundary touches without cutting (a boundary on a
         quadrant side) to the resolution (default; ``False`` is the paper's rule)
     progress : optional callback ``progress(stage, done, total)``
@@ -84,7 +87,7 @@ def mesh_model(
         )
     options = dict(resolution=resolution, alpha=alpha, max_level=max_level, element=element,
                    smooth=smooth, certified=certified, balance_corners=balance_corners,
-                   chord_tolerance=chord_tolerance, refine_contact=refine_contact)
+                   chord_tolerance=chord_tolerance, refine_contact=refine_contact, min_angle=min_angle)
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
     t = time.perf_counter()
@@ -95,7 +98,7 @@ def mesh_model(
     btree = balance_tree(tree, model, corners=balance_corners)
     seconds["balance"] = time.perf_counter() - t
     mesh = generate_mesh(model, btree, element=element, chord_tolerance=chord_tolerance,
-                         smooth=smooth, progress=progress)
+                         smooth=smooth, min_angle=min_angle, progress=progress)
     gen_seconds = dict(mesh.info.get("seconds", {}))
     seconds["triangulate"] = float(gen_seconds.get("triangulate", 0.0))
     seconds["smooth"] = float(gen_seconds.get("smooth", 0.0))

@@ -79,6 +79,7 @@ def generate_mesh(
     snap: float = 0.2,
     smooth: bool = True,
     smoothing_iterations: int = 4,
+    min_angle: float = 28.0,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> Mesh:
     """Mesh a BALANCED material quadtree of ``model``.
@@ -90,6 +91,8 @@ def generate_mesh(
     chord_tolerance : largest chord-to-curve distance; default ``1e-3 * tree.finest_size``. The largest
         chord is ``tree.finest_size``.
     snap : grid points closer than ``snap`` x local leaf side to the boundary move onto it (0 disables).
+    min_angle : cut pieces whose constrained Delaunay triangulation has an angle below this (degrees) are
+        re-triangulated with Triangle, Steiner points inside the pieces only (0 disables, 0..34).
     smooth / smoothing_iterations : quality-driven relocation (:func:`meshing.smooth.smooth`) with the
         tree's ``alpha`` as fidelity limit.
     progress : optional callback ``progress(stage, done, total)`` (stages triangulate, smooth,
@@ -111,7 +114,8 @@ def generate_mesh(
             progress(stage, stages[stage], 3)
 
     report("triangulate", 0.0)
-    tri = triangulate(model, tree, chord_tolerance=chord_tolerance, snap=snap, quads=(element == "quad"))
+    tri = triangulate(model, tree, chord_tolerance=chord_tolerance, snap=snap, quads=(element == "quad"),
+                      min_angle=min_angle)
     timings["triangulate"] = time.perf_counter() - t0
     ctol = tri.info["chord_tolerance"]
     P = tri.points
