@@ -382,3 +382,19 @@ def test_plate_deck_runs_in_ccx(tmp_path: Path) -> None:
     errors = [line.strip() for line in run.stdout.splitlines() if "ERROR" in line]
     assert run.returncode == 0 and not errors, errors[:5]
     assert (tmp_path / "plate.frd").stat().st_size > 0
+
+
+def test_quadtree_leaves_tile_every_example(example: ModuleType) -> None:
+    """Issue 3: the areas of the Homo quadrants and Homo-C cells sum to the object's (OCCT) area within
+    1e-9 relative, before and after balancing, on every shipped example with its own options."""
+    from meshing.balance import balanced
+    from meshing.quadtree import build_quadtree
+    from meshing.tree import QuadrantType
+
+    for name, opts in _option_sets(example).items():
+        o = {k: v for k, v in opts.items() if k in ("max_level",)}
+        tree = build_quadtree(example.model, opts["resolution"], opts["alpha"], **o)
+        for t in (tree, balanced(tree, example.model)):
+            homo = t.type == QuadrantType.HOMO
+            area = float((t.sides()[homo] ** 2).sum() + t.cell_area.sum())
+            assert area == pytest.approx(example.model.area(), rel=1e-9), (_stem(example), name)
