@@ -107,15 +107,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     out = Path(argv[0]) if argv else Path.cwd() / "out"
     print(model.summary())
-    # hasattr goes through the facade's lazy lookup (PEP 562): False when the mesher is not provided.
-    if not hasattr(hc, "mesh"):
-        print("hetcad.mesh is not available in this hetcad: nothing meshed")
-        return 0
     mesh = hc.mesh(model, **mesh_options)
     print(f"mesh: {mesh.n_nodes} nodes, {mesh.n_elements} elements")
-    if not hasattr(hc, "write"):
-        print("hetcad.write is not available in this hetcad: nothing written")
-        return 0
     out.mkdir(parents=True, exist_ok=True)
     stem = Path(__file__).stem
     for ext in (".vtu", ".msh", ".inp"):
