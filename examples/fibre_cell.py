@@ -109,10 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     print(model.summary())
     mesh = hc.mesh(model, **mesh_options)
     print(f"mesh: {mesh.n_nodes} nodes, {mesh.n_elements} elements")
-    out.mkdir(parents=True, exist_ok=True)
-    stem = Path(__file__).stem
-    for ext in (".vtu", ".msh", ".inp"):
-        path = hc.write(mesh, out / f"{stem}{ext}", materials=MATERIALS, analysis=analysis)
+    for path in hc.write_all(mesh, out, Path(__file__).stem, materials=MATERIALS, analysis=analysis):
         print(f"wrote {path}")
     return 0
 

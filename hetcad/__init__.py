@@ -71,6 +71,7 @@ _LAZY: dict[str, str] = {
     "plot_quality": "meshing.plot_mesh",
     # export (hetcad.io) and analysis definitions
     "write": "hetcad.io",
+    "write_all": "hetcad.io",
     "formats": "hetcad.io",
     "run_ccx": "hetcad.io.inp",
     "Analysis": "hetcad.analysis",

@@ -161,3 +161,15 @@ def test_registry(tmp_path: Path) -> None:
     with pytest.raises(ExportError, match="unknown options"):
         hc.write(m, tmp_path / "z.msh", colour="red")
     assert not (tmp_path / "z.msh").exists()
+
+
+def test_write_all_checks_every_extension_first(tmp_path: Path) -> None:
+    """write_all writes each format in order, and an unknown extension is refused before any file is
+    written (nothing half done)."""
+    m = rectangle_mesh(nx=3, ny=2)
+    paths = hc.write_all(m, tmp_path / "new", "part", (".vtu", ".msh"))
+    assert [p.name for p in paths] == ["part.vtu", "part.msh"]
+    assert all(p.stat().st_size > 0 for p in paths)
+    with pytest.raises(ExportError, match=".xyz"):
+        hc.write_all(m, tmp_path / "other", "part", (".vtu", ".xyz"))
+    assert not (tmp_path / "other").exists()

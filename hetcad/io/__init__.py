@@ -17,7 +17,7 @@ from typing import Any, Callable, Protocol
 from hetcad.errors import ExportError
 from hetcad.io._atomic import atomic_open, atomic_path, check_target
 
-__all__ = ["Writer", "FormatInfo", "register", "write", "formats", "writer_for", "atomic_open", "atomic_path"]
+__all__ = ["Writer", "FormatInfo", "register", "write", "write_all", "formats", "writer_for", "atomic_open", "atomic_path"]
 
 
 class Writer(Protocol):
@@ -114,6 +114,18 @@ def write(mesh: Any, path: str | os.PathLike[str], *, materials: Any = None, ana
     p = check_target(path)
     writer(mesh, p, materials=materials, analysis=analysis, **options)
     return p
+
+
+def write_all(mesh: Any, directory: str | os.PathLike[str], stem: str,
+              extensions: tuple[str, ...] = (".vtu", ".msh", ".inp"), *, materials: Any = None,
+              analysis: Any = None) -> list[Path]:
+    """Write ``mesh`` as ``directory/stem + ext`` for every extension (the directory is created).
+    Returns the paths written, in order. Each file is written atomically, as by :func:`write`."""
+    out = Path(directory)
+    for ext in extensions:
+        writer_for(out / f"{stem}{ext}")  # every extension known before anything is written
+    out.mkdir(parents=True, exist_ok=True)
+    return [write(mesh, out / f"{stem}{ext}", materials=materials, analysis=analysis) for ext in extensions]
 
 
 def formats() -> list[FormatInfo]:
