@@ -53,7 +53,7 @@ def mesh_model(
     balance_corners: bool = False,
     chord_tolerance: float | None = None,
     refine_contact: bool = True,
-    min_angle: float = 28.0,
+    min_angle: float = 26.0,
     progress: Progress | None = None,
 ) -> MeshingResult:
     """Mesh ``model``: build the material quadtree, balance it 2:1, triangulate and smooth.

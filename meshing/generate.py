@@ -79,7 +79,7 @@ def generate_mesh(
     snap: float = 0.2,
     smooth: bool = True,
     smoothing_iterations: int = 4,
-    min_angle: float = 28.0,
+    min_angle: float = 26.0,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> Mesh:
     """Mesh a BALANCED material quadtree of ``model``.

@@ -22,13 +22,22 @@ Steps (all vectorised with numpy / scipy / shapely):
    then ``shapely.intersection`` when deformed); each piece gathers the global points on its boundary and
    is triangulated with ``shapely.constrained_delaunay_triangles`` (no Steiner points); the triangles get
    the piece's region.
-4. Quality (``min_angle``, default 28 degrees): every leaf with a CDT triangle below ``min_angle`` is
-   re-triangulated as one PSLG (its pieces plus the void rest of the leaf) by Shewchuk's Triangle
-   (PyPI ``triangle``; switches ``pq<angle>YYA``: Steiner points strictly inside the pieces, none on any
-   segment, so leaf sides and boundary chords keep exactly their points and the neighbours still
-   conform). Angles forced by the piece boundary itself (a short chord next to a leaf-side crossing, a
-   boundary meeting a leaf side at a shallow angle) stay. Licence: Triangle is free for research and
-   non-commercial use only; commercial use needs its authors' permission.
+4. Quality (``min_angle``, default 26 degrees; the zone uses at most 26.5, the smallest template
+   angle being 26.57): the cut pieces and the template leaves around them (two layers, the *zone*) are
+   re-triangulated in ONE run of Shewchuk's Triangle (PyPI ``triangle``, switches ``pq<angle>A``). Leaf
+   sides inside the zone are dropped (a boundary crossing a leaf side at a shallow angle no longer forces
+   a sliver) and so are the crossing points that only served them; the boundary and interface chords,
+   and the zone's outline against the remaining templates, are the segments. Triangle may split
+   segments; a template leaf that gets a Steiner point on a side joins the zone (with its neighbours)
+   and the run is repeated, so the remaining templates conform exactly. Split boundary chords stay
+   within the chord tolerance (a point on a chord), and the smoothing slides them onto the true curve.
+   Because elements may now span leaves, refinement passes (Triangle's ``r``) bound every element's area
+   by half the square of its leaf side and its composition variation (28-point lattice) by alpha (or by
+   the leaf's own d_max where the depth limit left it above alpha). When the result does not tile the
+   pieces or an element falls outside its region (crossing chords at a tangency), the per-leaf
+   re-triangulation is used instead: every leaf with a CDT triangle below ``min_angle`` becomes one PSLG
+   (``YY``: no Steiner points on its sides, so the neighbours conform). Licence: Triangle is free for
+   research and non-commercial use only; commercial use needs its authors' permission.
 
 Discretisation: ``max_segment`` = the finest leaf side (``tree.finest_size``) and ``chord_tolerance``
 defaults to ``1e-3 * tree.finest_size``.
@@ -51,7 +60,7 @@ from hetcad.errors import MeshingError
 from meshing.protocol import Discretisation, MeshableModel
 from meshing.tree import MaterialQuadtree, QuadrantType
 
-__all__ = ["Triangulation", "triangulate", "TEMPLATES"]
+__all__ = ["Triangulation", "triangulate", "TEMPLATES", "ZONE_MAX_ANGLE"]
 
 log = logging.getLogger("hetcad")
 
@@ -83,6 +92,10 @@ def _make_templates() -> list[NDArray[np.int64]]:
 
 
 TEMPLATES: list[NDArray[np.int64]] = _make_templates()
+
+ZONE_MAX_ANGLE = 26.5
+"""The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
+so a higher bound would make Triangle split every template side next to the zone."""
 """Template triangles (local node numbers, CCW) for each of the 16 hanging-midpoint configurations."""
 
 
@@ -434,6 +447,209 @@ def _refine_pieces(
         Pt._tree = None
     return np.vstack(out_t), np.concatenate(out_r), n_done, n_steiner
 
+
+def _refine_zone(
+    model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
+    pleaf: NDArray[np.int64], Pt: _Points, tol: float, min_angle: float, area_tol: float,
+    hole_xy: NDArray[np.float64], protected: NDArray[np.bool_], max_passes: int = 6,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any]] | None:
+    """Quality triangulation of the whole cut zone (all CDT pieces) in ONE Triangle run.
+
+    The pieces' ring edges become a PSLG: an edge shared by two pieces of the same region (a leaf side
+    inside the zone) is dropped, every other edge (boundary and interface chords, leaf sides against
+    template leaves or void) is a segment. A point of ``Pt`` that is not ``protected`` (grid points,
+    curve vertices, model vertices) and joins exactly two segments (a crossing of a chord with a dropped
+    side) is removed when the merged segment is not longer than the local leaf side. Triangle may split
+    segments (the caller grows the zone when it splits a side shared with a template leaf). With the
+    leaf sides inside the zone gone, a boundary that crosses a leaf side at a shallow angle no longer
+    forces a sliver. Elements may now span
+    several leaves of the zone, so two checks drive refinement passes (Triangle's ``r`` with per-triangle
+    area limits): an element larger than half the square of the side of the leaf holding its centroid,
+    and an element not inside one leaf whose composition variation (sampled on the 28-point lattice of
+    :func:`meshing.verify.element_variation`) exceeds the tree's alpha. ``hole_xy`` (h, 2): one point
+    inside every template leaf (Triangle eats the area outside the zone from there).
+
+    Returns (triangles, regions, info, new points) or ``None`` when Triangle's result does not tile the pieces (the
+    caller then falls back to the per-leaf refinement).
+    """
+    import triangle as _triangle  # Shewchuk's Triangle (see the module docstring for its licence)
+
+    from meshing.verify import lattice_barycentric
+
+    n_p = len(polys)
+    rings, ring_piece = shapely.get_rings(polys, return_index=True)
+    coords, cidx = shapely.get_coordinates(rings, return_index=True)
+    last = np.r_[cidx[1:] != cidx[:-1], True]
+    coords, cidx = coords[~last], cidx[~last]
+    d, gid = Pt.tree.query(coords, distance_upper_bound=tol)
+    if not np.all(np.isfinite(d)):
+        return None
+    gid = gid.astype(np.int64)
+    nxt = np.arange(len(gid)) + 1
+    ends = np.r_[cidx[1:] != cidx[:-1], True]
+    starts = np.flatnonzero(np.r_[True, cidx[1:] != cidx[:-1]])
+    nxt[ends] = starts
+    a, b = gid, gid[nxt]
+    epiece = ring_piece[cidx]
+    ok = a != b
+    a, b, epiece = a[ok], b[ok], epiece[ok]
+    key = np.sort(np.column_stack([a, b]), axis=1)
+    ereg = preg[epiece]
+    order = np.lexsort((ereg, key[:, 1], key[:, 0]))
+    key, ereg = key[order], ereg[order]
+    uk, first, inv, cnt = np.unique(key, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    rmin = np.full(len(uk), np.iinfo(np.int64).max)
+    rmax = np.full(len(uk), -1)
+    np.minimum.at(rmin, inv, ereg)
+    np.maximum.at(rmax, inv, ereg)
+    drop = (cnt == 2) & (rmin == rmax)
+    S = uk[~drop]
+    # points that only served the dropped sides (crossings of a chord with a leaf side inside the zone)
+    # go: the two chord halves become the original chord again, when it is not longer than the local
+    # leaf side
+    eside = np.full(len(uk), np.inf)
+    np.minimum.at(eside, inv, tree.sides()[pleaf[epiece[order]]])
+    S_side = eside[~drop]
+    n_removed = 0
+    for _ in range(16):
+        if len(S) == 0:
+            break
+        deg = np.bincount(S.ravel(), minlength=len(Pt.xy))
+        cand = (deg == 2) & ~protected[: len(deg)] if len(protected) >= len(deg) else (deg == 2) & ~np.pad(protected, (0, len(deg) - len(protected)))
+        ends_ = np.column_stack([S.ravel(), np.repeat(np.arange(len(S)), 2)])  # (vertex, segment)
+        ends_ = ends_[cand[ends_[:, 0]]]
+        if len(ends_) == 0:
+            break
+        o = np.argsort(ends_[:, 0], kind="stable")
+        ends_ = ends_[o]
+        B = ends_[0::2, 0]
+        s1, s2 = ends_[0::2, 1], ends_[1::2, 1]
+        A = np.where(S[s1, 0] == B, S[s1, 1], S[s1, 0])
+        C = np.where(S[s2, 0] == B, S[s2, 1], S[s2, 0])
+        AC = Pt.xy[C] - Pt.xy[A]
+        L = np.hypot(AC[:, 0], AC[:, 1])
+        AB = Pt.xy[B] - Pt.xy[A]
+        off = np.abs(AC[:, 0] * AB[:, 1] - AC[:, 1] * AB[:, 0]) / np.maximum(L, 1e-300)
+        sl = np.minimum(S_side[s1], S_side[s2])
+        ok = (A != C) & (L <= sl) & (off <= 4 * tol)
+        # an independent set: no two removed points share a segment
+        okv = np.zeros(len(Pt.xy), bool)
+        okv[B[ok]] = True
+        ok &= ~(okv[A] & (A < B)) & ~(okv[C] & (C < B))
+        if not ok.any():
+            break
+        rm = np.zeros(len(S), bool)
+        rm[s1[ok]] = True
+        rm[s2[ok]] = True
+        S = np.vstack([S[~rm], np.sort(np.column_stack([A[ok], C[ok]]), axis=1)])
+        S_side = np.concatenate([S_side[~rm], sl[ok]])
+        n_removed += int(ok.sum())
+    uid, Sl = np.unique(S, return_inverse=True)
+    Sl = Sl.reshape(-1, 2)
+    Vx = Pt.xy[uid]
+    n_in = len(Vx)
+    seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys)), preg + 1.0, np.zeros(n_p)])
+    inp: dict[str, Any] = {"vertices": Vx, "segments": Sl.astype(np.int32), "regions": seeds}
+    if len(hole_xy):
+        inp["holes"] = np.asarray(hole_xy, dtype=np.float64)
+    try:
+        # a plain CDT first: its triangles outside every piece give the hole points (void, templates)
+        res0 = _triangle.triangulate(inp, "pYYAQ")
+        t0_ = np.asarray(res0.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        a0 = np.asarray(res0.get("triangle_attributes", np.zeros((len(t0_), 1)))).reshape(-1).round()
+        v0 = np.asarray(res0["vertices"], dtype=np.float64)
+        holes = v0[t0_[a0 == 0]].mean(axis=1) if (a0 == 0).any() else np.zeros((0, 2))
+        if len(holes):
+            inp["holes"] = holes
+        res = _triangle.triangulate(inp, f"pq{min_angle:.6g}AQ")
+    except Exception:  # pragma: no cover - Triangle refused the input
+        return None
+
+    # leaf lookup for the refinement criteria
+    boxes = tree.boxes()
+    sides = tree.sides()
+    pst = shapely.STRtree(polys)
+    bary = lattice_barycentric(6)
+    alpha = float(tree.alpha)
+    n_passes = 0
+    n_size = n_fid = 0
+    while True:
+        tv = np.asarray(res["vertices"], dtype=np.float64)
+        tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
+        if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
+            return None
+        inside = att > 0
+        c = tv[tt].mean(axis=1)
+        e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
+        ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        idx = np.flatnonzero(inside)
+        qi, pj = pst.query(shapely.points(c[idx]), predicate="intersects")
+        leaf = np.full(len(tt), -1, dtype=np.int64)
+        leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
+        # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
+        # tangency, can let a region's attribute flood the wrong side): else the caller falls back
+        same = np.zeros(len(tt), bool)
+        same[idx[qi[preg[pj] == att[idx[qi]] - 1]]] = True
+        if np.any(inside & ~same & (ar > area_tol)):
+            return None
+        if n_passes >= max_passes:
+            break
+        has = leaf >= 0
+        s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
+        too_big = inside & has & (ar > 0.55 * s * s)
+        # elements not inside the leaf holding their centroid: sample their variation
+        bx = boxes[np.maximum(leaf, 0)]
+        slack = (1e-9 * np.where(has, s, 0.0))[:, None]
+        X, Y = tv[tt][:, :, 0], tv[tt][:, :, 1]
+        inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
+                              & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
+        span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
+        bad_fid = np.zeros(len(tt), bool)
+        if len(span) and alpha > 0:
+            pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span]])
+            p = pts.shape[1]
+            comp = model.compositions(pts.reshape(-1, 2), np.repeat(att[span] - 1, p)).reshape(len(span), p, -1)
+            sq = np.einsum("mpk,mpk->mp", comp, comp)
+            d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
+            var = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
+            lf = leaf[span]
+            # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
+            thr = np.where(tree.above_alpha[lf], np.maximum(alpha, tree.dmax[lf]), alpha)
+            bad_fid[span[var > thr]] = True
+        if not (too_big.any() or bad_fid.any()):
+            break
+        n_size += int(too_big.sum())
+        n_fid += int(bad_fid.sum())
+        lim = np.full(len(tt), -1.0)
+        lim[too_big] = 0.5 * s[too_big] ** 2
+        lim[bad_fid] = 0.3 * ar[bad_fid]
+        res = dict(res)
+        res["triangle_max_area"] = lim
+        res.pop("regions", None)
+        try:
+            res = _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
+        except Exception:  # pragma: no cover
+            return None
+        n_passes += 1
+    tt, att = tt[inside], att[inside] - 1
+    ar = ar[inside]
+    got = np.bincount(att, weights=ar, minlength=model.n_regions)
+    want = np.bincount(preg, weights=shapely.area(polys), minlength=model.n_regions)
+    if not np.all(np.abs(got - want) <= np.maximum(area_tol * n_p, 1e-9 * want)):
+        return None
+    used = np.zeros(len(tv), bool)
+    used[tt.ravel()] = True
+    used[:n_in] = True
+    newpos = np.cumsum(used) - 1
+    n_new = int(used[n_in:].sum())
+    g = np.concatenate([uid.astype(np.int64), len(Pt.xy) + np.arange(n_new, dtype=np.int64)])
+    info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
+            "n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed}
+    return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
+
+
 # ---------------------------------------------------------------------------------------------------
 def triangulate(
     model: MeshableModel,
@@ -443,7 +659,9 @@ def triangulate(
     snap: float = 0.2,
     quads: bool = False,
     decimate: bool = True,
-    min_angle: float = 28.0,
+    min_angle: float = 26.0,
+    zone: bool = True,
+    ring_layers: int = 2,
 ) -> Triangulation:
     """Triangulate the kept leaves of a BALANCED material quadtree into a conforming mesh.
 
@@ -451,11 +669,10 @@ def triangulate(
     ``snap`` (fraction of the local leaf side, 0 disables) controls the snapping of grid points onto the
     boundary. ``decimate`` thins curved polylines to the local leaf side (chords stay within
     ``chord_tolerance``, checked with ``model.project``). See the module docstring for the algorithm.
-    ``min_angle`` (degrees, 0 disables; at most 34): the cut pieces whose plain constrained Delaunay
-    triangulation has a triangle below it are re-triangulated by Shewchuk's Triangle (``triangle``
-    package, switches ``pq<min_angle>Y``) with Steiner points strictly inside the piece, never on its
-    boundary, so the neighbours still conform. Angles that the piece boundary itself forces (a boundary
-    crossing a leaf side at a shallow angle) cannot be removed that way.
+    ``min_angle`` (degrees, 0 disables; at most 34): quality bound of the zone triangulation (step 4 of
+    the module docstring; ``zone=False`` or a failed zone run uses the per-leaf re-triangulation, whose
+    angles the piece boundary itself can force below the bound). ``ring_layers``: how many layers of
+    template leaves join the zone at the start.
     Raises :class:`MeshingError` on bad options.
     """
     t0 = time.perf_counter()
@@ -791,9 +1008,76 @@ def triangulate(
     def leaf_poly(leaf: int) -> Any:
         return shapely.Polygon(Pt.xy[leaf_ids[leaf_off[leaf]:leaf_off[leaf + 1]]])
 
+    zone_info: dict[str, Any] = {}
     if min_angle > 0 and len(cdt_tri):
-        cdt_tri, cdt_reg, n_refined, n_steiner = _refine_pieces(polys, preg, pleaf, leaf_poly, cdt_tri, tidx, Pt, tol,
-                                                                float(min_angle), model.tolerances.area)
+        zres = None
+        if zone:
+            # the zone grows by a ring of template leaves (every template leaf touching a cut leaf), and by
+            # the template leaves on whose sides Triangle put a Steiner point, until none does: the
+            # remaining templates then conform with the zone exactly
+            protected = np.zeros(len(Pt.xy), bool)
+            protected[gid] = True
+            protected[curve_ids_flat] = True
+            protected[vid] = True
+            tl_ = np.flatnonzero(template)
+            tb_ = boxes[tl_]
+            tpl_boxes = shapely.box(tb_[:, 0], tb_[:, 1], tb_[:, 2], tb_[:, 3])
+            tst = shapely.STRtree(tpl_boxes)
+            zl = np.unique(pleaf)
+            zb = boxes[zl]
+            _, ti = tst.query(shapely.box(zb[:, 0], zb[:, 1], zb[:, 2], zb[:, 3]), predicate="intersects")
+            in_ring = np.zeros(len(tl_), bool)
+            in_ring[ti] = True
+
+            def _neighbours(sel: NDArray[np.bool_]) -> NDArray[np.bool_]:
+                _, tj = tst.query(tpl_boxes[sel], predicate="intersects")
+                out_ = np.zeros(len(tl_), bool)
+                out_[tj] = True
+                return out_
+
+            for _ in range(ring_layers - 1):
+                in_ring |= _neighbours(in_ring)
+            for _round in range(6):
+                ring = tl_[in_ring]
+                flat, off = _gather(leaf_ids, leaf_off, ring)
+                rpoly = shapely.polygons(shapely.linearrings(Pt.xy[flat], indices=np.repeat(np.arange(len(ring)), np.diff(off)))) if len(ring) else np.zeros(0, dtype=object)
+                zpolys = np.concatenate([polys, rpoly])
+                zreg = np.concatenate([preg, tree.region[ring].astype(np.int64)])
+                zleaf = np.concatenate([pleaf, ring.astype(np.int64)])
+                zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
+                                    model.tolerances.area, np.zeros((0, 2)), protected)
+                if zres is None:
+                    break
+                new_xy = zres[3]
+                grow = np.zeros(len(tl_), bool)
+                if len(new_xy):
+                    _, hit = tst.query(shapely.points(new_xy), predicate="dwithin", distance=tol)
+                    grow[hit] = True
+                    grow &= ~in_ring
+                log.debug("triangulate: zone round %d: %d template leaves join", _round, int(grow.sum()))
+                if grow.any() and log.isEnabledFor(5):
+                    pi_, hi_ = tst.query(shapely.points(new_xy), predicate="dwithin", distance=tol)
+                    sel_ = ~in_ring[hi_]
+                    log.log(5, "zone growth: %s", [(new_xy[a_].round(4).tolist(), tb_[b_].round(3).tolist()) for a_, b_ in zip(pi_[sel_], hi_[sel_])][:6])
+                if not grow.any():
+                    break
+                in_ring |= _neighbours(grow)
+                zres = None  # a template leaf got a side point: retry with it in the zone
+            if zres is not None:
+                template[tl_[in_ring]] = False
+                if len(zres[3]):
+                    Pt.xy = np.vstack([Pt.xy, zres[3]])
+                    Pt._tree = None
+                zres = zres[:3]
+                zres[2]["rounds"] = _round + 1
+        if zres is not None:
+            cdt_tri, cdt_reg, zone_info = zres
+            n_refined, n_steiner = len(polys), zone_info["n_steiner"]
+        else:
+            if zone:
+                log.warning("triangulate: the zone triangulation did not tile the cut pieces; per-leaf refinement used")
+            cdt_tri, cdt_reg, n_refined, n_steiner = _refine_pieces(polys, preg, pleaf, leaf_poly, cdt_tri, tidx, Pt,
+                                                                    tol, float(min_angle), model.tolerances.area)
     timings["refine"] = time.perf_counter() - t0
 
     # ---- templates -----------------------------------------------------------------------------------
@@ -875,6 +1159,7 @@ def triangulate(
         "n_refined_pieces": int(n_refined),
         "n_steiner": int(n_steiner),
         "n_degenerate_dropped": n_degenerate,
+        "zone": zone_info,
         "timings": timings,
     }
     log.debug("triangulate: %s", info)

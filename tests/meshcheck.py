@@ -88,11 +88,15 @@ def check_boundary(mesh: Mesh, model: MeshableModel, tol: float) -> list[str]:
 
 
 def check_regions(mesh: Mesh, model: MeshableModel, margin: float | None = None) -> list[str]:
-    """No element spans two regions: the centroid of every element farther than ``margin`` (default 1e-6
-    of the model size) from the boundary lies in the element's region (``model.regions_of``)."""
+    """No element spans two regions: the centroid of every element farther than ``margin`` from the
+    boundary lies in the element's region (``model.regions_of``). ``margin`` defaults to the mesh's chord
+    tolerance (the mesh boundary is only that close to the true curve: in a cusp between two tangent
+    curves an element can lie between the two polylines and inside the true curve by up to that much),
+    and at least 1e-6 of the model size."""
     P = mesh.points
     cents = np.vstack([P[b.corners].mean(axis=1) for b in mesh.blocks])
-    margin = 1e-6 * model.tolerances.size if margin is None else margin
+    if margin is None:
+        margin = max(1e-6 * model.tolerances.size, 1.01 * float(mesh.info.get("chord_tolerance", 0.0)))
     reg = model.regions_of(cents)
     wrong = np.flatnonzero(reg != mesh.element_region)
     if len(wrong):

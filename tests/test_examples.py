@@ -363,6 +363,11 @@ def test_example_meshes(example: ModuleType) -> None:
     assert meshcheck.check_conforming(mesh) == [], label
     assert meshcheck.check_regions(mesh, model) == [], label
     assert meshcheck.check_area(mesh, model, rel=2e-3) == [], label
+    # issue #4: minimum angle >= 20 degrees on every shipped example after smoothing
+    from meshing.quality import quality_summary
+
+    q = quality_summary(mesh)
+    assert q["min_angle"]["min"] >= 20.0, (label, q["min_angle"]["min"])
 
 
 @pytest.mark.ccx

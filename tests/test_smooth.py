@@ -107,7 +107,7 @@ def test_smoothing_keeps_alpha_on_dense_check():
 def test_flips_respect_constraints():
     model = lone_disk()
     tree = _tree(model, 5)
-    tri = triangulate(model, tree)
+    tri = triangulate(model, tree, min_angle=0)  # the plain CDT pieces: the quality zone leaves no flips
     cons = np.vstack([np.column_stack([c[:-1], c[1:]]) for c in tri.curve_nodes])
     T, stats = flip_edges(model, tri.points, tri.triangles, tri.tri_region, cons, alpha=tree.alpha)
     assert sum(stats["flips"]) > 0
