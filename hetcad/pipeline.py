@@ -69,10 +69,11 @@ def mesh_model(
     smooth : relocate vertices to improve quality (refusing moves that break alpha)
     certified : bound d_max with the laws' Lipschitz constants instead of trusting the samples
     balance_corners : also balance across corners
-    chord_tolerance : largest distance of a boundary chord from the true curve (default: 1e-3 of the
-        side of the smallest Het-Bound leaf)
-    min_angle : re-triangulate cut pieces with angles below this (degrees) with Triangle, Steiner points
-        inside the pieces only (0 turns it off; Triangle's licence terms: see the README)
+    chord_tolerance : largest distance of a boundary chord from the true curve (default: 1e-2 of the
+        side of the smallest Het-Bound leaf, at most 5e-5 of the model size)
+    min_angle : quality bound (degrees) of the Triangle run over the cut leaves and two layers of template
+        leaves around them (at most 26.5 there; 0 turns Triangle off and keeps the plain CDT pieces;
+        Triangle's licence terms: see the README)
     refine_contact : also refine quadrants that a boundary touches without cutting (a boundary on a
         quadrant side) to the resolution (default; ``False`` is the paper's rule)
     progress : optional callback ``progress(stage, done, total)``

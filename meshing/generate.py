@@ -88,11 +88,12 @@ def generate_mesh(
         true curves via ``model.project``, interior ones at the chord midpoints) or ``"quad"``
         (quad-dominant: undeformed Homo quadrants without hanging midpoints become one 4-node quad, the
         rest triangles).
-    chord_tolerance : largest chord-to-curve distance; default ``1e-3 * tree.finest_size``. The largest
+    chord_tolerance : largest chord-to-curve distance; default ``min(1e-2 * h, 5e-5 * model size)``
+        (``h`` the finest Het-Bound leaf side, see :data:`meshing.triangulate.CHORD_REL`). The largest
         chord is ``tree.finest_size``.
     snap : grid points closer than ``snap`` x local leaf side to the boundary move onto it (0 disables).
-    min_angle : cut pieces whose constrained Delaunay triangulation has an angle below this (degrees) are
-        re-triangulated with Triangle, Steiner points inside the pieces only (0 disables, 0..34).
+    min_angle : quality bound (degrees, 0..34, 0 disables) of the Triangle run over the cut leaves
+        and the template leaves around them (:func:`meshing.triangulate.triangulate`, step 4).
     smooth / smoothing_iterations : quality-driven relocation (:func:`meshing.smooth.smooth`) with the
         tree's ``alpha`` as fidelity limit.
     progress : optional callback ``progress(stage, done, total)`` (stages triangulate, smooth,

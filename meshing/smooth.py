@@ -9,7 +9,8 @@ Algorithm (vectorised by independent sets):
   its two neighbours along its curve, projected onto the true curve with ``model.project`` (boundary
   nodes on exactly one curve); the full step and half of it are tried;
 - a move is accepted only if the smallest mean ratio of the node's incident triangles (quads: their four
-  corner triangles) strictly increases (which also forbids inversion), the two new boundary chords stay
+  corner triangles) strictly increases (which also forbids inversion) and their smallest angle does not
+  drop (unless it stays at or above 30 degrees), the two new boundary chords stay
   within ``chord_tolerance`` of the true curve (sliding nodes), and no incident element's composition
   variation, sampled on 10 points per triangle (16 per quad) with the element's region, rises above
   ``max(alpha, its variation before the move)``. Elements whose region has a Lipschitz bound ``L`` with
@@ -35,6 +36,7 @@ __all__ = ["smooth", "flip_edges", "independent_sets"]
 log = logging.getLogger("hetcad")
 
 _S3 = float(np.sqrt(3.0))
+_ANGLE_KEEP = float(np.radians(30.0))
 
 
 def independent_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray[np.int64]:
@@ -213,6 +215,9 @@ def smooth(
             cts = inc_ct[rows]
             q_old = np.full(len(S), np.inf)
             np.minimum.at(q_old, owner, _mean_ratio(P, CT[cts]))
+            a_old = np.full(len(S), np.inf)
+            np.minimum.at(a_old, owner, _min_angle(P, CT[cts]))
+            a_floor = np.minimum(a_old, _ANGLE_KEEP)
             best_q = q_old.copy()
             best_pos = P[S].copy()
             pend_e: list[NDArray[np.int64]] = []
@@ -231,7 +236,10 @@ def smooth(
                 Pn[S] = cand
                 q_new = np.full(len(S), np.inf)
                 np.minimum.at(q_new, owner, _mean_ratio(Pn, CT[cts]))
-                better = (q_new > best_q + 1e-12) & tried
+                a_new = np.full(len(S), np.inf)
+                np.minimum.at(a_new, owner, _min_angle(Pn, CT[cts]))
+                # the smallest incident angle may not drop (below 30 degrees) for a better mean ratio
+                better = (q_new > best_q + 1e-12) & tried & (a_new >= a_floor - 1e-12)
                 if sl.any() and better[sl].any():
                     # the new chords must stay within the chord tolerance of the true curve
                     Ss = S[sl]

@@ -14,9 +14,10 @@ Steps (all vectorised with numpy / scipy / shapely):
    else onto the nearest point of a chord, which is inserted into the polyline). Model vertices never move.
 2. Homo leaves that are not deformed and have no global point on their sides other than their corners and
    hanging midpoints are triangulated by templates (all 16 hanging-midpoint configurations):
-   no midpoint -> 2 triangles, one midpoint -> 3 triangles (midpoint joined to the two opposite corners),
-   two or more -> a fan around the leaf centre. With ``quads=True`` the leaves without midpoints are
-   returned as one quad each.
+   no midpoint -> 2 triangles; with midpoints, the triangulation of the leaf's ring (corners and
+   midpoints, no centre point) that maximises the smallest angle: 2 + (number of midpoints) triangles,
+   none below 26.57 degrees (a fan around the centre would need 4 + midpoints). With ``quads=True``
+   the leaves without midpoints are returned as one quad each.
 3. Het-Bound leaves, deformed leaves and Homo leaves with extra side points: the region polygons (built from
    ``disc.region_rings``) are clipped with the (possibly deformed) leaf polygon (``shapely.clip_by_rect``,
    then ``shapely.intersection`` when deformed); each piece gathers the global points on its boundary and
@@ -40,7 +41,7 @@ Steps (all vectorised with numpy / scipy / shapely):
    research and non-commercial use only; commercial use needs its authors' permission.
 
 Discretisation: ``max_segment`` = the finest leaf side (``tree.finest_size``) and ``chord_tolerance``
-defaults to ``1e-3 * tree.finest_size``.
+defaults to ``min(1e-2 * h, 5e-5 * model size)`` (``h`` the finest Het-Bound leaf side).
 """
 
 from __future__ import annotations
@@ -67,31 +68,73 @@ log = logging.getLogger("hetcad")
 
 # ---------------------------------------------------------------------------------------------------
 # templates: local nodes 0..3 corners (LL, LR, UR, UL), 4..7 side midpoints (bottom, right, top, left),
-# 8 the centre. Bit s of the configuration mask is set when side s has a hanging midpoint.
+# 8 the centre (unused by the current templates). Bit s of the configuration mask is set when side s has
+# a hanging midpoint.
+_LOC = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0], [1, 0.5], [0.5, 1], [0, 0.5], [0.5, 0.5]], dtype=np.float64)
+
+
+def _best_convex_triangulation(ring: list[int]) -> list[tuple[int, int, int]]:
+    """The triangulation of the convex polygon ``ring`` (local node numbers, CCW, collinear midpoints
+    allowed) that maximises the smallest angle (then the sum of the triangles' smallest angles):
+    dynamic programming over the polygon's diagonals, deterministic tie-breaking by the first best."""
+    n = len(ring)
+
+    def min_angle(a: int, b: int, c: int) -> float:
+        P = _LOC[[a, b, c]]
+        out = np.inf
+        for i in range(3):
+            u, v = P[(i + 1) % 3] - P[i], P[(i + 2) % 3] - P[i]
+            cross = abs(u[0] * v[1] - u[1] * v[0])
+            if cross < 1e-12:
+                return -1.0  # degenerate (three collinear nodes)
+            out = min(out, float(np.arctan2(cross, u @ v)))
+        return out
+
+    best: dict[tuple[int, int], tuple[float, float, list[tuple[int, int, int]]]] = {}
+    for gap in range(1, n):
+        for i in range(n - gap):
+            j = i + gap
+            if gap == 1:
+                best[(i, j)] = (np.inf, 0.0, [])
+                continue
+            cand = None
+            for k in range(i + 1, j):
+                a = min_angle(ring[i], ring[k], ring[j])
+                m1, s1, t1 = best[(i, k)]
+                m2, s2, t2 = best[(k, j)]
+                key = (min(a, m1, m2), a + s1 + s2)
+                if cand is None or key > cand[:2]:
+                    cand = (key[0], key[1], t1 + t2 + [(ring[i], ring[k], ring[j])])
+            best[(i, j)] = cand  # type: ignore[assignment]
+    return best[(0, n - 1)][2]
+
+
 def _make_templates() -> list[NDArray[np.int64]]:
+    """No midpoint: 2 triangles; otherwise the best-angle triangulation of the leaf's ring (corners and
+    midpoints, no centre): ``2 + number of midpoints`` triangles, smallest angle 26.57 degrees."""
     out: list[NDArray[np.int64]] = []
     for mask in range(16):
-        sides = [s for s in range(4) if mask >> s & 1]
-        if not sides:
+        if mask == 0:
             tris = [(0, 1, 2), (0, 2, 3)]
-        elif len(sides) == 1:
-            s = sides[0]
-            c = [(s + i) % 4 for i in range(4)]  # c0 -> c1 is the side with the midpoint
-            m = 4 + s
-            tris = [(c[0], m, c[3]), (m, c[1], c[2]), (m, c[2], c[3])]
         else:
-            tris = []
+            ring = []
             for s in range(4):
-                a, b = s, (s + 1) % 4
+                ring.append(s)
                 if mask >> s & 1:
-                    tris += [(8, a, 4 + s), (8, 4 + s, b)]
-                else:
-                    tris.append((8, a, b))
+                    ring.append(4 + s)
+            tris = _best_convex_triangulation(ring)
         out.append(np.asarray(tris, dtype=np.int64))
     return out
 
 
 TEMPLATES: list[NDArray[np.int64]] = _make_templates()
+
+CHORD_REL = 1e-2
+CHORD_REL_SIZE = 5e-5
+"""Default chord tolerance: ``min(CHORD_REL * h, CHORD_REL_SIZE * model size)``, ``h`` the finest Het-Bound
+leaf side. A chord of a linear element deviates from a curve of radius R by h^2 / (8 R) anyway; 1e-2 h
+keeps the boundary well inside that, and 5e-5 of the model size bounds the area error of coarse trees
+(about 2/3 x tolerance x perimeter)."""
 
 ZONE_MAX_ANGLE = 26.5
 """The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
@@ -665,7 +708,7 @@ def triangulate(
 ) -> Triangulation:
     """Triangulate the kept leaves of a BALANCED material quadtree into a conforming mesh.
 
-    ``chord_tolerance`` defaults to ``1e-3 * tree.finest_size``; ``max_segment`` is ``tree.finest_size``.
+    ``chord_tolerance`` defaults to ``min(CHORD_REL * h, CHORD_REL_SIZE * model size)``; ``max_segment`` is ``tree.finest_size``.
     ``snap`` (fraction of the local leaf side, 0 disables) controls the snapping of grid points onto the
     boundary. ``decimate`` thins curved polylines to the local leaf side (chords stay within
     ``chord_tolerance``, checked with ``model.project``). See the module docstring for the algorithm.
@@ -688,7 +731,7 @@ def triangulate(
     hb = tree.type == int(QuadrantType.HET_BOUND)
     h_min = float(sides_all[hb].min() if hb.any() else sides_all.min())
     if chord_tolerance is None:
-        chord_tolerance = 1e-3 * h_min
+        chord_tolerance = min(CHORD_REL * h_min, CHORD_REL_SIZE * model.tolerances.size)
     if not (chord_tolerance > 0):
         raise MeshingError(f"triangulate: chord_tolerance must be positive, got {chord_tolerance!r}")
     disc = model.discretise(chord_tolerance, h_min)
@@ -1086,7 +1129,7 @@ def triangulate(
     loc = np.zeros((len(tl), 9), dtype=np.int64)
     loc[:, 0:4] = lr[tl, 0::2]
     loc[:, 4:8] = np.maximum(lr[tl, 1::2], 0)
-    need_c = np.isin(conf, [m for m in range(16) if bin(m).count("1") >= 2])
+    need_c = np.isin(conf, [m for m in range(16) if (TEMPLATES[m] == 8).any()])
     if need_c.any():
         b = boxes[tl[need_c]]
         centres = np.column_stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2])

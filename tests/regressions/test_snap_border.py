@@ -49,7 +49,9 @@ def case():
     import hetcad as hc
 
     model, _, _ = build(SPEC)
-    return model, hc.mesh(model, 3, 0.05, smooth=False)
+    # the chord tolerance of the run that found the bug (1e-3 x the finest side; the default is looser
+    # now and would hide the 6.97e-5 offset)
+    return model, hc.mesh(model, 3, 0.05, smooth=False, chord_tolerance=2.535e-5)
 
 
 def test_mesh_is_conforming_and_tiles(case) -> None:
