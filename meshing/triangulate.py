@@ -33,7 +33,7 @@ Steps (all vectorised with numpy / scipy / shapely):
    and the run is repeated, so the remaining templates conform exactly. Split boundary chords stay
    within the chord tolerance (a point on a chord), and the smoothing slides them onto the true curve.
    Because elements may now span leaves, refinement passes (Triangle's ``r``) bound every element's area
-   by half the square of its leaf side and its composition variation (28-point lattice) by alpha (or by
+   by ``ZONE_AREA`` x the square of its leaf side and its composition variation (28-point lattice) by alpha (or by
    the leaf's own d_max where the depth limit left it above alpha). When the result does not tile the
    pieces or an element falls outside its region (crossing chords at a tangency), the per-leaf
    re-triangulation is used instead: every leaf with a CDT triangle below ``min_angle`` becomes one PSLG
@@ -135,6 +135,10 @@ CHORD_REL_SIZE = 5e-5
 leaf side. A chord of a linear element deviates from a curve of radius R by h^2 / (8 R) anyway; 1e-2 h
 keeps the boundary well inside that, and 5e-5 of the model size bounds the area error of coarse trees
 (about 2/3 x tolerance x perimeter)."""
+
+ZONE_AREA = 1.0
+"""Largest zone element area, in units of the square of the side of the leaf holding its centroid (a
+template leaf is two triangles of 0.5; 1.0 measured 14 % fewer elements than 0.55 on paper_h2, same fidelity)."""
 
 ZONE_MAX_ANGLE = 26.5
 """The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
@@ -507,7 +511,7 @@ def _refine_zone(
     leaf sides inside the zone gone, a boundary that crosses a leaf side at a shallow angle no longer
     forces a sliver. Elements may now span
     several leaves of the zone, so two checks drive refinement passes (Triangle's ``r`` with per-triangle
-    area limits): an element larger than half the square of the side of the leaf holding its centroid,
+    area limits): an element larger than ``ZONE_AREA`` x the square of the side of the leaf holding its centroid,
     and an element not inside one leaf whose composition variation (sampled on the 28-point lattice of
     :func:`meshing.verify.element_variation`) exceeds the tree's alpha. ``hole_xy`` (h, 2): one point
     inside every template leaf (Triangle eats the area outside the zone from there).
@@ -641,7 +645,7 @@ def _refine_zone(
             break
         has = leaf >= 0
         s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
-        too_big = inside & has & (ar > 0.55 * s * s)
+        too_big = inside & has & (ar > ZONE_AREA * s * s)
         # elements not inside the leaf holding their centroid: sample their variation
         bx = boxes[np.maximum(leaf, 0)]
         slack = (1e-9 * np.where(has, s, 0.0))[:, None]
@@ -666,7 +670,7 @@ def _refine_zone(
         n_size += int(too_big.sum())
         n_fid += int(bad_fid.sum())
         lim = np.full(len(tt), -1.0)
-        lim[too_big] = 0.5 * s[too_big] ** 2
+        lim[too_big] = 0.9 * ZONE_AREA * s[too_big] ** 2
         lim[bad_fid] = 0.3 * ar[bad_fid]
         res = dict(res)
         res["triangle_max_area"] = lim
@@ -807,33 +811,39 @@ def triangulate(
         tgt = np.full_like(gxy0, np.nan)
         hitv = np.isfinite(dv) & (dv < rad)
         tgt[hitv] = all_curve[jv[hitv]]
-        # 2) onto the nearest point of a chord
+        # 2) onto the nearest point of a chord: the target of the points without a vertex that close, and
+        # the fallback of the others (when their vertex target is refused below)
         segs_a = np.vstack([p[:-1] for p in curve_pts if len(p) >= 2])
         segs_b = np.vstack([p[1:] for p in curve_pts if len(p) >= 2])
-        rest = np.flatnonzero(~hitv & near)
-        if len(rest):
+        tgt_c = np.full_like(gxy0, np.nan)
+        if len(cidx_near):
             st = shapely.STRtree(shapely.linestrings(np.stack([segs_a, segs_b], axis=1)))
-            (qi, si), dd = st.query_nearest(shapely.points(gxy0[rest]), max_distance=rmax, return_distance=True, all_matches=False)
-            ok = dd < rad[rest[qi]]
+            (qi, si), dd = st.query_nearest(shapely.points(gxy0[cidx_near]), max_distance=rmax, return_distance=True, all_matches=False)
+            ok = dd < rad[cidx_near[qi]]
             qi, si = qi[ok], si[ok]
-            g = rest[qi]
+            g = cidx_near[qi]
             a, b = segs_a[si], segs_b[si]
             d = b - a
             t = np.clip(np.einsum("ij,ij->i", gxy0[g] - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0, 1)
-            tgt[g] = a + t[:, None] * d
+            tgt_c[g] = a + t[:, None] * d
+        tgt[~hitv] = tgt_c[~hitv]
+        # a vertex target may fall back to the chord target (when that is a different point)
+        alt = hitv & np.isfinite(tgt_c[:, 0]) & ~(np.hypot(*(tgt_c - tgt).T) <= tol)
         has = np.isfinite(tgt[:, 0])
-        # only points inside the union of the kept leaves move (all four quadrants around them kept), so
-        # that no area moves into a Void quadrant: a corner covers one quadrant, a hanging midpoint two
+        # never move a point that is already on the boundary
+        has &= ~(np.hypot(*(tgt - gxy0).T) <= tol)
+        # points inside the union of the kept leaves (all four quadrants around them kept: a corner covers
+        # one quadrant, a hanging midpoint two) move freely; a point on the border of the kept leaves
+        # moves only if its border sides lose no material (checked below)
         cov = np.bincount(corner_g.ravel(), minlength=len(gkeys))
         cov += 2 * np.bincount(mid_g[mid_g >= 0], minlength=len(gkeys))
-        border = has & (cov < 4)
-        if border.any():
-            # a point on the border of the kept leaves may move only if the area its border sides sweep
-            # holds no material (e.g. the void strip between a tight boundary and the root square)
+        bs = np.zeros((0, 2), np.int64)
+        if (has & (cov < 4)).any():
+            # the border sides (used by one kept leaf), with that leaf
             ring_g = np.full((n_leaves, 8), -1, dtype=np.int64)
             ring_g[:, 0::2] = corner_g
             ring_g[:, 1::2] = mid_g
-            a_list, b_list = [], []
+            a_list, b_list, l_list = [], [], []
             for k in range(8):
                 a = ring_g[:, k]
                 b = ring_g[:, (k + 1) % 8]
@@ -842,31 +852,58 @@ def triangulate(
                 nb = np.where(b >= 0, b, b2)
                 a_list.append(a[ok])
                 b_list.append(nb[ok])
-            sa, sb = np.concatenate(a_list), np.concatenate(b_list)
+                l_list.append(np.flatnonzero(ok))
+            sa, sb, sl = np.concatenate(a_list), np.concatenate(b_list), np.concatenate(l_list)
             skey = np.sort(np.column_stack([sa, sb]), axis=1)
-            uk, cnt = np.unique(skey, axis=0, return_counts=True)
-            bs = uk[cnt == 1]
-            bs = bs[border[bs[:, 0]] | border[bs[:, 1]]]
+            uk, first, cnt = np.unique(skey, axis=0, return_index=True, return_counts=True)
+            one = cnt == 1
+            bs, bs_leaf = uk[one], sl[first[one]]
+            cand_b = (cov < 4) & (has | alt)
+            sel_b = cand_b[bs[:, 0]] | cand_b[bs[:, 1]]
+            bs, bs_leaf = bs[sel_b], bs_leaf[sel_b]
             if len(bs):
-                ta = np.where(border[bs[:, 0]][:, None], tgt[bs[:, 0]], gxy0[bs[:, 0]])
-                tb = np.where(border[bs[:, 1]][:, None], tgt[bs[:, 1]], gxy0[bs[:, 1]])
-                quad = np.stack([gxy0[bs[:, 0]], gxy0[bs[:, 1]], tb, ta], axis=1)
                 obj = shapely.union_all([shapely.Polygon(rr[0], list(rr[1:])) for rr in disc.region_rings if len(rr)])
-                sw = shapely.make_valid(shapely.polygons(quad))
-                lost = shapely.area(shapely.intersection(sw, obj)) > model.tolerances.area
-                bad_pts = np.unique(bs[lost].ravel())
-                border[bad_pts] = False
-            has &= (cov == 4) | border
-        # never move a point that is already on the boundary; two points never share a target
-        dist = np.hypot(*(tgt - gxy0).T)
-        has &= ~(dist <= tol)
-        idx = np.flatnonzero(has)
-        if len(idx) > 1:
-            pairs = cKDTree(tgt[idx]).query_pairs(max(tol, 1e-6 * h_min), output_type="ndarray")
-            if len(pairs):
-                i, j = idx[pairs[:, 0]], idx[pairs[:, 1]]
-                far = np.where(dist[i] >= dist[j], i, j)
-                has[far] = False
+                shapely.prepare(obj)
+                lb = tree.boxes()[bs_leaf]
+                obj_leaf = shapely.intersection(obj, shapely.box(lb[:, 0], lb[:, 1], lb[:, 2], lb[:, 3]))
+        for _round in range(4 * len(gkeys) + 1):  # each round switches or stops a point: it terminates
+            changed = False
+            # two points never share a target: the farther one falls back to its chord target, or stays
+            idx = np.flatnonzero(has)
+            if len(idx) > 1:
+                pairs = cKDTree(tgt[idx]).query_pairs(max(tol, 1e-6 * h_min), output_type="ndarray")
+                if len(pairs):
+                    dist = np.hypot(*(tgt - gxy0).T)
+                    i, j = idx[pairs[:, 0]], idx[pairs[:, 1]]
+                    far = np.unique(np.where(dist[i] >= dist[j], i, j))
+                    sw, stop = far[alt[far]], far[~alt[far]]
+                    tgt[sw] = tgt_c[sw]
+                    alt[sw] = False
+                    has[stop] = False
+                    changed = True
+            # a border side may not lose material: the area it sweeps inside its leaf holds none (e.g. the
+            # void strip between a tight boundary and the root square); sweeping into the void next to the
+            # kept leaves is fine (the pieces are clipped with the regions, and a sliver of material that
+            # the Void quadrant held below the area tolerance is meshed instead of lost)
+            mv_b = has & (cov < 4)
+            chk = np.flatnonzero(mv_b[bs[:, 0]] | mv_b[bs[:, 1]]) if len(bs) else np.zeros(0, np.int64)
+            if len(chk):
+                e0, e1 = bs[chk, 0], bs[chk, 1]
+                ta = np.where(has[e0][:, None], tgt[e0], gxy0[e0])
+                tb = np.where(has[e1][:, None], tgt[e1], gxy0[e1])
+                quad = np.stack([gxy0[e0], gxy0[e1], tb, ta], axis=1)
+                sw_ = shapely.make_valid(shapely.polygons(quad))
+                lost = shapely.area(shapely.intersection(sw_, obj_leaf[chk])) > model.tolerances.area
+                if lost.any():
+                    bad = np.unique(bs[chk[lost]].ravel())
+                    bad = bad[mv_b[bad]]
+                    sw, stop = bad[alt[bad]], bad[~alt[bad]]
+                    tgt[sw] = tgt_c[sw]
+                    alt[sw] = False
+                    has[stop] = False
+                    changed = True
+            if not changed:
+                break
         gxy[has] = tgt[has]
         moved = has
     n_snapped = int(moved.sum())
@@ -998,7 +1035,11 @@ def triangulate(
         parts, pidx = shapely.get_parts(geoms, return_index=True)
         ispoly = shapely.get_type_id(parts) == 3
         parts, preg, pleaf = parts[ispoly], regs[pidx[ispoly]], leafs[pidx[ispoly]]
-        big = shapely.area(parts) > model.tolerances.area
+        # drop the slivers that clipping leaves along a leaf side (mean width below the geometric
+        # tolerance); a small piece that is not thin is material (e.g. the tip of a corner between two
+        # curves cut off by a leaf side) and is kept, else the mesh would have a hole there
+        pa = shapely.area(parts)
+        big = (pa > model.tolerances.area) | (pa > 0.5 * model.tolerances.geometry * shapely.length(parts))
         parts, preg, pleaf = parts[big], preg[big], pleaf[big]
     else:
         parts, preg, pleaf = np.zeros(0, dtype=object), np.zeros(0, np.int64), np.zeros(0, np.int64)
