@@ -140,3 +140,14 @@ def test_compare_and_scaling_code_paths(plate, tmp_path):
     png = tmp_path / "s.png"
     bench_scaling.plot([pt], png)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_bench_examples_row() -> None:
+    """benchmarks/bench_examples.py measures one example: counts, a positive time, angles, fidelity."""
+    from benchmarks import bench_examples
+
+    row = bench_examples.run_example("vm305_plate")
+    assert row is not None
+    assert row["elements"] > 0 and row["nodes"] > 0 and row["seconds"] > 0
+    assert 20.0 <= row["min_angle"] <= 60.0 and row["below20"] == 0
+    assert row["max_var_ok"] <= row["alpha"] + 1e-12
