@@ -48,6 +48,9 @@ log = logging.getLogger("hetcad")
 # BoxState values of meshing.protocol (IntEnum there; plain ints here, same values)
 OUTSIDE, INSIDE, CUT = 0, 1, 2
 
+_COMPOSITION_CHUNK = 1 << 15
+"""Points per material-function call in :meth:`HetObject.compositions` (cache-sized chunks)."""
+
 
 class BoxState:  # mirror of meshing.protocol.BoxState values (features must not import meshing)
     OUTSIDE = OUTSIDE
@@ -378,14 +381,25 @@ class HetObject:
         if reg.shape[0] != pts.shape[0]:
             raise ModelError(f"compositions: {pts.shape[0]} points but {reg.shape[0]} regions")
         out = np.full((pts.shape[0], self.n_materials), np.nan)
+        if reg.size and int(reg.max()) >= self.n_regions:
+            bad = int(reg[reg >= self.n_regions].min())
+            raise ModelError(f"compositions: region index {bad} out of range 0..{self.n_regions - 1}")
         size = self._tol.size
-        for r in np.unique(reg):
-            if r < 0:
+        # in chunks of _COMPOSITION_CHUNK points: the functions are pointwise, and chunks that fit in the
+        # cache are several times faster than one pass over millions of points (same values, bit for bit)
+        for s in range(0, pts.shape[0], _COMPOSITION_CHUNK):
+            p = pts[s : s + _COMPOSITION_CHUNK]
+            rg = reg[s : s + _COMPOSITION_CHUNK]
+            o = out[s : s + _COMPOSITION_CHUNK]
+            r0 = int(rg[0])
+            if r0 >= 0 and (rg == r0).all():  # one region: no masks, no copies
+                o[:] = self._functions[r0].compositions(p, scale=size)
                 continue
-            if r >= self.n_regions:
-                raise ModelError(f"compositions: region index {int(r)} out of range 0..{self.n_regions - 1}")
-            m = reg == r
-            out[m] = np.asarray(self._functions[int(r)].compositions(pts[m], scale=size), dtype=float)
+            for r in np.unique(rg):
+                if r < 0:
+                    continue
+                m = rg == r
+                o[m] = np.asarray(self._functions[int(r)].compositions(p[m], scale=size), dtype=float)
         return out
 
     def _fine_data(self) -> Any:

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from hetcad.errors import MeshingError
 from meshing.protocol import BoxState, Cell, MeshableModel
-from meshing.quadtree import Options, _children, _evaluate, _Geometry, _Stats, _above_alpha_info, make_tree
+from meshing.quadtree import Options, _children, _evaluate, _Geometry, _pack_tree, _Stats, _above_alpha_info
 from meshing.tree import MaterialQuadtree, QuadrantType
 
 __all__ = ["balanced", "count_violations", "morton"]
@@ -117,10 +117,13 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
     region = tree.region.copy()
     dmax = tree.dmax.copy()
     above = tree.above_alpha.copy()
+    # cells only for the leaves that have them: cell_key[i] indexes cells/cdmax (-1: no cells)
     cells: list[list[Cell]] = []
     cdmax: list[NDArray[np.float64]] = []
-    for i in range(tree.n_leaves):
+    cell_key = np.full(tree.n_leaves, -1, dtype=np.int64)
+    for i in np.flatnonzero(np.diff(tree.cell_offsets) > 0).tolist():
         a, b = int(tree.cell_offsets[i]), int(tree.cell_offsets[i + 1])
+        cell_key[i] = len(cells)
         cells.append([Cell(int(tree.cell_region[j]), float(tree.cell_area[j]), tree.cell_rings[j]) for j in range(a, b)])
         cdmax.append(tree.cell_dmax[a:b].copy())
     n_split = 0
@@ -136,9 +139,7 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
         if (level[split] >= tree.max_level).any():
             raise MeshingError("balanced: a leaf at max_level would have to be split (internal error)")
         n_split += int(split.size)
-        new_level, new_anchor, new_typ, new_region, new_dmax, new_above = [], [], [], [], [], []
-        new_cells: list[list[Cell]] = []
-        new_cdmax: list[NDArray] = []
+        parts: list[tuple[NDArray, ...]] = []
         for lv in np.unique(level[split]):
             par = split[level[split] == lv]
             cl = int(lv) + 1
@@ -156,29 +157,37 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
                 state[hb] = np.asarray(s2, dtype=np.int8)
                 creg[hb] = np.asarray(r2, dtype=np.int64)
             ev = _evaluate(model, boxes, cl, True, opts, st, known=(state, creg))
-            for i in range(kids.shape[0]):
-                s = int(state[i])
-                if s == BoxState.INSIDE:
-                    d = float(ev.qdmax[i])
-                    new_level.append(cl); new_anchor.append(kids[i]); new_typ.append(int(QuadrantType.HOMO))
-                    new_region.append(int(creg[i])); new_dmax.append(d); new_above.append(d > opts.alpha)
-                    new_cells.append([]); new_cdmax.append(np.zeros(0))
-                elif s == BoxState.CUT and ev.cells[i]:
-                    cd = ev.cdmax[i]
-                    new_level.append(cl); new_anchor.append(kids[i]); new_typ.append(int(QuadrantType.HET_BOUND))
-                    new_region.append(-1); new_dmax.append(float(cd.max())); new_above.append(bool((cd > opts.alpha).any()))
-                    new_cells.append(ev.cells[i]); new_cdmax.append(cd)
+            # kids in order: Inside ones become Homo leaves, cut ones with cells Het-Bound leaves
+            with_cells = np.array([i for i, cs in ev.cells.items() if cs and state[i] == BoxState.CUT],
+                                  dtype=np.int64)
+            keep_kid = state == BoxState.INSIDE
+            keep_kid[with_cells] = True
+            ki = np.flatnonzero(keep_kid)
+            inside = state[ki] == BoxState.INSIDE
+            k_typ = np.where(inside, int(QuadrantType.HOMO), int(QuadrantType.HET_BOUND)).astype(np.int8)
+            k_reg = np.where(inside, creg[ki], -1).astype(np.int64)
+            k_dmax = ev.qdmax[ki].astype(np.float64)
+            k_above = k_dmax > opts.alpha
+            k_key = np.full(ki.size, -1, dtype=np.int64)
+            for j in np.flatnonzero(~inside).tolist():
+                i = int(ki[j])
+                cd = ev.cdmax[i]
+                k_dmax[j] = float(cd.max())
+                k_above[j] = bool((cd > opts.alpha).any())
+                k_key[j] = len(cells)
+                cells.append(ev.cells[i])
+                cdmax.append(cd)
+            parts.append((np.full(ki.size, cl, dtype=np.int8), kids[ki], k_typ, k_reg, k_dmax, k_above, k_key))
         keep = np.ones(level.shape[0], dtype=bool)
         keep[split] = False
         kidx = np.flatnonzero(keep)
-        level = np.concatenate([level[kidx], np.array(new_level, dtype=np.int8)])
-        anchor = np.vstack([anchor[kidx], np.array(new_anchor, dtype=np.int64).reshape(-1, 2)])
-        typ = np.concatenate([typ[kidx], np.array(new_typ, dtype=np.int8)])
-        region = np.concatenate([region[kidx], np.array(new_region, dtype=np.int64)])
-        dmax = np.concatenate([dmax[kidx], np.array(new_dmax, dtype=np.float64)])
-        above = np.concatenate([above[kidx], np.array(new_above, dtype=bool)])
-        cells = [cells[i] for i in kidx] + new_cells
-        cdmax = [cdmax[i] for i in kidx] + new_cdmax
+        level = np.concatenate([level[kidx]] + [p[0] for p in parts])
+        anchor = np.vstack([anchor[kidx]] + [p[1].reshape(-1, 2) for p in parts])
+        typ = np.concatenate([typ[kidx]] + [p[2] for p in parts])
+        region = np.concatenate([region[kidx]] + [p[3] for p in parts])
+        dmax = np.concatenate([dmax[kidx]] + [p[4] for p in parts])
+        above = np.concatenate([above[kidx]] + [p[5] for p in parts])
+        cell_key = np.concatenate([cell_key[kidx]] + [p[6] for p in parts])
     order = np.lexsort((anchor[:, 1], anchor[:, 0], level)) if level.size else np.zeros(0, np.int64)
     info = dict(tree.info)
     info["balance"] = {
@@ -190,9 +199,12 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
         "n_composition_calls": st.composition_calls,
         "seconds": time.perf_counter() - t0,
     }
-    out = make_tree(
+    key = cell_key[order]
+    has = np.flatnonzero(key >= 0)
+    out = _pack_tree(
         g.origin, g.size, opts, level[order], anchor[order], typ[order], region[order], dmax[order],
-        above[order], [cells[i] for i in order], [cdmax[i] for i in order], dict(tree.counts), info,
+        above[order], has, [cells[k] for k in key[has].tolist()], [cdmax[k] for k in key[has].tolist()],
+        dict(tree.counts), info,
     )
     _above_alpha_info(out)
     log.debug("balanced: %d splits in %d rounds", n_split, iterations)

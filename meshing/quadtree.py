@@ -139,8 +139,8 @@ class _Level:
     state: NDArray[np.int8]
     region: NDArray[np.int64]
     qdmax: NDArray[np.float64]  # (m,) decision d_max of INSIDE boxes (NaN elsewhere)
-    cells: list[list[Cell]]  # per box (empty unless CUT and cells were computed)
-    cdmax: list[NDArray[np.float64]]  # per box, decision d_max of each cell
+    cells: dict[int, list[Cell]]  # box index -> its cells (only CUT boxes whose cells were computed)
+    cdmax: dict[int, NDArray[np.float64]]  # box index -> decision d_max of each of its cells
 
 
 class _Geometry:
@@ -191,9 +191,9 @@ def _evaluate(
         state, region = known
     inside = np.flatnonzero(state == BoxState.INSIDE)
     cut = np.flatnonzero(state == BoxState.CUT)
-    cells: list[list[Cell]] = [[] for _ in range(m)]
+    cells: dict[int, list[Cell]] = {}
     if need_cells:
-        for i in cut:
+        for i in cut.tolist():
             cells[i] = list(model.box_cells(boxes[i]))
             st.box_cells_calls += 1
     side = boxes[0, 2] - boxes[0, 0] if m else 0.0
@@ -201,7 +201,7 @@ def _evaluate(
     qpts = quadrant_samples(boxes[inside, :2], np.full(inside.size, side), n).reshape(-1, 2)
     qreg = np.repeat(region[inside], n * n)
     cpts, creg, csizes = [], [], []
-    for i in cut:
+    for i in cells:
         for c in cells[i]:
             p = cell_samples(c.rings, boxes[i], n, crossings=opts.certified)
             cpts.append(p)
@@ -231,15 +231,15 @@ def _evaluate(
         if opts.certified:
             d = d + 2.0 * _lipschitz(model, region[inside]) * float(quadrant_cover_radius(side, n))
         qdmax[inside] = d
-    cdmax: list[NDArray[np.float64]] = [np.zeros(0) for _ in range(m)]
+    cdmax: dict[int, NDArray[np.float64]] = {i: np.zeros(0) for i in cells}
     if csizes:
         offs = np.concatenate([[0], np.cumsum(csizes)]).astype(np.int64)
         d = segment_dmax(comp[nq:], offs)
         if opts.certified:
-            cregs = np.array([c.region for i in cut for c in cells[i]], dtype=np.int64)
+            cregs = np.array([c.region for i in cells for c in cells[i]], dtype=np.int64)
             d = d + 2.0 * _lipschitz(model, cregs) * float(cell_cover_radius(side, n))
         k = 0
-        for i in cut:
+        for i in cells:
             nc = len(cells[i])
             cdmax[i] = d[k : k + nc]
             k += nc
@@ -247,7 +247,8 @@ def _evaluate(
 
 
 class _Leaves:
-    """Accumulates kept leaves (lists of arrays, concatenated once)."""
+    """Accumulates kept leaves (lists of arrays, concatenated once); cells only for the leaves that have
+    them (``cell_leaf``: insertion index of each such leaf)."""
 
     def __init__(self) -> None:
         self.level: list[NDArray] = []
@@ -256,7 +257,9 @@ class _Leaves:
         self.region: list[NDArray] = []
         self.dmax: list[NDArray] = []
         self.above: list[NDArray] = []
-        self.cells: list[list[Cell]] = []  # one list per leaf, in the same order as the arrays
+        self.n = 0
+        self.cell_leaf: list[int] = []
+        self.cells: list[list[Cell]] = []  # one list per entry of cell_leaf
         self.cdmax: list[NDArray] = []
         self.alpha = 0.0
 
@@ -271,12 +274,14 @@ class _Leaves:
         self.region.append(region.astype(np.int64))
         self.dmax.append(dmax.astype(np.float64))
         self.above.append(above.astype(bool))
-        if cells is None:
-            self.cells.extend([[] for _ in range(k)])
-            self.cdmax.extend([np.zeros(0) for _ in range(k)])
-        else:
-            self.cells.extend(cells)
-            self.cdmax.extend(cdmax or [])
+        if cells is not None:
+            cds = list(cdmax or [])
+            for j, cs in enumerate(cells):
+                if cs:
+                    self.cell_leaf.append(self.n + j)
+                    self.cells.append(cs)
+                    self.cdmax.append(cds[j])
+        self.n += k
 
 
 def _assemble(g: _Geometry, opts: Options, lv: _Leaves, counts: dict[str, int], info: dict[str, Any]) -> MaterialQuadtree:
@@ -295,9 +300,11 @@ def _assemble(g: _Geometry, opts: Options, lv: _Leaves, counts: dict[str, int], 
         dmax = np.zeros(0)
         above = np.zeros(0, bool)
     order = np.lexsort((anchor[:, 1], anchor[:, 0], level)) if level.size else np.zeros(0, np.int64)
-    return make_tree(
+    position = np.empty(order.size, dtype=np.int64)
+    position[order] = np.arange(order.size)
+    return _pack_tree(
         g.origin, g.size, opts, level[order], anchor[order], typ[order], region[order], dmax[order],
-        above[order], [lv.cells[i] for i in order], [lv.cdmax[i] for i in order], counts, info,
+        above[order], position[np.asarray(lv.cell_leaf, dtype=np.int64)], lv.cells, lv.cdmax, counts, info,
     )
 
 
@@ -307,10 +314,30 @@ def make_tree(
     counts: dict[str, int], info: dict[str, Any],
 ) -> MaterialQuadtree:
     """Pack per-leaf cell lists into the flat cell arrays of :class:`MaterialQuadtree`."""
-    ncell = np.array([len(c) for c in cells], dtype=np.int64)
+    if len(cdmax) != len(cells):
+        raise MeshingError("internal: cell d_max and cells disagree")
+    with_cells = [i for i, c in enumerate(cells) if c]
+    return _pack_tree(origin, size, opts, level, anchor, typ, region, dmax, above,
+                      np.array(with_cells, dtype=np.int64), [cells[i] for i in with_cells],
+                      [cdmax[i] for i in with_cells], counts, info)
+
+
+def _pack_tree(
+    origin: NDArray[np.float64], size: float, opts: Options, level: NDArray, anchor: NDArray, typ: NDArray,
+    region: NDArray, dmax: NDArray, above: NDArray, cell_leaf: NDArray[np.int64], cells: list[list[Cell]],
+    cdmax: list[NDArray], counts: dict[str, int], info: dict[str, Any],
+) -> MaterialQuadtree:
+    """:func:`make_tree` from the leaves that have cells only: ``cell_leaf`` ``(h,)`` their positions
+    in the leaf arrays (distinct), ``cells`` / ``cdmax`` one entry each, in the same order."""
+    n = int(np.asarray(level).shape[0])
+    cell_leaf = np.asarray(cell_leaf, dtype=np.int64).reshape(-1)
+    sort = np.argsort(cell_leaf, kind="stable")
+    ncell = np.zeros(n, dtype=np.int64)
+    ncell[cell_leaf] = [len(c) for c in cells]
     offsets = np.concatenate([[0], np.cumsum(ncell)]).astype(np.int64)
-    flat = [c for cs in cells for c in cs]
-    cd = np.concatenate([np.asarray(x, dtype=np.float64) for x in cdmax]) if cdmax else np.zeros(0)
+    flat = [c for i in sort.tolist() for c in cells[i]]
+    parts = [np.asarray(cdmax[i], dtype=np.float64).reshape(-1) for i in sort.tolist()]
+    cd = np.concatenate(parts) if parts else np.zeros(0)
     if cd.size != len(flat):
         raise MeshingError("internal: cell d_max and cells disagree")
     ctype = np.where(cd <= opts.alpha, int(CellType.HOMO_C), int(CellType.HET_C)).astype(np.int8)
@@ -357,16 +384,18 @@ def _finish_info(model: MeshableModel, opts: Options, st: _Stats, tree_leaves: _
 
 
 def _above_alpha_info(tree: MaterialQuadtree) -> None:
-    sides = tree.sides()
-    area = 0.0
-    for i in np.flatnonzero(tree.above_alpha):
-        if tree.type[i] == QuadrantType.HOMO:
-            area += float(sides[i] ** 2)
-        else:
-            area += float(tree.cell_area[tree.cell_offsets[i] : tree.cell_offsets[i + 1]].sum())
-    tree.info["n_above_alpha"] = int(tree.above_alpha.sum())
+    above = np.flatnonzero(tree.above_alpha)
+    contrib = np.zeros(above.size)
+    homo = tree.type[above] == QuadrantType.HOMO
+    contrib[homo] = tree.sides()[above[homo]] ** 2
+    for j in np.flatnonzero(~homo).tolist():
+        i = int(above[j])
+        contrib[j] = float(tree.cell_area[tree.cell_offsets[i] : tree.cell_offsets[i + 1]].sum())
+    # the running sum in leaf order (cumsum adds left to right: the same float as a plain loop)
+    area = float(np.cumsum(contrib)[-1]) if contrib.size else 0.0
+    tree.info["n_above_alpha"] = int(above.size)
     tree.info["area_above_alpha"] = area
-    tree.counts["above_alpha"] = int(tree.above_alpha.sum())
+    tree.counts["above_alpha"] = int(above.size)
 
 
 def build_quadtree(

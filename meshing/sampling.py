@@ -91,19 +91,52 @@ def cell_samples(
     return np.vstack(parts)
 
 
-def _dmax_block(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``v`` ``(g, s, k)`` -> ``(g,)`` max over pairs of ||v_i - v_j|| (eq. 3)."""
+def _pair_sq(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``a``, ``b`` ``(g, p, k)`` -> ``(g, p)`` squared distances ``sum_k (a - b)**2``, always through the
+    same einsum (one summation order for every caller, so the values compare bit for bit)."""
+    d = a - b
+    return np.einsum("gpk,gpk->gp", d, d)
+
+
+def _dmax_sq_pairs(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``v`` ``(g, s, k)`` -> ``(g,)`` max over all pairs of the squared distance (every pair computed)."""
     g, s, k = v.shape
-    if s < 2:
-        return np.zeros(g)
-    out = np.empty(g)
+    best = np.zeros(g)
     chunk = max(1, int(4_000_000 // max(1, s * s * k)))
-    iu, ju = np.triu_indices(s, 1)
     for c0 in range(0, g, chunk):
         w = v[c0 : c0 + chunk]
-        d = w[:, iu, :] - w[:, ju, :]
-        out[c0 : c0 + chunk] = np.sqrt(np.einsum("gpk,gpk->gp", d, d).max(axis=1))
-    return out
+        b = best[c0 : c0 + chunk]
+        for i in range(s - 1):
+            np.maximum(b, _pair_sq(w[:, i + 1 :, :], w[:, i : i + 1, :]).max(axis=1), out=b)
+    return best
+
+
+def _dmax_block(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``v`` ``(g, s, k)`` -> ``(g,)`` max over pairs of ||v_i - v_j|| (eq. 3).
+
+    Exact (the largest of the computed pair distances, bit for bit) without computing every pair where
+    possible: the squared diagonal of the per-group bounding box, ``U = sum_k (max_k - min_k)**2``, is
+    at least every computed pair value (rounding is monotone), and the pair of the extreme points along
+    the widest axis attains ``U`` in the common case (compositions on a line, e.g. two materials). Groups
+    where it does not are done pair by pair.
+    """
+    g, s, k = v.shape
+    if s < 2 or g == 0:
+        return np.zeros(g)
+    # per coordinate: reducing (g, s) strided views is several times faster than v.min(axis=1)
+    lo = np.stack([v[:, :, c].min(axis=1) for c in range(k)], axis=1)
+    hi = np.stack([v[:, :, c].max(axis=1) for c in range(k)], axis=1)
+    upper = _pair_sq(hi[:, None, :], lo[:, None, :])[:, 0]
+    axis = np.argmax(hi - lo, axis=1)
+    rows = np.arange(g)
+    col = v[rows, :, axis]  # (g, s) the widest coordinate
+    a = v[rows, np.argmin(col, axis=1)]
+    b = v[rows, np.argmax(col, axis=1)]
+    out = _pair_sq(b[:, None, :], a[:, None, :])[:, 0]
+    rest = np.flatnonzero(~(out == upper))  # also NaN rows
+    if rest.size:
+        out[rest] = _dmax_sq_pairs(v[rest])
+    return np.sqrt(out)
 
 
 def segment_dmax(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
