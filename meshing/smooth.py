@@ -16,7 +16,9 @@ Algorithm (vectorised by independent sets):
   ``max(alpha, its variation before the move)``. Elements whose region has a Lipschitz bound ``L`` with
   ``L * diameter <= alpha`` are certified without sampling.
 
-Fixed: model vertices, curve end points (interface junctions), nodes on two or more curves.
+Fixed: model vertices, curve end points (interface junctions), nodes on two or more curves, and the
+nodes of an outer or interface edge that is not a chord between consecutive curve nodes (nothing to
+slide along: a node on the mesh boundary or on an interface moves only along its curve).
 """
 
 from __future__ import annotations
@@ -165,10 +167,25 @@ def smooth(
             next_n[cn[1:-1]] = cn[2:]
     # nodes on the mesh boundary that no curve claims are fixed too
     key = np.sort(np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]]), axis=1)
-    uk, cnt = np.unique(key, axis=0, return_counts=True)
+    ereg = np.concatenate([np.tile(tri_region, 3), np.tile(qreg, 4)]).astype(np.int64)
+    uk, einv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    einv = einv.ravel()
+    rlo = np.full(len(uk), np.iinfo(np.int64).max)
+    rhi = np.full(len(uk), -1)
+    np.minimum.at(rlo, einv, ereg)
+    np.maximum.at(rhi, einv, ereg)
+    bedge = (cnt == 1) | (rlo != rhi)  # outer and interface edges
     bnd = np.zeros(n, bool)
-    bnd[uk[cnt == 1].ravel()] = True
-    fix = np.asarray(fixed, bool).copy() | (on_curves >= 2) | (bnd & (on_curves == 0))
+    bnd[uk[bedge].ravel()] = True
+    # a boundary or interface edge that is not a chord between consecutive curve nodes (e.g. around a
+    # piece lost at a corner) is not on a curve that its nodes could slide along: its nodes stay put
+    ckey = [np.sort(np.column_stack([cn[:-1], cn[1:]]), axis=1) for cn in curve_nodes if len(cn) >= 2]
+    W = np.int64(max(n, 1))
+    on_chord = np.isin(uk[:, 0] * W + uk[:, 1], np.concatenate([c[:, 0] * W + c[:, 1] for c in ckey])
+                       if ckey else np.zeros(0, np.int64))
+    off = np.zeros(n, bool)
+    off[uk[bedge & ~on_chord].ravel()] = True
+    fix = np.asarray(fixed, bool).copy() | (on_curves >= 2) | (bnd & (on_curves == 0)) | off
     sliding = (~fix) & (on_curves == 1) & (prev_n >= 0)
     fix |= (on_curves == 1) & (prev_n < 0)
     interior = (~fix) & (on_curves == 0)
@@ -178,7 +195,8 @@ def smooth(
     lips = [model.lipschitz(r) for r in range(model.n_regions)]
     L = np.array([np.inf if l is None else float(l) for l in lips])
     stats: dict[str, Any] = {"accepted": [], "refused_fidelity": 0, "refused_chord": 0,
-                             "n_movable": int(movable.sum()), "n_sliding": int(sliding.sum()), "n_colours": n_col}
+                             "n_movable": int(movable.sum()), "n_sliding": int(sliding.sum()), "n_colours": n_col,
+                             "n_fixed_off_curve": int(off.sum())}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
     if variation is None:

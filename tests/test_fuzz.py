@@ -35,13 +35,8 @@ from strategies import build, mesh_options, model_specs  # noqa: E402
 
 from hetcad.errors import HetcadError  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).parent / "regressions"))
-from test_smooth_corner import SPEC as _SMOOTH_CORNER  # noqa: E402
-from test_vertex_corner import SPEC as _VERTEX_CORNER  # noqa: E402
-
-# fuzz cases that hit a known bug with a strict-xfail regression test in tests/regressions/ (counted as
-# "known", not as passed); any other failure fails the fuzz test
-KNOWN_SPECS = [_SMOOTH_CORNER, _VERTEX_CORNER]
+# the shrunk failing cases are regular tests in tests/regressions/ (their bugs are fixed); no case is
+# exempt here: any failure fails the fuzz test (the "known" count of the summary stays 0)
 
 # shrinking re-runs failing cases for minutes: on only when asked (HETCAD_FUZZ_SHRINK=1)
 PHASES = [Phase.explicit, Phase.reuse, Phase.generate] + ([Phase.shrink] if os.environ.get("HETCAD_FUZZ_SHRINK") else [])
@@ -109,32 +104,8 @@ def check_case(spec: dict[str, Any], opts: dict[str, Any]) -> str:
     for name, c in (("node", mesh.node_composition), ("element", mesh.element_composition)):
         if not (np.all(c >= -1e-12) and np.all(c <= 1 + 1e-12) and np.allclose(c.sum(axis=1), 1.0, atol=1e-9)):
             problems.append(f"{name} compositions are not fractions summing to one")
-    if problems and problems == boundary and _known_snap_border(mesh, model, result):
-        return "known"
-    if problems and spec in KNOWN_SPECS and all(p in boundary or p.startswith("mesh area") for p in problems):
-        return "known"
     assert not problems, f"spec={spec!r} opts={opts!r}: " + "; ".join(problems)
     return "meshed"
-
-
-def _known_snap_border(mesh: Any, model: Any, result: Any) -> bool:
-    """The one known bug (tests/regressions/test_snap_border.py, meshing/triangulate.py snapping): a grid
-    corner on the border of the kept leaves, within the snap radius of a curve, is not moved (its target
-    was a polyline vertex whose sweep would lose material) and stays on the mesh boundary off the curve.
-    Recognised only if every off-curve boundary point is a finest-grid corner within 0.2 x the finest leaf
-    side of the curve."""
-    from meshcheck import _curve_distance, boundary_edges
-
-    outer, inter = boundary_edges(mesh)
-    e = np.unique(np.vstack([outer, inter]).ravel())
-    P = mesh.points[e]
-    d = _curve_distance(model, P)
-    bad = P[d > 1.01 * mesh.info["chord_tolerance"] + 1e-7 * model.tolerances.size]
-    tree = result.balanced
-    h = tree.size / 2**tree.max_level
-    g = (bad - tree.origin) / h
-    on_grid = np.allclose(g, np.round(g), atol=1e-9, rtol=0)
-    return bool(len(bad)) and on_grid and float(d.max()) <= 0.2 * h
 
 
 def _fuzz(record_property: Any, specs: Any, options: Any, n: int) -> None:

@@ -9,6 +9,13 @@ its snapping target is a polyline vertex 2.7e-3 away (step 1 of the snapping in 
 prefers a vertex within the snap radius to the nearest point on a chord); the sweep check refuses that
 move (it would lose material), the point stays put, and the mesh boundary runs through it, 2.75x the
 chord tolerance off the curve. Owner: meshing/triangulate.py (H4).
+
+Root cause: the Void quadrant next to the corner holds a sliver of material below the area tolerance;
+a border point may only move if its border sides sweep no material, and the check counted material on
+both sides of the side, so even the move onto the nearest chord point (into the void, gaining the
+sliver) would have been refused, and it was never tried after the vertex target was refused. Fixed:
+the sweep check counts only the material the side loses (inside its own leaf), and a refused vertex
+target (by the sweep check or by a shared target) falls back to the nearest chord point.
 """
 
 from __future__ import annotations
@@ -66,8 +73,6 @@ def test_boundary_within_snap_radius(case) -> None:
     assert not check_boundary(mesh, model, 0.2 * mesh.info["max_segment"])
 
 
-@pytest.mark.xfail(strict=True, reason="H4 snapping: border grid corner near a curve is not moved "
-                   "(vertex target refused, chord target not tried); boundary node 2.75x chord tolerance off")
 def test_boundary_within_chord_tolerance(case) -> None:
     model, mesh = case
     tol = 1.01 * mesh.info["chord_tolerance"] + 1e-7 * model.tolerances.size

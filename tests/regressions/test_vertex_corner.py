@@ -7,6 +7,14 @@ alpha 0.2. Two boundary edge points near the heptagon's vertex (-0.25106, 17.572
 boundary (chord tolerance 1.9e-5), with or without smoothing; the same class as test_snap_border.py
 (a grid point within the snap radius of the boundary that is neither snapped nor off the boundary).
 Owner: meshing/triangulate.py (H4).
+
+Root cause: the grid corner (-0.24927, 17.57268) is 3.7e-5 inside the heptagon, below its edge from the
+vertex (-0.25106, 17.57236); the quadrant above-left of it is Void although it holds a 3.2e-9 sliver of
+material (below the area tolerance, 5.8e-9), so the corner is on the border of the kept leaves. Its
+snap target, the heptagon vertex 1.8e-3 away, was refused by the sweep check (and the chord target never
+tried), so the mesh boundary ran along the two leaf sides through the corner and the sliver was lost
+(1.5e-9 of the area). Fixed with the snapping of test_snap_border.py: the corner moves onto the chord.
+The chord tolerance is pinned to the run that found the bug (1e-3 x the finest side).
 """
 
 from __future__ import annotations
@@ -23,6 +31,8 @@ from meshcheck import check_area, check_boundary, check_conforming, check_region
 from strategies import build  # noqa: E402
 
 SPEC = {'scale': 1.0, 'offset': (0.0, 17.0), 'op': 'difference', 'overlap': 'override', 'shapes': [{'kind': 'polygon', 'pts': ((0.875, 0.0), (1.08506820042, 0.844542479948), (-0.251059640408, 0.572358329159), (-0.338640785813, 0.367861955337), (-1.356246792179, -0.226317561636), (-0.072256927288, -0.872011431381), (0.945817241701, -0.324699469205)), 'hole': None}, {'kind': 'polygon', 'pts': ((1.537012574274, 1.817909649383), (0.429442050984, 2.067965880775), (0.475949753798, 1.533008843475), (0.52408244451, 0.936469624117), (1.146797449455, 0.63576668801), (2.444059997249, 0.755242345623)), 'hole': None}], 'materials': [{'kind': 'graded', 'law': ('exponential', 0.5), 'sources': [(('point', 1.08506820042, 0.844542479948), (0.8, 0.2, 0.0), None), (('point', -0.251059640408, 0.572358329159), (0.75, 0.25, 0.0), ('exponential', 3.0)), (('point', -0.338640785813, 0.367861955337), (0.42857142857142855, 0.0, 0.5714285714285714), None)]}, {'kind': 'graded', 'law': ('exponential', 0.5), 'sources': [(('point', 0.429442050984, 2.067965880775), (0.8, 0.2, 0.0), None), (('point', 0.475949753798, 1.533008843475), (0.75, 0.25, 0.0), ('exponential', 3.0)), (('point', 0.52408244451, 0.936469624117), (0.42857142857142855, 0.0, 0.5714285714285714), None)]}], 'n_materials': 3}
+
+CHORD = 1.8762288029437243e-05  # 1e-3 x the finest side (the default is looser now: 1.2e-4)
 
 
 @pytest.fixture(scope="module")
@@ -41,11 +51,10 @@ def test_conforming_and_within_snap_radius(model, smooth: bool) -> None:
     assert not check_area(mesh, model, 1e-6)
 
 
-@pytest.mark.xfail(strict=True, reason="H4: boundary node 3.7e-5 off a straight boundary near a polygon "
-                   "vertex (chord tolerance 1.9e-5); straight model's mesh area off by 1.5e-9 relative")
-def test_boundary_and_area_exact(model) -> None:
+@pytest.mark.parametrize("smooth", [False, True])
+def test_boundary_and_area_exact(model, smooth: bool) -> None:
     import hetcad as hc
 
-    mesh = hc.mesh(model, 3, 0.2, smooth=False)
+    mesh = hc.mesh(model, 3, 0.2, smooth=smooth, chord_tolerance=CHORD)
     tol = 1.01 * mesh.info["chord_tolerance"] + 1e-7 * model.tolerances.size
     assert not check_boundary(mesh, model, tol) + check_area(mesh, model, 1e-9)
