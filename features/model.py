@@ -380,7 +380,7 @@ class HetObject:
         reg = self.regions_of(pts) if regions is None else np.asarray(regions, dtype=np.int64).reshape(-1)
         if reg.shape[0] != pts.shape[0]:
             raise ModelError(f"compositions: {pts.shape[0]} points but {reg.shape[0]} regions")
-        out = np.full((pts.shape[0], self.n_materials), np.nan)
+        out = np.empty((pts.shape[0], self.n_materials))  # NaN rows outside: set chunk by chunk below
         if reg.size and int(reg.max()) >= self.n_regions:
             bad = int(reg[reg >= self.n_regions].min())
             raise ModelError(f"compositions: region index {bad} out of range 0..{self.n_regions - 1}")
@@ -395,6 +395,7 @@ class HetObject:
             if r0 >= 0 and (rg == r0).all():  # one region: no masks, no copies
                 o[:] = self._functions[r0].compositions(p, scale=size)
                 continue
+            o[:] = np.nan
             for r in np.unique(rg):
                 if r < 0:
                     continue

@@ -43,7 +43,13 @@ def quadrant_samples(lo: NDArray[np.float64], side: NDArray[np.float64], n: int)
     Returns ``(m, n * n, 2)``.
     """
     u = grid_unit(n)
-    return lo[:, None, :] + side[:, None, None] * u[None, :, :]
+    m = lo.shape[0]
+    # side * u + lo, computed on (m, 2 n^2) rows (broadcasting over a trailing axis of 2 is slow)
+    sides = np.broadcast_to(np.asarray(side, dtype=np.float64), (m,)).reshape(m, 1)
+    out = np.multiply(sides, u.reshape(1, -1)).reshape(m, n * n, 2)
+    out[:, :, 0] += lo[:, 0, None]
+    out[:, :, 1] += lo[:, 1, None]
+    return out
 
 
 def quadrant_cover_radius(side: NDArray[np.float64] | float, n: int) -> NDArray[np.float64] | float:

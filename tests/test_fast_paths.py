@@ -1,0 +1,107 @@
+"""The vectorised fast paths give the same numbers, bit for bit, as the plain computations they replace:
+d_max from the samples' bounding box against every pair, quadrant samples against plain broadcasting,
+chunked compositions against one call per region over all points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from meshing.sampling import _dmax_block, grid_unit, quadrant_samples
+
+
+def _all_pairs(v: np.ndarray) -> np.ndarray:
+    """max over i < j of ||v_i - v_j|| through one (g, pairs, k) einsum (the former implementation)."""
+    g, s, k = v.shape
+    if s < 2:
+        return np.zeros(g)
+    iu, ju = np.triu_indices(s, 1)
+    d = v[:, iu, :] - v[:, ju, :]
+    return np.sqrt(np.einsum("gpk,gpk->gp", d, d).max(axis=1))
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 4, 6])
+@pytest.mark.parametrize("s", [1, 2, 5, 25, 33])
+def test_dmax_block_equals_all_pairs(k: int, s: int) -> None:
+    rng = np.random.default_rng(10 * k + s)
+    g = 400
+    cases = [
+        rng.random((g, s, k)) * rng.choice([1e-9, 1e-3, 1.0, 1e4], size=(g, 1, 1)),  # generic: pair path
+        np.round(rng.random((g, s, k)), 1),  # many ties
+    ]
+    x = rng.random((g, s, 1))
+    cases.append(np.concatenate([x, 1.0 - x] + [0.0 * x] * (k - 2), axis=2)[:, :, :k])  # on a line
+    nan = rng.random((g, s, k))
+    nan[::5, 0, 0] = np.nan
+    cases.append(nan)
+    for v in cases:
+        got = _dmax_block(v)
+        want = _all_pairs(v)
+        assert got.shape == (g,)
+        assert np.array_equal(got, want, equal_nan=True)
+
+
+def test_dmax_fast_path_is_taken_on_two_materials(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two fractions summing to one lie on a line: the extreme pair attains the bounding-box diagonal and
+    no group goes pair by pair; generic 3-material samples do (and still agree with every pair)."""
+    import meshing.sampling as sampling
+
+    rows: list[int] = []
+    real = sampling._dmax_sq_pairs
+    monkeypatch.setattr(sampling, "_dmax_sq_pairs", lambda v: (rows.append(v.shape[0]), real(v))[1])
+    rng = np.random.default_rng(0)
+    x = rng.random((1000, 25, 1))
+    v = np.concatenate([x, 1.0 - x], axis=2)
+    assert np.array_equal(sampling._dmax_block(v), _all_pairs(v))
+    assert rows == []
+    w = rng.random((1000, 25, 3))
+    assert np.array_equal(sampling._dmax_block(w), _all_pairs(w))
+    assert sum(rows) > 0
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_quadrant_samples_equal_broadcast(n: int) -> None:
+    rng = np.random.default_rng(n)
+    lo = rng.random((300, 2)) * 1e3 - 500.0
+    side = rng.random(300) * 10.0
+    want = lo[:, None, :] + side[:, None, None] * grid_unit(n)[None, :, :]
+    got = quadrant_samples(lo, side, n)
+    assert got.shape == (300, n * n, 2)
+    assert np.array_equal(got, want)
+    assert quadrant_samples(np.zeros((0, 2)), np.zeros(0), n).shape == (0, n * n, 2)
+
+
+def test_chunked_compositions_equal_one_call_per_region() -> None:
+    """A graded plate with a uniform inclusion, more points than three chunks, some outside."""
+    bd = pytest.importorskip("build123d")
+    import features.model as fm
+    from features.functions import Graded, Uniform
+    from features.hft import Feature, Model
+    from features.laws import Exponential
+    from features.materials import Material
+    from features.sources import Source
+
+    plate = bd.Rectangle(2.0, 1.0, align=bd.Align.MIN).face()
+    left = plate.edges().sort_by(bd.Axis.X)[0]
+    graded = Graded([Source(left, [1.0, 0.0], law=Exponential(rate=2.0)),
+                     Source((1.8, 0.8), [0.0, 1.0])])
+    disc = bd.Pos(0.5, 0.5) * bd.Circle(0.2)
+    model = Model(Feature(plate, graded, "plate") | Feature(disc, Uniform([0.3, 0.7]), "disc"),
+                  [Material("A", E=1.0, nu=0.3), Material("B", E=2.0, nu=0.3)])
+    rng = np.random.default_rng(5)
+    n = 3 * fm._COMPOSITION_CHUNK + 123
+    pts = rng.random((n, 2)) * [2.4, 1.4] - [0.2, 0.2]
+    reg = model.regions_of(pts)
+    assert (reg < 0).any() and set(np.unique(reg[reg >= 0]).tolist()) == set(range(model.n_regions))
+    got = model.compositions(pts, reg)
+    want = np.full((n, model.n_materials), np.nan)
+    size = model.tolerances.size
+    for r in range(model.n_regions):
+        m = reg == r
+        want[m] = model.region_functions[r].compositions(pts[m], scale=size)
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.isnan(got[reg < 0]).all() and np.isfinite(got[reg >= 0]).all()
+    # one region for every point: the unmasked path
+    one = np.zeros(n, dtype=np.int64)
+    assert np.array_equal(model.compositions(pts, one),
+                          model.region_functions[0].compositions(pts, scale=size))
