@@ -40,8 +40,8 @@ PNG = HERE / "scaling.png"
 SWEEP_MODEL = "paper_h2"
 ALPHAS = (0.2, 0.1, 0.05)
 RESOLUTIONS = (6, 7, 8, 9, 10)
-# the large point: VM305 plate graded along x, alpha 0.002 (fine grading), depth limit 10, no smoothing
-BIG = {"model": "vm305_plate", "resolution": 4, "alpha": 0.002, "max_level": 10, "smooth": False}
+# the large point: VM305 plate graded along x, alpha 0.002 (fine grading), depth limit 10, default smoothing
+BIG = {"model": "vm305_plate", "resolution": 4, "alpha": 0.002, "max_level": 10, "smooth": True}
 
 
 def run_point(model: str, resolution: int, alpha: float, *, max_level: int | None = None,

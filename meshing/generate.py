@@ -81,6 +81,7 @@ def generate_mesh(
     smoothing_iterations: int = 4,
     min_angle: float = 26.0,
     progress: Callable[[str, int, int], None] | None = None,
+    smooth_templates: bool = False,
 ) -> Mesh:
     """Mesh a BALANCED material quadtree of ``model``.
 
@@ -98,6 +99,8 @@ def generate_mesh(
         tree's ``alpha`` as fidelity limit.
     progress : optional callback ``progress(stage, done, total)`` (stages triangulate, smooth,
         compositions, done).
+    smooth_templates : also move the nodes that only template elements use (default False: those are
+        already at least 26.57 degrees; moving them cost 24 s of 30 on a 1.4-million-element mesh).
 
     Returns a :class:`Mesh` with node/element compositions, node_sets and edge_sets for every named
     curve (edge sets list all elements along the curve, both sides on an interface), and ``info``
@@ -126,24 +129,37 @@ def generate_mesh(
         t1 = time.perf_counter()
         cons = np.vstack([np.column_stack([cn[:-1], cn[1:]]) for cn in tri.curve_nodes if len(cn) >= 2]
                          or [np.zeros((0, 2), np.int64)])
-        T_ = tri.triangles
+        # by default only the elements that touch a node some zone/CDT triangle uses take part (the nodes
+        # of template elements only stay put, so the rest would be work without effect)
+        if smooth_templates or tri.structured is None:
+            act_t = np.ones(len(tri.triangles), bool)
+            act_q = np.ones(len(tri.quads), bool)
+        else:
+            act_t = ~tri.structured[tri.triangles].all(axis=1)
+            act_q = ~tri.structured[tri.quads].all(axis=1) if len(tri.quads) else np.zeros(0, bool)
+        fixed = tri.fixed if (smooth_templates or tri.structured is None) else (tri.fixed | tri.structured)
+        T_ = tri.triangles[act_t]
+        treg_a = tri.tri_region[act_t]
+        Q_a, qreg_a = tri.quads[act_q], tri.quad_region[act_q]
         fstats = []
         V = None
         nt = len(T_)
         for rnd in range(2):
-            T_, fs_ = flip_edges(model, P, T_, tri.tri_region, cons, alpha=float(tree.alpha),
+            T_, fs_ = flip_edges(model, P, T_, treg_a, cons, alpha=float(tree.alpha),
                                  variation=None if V is None else V[:nt])
             Vt = fs_.pop("variation")
             V = Vt if V is None else np.concatenate([Vt, V[nt:]])
             fstats.append(fs_)
             if rnd == 1:
                 break
-            P, smooth_stats = _smooth(model, P, T_, tri.tri_region, tri.curve_nodes, tri.fixed,
-                                      alpha=float(tree.alpha), chord_tolerance=ctol, quads=tri.quads,
-                                      quad_region=tri.quad_region, iterations=smoothing_iterations,
-                                      variation=None if len(V) != nt + len(tri.quads) else V)
+            P, smooth_stats = _smooth(model, P, T_, treg_a, tri.curve_nodes, fixed,
+                                      alpha=float(tree.alpha), chord_tolerance=ctol, quads=Q_a,
+                                      quad_region=qreg_a, iterations=smoothing_iterations,
+                                      variation=None if len(V) != nt + len(Q_a) else V)
             V = smooth_stats.pop("variation")
-        tri.triangles = T_
+        T_full = tri.triangles.copy()
+        T_full[act_t] = T_
+        tri.triangles = T_full
         smooth_stats = dict(smooth_stats, flips=[f["flips"] for f in fstats])
         timings["smooth"] = time.perf_counter() - t1
     report("compositions", 0.8)
@@ -251,6 +267,7 @@ def generate_mesh(
         "snap": float(snap),
         "smooth": bool(smooth),
         "smoothing_iterations": int(smoothing_iterations),
+        "smooth_templates": bool(smooth_templates),
         "alpha": float(tree.alpha),
         "n_nodes": int(n_nodes),
         "n_elements": int(sum(b.n_elements for b in blocks)),

@@ -155,6 +155,7 @@ class Triangulation:
     quads : (q, 4) int64 CCW (only with ``quads=True``); quad_region : (q,) int64
     curve_nodes : one (p_i,) int64 array per ``disc.curves[i]``: the mesh nodes along the curve, in order
     fixed : (n,) bool, nodes that must never move (model vertices, curve end points)
+    structured : (n,) bool, nodes used by template elements only (the smoothing leaves them by default)
     disc : the discretisation used
     """
 
@@ -167,6 +168,7 @@ class Triangulation:
     fixed: NDArray[np.bool_]
     disc: Discretisation
     info: dict[str, Any] = field(default_factory=dict)
+    structured: NDArray[np.bool_] | None = None
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -308,6 +310,8 @@ def _decimate_curves(
     smallest leaf side along it and the skipped points are within ``0.75 * ctol`` of it; chords whose
     midpoint is then farther than ``ctol`` from the true curve (``model.project``) get their points back.
     Returns the new polylines and, per curve, the removed points."""
+    if all(c.straight or len(p) <= 2 for c, p in zip(disc.curves, curve_pts)):
+        return list(curve_pts), []
     hb = tree.type == int(QuadrantType.HET_BOUND)
     if not hb.any():
         hb = np.ones(tree.n_leaves, bool)
@@ -973,7 +977,15 @@ def triangulate(
     # which Homo, undeformed leaves have extra global points on their sides?
     cand = np.flatnonzero(is_homo & ~g_moved_leaf)
     sub_ids, sub_off = _gather(leaf_ids, leaf_off, cand)
-    _, new_off, _ = _densify(sub_ids, sub_off, True, Pt.xy, Pt.tree, tol)
+    # only points that are not unmoved grid points can be extra: on a side of a balanced leaf the only
+    # grid points are its corners and its hanging midpoint, both already in its ring
+    maybe = np.ones(len(Pt.xy), bool)
+    maybe[gid[~moved]] = False
+    maybe_ids = np.flatnonzero(maybe)
+    if len(maybe_ids):
+        _, new_off, _ = _densify(sub_ids, sub_off, True, Pt.xy, cKDTree(Pt.xy[maybe_ids]), tol, maybe_ids)
+    else:
+        new_off = sub_off
     extra = np.diff(new_off) > np.diff(sub_off)
     template = np.zeros(n_leaves, bool)
     template[cand[~extra]] = True
@@ -1190,6 +1202,8 @@ def triangulate(
         tpl_tris.append(loc[sel][:, T].reshape(-1, 3))
         tpl_reg.append(np.repeat(tree.region[tl[sel]], len(T)))
     triangles = np.vstack([cdt_tri] + tpl_tris) if tpl_tris else cdt_tri
+    from_cdt = np.zeros(len(triangles), bool)
+    from_cdt[: len(cdt_tri)] = True
     tri_region = np.concatenate([cdt_reg] + tpl_reg).astype(np.int64) if tpl_reg else cdt_reg
     Q = np.vstack(quad_list).astype(np.int64) if quad_list else np.zeros((0, 4), np.int64)
     Qr = np.concatenate(quad_reg).astype(np.int64) if quad_reg else np.zeros(0, np.int64)
@@ -1203,7 +1217,7 @@ def triangulate(
     triangles[flip] = triangles[flip][:, [0, 2, 1]]
     nondeg = np.abs(ar) > model.tolerances.area * 1e-3
     n_degenerate = int((~nondeg).sum())
-    triangles, tri_region = triangles[nondeg], tri_region[nondeg]
+    triangles, tri_region, from_cdt = triangles[nondeg], tri_region[nondeg], from_cdt[nondeg]
 
     # ---- compact ---------------------------------------------------------------------------------------
     used = np.zeros(len(P), bool)
@@ -1224,6 +1238,9 @@ def triangulate(
     cur_off2 = np.concatenate([[0], np.cumsum(np.bincount(np.repeat(np.arange(len(c_off) - 1), np.diff(c_off))[keepc], minlength=len(c_off) - 1))]).astype(np.int64)
     cur_ids2, cur_off2, _ = _densify(cur_ids2, cur_off2, False, points, pt_tree, tol)
     curve_nodes = [cur_ids2[cur_off2[i]:cur_off2[i + 1]] for i in range(len(c_off) - 1)]
+    # nodes of template elements only (no zone / CDT triangle uses them)
+    structured = np.ones(len(points), bool)
+    structured[triangles[from_cdt].ravel()] = False
     fixed = np.zeros(len(points), bool)
     vt_used = vid[used[vid]] if len(vid) else vid
     fixed[new_index[vt_used]] = True
@@ -1248,4 +1265,4 @@ def triangulate(
     }
     log.debug("triangulate: %s", info)
     return Triangulation(points, triangles.astype(np.int64), tri_region, Q.astype(np.int64), Qr,
-                         curve_nodes, fixed, disc, info)
+                         curve_nodes, fixed, disc, info, structured)

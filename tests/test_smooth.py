@@ -129,8 +129,12 @@ def test_min_angle_improves_on_curved_model():
     sm = generate_mesh(model, tree, smooth=True)
     a0 = element_quality(raw)["min_angle"]
     a1 = element_quality(sm)["min_angle"]
-    assert a1.min() > a0.min()
-    assert np.percentile(a1, 1) > np.percentile(a0, 1)
+    # the zone is already Triangle quality (>= 26 degrees) and the templates keep 26.57: smoothing may
+    # not lower the smallest angle and raises the average one
+    assert a1.min() >= a0.min() - 1e-9
+    assert a1.mean() > a0.mean()
+    # the nodes that only template elements use did not move (default smooth_templates=False)
+    assert sm.info["smooth_templates"] is False
 
 
 def test_straight_model_keeps_templates_quality():
@@ -138,3 +142,18 @@ def test_straight_model_keeps_templates_quality():
     tree = _tree(model, 5)
     mesh = generate_mesh(model, tree)
     assert element_quality(mesh)["min_angle"].min() >= 26.5
+
+
+def test_template_only_nodes_stay_put():
+    """By default the smoothing moves only nodes that a zone (Triangle/CDT) element uses."""
+    model = lone_disk()
+    tree = _tree(model, 6)
+    tri = triangulate(model, tree)
+    sm = generate_mesh(model, tree, smooth=True)
+    st = tri.structured
+    assert st is not None and st.any() and (~st).any()
+    np.testing.assert_array_equal(sm.points[st], tri.points[st])
+    assert not np.array_equal(sm.points[~st], tri.points[~st])
+    full = generate_mesh(model, tree, smooth=True, smooth_templates=True)
+    assert full.info["smooth_templates"] is True
+    assert len(full.points) == len(sm.points)
