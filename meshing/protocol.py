@@ -135,7 +135,10 @@ class MeshableModel(Protocol):
         """
 
     def box_cells(self, box: NDArray[np.float64]) -> list[Cell]:
-        """The cells of a cut box ``[x0, y0, x1, y1]``: OCCT Common of the box with each region."""
+        """The cells of a cut box ``[x0, y0, x1, y1]``: OCCT Common of the box with each region.
+
+        Optional companion: ``box_cells_many(boxes (m, 4)) -> list of m cell lists`` (the same cells for
+        many boxes of one level at once); the quadtree uses it when the model has it."""
 
     def lipschitz(self, region: int) -> float | None:
         """An upper bound of |M(p) - M(q)| / |p - q| (Euclidean norm of eq. 2) inside ``region``.

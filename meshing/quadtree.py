@@ -193,9 +193,15 @@ def _evaluate(
     cut = np.flatnonzero(state == BoxState.CUT)
     cells: dict[int, list[Cell]] = {}
     if need_cells:
-        for i in cut.tolist():
-            cells[i] = list(model.box_cells(boxes[i]))
-            st.box_cells_calls += 1
+        many = getattr(model, "box_cells_many", None)
+        if many is not None and len(cut) > 1:
+            for i, c in zip(cut.tolist(), many(boxes[cut])):
+                cells[i] = list(c)
+            st.box_cells_calls += len(cut)
+        else:
+            for i in cut.tolist():
+                cells[i] = list(model.box_cells(boxes[i]))
+                st.box_cells_calls += 1
     side = boxes[0, 2] - boxes[0, 0] if m else 0.0
     # all samples of the level: quadrants first, then cells
     qpts = quadrant_samples(boxes[inside, :2], np.full(inside.size, side), n).reshape(-1, 2)

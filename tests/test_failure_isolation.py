@@ -112,6 +112,9 @@ def _fail_at(model: HetObject, where: tuple[float, float], exc_type: type[BaseEx
                 raise exc_type(f"OCCT Common failed on box [{x0:.6g}, {y0:.6g}, {x1:.6g}, {y1:.6g}]")
             return super().box_cells(box)
 
+        def box_cells_many(self, boxes):  # the quadtree's batched call goes through box_cells here
+            return [self.box_cells(b) for b in boxes]
+
     model.__class__ = OneBadBox
     return model
 
@@ -145,6 +148,25 @@ def test_real_common_failure_names_the_box() -> None:
     assert "box [" in str(ei.value) or "box (" in str(ei.value), str(ei.value)
 
 
+def test_batched_common_failure_falls_back_box_by_box() -> None:
+    """When the one-Boolean-per-region batch of ``box_cells_many`` fails, every box is done on its own:
+    the same mesh, byte for byte."""
+    calls: list[int] = []
+
+    class BatchFails(HetObject):
+        def _common_many(self, box_faces, r):
+            calls.append(len(box_faces))
+            return None
+
+    model = _plate().evaluate(MATS)
+    model.__class__ = BatchFails
+    m1 = hc.mesh(model, 4, 0.2)
+    assert calls and max(calls) > 1
+    ref = hc.mesh(_plate().evaluate(MATS), 4, 0.2)
+    assert np.array_equal(m1.points, ref.points)
+    assert np.array_equal(m1.blocks[0].nodes, ref.blocks[0].nodes)
+
+
 BOX_MODEL = textwrap.dedent('''
     import numpy as np
     import build123d as bd
@@ -162,6 +184,9 @@ BOX_MODEL = textwrap.dedent('''
             if x0 <= 0.5 <= x1 and y0 <= 0.1 <= y1:
                 raise EXC(f"OCCT Common failed on box [{{x0:.6g}}, {{y0:.6g}}, {{x1:.6g}}, {{y1:.6g}}]")
             return super().box_cells(box)
+
+        def box_cells_many(self, boxes):
+            return [self.box_cells(b) for b in boxes]
 
     plate = Feature(bd.Rectangle(2, 1, align=None), Uniform((1, 0)), "plate")
     inc = Feature(bd.Pos(0.3, 0.1) * bd.Circle(0.2), Uniform((0, 1)), "inc")
