@@ -8,8 +8,8 @@ Each example's model is built once (its import is not timed), then ``hetcad.mesh
 **mesh_options)`` runs twice and the faster wall time is reported (the first run warms caches). Minimum
 angle and the share of elements below 20 degrees come from :mod:`meshing.quality`; the largest element
 variation is measured by dense sampling (:func:`meshing.verify.element_variation`, 28 points per
-triangle), once over all elements and once without the elements in leaves the depth limit left above
-alpha (those cannot meet alpha: the example's ``max_level`` stopped them). Writes the "## Examples"
+triangle), once over all elements and once without the elements that reach into leaves the depth limit
+left above alpha (those cannot meet alpha: the example's ``max_level`` stopped them). Writes the "## Examples"
 section of benchmarks/RESULTS.md.
 """
 
@@ -30,16 +30,21 @@ EXAMPLES = ("paper_h2", "vm305_plate", "plate_holes_build123d", "plate_holes_cad
 
 
 def _above_alpha_elements(mesh: Any, tree: Any) -> Any:
-    """(m,) bool: elements whose centroid lies in a leaf kept above alpha by the depth limit."""
+    """(m,) bool: elements with a corner (or their centroid) in a leaf kept above alpha by the depth limit."""
     import numpy as np
 
-    cents = np.vstack([mesh.points[b.corners].mean(axis=1) for b in mesh.blocks])
-    out = np.zeros(len(cents), bool)
+    pts = [np.vstack([mesh.points[b.corners].mean(axis=1) for b in mesh.blocks])]
+    nc = max(b.corners.shape[1] for b in mesh.blocks)
+    for j in range(nc):
+        pts.append(np.vstack([mesh.points[b.corners[:, min(j, b.corners.shape[1] - 1)]] for b in mesh.blocks]))
+    out = np.zeros(len(pts[0]), bool)
     if not tree.above_alpha.any():
         return out
-    bx = tree.boxes()[tree.above_alpha]
-    for b in bx:
-        out |= (cents[:, 0] >= b[0]) & (cents[:, 0] <= b[2]) & (cents[:, 1] >= b[1]) & (cents[:, 1] <= b[3])
+    eps = 1e-9 * float(tree.size)
+    for b in tree.boxes()[tree.above_alpha]:
+        for p in pts:
+            out |= ((p[:, 0] >= b[0] - eps) & (p[:, 0] <= b[2] + eps) & (p[:, 1] >= b[1] - eps)
+                    & (p[:, 1] <= b[3] + eps))
     return out
 
 
