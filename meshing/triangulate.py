@@ -140,6 +140,10 @@ ZONE_AREA = 1.0
 """Largest zone element area, in units of the square of the side of the leaf holding its centroid (a
 template leaf is two triangles of 0.5; 1.0 measured 14 % fewer elements than 0.55 on paper_h2, same fidelity)."""
 
+ZONE_ROUNDS = 4
+"""Zone runs at most (each adds the template leaves Triangle put a side point on, with their neighbours);
+after the last one the leaves still getting side points are triangulated as plain CDT pieces."""
+
 ZONE_MAX_ANGLE = 26.5
 """The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
 so a higher bound would make Triangle split every template side next to the zone."""
@@ -534,6 +538,7 @@ def _refine_zone(
     coords, cidx = coords[~last], cidx[~last]
     d, gid = Pt.tree.query(coords, distance_upper_bound=tol)
     if not np.all(np.isfinite(d)):
+        log.debug("triangulate: zone run rejected: a piece vertex is not a global point")
         return None
     gid = gid.astype(np.int64)
     nxt = np.arange(len(gid)) + 1
@@ -615,6 +620,7 @@ def _refine_zone(
             inp["holes"] = holes
         res = _triangle.triangulate(inp, f"pq{min_angle:.6g}AQ")
     except Exception:  # pragma: no cover - Triangle refused the input
+        log.debug("triangulate: zone run rejected: Triangle refused the PSLG")
         return None
 
     # leaf lookup for the refinement criteria
@@ -630,6 +636,7 @@ def _refine_zone(
         tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
         att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
         if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
+            log.debug("triangulate: zone run rejected: Triangle changed or dropped input vertices")
             return None
         inside = att > 0
         c = tv[tt].mean(axis=1)
@@ -644,6 +651,7 @@ def _refine_zone(
         same = np.zeros(len(tt), bool)
         same[idx[qi[preg[pj] == att[idx[qi]] - 1]]] = True
         if np.any(inside & ~same & (ar > area_tol)):
+            log.debug("triangulate: zone run rejected: an element lies outside its region's pieces")
             return None
         if n_passes >= max_passes:
             break
@@ -682,6 +690,7 @@ def _refine_zone(
         try:
             res = _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
         except Exception:  # pragma: no cover
+            log.debug("triangulate: zone run rejected: Triangle refused a refinement pass")
             return None
         n_passes += 1
     tt, att = tt[inside], att[inside] - 1
@@ -689,6 +698,7 @@ def _refine_zone(
     got = np.bincount(att, weights=ar, minlength=model.n_regions)
     want = np.bincount(preg, weights=shapely.area(polys), minlength=model.n_regions)
     if not np.all(np.abs(got - want) <= np.maximum(area_tol * n_p, 1e-9 * want)):
+        log.debug("triangulate: zone run rejected: the result does not tile the pieces (area per region)")
         return None
     used = np.zeros(len(tv), bool)
     used[tt.ravel()] = True
@@ -1133,7 +1143,7 @@ def triangulate(
 
             for _ in range(ring_layers - 1):
                 in_ring |= _neighbours(in_ring)
-            for _round in range(6):
+            for _round in range(ZONE_ROUNDS):
                 ring = tl_[in_ring]
                 flat, off = _gather(leaf_ids, leaf_off, ring)
                 rpoly = shapely.polygons(shapely.linearrings(Pt.xy[flat], indices=np.repeat(np.arange(len(ring)), np.diff(off)))) if len(ring) else np.zeros(0, dtype=object)
@@ -1155,7 +1165,7 @@ def triangulate(
                     pi_, hi_ = tst.query(shapely.points(new_xy), predicate="dwithin", distance=tol)
                     sel_ = ~in_ring[hi_]
                     log.log(5, "zone growth: %s", [(new_xy[a_].round(4).tolist(), tb_[b_].round(3).tolist()) for a_, b_ in zip(pi_[sel_], hi_[sel_])][:6])
-                if not grow.any():
+                if not grow.any() or _round == ZONE_ROUNDS - 1:
                     break
                 in_ring |= _neighbours(grow)
                 zres = None  # a template leaf got a side point: retry with it in the zone
@@ -1164,14 +1174,37 @@ def triangulate(
                 if len(zres[3]):
                     Pt.xy = np.vstack([Pt.xy, zres[3]])
                     Pt._tree = None
-                zres = zres[:3]
-                zres[2]["rounds"] = _round + 1
+                info_z = zres[2]
+                info_z["rounds"] = _round + 1
+                info_z["n_fixup_leaves"] = 0
+                if grow.any():
+                    # still growing after the last round: the few template leaves with a Steiner point on a
+                    # side become plain CDT pieces of their ring with those points (conforming, their
+                    # angles are not bounded)
+                    fix = tl_[grow]
+                    fflat, foff = _gather(leaf_ids, leaf_off, fix)
+                    fflat, foff, _ = _densify(fflat, foff, True, Pt.xy, Pt.tree, tol)
+                    fpoly = shapely.polygons(shapely.linearrings(Pt.xy[fflat], indices=np.repeat(np.arange(len(fix)), np.diff(foff))))
+                    ftri, fidx = shapely.get_parts(shapely.constrained_delaunay_triangles(fpoly), return_index=True)
+                    fc = shapely.get_coordinates(ftri).reshape(-1, 4, 2)[:, :3]
+                    dd, jj = Pt.tree.query(fc.reshape(-1, 2), distance_upper_bound=tol)
+                    if not np.all(np.isfinite(dd)):
+                        raise MeshingError("triangulate: a fix-up CDT vertex is not a global point (internal error)")
+                    template[fix] = False
+                    zres = (np.vstack([zres[0], jj.reshape(-1, 3).astype(np.int64)]),
+                            np.concatenate([zres[1], tree.region[fix][fidx].astype(np.int64)]), info_z)
+                    info_z["n_fixup_leaves"] = int(len(fix))
+                    log.debug("triangulate: zone still growing after %d rounds; %d template leaves as CDT pieces",
+                              ZONE_ROUNDS, len(fix))
+                else:
+                    zres = zres[:3]
         if zres is not None:
             cdt_tri, cdt_reg, zone_info = zres
             n_refined, n_steiner = len(polys), zone_info["n_steiner"]
         else:
             if zone:
-                log.warning("triangulate: the zone triangulation did not tile the cut pieces; per-leaf refinement used")
+                log.warning("triangulate: the zone triangulation was rejected (see the debug log); per-leaf "
+                            "refinement used")
             cdt_tri, cdt_reg, n_refined, n_steiner = _refine_pieces(polys, preg, pleaf, leaf_poly, cdt_tri, tidx, Pt,
                                                                     tol, float(min_angle), model.tolerances.area)
     timings["refine"] = time.perf_counter() - t0

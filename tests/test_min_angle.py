@@ -98,3 +98,21 @@ def test_paper_example_after_smoothing():
     assert q.min() > 18.0
     assert (q < 20).sum() <= 4
     assert not check_conforming(mesh)
+
+
+@pytest.mark.parametrize("name,res", [("lone_disk", 6), ("sliver", 5), ("tangent_circle", 6)])
+def test_zone_fixup_after_last_round_conforms(monkeypatch, name, res):
+    """When the zone still grows after its last round, the template leaves that got a Steiner point on a
+    side become CDT pieces: the mesh stays conforming, tiles the model and keeps its regions."""
+    import meshing.triangulate as tr
+
+    monkeypatch.setattr(tr, "ZONE_ROUNDS", 1)
+    model = ALL_FACTORIES[name]()
+    tree = balanced(build_quadtree(model, res, 0.2, max_level=res + 2), model)
+    tri = triangulate(model, tree, ring_layers=1)
+    assert tri.info["zone"]["n_fixup_leaves"] > 0
+    mesh = _raw_mesh(model, tri)
+    assert not check_conforming(mesh)
+    assert not check_regions(mesh, model)
+    assert not check_area(mesh, model, 2e-2 if name in CURVED else 1e-9)
+    assert not check_boundary(mesh, model, 1.01 * tri.info["chord_tolerance"])
