@@ -506,7 +506,7 @@ def _refine_pieces(
 def _refine_zone(
     model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
     pleaf: NDArray[np.int64], Pt: _Points, tol: float, min_angle: float, area_tol: float,
-    hole_xy: NDArray[np.float64], protected: NDArray[np.bool_], max_passes: int = 6,
+    protected: NDArray[np.bool_], max_passes: int = 6,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any]] | None:
     """Quality triangulation of the whole cut zone (all CDT pieces) in ONE Triangle run.
 
@@ -521,8 +521,8 @@ def _refine_zone(
     several leaves of the zone, so two checks drive refinement passes (Triangle's ``r`` with per-triangle
     area limits): an element larger than ``ZONE_AREA`` x the square of the side of the leaf holding its centroid,
     and an element not inside one leaf whose composition variation (sampled on the 28-point lattice of
-    :func:`meshing.verify.element_variation`) exceeds the tree's alpha. ``hole_xy`` (h, 2): one point
-    inside every template leaf (Triangle eats the area outside the zone from there).
+    :func:`meshing.verify.element_variation`) exceeds the tree's alpha. The area outside the pieces
+    (void, templates) is found by a plain CDT first: its triangles' centroids are Triangle's holes.
 
     Returns (triangles, regions, info, new points) or ``None`` when Triangle's result does not tile the pieces (the
     caller then falls back to the per-leaf refinement).
@@ -607,8 +607,6 @@ def _refine_zone(
     n_in = len(Vx)
     seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys)), preg + 1.0, np.zeros(n_p)])
     inp: dict[str, Any] = {"vertices": Vx, "segments": Sl.astype(np.int32), "regions": seeds}
-    if len(hole_xy):
-        inp["holes"] = np.asarray(hole_xy, dtype=np.float64)
     try:
         # a plain CDT first: its triangles outside every piece give the hole points (void, templates)
         res0 = _triangle.triangulate(inp, "pYYAQ")
@@ -1151,7 +1149,7 @@ def triangulate(
                 zreg = np.concatenate([preg, tree.region[ring].astype(np.int64)])
                 zleaf = np.concatenate([pleaf, ring.astype(np.int64)])
                 zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                    model.tolerances.area, np.zeros((0, 2)), protected)
+                                    model.tolerances.area, protected)
                 if zres is None:
                     break
                 new_xy = zres[3]
@@ -1161,10 +1159,6 @@ def triangulate(
                     grow[hit] = True
                     grow &= ~in_ring
                 log.debug("triangulate: zone round %d: %d template leaves join", _round, int(grow.sum()))
-                if grow.any() and log.isEnabledFor(5):
-                    pi_, hi_ = tst.query(shapely.points(new_xy), predicate="dwithin", distance=tol)
-                    sel_ = ~in_ring[hi_]
-                    log.log(5, "zone growth: %s", [(new_xy[a_].round(4).tolist(), tb_[b_].round(3).tolist()) for a_, b_ in zip(pi_[sel_], hi_[sel_])][:6])
                 if not grow.any() or _round == ZONE_ROUNDS - 1:
                     break
                 in_ring |= _neighbours(grow)
