@@ -11,7 +11,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
-from meshing.mesh import Mesh
+from meshing.mesh import ElementBlock, Mesh
 from meshing.protocol import BoxState, MeshableModel
 from meshing.tree import MaterialQuadtree, QuadrantType
 from meshing.verify import conformity_problems, element_edges, element_variation
@@ -234,3 +234,20 @@ def grid_tree(model: MeshableModel, level: int, coarse: int | None = None) -> Ma
             changed = True
     items = sorted((l, x, y) for (x, y), l in leaves.items())
     return tree_from_leaves(model, origin, size, level, items)
+
+
+def raw_mesh(model: MeshableModel, tri) -> Mesh:
+    """The bare :class:`meshing.triangulate.Triangulation` ``tri`` as a linear-triangle Mesh (zero
+    compositions), for the geometric checks."""
+    k = model.n_materials
+    return Mesh(tri.points, (ElementBlock("triangle", tri.triangles),), tri.tri_region,
+                np.zeros((len(tri.points), k)), np.zeros((len(tri.triangles), k)),
+                model.region_names, model.material_names)
+
+
+def triangulation_problems(model: MeshableModel, tri, rel: float) -> list[str]:
+    """Conformity, regions, area (``rel``) and boundary (the triangulation's own chord tolerance) of a
+    bare triangulation: an empty list when all hold."""
+    mesh = raw_mesh(model, tri)
+    return (check_conforming(mesh) + check_regions(mesh, model) + check_area(mesh, model, rel)
+            + check_boundary(mesh, model, 1.01 * tri.info["chord_tolerance"]))

@@ -6,23 +6,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from meshcheck import check_area, check_boundary, check_conforming, check_regions
-from synthetic import ALL_FACTORIES, disk_in_square, tangent_circle
+from meshcheck import check_conforming, triangulation_problems
+from synthetic import ALL_FACTORIES
 from meshing.balance import balanced
 from meshing.generate import generate_mesh
-from meshing.mesh import ElementBlock, Mesh
 from meshing.quadtree import build_quadtree
 from meshing.triangulate import _tri_min_angle, triangulate
 from hetcad.errors import MeshingError
 
 CURVED = {"disk_in_square", "tangent_circle", "lone_disk"}
-
-
-def _raw_mesh(model, tri) -> Mesh:
-    k = model.n_materials
-    return Mesh(tri.points, (ElementBlock("triangle", tri.triangles),), tri.tri_region,
-                np.zeros((len(tri.points), k)), np.zeros((len(tri.triangles), k)),
-                model.region_names, model.material_names)
 
 
 @pytest.fixture(scope="module")
@@ -40,12 +32,7 @@ def test_refined_triangulation_is_conforming_and_not_worse(trees, name):
     plain = triangulate(model, tree, min_angle=0)
     good = triangulate(model, tree, min_angle=28)
     assert plain.info["n_steiner"] == 0 and plain.info["n_refined_pieces"] == 0
-    mesh = _raw_mesh(model, good)
-    rel = 2e-2 if name in CURVED else 1e-9
-    assert not check_conforming(mesh)
-    assert not check_regions(mesh, model)
-    assert not check_area(mesh, model, rel)
-    assert not check_boundary(mesh, model, 1.01 * good.info["chord_tolerance"])
+    assert not triangulation_problems(model, good, 2e-2 if name in CURVED else 1e-9)
     a0 = _tri_min_angle(plain.points, plain.triangles)
     a1 = _tri_min_angle(good.points, good.triangles)
     assert a1.min() >= a0.min() - 1e-9
@@ -111,8 +98,4 @@ def test_zone_fixup_after_last_round_conforms(monkeypatch, name, res):
     tree = balanced(build_quadtree(model, res, 0.2, max_level=res + 2), model)
     tri = triangulate(model, tree, ring_layers=1)
     assert tri.info["zone"]["n_fixup_leaves"] > 0
-    mesh = _raw_mesh(model, tri)
-    assert not check_conforming(mesh)
-    assert not check_regions(mesh, model)
-    assert not check_area(mesh, model, 2e-2 if name in CURVED else 1e-9)
-    assert not check_boundary(mesh, model, 1.01 * tri.info["chord_tolerance"])
+    assert not triangulation_problems(model, tri, 2e-2 if name in CURVED else 1e-9)

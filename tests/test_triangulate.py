@@ -8,8 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from meshcheck import (boundary_edges, check_area, check_boundary, check_conforming, check_fidelity,
-                       check_regions, grid_tree, in_above_alpha_leaves, tree_from_leaves)
+from meshcheck import (boundary_edges, check_area, check_boundary, check_conforming, check_fidelity, check_regions, grid_tree, in_above_alpha_leaves, raw_mesh, tree_from_leaves, triangulation_problems)
 from synthetic import ALL_FACTORIES, disk_in_square, dyadic_rectangle, unit_square_linear
 from meshing.balance import balanced
 from meshing.generate import generate_mesh
@@ -23,13 +22,6 @@ CURVED = {"disk_in_square", "tangent_circle", "lone_disk"}
 
 def _cross(u, v):
     return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-
-
-def _raw_mesh(model, tri) -> Mesh:
-    k = model.n_materials
-    return Mesh(tri.points, (ElementBlock("triangle", tri.triangles),), tri.tri_region,
-                np.zeros((len(tri.points), k)), np.zeros((len(tri.triangles), k)),
-                model.region_names, model.material_names)
 
 
 def _all_checks(mesh, model, alpha=None, rel_area=1e-9):
@@ -72,7 +64,7 @@ def test_template_in_tree(mask):
                     leaves[(x + dx, y + dy)] = 3
     tree = tree_from_leaves(model, (0.0, 0.0), 1.0, 3, sorted((l, x, y) for (x, y), l in leaves.items()))
     tri = triangulate(model, tree)
-    mesh = _raw_mesh(model, tri)
+    mesh = raw_mesh(model, tri)
     assert not check_conforming(mesh)
     assert not check_area(mesh, model, 1e-12)
     c = tri.points[tri.triangles].mean(axis=1)
@@ -108,12 +100,7 @@ def test_synthetic_models_margin_tree(name):
     model = ALL_FACTORIES[name]()
     tree = grid_tree(model, 5)
     tri = triangulate(model, tree)
-    mesh = _raw_mesh(model, tri)
-    rel = 2e-2 if name in CURVED else 1e-9
-    assert not check_conforming(mesh)
-    assert not check_regions(mesh, model)
-    assert not check_area(mesh, model, rel)
-    assert not check_boundary(mesh, model, 1.01 * tri.info["chord_tolerance"])
+    assert not triangulation_problems(model, tri, 2e-2 if name in CURVED else 1e-9)
     if name not in CURVED and name != "sliver":
         assert tri.info["n_snapped"] > 0
 
