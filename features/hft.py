@@ -41,7 +41,7 @@ from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Edge, TopoDS_Face, TopoDS_Shape
 
 from features.geometry import AREA_EPS, as_face, face_area, face_edges, face_normal_z, shape_bounds, to_edge, to_face
-from features.occ import IndexedMapOfShape, _compound, unwrap
+from features.occ import IndexedMapOfShape, _compound, shapes_of, unwrap
 from hetcad.errors import ModelError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -391,7 +391,7 @@ class _NoFuse:
 
 
 def _images(builder: Any, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
-    mod = list(builder.Modified(shape))
+    mod = shapes_of(builder.Modified(shape)) if not isinstance(builder, _NoFuse) else []
     if mod:
         return mod
     if builder.IsDeleted(shape):

@@ -37,7 +37,7 @@ from OCP.TopoDS import TopoDS_Edge, TopoDS_Face
 
 from features.geometry import face_area, face_wires, shape_bounds, to_edge, to_face, to_vertex
 from features.hft import edge_lies_on
-from features.occ import IndexedMapOfShape, _compound, list_of_shapes
+from features.occ import IndexedMapOfShape, _compound, list_of_shapes, shapes_of
 from hetcad.errors import ModelError
 from hetcad.tolerances import Tolerances
 
@@ -700,7 +700,7 @@ class HetObject:
             for f in box_faces:
                 mod = op.Modified(f)
                 if mod.Size() > 0:
-                    out.append([to_face(g) for g in mod])
+                    out.append([to_face(g) for g in shapes_of(mod)])
                 elif op.IsDeleted(f):
                     out.append([])
                 else:

@@ -25,7 +25,7 @@ except ImportError:  # OCP 8.x
 
 import OCP
 
-__all__ = ["ListOfShape", "IndexedMapOfShape", "unwrap", "OCP_VERSION", "list_of_shapes"]
+__all__ = ["ListOfShape", "IndexedMapOfShape", "unwrap", "OCP_VERSION", "list_of_shapes", "shapes_of"]
 
 OCP_VERSION: str = getattr(OCP, "__version__", "unknown")
 
@@ -80,3 +80,22 @@ def list_of_shapes(shapes: list[TopoDS_Shape]) -> Any:
     for s in shapes:
         lst.Append(s)
     return lst
+
+
+def shapes_of(lst: Any) -> list[TopoDS_Shape]:
+    """The shapes of an OCCT list (``TopTools_ListOfShape`` / ``List_TopoDS_Shape``), in order.
+
+    Python iteration over these lists costs about 0.2 ms per list on both OCP 7.9 and 8.0 (measured:
+    210 one-face ``Modified`` lists of a batched Common, 45 ms iterated, 0.8 ms this way), so this reads a
+    copy with ``First``/``RemoveFirst``; the list itself is left as it was."""
+    n = lst.Size()
+    if n == 0:
+        return []
+    if n == 1:
+        return [lst.First()]
+    work = type(lst)(lst)
+    out = []
+    while work.Size():
+        out.append(work.First())
+        work.RemoveFirst()
+    return out
