@@ -78,7 +78,7 @@ def generate_mesh(
     chord_tolerance: float | None = None,
     snap: float = 0.2,
     smooth: bool = True,
-    smoothing_iterations: int = 4,
+    smoothing_iterations: int = 2,
     min_angle: float = 26.0,
     progress: Callable[[str, int, int], None] | None = None,
     smooth_templates: bool = False,
@@ -96,7 +96,9 @@ def generate_mesh(
     min_angle : quality bound (degrees, 0..34, 0 disables) of the Triangle run over the cut leaves
         and the template leaves around them (:func:`meshing.triangulate.triangulate`, step 4).
     smooth / smoothing_iterations : quality-driven relocation (:func:`meshing.smooth.smooth`) with the
-        tree's ``alpha`` as fidelity limit.
+        tree's ``alpha`` as fidelity limit. Two iterations by default: measured on the plate with holes,
+        the paper example and the twin part, a third and fourth raise the mean smallest angle by 0.05
+        degrees (43.02 -> 43.07 on the plate) and leave the smallest angle as it is, for twice the time.
     progress : optional callback ``progress(stage, done, total)`` (stages triangulate, smooth,
         compositions, done).
     smooth_templates : also move the nodes that only template elements use (default False: those are
