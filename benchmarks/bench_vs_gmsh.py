@@ -38,8 +38,8 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import (  # noqa: E402
-    Guarantee, guarantee, load_example, machine_markdown, measure, quality_figures, replace_sections,
-    table,
+    Guarantee, boundary_deviation, guarantee, load_example, machine_markdown, measure, quality_figures,
+    replace_sections, table,
 )
 from benchmarks.gmsh_peer import (  # noqa: E402
     GradientSizeField, constant_for_count, gmsh_mesh, tuned_gmsh_mesh, uniform_gmsh_mesh, write_brep,
@@ -167,8 +167,10 @@ def _deck(mesh: Any, model: Any, path: Path, analysis: Any = None) -> None:
 
 
 def _row(label: str, mesher: str, mesh: Any, g: Guarantee, mesh_s: float, deck_s: float,
-         rss: float | None, trace: float | None, extra: dict[str, Any]) -> dict[str, Any]:
+         rss: float | None, trace: float | None, extra: dict[str, Any], model: Any = None) -> dict[str, Any]:
     q = quality_figures(mesh)
+    if model is not None:
+        extra = dict(extra, boundary_deviation=boundary_deviation(mesh, model))
     return {"model": label, "mesher": mesher, "elements": mesh.n_elements, "nodes": mesh.n_nodes,
             "load1": os.getloadavg()[0],
             "mesh_s": mesh_s, "deck_s": deck_s, "rss_mib": rss, "tracemalloc_mib": trace,
@@ -206,6 +208,27 @@ def hetcad_mesh(model: Any, resolution: int, alpha: float, **opts: Any) -> Any:
     return mesh_model(model, resolution, alpha, **opts).mesh
 
 
+REPEATS = 3
+"""Each mesher's measured run is the best of this many (one when a run takes over REPEAT_LIMIT s)."""
+REPEAT_LIMIT = 5.0
+
+
+def best_of(fn: Any, repeats: int = REPEATS) -> tuple[Any, float, float | None]:
+    """``(result, best wall seconds of up to ``repeats`` runs, RSS delta of the first run)``: the first
+    run is measured with :func:`benchmarks.common.measure`; the others only for their time, and are
+    skipped when the first took over ``REPEAT_LIMIT`` s."""
+    with measure() as m:
+        out = fn()
+    best = m.seconds
+    for _ in range(repeats - 1):
+        if m.seconds > REPEAT_LIMIT:
+            break
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return out, best, m.rss_delta_mib
+
+
 def measure_traced(fn: Any, seconds: float, limit: float) -> Any:
     """A second run of ``fn`` under tracemalloc (its Python allocation peak), unless the untraced run
     took longer than ``limit`` seconds (then the figure is left out: tracemalloc slows Python)."""
@@ -233,16 +256,14 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
     work.mkdir(parents=True, exist_ok=True)
 
     # hetcad
-    with measure() as m:
-        mesh = hetcad_mesh(model, resolution, alpha)
-    mesh_s = m.seconds
+    mesh, mesh_s, rss = best_of(lambda: hetcad_mesh(model, resolution, alpha))
     an = _analysis_for_deck(ex, mesh)
     with measure() as d:
         _deck(mesh, model, work / f"{name}_hetcad.inp", an)
     tr = measure_traced(lambda: hetcad_mesh(model, resolution, alpha), mesh_s, trace_limit)
     g = guarantee(mesh, model, alpha, hb)
-    rows.append(_row(label, "hetcad", mesh, g, mesh_s, mesh_s + d.seconds, m.rss_delta_mib,
-                     tr.tracemalloc_mib, {}))
+    rows.append(_row(label, "hetcad", mesh, g, mesh_s, mesh_s + d.seconds, rss,
+                     tr.tracemalloc_mib, {"chord_tolerance": mesh.info.get("chord_tolerance")}, model))
     log(f"  hetcad: {mesh.n_elements} elements, {mesh_s:.2f} s, variation {g.max_variation:.4f}, "
         f"boundary edge {g.max_boundary_edge:.4g} (h_b {hb:.4g})")
     if not peers:
@@ -266,20 +287,31 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
                          "tuning_s": tune.seconds, "attempts": len(tune.attempts)})
             continue
         f, bf = tune.run.params["factor"], tune.run.params["boundary_factor"]
-        with measure() as m:
-            fld = GradientSizeField(model, alpha, hbv, n=grid)
-            run = gmsh_mesh(model, brep, callback=fld.callback(f, bf))
+        run, gm_s, gm_rss = best_of(lambda: gmsh_mesh(model, brep, callback=GradientSizeField(
+            model, alpha, hbv, n=grid).callback(f, bf)))
         an = _analysis_for_deck(ex, run.mesh)
         with measure() as d:
             _deck(run.mesh, model, work / f"{name}_{tag}.inp", an)
         tr = measure_traced(lambda: gmsh_mesh(model, brep, callback=GradientSizeField(
-            model, alpha, hbv, n=grid).callback(f, bf)), m.seconds, trace_limit)
+            model, alpha, hbv, n=grid).callback(f, bf)), gm_s, trace_limit)
         gg = guarantee(run.mesh, model, alpha, hbv)
-        rows.append(_row(label, mesher, run.mesh, gg, m.seconds, m.seconds + d.seconds,
-                         m.rss_delta_mib, tr.tracemalloc_mib,
-                         {"tuning_s": tune.seconds, "attempts": len(tune.attempts), "factor": f}))
-        log(f"  {mesher}: {run.mesh.n_elements} elements, {m.seconds:.2f} s (tuning {tune.seconds:.1f} s, "
+        rows.append(_row(label, mesher, run.mesh, gg, gm_s, gm_s + d.seconds,
+                         gm_rss, tr.tracemalloc_mib,
+                         {"tuning_s": tune.seconds, "attempts": len(tune.attempts), "factor": f}, model))
+        log(f"  {mesher}: {run.mesh.n_elements} elements, {gm_s:.2f} s (tuning {tune.seconds:.1f} s, "
             f"{len(tune.attempts)} runs, factor {f:.3g}), variation {gg.max_variation:.4f}")
+        # hetcad at the boundary accuracy Gmsh reached (its largest chord-to-curve distance), when that is
+        # looser than hetcad's default chord tolerance: the same guarantee AND the same geometric error
+        dev = rows[-1]["boundary_deviation"]
+        ctol = rows[0].get("chord_tolerance") or 0.0
+        if tag == "gmsh" and dev > 1.5 * ctol:
+            mesh2, s2, rss2 = best_of(lambda: hetcad_mesh(model, resolution, alpha, chord_tolerance=dev))
+            with measure() as d2:
+                _deck(mesh2, model, work / f"{name}_hetcad_dev.inp", _analysis_for_deck(ex, mesh2))
+            g2 = guarantee(mesh2, model, alpha, hb)
+            rows.append(_row(label, "hetcad (chord tolerance = Gmsh's deviation)", mesh2, g2, s2,
+                             s2 + d2.seconds, rss2, None, {"chord_tolerance": dev}, model))
+            log(f"  hetcad at Gmsh's boundary deviation {dev:.3g}: {mesh2.n_elements} elements, {s2:.2f} s")
 
     # uniform (Gmsh, constant size)
     uni = uniform_gmsh_mesh(model, brep, alpha, hb, steps=steps, max_elements=uniform_cap)
@@ -292,17 +324,16 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
                      "note": f"no constant size passed with <= {uniform_cap} elements"})
     else:
         h = uni.parameter
-        with measure() as m:
-            run = gmsh_mesh(model, brep, constant=h)
+        run, u_s, u_rss = best_of(lambda: gmsh_mesh(model, brep, constant=h))
         an = _analysis_for_deck(ex, run.mesh)
         with measure() as d:
             _deck(run.mesh, model, work / f"{name}_uniform.inp", an)
-        tr = measure_traced(lambda: gmsh_mesh(model, brep, constant=h), m.seconds, trace_limit)
+        tr = measure_traced(lambda: gmsh_mesh(model, brep, constant=h), u_s, trace_limit)
         g = guarantee(run.mesh, model, alpha, hb)
-        rows.append(_row(label, "uniform", run.mesh, g, m.seconds, m.seconds + d.seconds,
-                         m.rss_delta_mib, tr.tracemalloc_mib,
-                         {"tuning_s": uni.seconds, "attempts": len(uni.attempts), "size": h}))
-        log(f"  uniform: {run.mesh.n_elements} elements, size {h:.4g}, {m.seconds:.2f} s")
+        rows.append(_row(label, "uniform", run.mesh, g, u_s, u_s + d.seconds,
+                         u_rss, tr.tracemalloc_mib,
+                         {"tuning_s": uni.seconds, "attempts": len(uni.attempts), "size": h}, model))
+        log(f"  uniform: {run.mesh.n_elements} elements, size {h:.4g}, {u_s:.2f} s")
     for r in rows:
         r.update(resolution=resolution, alpha=alpha)
     return rows
@@ -363,18 +394,20 @@ def _verdict(r: dict[str, Any]) -> str:
 def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> str:
     head = ["model", "res", "alpha", "mesher", "elements", "nodes", "mesh s", "mesh+deck s",
             "RSS delta MiB", "tracemalloc MiB", "min angle", "max variation", "max bnd edge / h_b",
-            "guarantee", "tuning s (runs)", "load avg"]
+            "bnd deviation / h_b", "guarantee", "tuning s (runs)", "load avg"]
     body = []
     for r in rows:
         if "elements" not in r:
             body.append([r["model"], r.get("resolution"), r.get("alpha"), r["mesher"], "-", "-", "-", "-",
-                         "-", "-", "-", "-", "-", "not met: " + r.get("note", "no passing parameter"),
+                         "-", "-", "-", "-", "-", "-", "not met: " + r.get("note", "no passing parameter"),
                          f"{r.get('tuning_s', float('nan')):.1f} ({r.get('attempts', 0)})", "-"])
             continue
         body.append([r["model"], r["resolution"], r["alpha"], r["mesher"], r["elements"], r["nodes"],
                      float(r["mesh_s"]), float(r["deck_s"]), _mib(r["rss_mib"]), _mib(r["tracemalloc_mib"]),
                      float(r["min_angle"]), float(r["max_variation"]),
-                     float(r["max_boundary_edge"] / r["h_boundary"]), _verdict(r),
+                     float(r["max_boundary_edge"] / r["h_boundary"]),
+                     float(r["boundary_deviation"] / r["h_boundary"]) if "boundary_deviation" in r else "-",
+                     _verdict(r),
                      f"{r['tuning_s']:.1f} ({r['attempts']})" if "tuning_s" in r else "-",
                      f"{r.get('load1', float('nan')):.1f}"])
     ratios = []
@@ -382,13 +415,14 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
     for r in rows:
         by_model.setdefault(r["model"], {})[r["mesher"]] = r
     for model, d in by_model.items():
-        h = d.get("hetcad")
-        for key in ("gmsh (size field)", "gmsh (size field, h_b = hetcad's)"):
-            gm = d.get(key)
-            if h and gm and "elements" in gm and "elements" in h:
-                ratios.append([model, key, h["elements"] / gm["elements"], h["mesh_s"] / gm["mesh_s"],
-                               h["deck_s"] / gm["deck_s"],
-                               h["mesh_s"] / (gm["mesh_s"] + gm["tuning_s"])])
+        for hk in ("hetcad", "hetcad (chord tolerance = Gmsh's deviation)"):
+            h = d.get(hk)
+            for key in ("gmsh (size field)", "gmsh (size field, h_b = hetcad's)"):
+                gm = d.get(key)
+                if h and gm and "elements" in gm and "elements" in h:
+                    ratios.append([model, hk, key, h["elements"] / gm["elements"], h["mesh_s"] / gm["mesh_s"],
+                                   h["deck_s"] / gm["deck_s"],
+                                   h["mesh_s"] / (gm["mesh_s"] + gm["tuning_s"])])
     text = [
         machine_markdown(),
         "",
@@ -407,7 +441,13 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
         "measured with the same check and shown as it comes out (not tuned). "
         + " ".join(f"{k}: hetcad only ({v})." for k, v in PEERLESS.items()),
         "",
-        "Times are wall seconds of one run; 'mesh' = model -> Mesh with compositions (Gmsh: size field + "
+        "'bnd deviation' = largest distance from the midpoint of a boundary or interface edge to the true "
+        "curve (benchmarks.common.boundary_deviation, the same for all meshers): hetcad's chords follow "
+        "its chord tolerance, Gmsh's are as long as the size field allows. Where Gmsh's deviation is "
+        "larger, a second hetcad row uses it as the chord tolerance (the same guarantee and the same "
+        "geometric error). "
+        "Times are wall seconds, the best of " + str(REPEATS) + " runs (one run when it takes over "
+        + f"{REPEAT_LIMIT:g} s); 'mesh' = model -> Mesh with compositions (Gmsh: size field + "
         "one Gmsh run at the tuned value + conversion), 'mesh+deck' adds writing the CalculiX .inp. "
         "'RSS delta' = process peak RSS during the mesh call minus RSS before it (peak reset through "
         "/proc/self/clear_refs; includes C/C++ memory of OCCT and Gmsh; all meshers run in one process, "
@@ -420,7 +460,7 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
     ]
     if ratios:
         text += ["", "Ratios hetcad / Gmsh (size field) at the same settings (< 1: hetcad smaller/faster):", "",
-                 table(["model", "vs", "elements", "mesh time", "mesh+deck time",
+                 table(["model", "hetcad", "vs", "elements", "mesh time", "mesh+deck time",
                         "mesh time vs Gmsh incl. tuning"],
                        ratios)]
     return "\n".join(text)

@@ -320,6 +320,35 @@ def interface_edge_lengths(mesh: Any) -> NDArray[np.float64]:
     return np.linalg.norm(mesh.points[e[diff, 1]] - mesh.points[e[diff, 0]], axis=1)
 
 
+def boundary_deviation(mesh: Any, model: Any, rel_chord: float = 1e-6) -> float:
+    """Largest distance from the midpoint of a material-boundary edge of ``mesh`` (outer boundary, holes,
+    interfaces: the edges :func:`boundary_edge_lengths` and :func:`interface_edge_lengths` measure) to the
+    model's boundary curves, discretised with chord error ``rel_chord`` x the model size (shapely). The
+    same measure for every mesher: how far its boundary chords cut across the true curves."""
+    import shapely
+
+    size = float(model.tolerances.size)
+    disc = model.discretise(rel_chord * size, math.inf)
+    ref = shapely.multilinestrings([shapely.linestrings(c.points) for c in disc.curves if len(c.points) >= 2])
+    e = _corner_edges(mesh)
+    key = np.sort(e, axis=1)
+    _u, idx, inv, cnt = np.unique(key, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    bnd = key[idx[cnt == 1]]
+    # interface edges: used twice, by elements of two regions
+    own = np.concatenate([np.arange(b.n_elements) + sum(bb.n_elements for bb in mesh.blocks[:k])
+                          for k, b in enumerate(mesh.blocks) for _ in range(b.corners.shape[1])])
+    inv = inv.ravel()
+    twice = np.flatnonzero(cnt[inv] == 2)
+    pair = twice[np.argsort(inv[twice], kind="stable")].reshape(-1, 2)
+    r = mesh.element_region[own[pair]]
+    itf = key[pair[r[:, 0] != r[:, 1], 0]]
+    E = np.vstack([bnd, itf])
+    if len(E) == 0:
+        return 0.0
+    mid = 0.5 * (mesh.points[E[:, 0]] + mesh.points[E[:, 1]])
+    return float(shapely.distance(shapely.points(mid), ref).max())
+
+
 @dataclass
 class Guarantee:
     """The guarantee of the material quadtree, as checked on any mesh: every element's composition

@@ -20,7 +20,8 @@ if str(ROOT) not in sys.path:
 
 from benchmarks import bench_scaling, bench_vs_gmsh  # noqa: E402
 from benchmarks.common import (  # noqa: E402
-    boundary_edge_lengths, fit_exponent, guarantee, measure, mesh_from_triangles, replace_sections,
+    boundary_deviation, boundary_edge_lengths, fit_exponent, guarantee, measure, mesh_from_triangles,
+    replace_sections,
 )
 from benchmarks.gmsh_peer import (  # noqa: E402
     GradientSizeField, constant_for_count, gmsh_mesh, tuned_gmsh_mesh, uniform_gmsh_mesh, write_brep,
@@ -118,6 +119,31 @@ def test_fea_errors_on_a_coarse_gmsh_mesh(plate, brep, tmp_path):
     assert vm["sigma_yy"][0] < vm["sigma_yy"][1] < vm["sigma_yy"][2]
 
 
+def test_boundary_deviation_is_the_sagitta_of_the_chords(plate):
+    """A fan of a regular k-gon inscribed in a disk: every boundary chord is R (1 - cos(pi / k)) from the
+    circle at its midpoint; on the unit plate (straight edges) the deviation is zero."""
+    from build123d import Circle
+
+    from features.functions import Uniform
+    from features.hft import Feature, Model
+    from features.materials import Material
+
+    R, k = 2.0, 24
+    disk = Model(Feature(Circle(R).faces()[0], Uniform((1.0,)), "disk"), [Material("A", E=1.0, nu=0.3)])
+    t = 2 * np.pi * np.arange(k) / k
+    pts = np.vstack([[0.0, 0.0], R * np.column_stack([np.cos(t), np.sin(t)])])
+    tri = np.column_stack([np.zeros(k, np.int64), 1 + np.arange(k), 1 + (np.arange(k) + 1) % k])
+    mesh = mesh_from_triangles(disk, pts, tri)
+    assert boundary_deviation(mesh, disk) == pytest.approx(R * (1 - math.cos(math.pi / k)), rel=1e-4)
+    model, _ = plate
+    g = np.linspace(0.0, 1.0, 5)
+    X, Y = np.meshgrid(g, g)
+    P = np.column_stack([X.ravel(), Y.ravel()])
+    q = np.array([[i * 5 + j, i * 5 + j + 1, (i + 1) * 5 + j + 1] for i in range(4) for j in range(4)]
+                 + [[i * 5 + j, (i + 1) * 5 + j + 1, (i + 1) * 5 + j] for i in range(4) for j in range(4)])
+    assert boundary_deviation(mesh_from_triangles(model, P, q), model) < 1e-12
+
+
 def test_compare_and_scaling_code_paths(plate, tmp_path):
     from types import SimpleNamespace
 
@@ -128,6 +154,7 @@ def test_compare_and_scaling_code_paths(plate, tmp_path):
     assert [r["mesher"] for r in rows][:2] == ["hetcad", "gmsh (size field)"] and rows[-1]["mesher"] == "uniform"
     for r in rows:
         assert r["elements"] > 0 and r["mesh_s"] > 0 and r["deck_s"] >= r["mesh_s"]
+        assert r["boundary_deviation"] < 1e-9  # the unit plate has straight boundaries only
     assert all(r["ok"] for r in rows[1:])
     assert (tmp_path / "vm305_plate_hetcad.inp").exists() and (tmp_path / "vm305_plate_gmsh.inp").exists()
     text = bench_vs_gmsh.report_compare(rows, "cmd", 1.0)
