@@ -194,6 +194,8 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
     extra = {k: v for k, v in file_options.items() if k not in ("resolution", "alpha")}
     if args.element:
         extra["element"] = args.element
+    if args.triangulation:
+        extra["triangulation"] = args.triangulation
     bar = ProgressBar(stderr, enabled=not args.quiet)
     try:
         result = mesh_model(model, resolution, alpha, progress=bar, **extra)
@@ -291,6 +293,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="material composition variation threshold: no element varies by more (> 0)")
     p.add_argument("--element", choices=["triangle", "triangle6", "quad"], default=None,
                    help="element type: 3-node triangles (default), 6-node triangles, quad-dominant")
+    p.add_argument("--triangulation", choices=["templates", "delaunay"], default=None,
+                   help="templates (default, the paper's: template triangles in the Homo quadrants) or "
+                   "delaunay (one quality Delaunay triangulation refined by alpha: fewer elements)")
     p.add_argument("--report", metavar="R.json", help="write a JSON report (counts, quality, timings)")
     p.add_argument("--plot", metavar="P.png",
                    help="write a picture: quadtree by type, mesh coloured by composition, quality histogram")

@@ -54,6 +54,7 @@ def mesh_model(
     chord_tolerance: float | None = None,
     refine_contact: bool = True,
     min_angle: float = 26.0,
+    triangulation: str = "templates",
     progress: Progress | None = None,
 ) -> MeshingResult:
     """Mesh ``model``: build the material quadtree, balance it 2:1, triangulate and smooth.
@@ -76,6 +77,11 @@ def mesh_model(
         Triangle's licence terms: see the README)
     refine_contact : also refine quadrants that a boundary touches without cutting (a boundary on a
         quadrant side) to the resolution (default; ``False`` is the paper's rule)
+    triangulation : ``"templates"`` (default, the paper's: template triangles in the Homo quadrants and a
+        quality Delaunay zone around the cut ones) or ``"delaunay"`` (beyond the paper: one quality
+        Delaunay triangulation of the whole object, refined until every element meets alpha, with sizes
+        that grade continuously instead of by powers of 2: fewer elements for the same guarantee, no
+        structured regions; see :func:`meshing.generate.generate_mesh`)
     progress : optional callback ``progress(stage, done, total)``
     """
     from meshing.balance import balanced as balance_tree
@@ -88,7 +94,8 @@ def mesh_model(
         )
     options = dict(resolution=resolution, alpha=alpha, max_level=max_level, element=element,
                    smooth=smooth, certified=certified, balance_corners=balance_corners,
-                   chord_tolerance=chord_tolerance, refine_contact=refine_contact, min_angle=min_angle)
+                   chord_tolerance=chord_tolerance, refine_contact=refine_contact, min_angle=min_angle,
+                   triangulation=triangulation)
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
     t = time.perf_counter()
@@ -99,7 +106,7 @@ def mesh_model(
     btree = balance_tree(tree, model, corners=balance_corners)
     seconds["balance"] = time.perf_counter() - t
     mesh = generate_mesh(model, btree, element=element, chord_tolerance=chord_tolerance,
-                         smooth=smooth, min_angle=min_angle, progress=progress)
+                         smooth=smooth, min_angle=min_angle, triangulation=triangulation, progress=progress)
     gen_seconds = dict(mesh.info.get("seconds", {}))
     seconds["triangulate"] = float(gen_seconds.get("triangulate", 0.0))
     seconds["smooth"] = float(gen_seconds.get("smooth", 0.0))

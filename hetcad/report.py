@@ -38,6 +38,7 @@ def build_report(result: Any, model: MeshableModel, seconds: dict[str, float]) -
         "n_nodes": mesh.n_nodes,
         "n_elements": mesh.n_elements,
         "element": result.options.get("element", "triangle"),
+        "triangulation": result.options.get("triangulation", "templates"),
         "n_quadrants": {k: int(nq.get(k, 0)) for k in ("void", "homo", "het_in", "het_bound")},
         "n_cells": {k: int(nc.get(k, 0)) for k in ("homo_c", "het_c")},
         "resolution": int(tree.resolution),

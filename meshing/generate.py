@@ -8,6 +8,7 @@ compositions and named node/edge sets.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from typing import Any, Callable
 
@@ -40,6 +41,7 @@ _GU, _GV = [a.ravel() for a in np.meshgrid(_g, _g)]
 _GW = np.outer(_gw, _gw).ravel()
 
 KINDS = ("triangle", "triangle6", "quad")
+TRIANGULATIONS = ("templates", "delaunay")
 
 
 def _element_composition(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64],
@@ -82,6 +84,7 @@ def generate_mesh(
     min_angle: float = 26.0,
     progress: Callable[[str, int, int], None] | None = None,
     smooth_templates: bool = False,
+    triangulation: str = "templates",
 ) -> Mesh:
     """Mesh a BALANCED material quadtree of ``model``.
 
@@ -103,6 +106,13 @@ def generate_mesh(
         compositions, done).
     smooth_templates : also move the nodes that only template elements use (default False: those are
         already at least 26.57 degrees; moving them cost 24 s of 30 on a 1.4-million-element mesh).
+    triangulation : ``"templates"`` (default, the paper's): template triangles in the Homo quadrants, one
+        quality Delaunay run (Triangle) over the cut leaves and two layers of leaves around them.
+        ``"delaunay"`` (beyond the paper): every leaf in that one Triangle run, with no element size
+        limit from the leaves; elements are refined until each meets alpha (sampled on the 28-point
+        lattice of :func:`meshing.verify.element_variation` unless it lies inside one leaf, whose d_max
+        already bounds it) and the quality bound, so sizes grade continuously instead of by powers of 2
+        (fewer elements for the same guarantee; unstructured everywhere; triangles only, no ``"quad"``).
 
     Returns a :class:`Mesh` with node/element compositions, node_sets and edge_sets for every named
     curve (edge sets list all elements along the curve, both sides on an interface), and ``info``
@@ -110,6 +120,14 @@ def generate_mesh(
     """
     if element not in KINDS:
         raise MeshingError(f"generate_mesh: element must be one of {KINDS}, got {element!r}")
+    if triangulation not in TRIANGULATIONS:
+        raise MeshingError(f"generate_mesh: triangulation must be one of {TRIANGULATIONS}, got {triangulation!r}")
+    if triangulation == "delaunay" and element == "quad":
+        raise MeshingError('generate_mesh: element "quad" needs triangulation "templates" (the quads are '
+                           'template quadrants; "delaunay" makes triangles only)')
+    if triangulation == "delaunay" and not min_angle > 0:
+        raise MeshingError('generate_mesh: triangulation "delaunay" needs min_angle > 0 (it is one Triangle '
+                           'quality run; min_angle 0 is the paper\'s plain CDT with templates)')
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
 
@@ -120,8 +138,9 @@ def generate_mesh(
             progress(stage, stages[stage], 3)
 
     report("triangulate", 0.0)
+    zone_opts: dict[str, Any] = {"ring_layers": None, "zone_area": math.inf} if triangulation == "delaunay" else {}
     tri = triangulate(model, tree, chord_tolerance=chord_tolerance, snap=snap, quads=(element == "quad"),
-                      min_angle=min_angle)
+                      min_angle=min_angle, **zone_opts)
     timings["triangulate"] = time.perf_counter() - t0
     ctol = tri.info["chord_tolerance"]
     P = tri.points
@@ -264,6 +283,7 @@ def generate_mesh(
     timings["total"] = time.perf_counter() - t0
     info: dict[str, Any] = {
         "element": element,
+        "triangulation": triangulation,
         "chord_tolerance": float(ctol),
         "max_segment": float(tri.info["max_segment"]),
         "snap": float(snap),

@@ -506,7 +506,7 @@ def _refine_pieces(
 def _refine_zone(
     model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
     pleaf: NDArray[np.int64], Pt: _Points, tol: float, min_angle: float, area_tol: float,
-    protected: NDArray[np.bool_], max_passes: int = 6,
+    protected: NDArray[np.bool_], max_passes: int = 6, zone_area: float = ZONE_AREA,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any]] | None:
     """Quality triangulation of the whole cut zone (all CDT pieces) in ONE Triangle run.
 
@@ -519,7 +519,8 @@ def _refine_zone(
     leaf sides inside the zone gone, a boundary that crosses a leaf side at a shallow angle no longer
     forces a sliver. Elements may now span
     several leaves of the zone, so two checks drive refinement passes (Triangle's ``r`` with per-triangle
-    area limits): an element larger than ``ZONE_AREA`` x the square of the side of the leaf holding its centroid,
+    area limits): an element larger than ``zone_area`` (default ``ZONE_AREA``) x the square of the side of
+    the leaf holding its centroid (``math.inf``: no size limit, only fidelity and quality),
     and an element not inside one leaf whose composition variation (sampled on the 28-point lattice of
     :func:`meshing.verify.element_variation`) exceeds the tree's alpha. The area outside the pieces
     (void, templates) is found by a plain CDT first: its triangles' centroids are Triangle's holes.
@@ -655,7 +656,7 @@ def _refine_zone(
             break
         has = leaf >= 0
         s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
-        too_big = inside & has & (ar > ZONE_AREA * s * s)
+        too_big = inside & has & (ar > zone_area * s * s)
         # elements not inside the leaf holding their centroid: sample their variation
         bx = boxes[np.maximum(leaf, 0)]
         slack = (1e-9 * np.where(has, s, 0.0))[:, None]
@@ -664,6 +665,7 @@ def _refine_zone(
                               & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
         span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
         bad_fid = np.zeros(len(tt), bool)
+        fid_shrink = np.ones(len(tt))
         if len(span) and alpha > 0:
             pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span]])
             p = pts.shape[1]
@@ -674,14 +676,18 @@ def _refine_zone(
             lf = leaf[span]
             # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
             thr = np.where(tree.above_alpha[lf], np.maximum(alpha, tree.dmax[lf]), alpha)
-            bad_fid[span[var > thr]] = True
+            bad = var > thr
+            bad_fid[span[bad]] = True
+            # variation grows about linearly with the element's size: ask for the area that would bring it
+            # to 0.8 of the bound (at most half, at least a twentieth of the present area)
+            fid_shrink[span[bad]] = np.clip((0.8 * thr[bad] / var[bad]) ** 2, 0.05, 0.5)
         if not (too_big.any() or bad_fid.any()):
             break
         n_size += int(too_big.sum())
         n_fid += int(bad_fid.sum())
         lim = np.full(len(tt), -1.0)
-        lim[too_big] = 0.9 * ZONE_AREA * s[too_big] ** 2
-        lim[bad_fid] = 0.3 * ar[bad_fid]
+        lim[too_big] = 0.9 * zone_area * s[too_big] ** 2
+        lim[bad_fid] = fid_shrink[bad_fid] * ar[bad_fid]
         res = dict(res)
         res["triangle_max_area"] = lim
         res.pop("regions", None)
@@ -720,7 +726,8 @@ def triangulate(
     decimate: bool = True,
     min_angle: float = 26.0,
     zone: bool = True,
-    ring_layers: int = 2,
+    ring_layers: int | None = 2,
+    zone_area: float | None = None,
 ) -> Triangulation:
     """Triangulate the kept leaves of a BALANCED material quadtree into a conforming mesh.
 
@@ -731,7 +738,10 @@ def triangulate(
     ``min_angle`` (degrees, 0 disables; at most 34): quality bound of the zone triangulation (step 4 of
     the module docstring; ``zone=False`` or a failed zone run uses the per-leaf re-triangulation, whose
     angles the piece boundary itself can force below the bound). ``ring_layers``: how many layers of
-    template leaves join the zone at the start.
+    template leaves join the zone at the start; ``None``: every leaf (no templates: one quality Delaunay
+    triangulation of the whole object, with or without cut leaves). ``zone_area``: the zone's element
+    size limit in squared leaf sides (default ``ZONE_AREA``; ``math.inf``: elements are limited by
+    alpha and the quality bound only, so their sizes vary continuously instead of by powers of 2).
     Raises :class:`MeshingError` on bad options.
     """
     t0 = time.perf_counter()
@@ -741,6 +751,13 @@ def triangulate(
         raise MeshingError(f"triangulate: snap must be in [0, 0.5), got {snap!r}")
     if tree.n_leaves == 0:
         raise MeshingError("triangulate: the quadtree has no kept leaves (empty model?)")
+    if ring_layers is not None and (isinstance(ring_layers, bool) or not isinstance(ring_layers, (int, np.integer))
+                                    or ring_layers < 1):
+        raise MeshingError(f"triangulate: ring_layers must be a positive integer or None, got {ring_layers!r}")
+    z_area = ZONE_AREA if zone_area is None else float(zone_area)
+    if not z_area > 0:
+        raise MeshingError(f"triangulate: zone_area must be positive, got {zone_area!r}")
+    all_zone = ring_layers is None
     tol = model.tolerances.merge
     # the finest leaf side at the boundary (Het-Bound leaves), else the finest leaf side
     sides_all = tree.sides()
@@ -1113,7 +1130,7 @@ def triangulate(
         return shapely.Polygon(Pt.xy[leaf_ids[leaf_off[leaf]:leaf_off[leaf + 1]]])
 
     zone_info: dict[str, Any] = {}
-    if min_angle > 0 and len(cdt_tri):
+    if min_angle > 0 and (len(cdt_tri) or (all_zone and zone)):
         zres = None
         if zone:
             # the zone grows by a ring of template leaves (every template leaf touching a cut leaf), and by
@@ -1127,11 +1144,14 @@ def triangulate(
             tb_ = boxes[tl_]
             tpl_boxes = shapely.box(tb_[:, 0], tb_[:, 1], tb_[:, 2], tb_[:, 3])
             tst = shapely.STRtree(tpl_boxes)
-            zl = np.unique(pleaf)
-            zb = boxes[zl]
-            _, ti = tst.query(shapely.box(zb[:, 0], zb[:, 1], zb[:, 2], zb[:, 3]), predicate="intersects")
             in_ring = np.zeros(len(tl_), bool)
-            in_ring[ti] = True
+            if all_zone:
+                in_ring[:] = True
+            else:
+                zl = np.unique(pleaf)
+                zb = boxes[zl]
+                _, ti = tst.query(shapely.box(zb[:, 0], zb[:, 1], zb[:, 2], zb[:, 3]), predicate="intersects")
+                in_ring[ti] = True
 
             def _neighbours(sel: NDArray[np.bool_]) -> NDArray[np.bool_]:
                 _, tj = tst.query(tpl_boxes[sel], predicate="intersects")
@@ -1139,7 +1159,7 @@ def triangulate(
                 out_[tj] = True
                 return out_
 
-            for _ in range(ring_layers - 1):
+            for _ in range(0 if all_zone else ring_layers - 1):  # type: ignore[operator]
                 in_ring |= _neighbours(in_ring)
             for _round in range(ZONE_ROUNDS):
                 ring = tl_[in_ring]
@@ -1149,7 +1169,7 @@ def triangulate(
                 zreg = np.concatenate([preg, tree.region[ring].astype(np.int64)])
                 zleaf = np.concatenate([pleaf, ring.astype(np.int64)])
                 zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                    model.tolerances.area, protected)
+                                    model.tolerances.area, protected, zone_area=z_area)
                 if zres is None:
                     break
                 new_xy = zres[3]
