@@ -54,6 +54,9 @@ _LAZY: dict[str, str] = {
     "mesh": "hetcad.pipeline",
     "mesh_model": "hetcad.pipeline",
     "MeshingResult": "hetcad.pipeline",
+    "property_variation": "hetcad.pipeline",
+    "VariationMetric": "meshing.variation",
+    "with_variation": "meshing.variation",
     "plot_result": "hetcad.plots",
     # meshing
     "Mesh": "meshing.mesh",

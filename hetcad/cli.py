@@ -169,6 +169,15 @@ def _check_alpha(value: Any) -> float:
     return a
 
 
+def _check_variation(value: str) -> str:
+    from hetcad.pipeline import VARIATIONS
+
+    v = value.strip()
+    if v in VARIATIONS or (v.startswith("log:") and len(v) > 4):
+        return v
+    raise BadInput(f"--variation: expected one of {', '.join(VARIATIONS)} or log:NAME[,NAME...], got {value!r}")
+
+
 def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
     import hetcad
     from hetcad import io as hio
@@ -194,6 +203,8 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
     extra = {k: v for k, v in file_options.items() if k not in ("resolution", "alpha")}
     if args.element:
         extra["element"] = args.element
+    if args.variation is not None:
+        extra["variation"] = _check_variation(args.variation)
     bar = ProgressBar(stderr, enabled=not args.quiet)
     try:
         result = mesh_model(model, resolution, alpha, progress=bar, **extra)
@@ -220,7 +231,10 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
     seconds["model"] = t_model
     seconds["export"] = t_export
     seconds["total"] = time.perf_counter() - t0
-    report = build_report(result, model, seconds)
+    from meshing.variation import with_variation
+
+    # the report's max_element_variation is measured on what alpha bounded (--variation)
+    report = build_report(result, with_variation(model, result.variation), seconds)
     if args.report:
         from hetcad.io._atomic import atomic_open
 
@@ -289,6 +303,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="quadtree resolution: material boundaries are refined to level L (1..16)")
     p.add_argument("--alpha", metavar="A", default=None,
                    help="material composition variation threshold: no element varies by more (> 0)")
+    p.add_argument("--variation", metavar="V", default=None,
+                   help="what alpha bounds: 'composition' (the paper, default), 'log-properties' (the "
+                   "logarithms of the mixed E and conductivity: no element's properties vary by more than "
+                   "a factor exp(alpha)) or 'log:NAME,NAME' (chosen material properties)")
     p.add_argument("--element", choices=["triangle", "triangle6", "quad"], default=None,
                    help="element type: 3-node triangles (default), 6-node triangles, quad-dominant")
     p.add_argument("--report", metavar="R.json", help="write a JSON report (counts, quality, timings)")

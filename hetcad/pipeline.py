@@ -2,6 +2,10 @@
 
 The options are named as the paper names them: ``resolution`` (the quadtree resolution, i.e. the level
 every material boundary is refined to) and ``alpha`` (the material composition variation threshold).
+``variation`` chooses what alpha bounds: the composition (the paper, default) or the logarithm of the
+mixed material properties (:func:`property_variation`, ``variation="log-properties"``): then no element's
+properties vary by more than a factor ``exp(alpha)``, which is what drives the FEA error of decks with
+one property set per element (benchmarks/RESULTS.md, "FEA error").
 """
 
 from __future__ import annotations
@@ -9,14 +13,18 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
+
+import numpy as np
 
 from hetcad.errors import MeshingError
 from meshing.mesh import Mesh
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
+from meshing.variation import VariationMetric, with_variation
 
-__all__ = ["MeshingResult", "mesh", "mesh_model", "DEFAULT_RESOLUTION", "DEFAULT_ALPHA"]
+__all__ = ["MeshingResult", "mesh", "mesh_model", "DEFAULT_RESOLUTION", "DEFAULT_ALPHA",
+           "property_variation", "resolve_variation", "LOG_PROPERTIES", "VARIATIONS"]
 
 log = logging.getLogger("hetcad")
 
@@ -39,6 +47,92 @@ class MeshingResult:
     balanced: MaterialQuadtree
     options: dict[str, Any]
     seconds: dict[str, float] = field(default_factory=dict)
+    variation: VariationMetric | None = None
+    """What alpha bounded (``None``: the composition). ``meshing.variation.with_variation(model,
+    result.variation)`` is the model to pass to :func:`meshing.verify.element_variation` to check it."""
+
+
+LOG_PROPERTIES: tuple[str, ...] = ("E", "conductivity")
+"""The properties ``variation="log-properties"`` uses (those that are positive in every material)."""
+
+VARIATIONS = ("composition", "log-properties")
+"""The named ``variation`` choices (also ``"log:NAME,NAME"`` for chosen properties)."""
+
+
+def property_variation(materials: Sequence[Any], properties: Sequence[str] | None = None, *,
+                       rule: Any = "voigt") -> VariationMetric:
+    """The variation metric "logarithm of the mixed properties": values ``(n, q)`` =
+    ``log P_j(c)`` for each listed property ``P_j`` of the mixture (``features.materials.mix_properties``
+    with ``rule``, the rule the deck writer uses), so that alpha bounds the Euclidean norm of the
+    vector of ``ln(P_j(p) / P_j(q))`` over two points p, q of an element: no listed property varies by
+    more than a factor ``exp(alpha)`` inside an element.
+
+    ``materials``: the model's base materials (``model.materials``). ``properties``: names among
+    ``features.materials.PROPERTY_NAMES``; default :data:`LOG_PROPERTIES` restricted to those positive
+    in every material (a property that is zero somewhere, e.g. no conductivity given, has no logarithm).
+    Properties equal in every material contribute nothing. Raises :class:`~hetcad.errors.MeshingError`
+    when a listed property is not positive in every material, or when none is left.
+
+    The metric's Lipschitz bound (certified mode) is stated for the Voigt rule (properties linear in
+    the composition): ``|d log P| <= |P_vec - mean| / min P * |dc|``; for other rules it is unknown.
+    """
+    from features.materials import PROPERTY_NAMES, MixingRule, mix_properties
+
+    mats = list(materials or ())
+    if not mats:
+        raise MeshingError("variation 'log-properties': the model has no materials")
+    explicit = properties is not None
+    names = list(properties) if explicit else list(LOG_PROPERTIES)
+    for n in names:
+        if n not in PROPERTY_NAMES:
+            raise MeshingError(f"variation: unknown property {n!r} (choose from {list(PROPERTY_NAMES)})")
+    table = {n: np.array([float(getattr(m, n)) for m in mats]) for n in names}
+    bad = [n for n in names if not (table[n] > 0).all()]
+    if explicit and bad:
+        n = bad[0]
+        which = [str(getattr(m, "name", m)) for m, v in zip(mats, table[n]) if not v > 0]
+        raise MeshingError(f"variation 'log:{','.join(names)}': property {n!r} is not positive in "
+                           f"material(s) {which} (its logarithm is undefined)")
+    names = [n for n in names if n not in bad]
+    if not names:
+        raise MeshingError(f"variation 'log-properties': none of {list(LOG_PROPERTIES)} is positive in "
+                           "every material; name the properties with 'log:NAME,...'")
+    rule_v = MixingRule(rule)
+    lip = None
+    if rule_v is MixingRule.VOIGT:
+        lip = float(np.sqrt(sum((np.linalg.norm(table[n] - table[n].mean()) / table[n].min()) ** 2
+                                for n in names)))
+
+    def transform(c: np.ndarray) -> np.ndarray:
+        p = mix_properties(np.clip(c, 0.0, 1.0), mats, rule_v) if len(c) else {n: np.zeros(0) for n in names}
+        return np.log(np.column_stack([p[n] for n in names]))
+
+    return VariationMetric(transform, name="log:" + ",".join(names), lipschitz=lip)
+
+
+def resolve_variation(model: Any, variation: Any) -> VariationMetric | None:
+    """The :class:`~meshing.variation.VariationMetric` of a ``variation`` option: ``None`` or
+    ``"composition"`` -> ``None`` (the paper); ``"log-properties"`` -> :func:`property_variation` of
+    ``model.materials``; ``"log:E,conductivity"`` -> those properties; a ``VariationMetric`` as it is;
+    a callable ``f(compositions (n, k)) -> (n, q)`` -> a metric named ``"custom"``."""
+    if variation is None or variation == "composition":
+        return None
+    if isinstance(variation, VariationMetric):
+        return variation
+    if isinstance(variation, str):
+        if variation == "log-properties":
+            return property_variation(getattr(model, "materials", None))
+        if variation.startswith("log:"):
+            names = [n.strip() for n in variation[4:].split(",") if n.strip()]
+            if not names:
+                raise MeshingError(f"variation {variation!r}: no property named after 'log:'")
+            return property_variation(getattr(model, "materials", None), names)
+        raise MeshingError(f"variation {variation!r} is unknown (choose from {list(VARIATIONS)} "
+                           "or 'log:NAME,NAME')")
+    if callable(variation):
+        return VariationMetric(variation)
+    raise MeshingError(f"variation: expected a name, a VariationMetric or a callable, got "
+                       f"{type(variation).__name__}")
 
 
 def mesh_model(
@@ -54,6 +148,7 @@ def mesh_model(
     chord_tolerance: float | None = None,
     refine_contact: bool = True,
     min_angle: float = 26.0,
+    variation: str | VariationMetric | Callable[..., Any] | None = None,
     progress: Progress | None = None,
 ) -> MeshingResult:
     """Mesh ``model``: build the material quadtree, balance it 2:1, triangulate and smooth.
@@ -76,6 +171,13 @@ def mesh_model(
         Triangle's licence terms: see the README)
     refine_contact : also refine quadrants that a boundary touches without cutting (a boundary on a
         quadrant side) to the resolution (default; ``False`` is the paper's rule)
+    variation : what alpha bounds (:func:`resolve_variation`): ``None`` / ``"composition"`` the
+        composition (the paper); ``"log-properties"`` the logarithms of the mixed E and conductivity
+        (those positive in every material; :func:`property_variation`), so that no element's properties
+        vary by more than a factor ``exp(alpha)`` (better for FEA with one material per element when a
+        property spans a large range); ``"log:E,density"`` chosen properties; or a
+        :class:`~meshing.variation.VariationMetric` / callable. Applies to the quadtree, the balancing,
+        the zone's fidelity check and smoothing; the mesh's compositions are unchanged.
     progress : optional callback ``progress(stage, done, total)``
     """
     from meshing.balance import balanced as balance_tree
@@ -86,9 +188,12 @@ def mesh_model(
         raise MeshingError(
             f"mesh: expected a heterogeneous object (features.HetObject), got {type(model).__name__}"
         )
+    metric = resolve_variation(model, variation)
     options = dict(resolution=resolution, alpha=alpha, max_level=max_level, element=element,
                    smooth=smooth, certified=certified, balance_corners=balance_corners,
-                   chord_tolerance=chord_tolerance, refine_contact=refine_contact, min_angle=min_angle)
+                   chord_tolerance=chord_tolerance, refine_contact=refine_contact, min_angle=min_angle,
+                   variation=None if metric is None else metric.name)
+    model = with_variation(model, metric)
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
     t = time.perf_counter()
@@ -104,8 +209,11 @@ def mesh_model(
     seconds["triangulate"] = float(gen_seconds.get("triangulate", 0.0))
     seconds["smooth"] = float(gen_seconds.get("smooth", 0.0))
     seconds["total"] = time.perf_counter() - t_all
+    if metric is not None:
+        mesh.info["variation"] = metric.name
     log.info("meshed %d elements, %d nodes in %.3f s", mesh.n_elements, mesh.n_nodes, seconds["total"])
-    return MeshingResult(mesh=mesh, quadtree=tree, balanced=btree, options=options, seconds=seconds)
+    return MeshingResult(mesh=mesh, quadtree=tree, balanced=btree, options=options, seconds=seconds,
+                         variation=metric)
 
 
 def mesh(model: MeshableModel, resolution: int = DEFAULT_RESOLUTION, alpha: float = DEFAULT_ALPHA,

@@ -56,6 +56,7 @@ from meshing.sampling import (
     segment_dmax,
 )
 from meshing.tree import CellType, MaterialQuadtree, QuadrantType
+from meshing.variation import variation_values
 
 __all__ = ["build_quadtree", "reference_quadtree", "tree_statistics", "Options"]
 
@@ -230,6 +231,7 @@ def _evaluate(
             )
     else:
         comp = np.zeros((0, model.n_materials))
+    comp = variation_values(model, comp)  # what alpha bounds (meshing.variation; the composition by default)
     nq = qpts.shape[0]
     qdmax = np.full(m, np.nan)
     if inside.size:
@@ -548,7 +550,7 @@ def reference_quadtree(
     out: list[tuple[int, int, int, int, int, float, bool, list[Cell], NDArray]] = []
 
     def dmax(points: NDArray, regions: NDArray) -> float:
-        c = model.compositions(points, regions)
+        c = variation_values(model, model.compositions(points, regions))
         return float(pdist(c).max()) if c.shape[0] > 1 else 0.0
 
     def lip(r: int) -> float:

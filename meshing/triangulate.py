@@ -60,6 +60,7 @@ from scipy.spatial import cKDTree
 from hetcad.errors import MeshingError
 from meshing.protocol import Discretisation, MeshableModel
 from meshing.tree import MaterialQuadtree, QuadrantType
+from meshing.variation import variation_values
 
 __all__ = ["Triangulation", "triangulate", "TEMPLATES", "ZONE_MAX_ANGLE"]
 
@@ -667,7 +668,8 @@ def _refine_zone(
         if len(span) and alpha > 0:
             pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span]])
             p = pts.shape[1]
-            comp = model.compositions(pts.reshape(-1, 2), np.repeat(att[span] - 1, p)).reshape(len(span), p, -1)
+            comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(att[span] - 1, p)))
+            comp = comp.reshape(len(span), p, -1)
             sq = np.einsum("mpk,mpk->mp", comp, comp)
             d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
             var = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))

@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 
 from meshing.mesh import Mesh
 from meshing.protocol import MeshableModel
+from meshing.variation import variation_values
 
 __all__ = ["conformity_problems", "element_edges", "element_variation", "lattice_barycentric"]
 
@@ -127,7 +128,9 @@ def element_variation(mesh: Mesh, model: MeshableModel, order: int = 6,
                       chunk: int = 2000) -> NDArray[np.float64]:
     """``(m,)`` the composition variation d_max of every element (eq. 2-3 of the paper), measured on
     a dense lattice inside the element (``order`` 6: 28 points on a triangle, 49 on a quad), each point
-    evaluated with the element's own region (compositions may jump across interfaces)."""
+    evaluated with the element's own region (compositions may jump across interfaces). For a model
+    wrapped by :func:`meshing.variation.with_variation` the variation is measured on the metric's values
+    (what alpha bounds there)."""
     out = np.zeros(mesh.n_elements)
     offs = mesh.block_offsets
     for bi, blk in enumerate(mesh.blocks):
@@ -146,6 +149,6 @@ def element_variation(mesh: Mesh, model: MeshableModel, order: int = 6,
             hi = min(lo + chunk, blk.n_elements)
             pts = samples[lo:hi].reshape(-1, 2)
             reg = np.repeat(regions[lo:hi], p)
-            comp = model.compositions(pts, reg).reshape(hi - lo, p, -1)
+            comp = variation_values(model, model.compositions(pts, reg)).reshape(hi - lo, p, -1)
             out[offs[bi] + lo: offs[bi] + hi] = _max_pairwise(comp)
     return out
