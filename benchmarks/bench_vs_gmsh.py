@@ -120,8 +120,11 @@ def _interp_nodal(mesh: Any, values: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return np.asarray(f(pts[:, 0], pts[:, 1]).filled(np.nan))
 
 
-def fea_errors(kind: str, mesh: Any, materials: Any, workdir: Path) -> dict[str, Any]:
-    """Solve ``mesh`` (of the unit plate) with ccx and compare with the exact solution.
+def fea_errors(kind: str, mesh: Any, materials: Any, workdir: Path, *,
+               material_mode: str = "element") -> dict[str, Any]:
+    """Solve ``mesh`` (of the unit plate) with ccx and compare with the exact solution (deck
+    ``material_mode``: "element" one material per element, "graded" the modulus interpolated inside
+    elements, VM305 only).
 
     ``kind`` "vm305": sigma_yy (ccx nodal stresses, linearly interpolated at (x0, y) for y = 0.1 .. 0.9,
     averaged; x0 nudged 1e-9 inside) at x0 = 0, 0.5, 1 vs 0.2198, 0.6216, 1.7582; returns the three
@@ -140,7 +143,7 @@ def fea_errors(kind: str, mesh: Any, materials: Any, workdir: Path) -> dict[str,
     else:
         an = Analysis("heat", loads=[Temperature("left", HEAT_T0), Temperature("right", HEAT_TW)])
     t = time.perf_counter()
-    hio.write(mesh, inp, materials=materials, analysis=an)
+    hio.write(mesh, inp, materials=materials, analysis=an, material_mode=material_mode)
     res = run_ccx(inp, workdir, n_nodes=mesh.n_nodes)
     seconds = time.perf_counter() - t
     if kind == "vm305":
@@ -155,6 +158,34 @@ def fea_errors(kind: str, mesh: Any, materials: Any, workdir: Path) -> dict[str,
     err = np.abs(T - heat_exact(mesh.points[:, 0])) / (HEAT_TW - HEAT_T0)
     return {"max_rel_error": float(np.nanmax(err)), "rms_rel_error": float(np.sqrt(np.nanmean(err**2))),
             "ccx_seconds": seconds}
+
+
+def quadratic_mesh(mesh: Any, model: Any) -> Any:
+    """``mesh`` of straight-sided 3-node triangles as 6-node triangles (mid-side nodes at the edge
+    midpoints: exact for the unit plate, whose edges are straight); node sets gain the mid-side nodes of
+    their edges; compositions of the new nodes from ``model``."""
+    from meshing.mesh import ElementBlock, Mesh
+
+    if len(mesh.blocks) != 1 or mesh.blocks[0].kind != "triangle":
+        raise ValueError("quadratic_mesh: expected one block of 3-node triangles")
+    T = mesh.blocks[0].nodes
+    e = np.sort(np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(e, axis=0, return_inverse=True)
+    mid = mesh.n_nodes + inv.ravel().reshape(3, -1).T  # (m, 3): edges (0,1), (1,2), (2,0)
+    P = np.vstack([mesh.points, 0.5 * (mesh.points[uniq[:, 0]] + mesh.points[uniq[:, 1]])])
+    reg_of_mid = np.empty(len(uniq), dtype=np.int64)
+    reg_of_mid[mid.ravel() - mesh.n_nodes] = np.repeat(mesh.element_region, 3)
+    nc = np.vstack([mesh.node_composition, model.compositions(P[mesh.n_nodes:], reg_of_mid)])
+    node_sets = {name: np.unique(np.concatenate([mesh.node_sets.get(name, np.zeros(0, np.int64)),
+                                                 mid[rows[:, 0], rows[:, 1]]]))
+                 for name, rows in mesh.edge_sets.items()}
+    for name, nodes in mesh.node_sets.items():
+        node_sets.setdefault(name, nodes)
+    return Mesh(points=P, blocks=(ElementBlock("triangle6", np.column_stack([T, mid])),),
+                element_region=mesh.element_region, node_composition=nc,
+                element_composition=mesh.element_composition, region_names=mesh.region_names,
+                material_names=mesh.material_names, node_sets=node_sets, edge_sets=dict(mesh.edge_sets),
+                info=dict(mesh.info, element="triangle6"))
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -312,9 +343,16 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
 # FEA error
 # ---------------------------------------------------------------------------------------------------
 def fea_study(resolution: int, alphas: list[float], work: Path, *, steps: int = 3,
-              log: Any = print) -> list[dict[str, Any]]:
+              log: Any = print, extra: bool = True) -> list[dict[str, Any]]:
     """FEA errors of hetcad, tuned Gmsh, uniform-at-the-guarantee and uniform-at-hetcad's-element-count
-    meshes of the VM305 plate and the heat plate, for each alpha."""
+    meshes of the VM305 plate and the heat plate, for each alpha.
+
+    ``extra`` adds the options beyond the paper, each with its own 'uniform (same count)' row:
+    ``variation="log-properties"`` (alpha bounds ln E and ln k: its guarantee and max variation columns
+    are measured on that metric), and for VM305 6-node triangles with the deck's graded material mode
+    (hetcad's ``element="triangle6"`` mesh, and Gmsh's uniform mesh of the same count made quadratic)."""
+    from meshing.variation import with_variation
+
     out = []
     work.mkdir(parents=True, exist_ok=True)
     for kind in ("vm305", "heat"):
@@ -322,23 +360,40 @@ def fea_study(resolution: int, alphas: list[float], work: Path, *, steps: int = 
         hb = 1.0 / 2**resolution
         brep = write_brep(model.regions, work / f"fea_{kind}.brep")
         for alpha in alphas:
-            meshes: list[tuple[str, Any]] = []
+            # (label, mesh, deck material mode, model the guarantee is measured on, variation name)
+            meshes: list[tuple[str, Any, str, Any, str]] = []
             hm = hetcad_mesh(model, resolution, alpha)
-            meshes.append(("hetcad", hm))
+            meshes.append(("hetcad", hm, "element", model, "composition"))
             tune = tuned_gmsh_mesh(model, brep, alpha, hb, steps=steps)
             if tune.run is not None:
-                meshes.append(("gmsh (size field)", tune.run.mesh))
+                meshes.append(("gmsh (size field)", tune.run.mesh, "element", model, "composition"))
             uni = uniform_gmsh_mesh(model, brep, alpha, hb, steps=steps)
             if uni.run is not None:
-                meshes.append(("uniform (guarantee)", uni.run.mesh))
-            meshes.append(("uniform (same count)", constant_for_count(model, brep, hm.n_elements).mesh))
-            for mesher, mesh in meshes:
-                e = fea_errors(kind, mesh, mats, work / f"fea_{kind}_{alpha}_{mesher.split()[0]}")
-                g = guarantee(mesh, model, alpha, hb)
+                meshes.append(("uniform (guarantee)", uni.run.mesh, "element", model, "composition"))
+            meshes.append(("uniform (same count)", constant_for_count(model, brep, hm.n_elements).mesh,
+                           "element", model, "composition"))
+            if extra:
+                from hetcad.pipeline import mesh_model
+
+                lr = mesh_model(model, resolution, alpha, variation="log-properties")
+                lm, lmodel = lr.mesh, with_variation(model, lr.variation)
+                meshes.append(("hetcad, variation log-properties", lm, "element", lmodel, lr.variation.name))
+                meshes.append(("uniform (same count as log-properties)",
+                               constant_for_count(model, brep, lm.n_elements).mesh, "element", lmodel,
+                               lr.variation.name))
+                if kind == "vm305":
+                    qm = hetcad_mesh(model, resolution, alpha, element="triangle6")
+                    meshes.append(("hetcad, triangle6, graded deck", qm, "graded", model, "composition"))
+                    uq = quadratic_mesh(constant_for_count(model, brep, qm.n_elements).mesh, model)
+                    meshes.append(("uniform triangle6, graded deck (same count)", uq, "graded", model,
+                                   "composition"))
+            for i, (mesher, mesh, mode, gmodel, var) in enumerate(meshes):
+                e = fea_errors(kind, mesh, mats, work / f"fea_{kind}_{alpha}_{i}", material_mode=mode)
+                g = guarantee(mesh, gmodel, alpha, hb)
                 row = {"case": kind, "alpha": alpha, "resolution": resolution, "mesher": mesher,
                        "elements": mesh.n_elements, "nodes": mesh.n_nodes, "ok": g.ok,
                        "max_variation": g.max_variation, "max_boundary_edge": g.max_boundary_edge,
-                       "h_boundary": hb, **e}
+                       "h_boundary": hb, "variation": var, "material_mode": mode, **e}
                 out.append(row)
                 log(f"  {kind} alpha {alpha} {mesher}: {mesh.n_elements} el, error {e['max_rel_error']:.3e}")
     return out
@@ -449,7 +504,15 @@ def report_fea(rows: list[dict[str, Any]], command: str) -> str:
         "largest relative error of the three.",
         "- heat: unit plate, k = exp(beta x), T = 0 at x = 0, T = 100 at x = 1, insulated sides; exact "
         "T(x) = 100 (1 - exp(-beta x)) / (1 - exp(-beta)); error = largest nodal |T - T_exact| / 100.",
-        "- 'uniform (same count)': Gmsh constant size chosen for about hetcad's element count.",
+        "- 'uniform (same count)': Gmsh constant size chosen for about hetcad's element count; "
+        "'uniform (same count as log-properties)': for the element count of the row above it.",
+        "- 'hetcad, variation log-properties': `mesh_model(..., variation=\"log-properties\")`, alpha bounds "
+        "ln E and ln k (Euclidean norm over the properties) instead of the composition: no element's "
+        "properties vary by more than a factor exp(alpha). Its rows and the uniform row after it measure "
+        "'guarantee' and 'max variation' on that metric.",
+        "- 'triangle6, graded deck' (VM305): 6-node triangles, deck `material_mode=\"graded\"` (the "
+        "composition carried as nodal temperature, E tabulated over it, so E varies inside elements); the "
+        "uniform row is Gmsh's mesh of the same count with mid-side nodes added.",
         "",
         table(head, body),
     ])

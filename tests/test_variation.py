@@ -162,3 +162,23 @@ def test_cli_variation(plate, tmp_path: Path) -> None:
     data = json.loads(rep.read_text())
     assert data["max_element_variation"] <= 0.2 + 1e-9 and data["n_elements_above_alpha"] == 0
     assert main(["mesh", str(src), "--variation", "bogus", "--quiet"]) == 2
+
+
+@pytest.mark.skipif(shutil.which("ccx") is None, reason="ccx (CalculiX) not on PATH")
+def test_bench_quadratic_mesh_of_a_gmsh_mesh(tmp_path: Path) -> None:
+    """The FEA study's 'uniform triangle6, graded deck' row: a Gmsh mesh made quadratic is conforming,
+    its named node sets hold the mid-side nodes, and VM305 on it (graded deck) is within 0.5 %."""
+    pytest.importorskip("gmsh")
+    pytest.importorskip("build123d")
+    from benchmarks.bench_vs_gmsh import fea_errors, graded_unit_plate, quadratic_mesh
+    from benchmarks.gmsh_peer import constant_for_count, write_brep
+
+    model, mats = graded_unit_plate(conductivity=False)
+    lin = constant_for_count(model, write_brep(model.regions, tmp_path / "p.brep"), 200).mesh
+    q = quadratic_mesh(lin, model)
+    assert q.blocks[0].kind == "triangle6" and q.n_elements == lin.n_elements
+    assert not conformity_problems(q)
+    left = q.node_sets["left"]
+    assert np.allclose(q.points[left, 0], 0.0) and left.size == 2 * lin.node_sets["left"].size - 1
+    e = fea_errors("vm305", q, mats, tmp_path / "vm", material_mode="graded")
+    assert e["max_rel_error"] < 5e-3
