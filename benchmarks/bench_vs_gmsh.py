@@ -513,6 +513,11 @@ def report_fea(rows: list[dict[str, Any]], command: str) -> str:
         "- 'triangle6, graded deck' (VM305): 6-node triangles, deck `material_mode=\"graded\"` (the "
         "composition carried as nodal temperature, E tabulated over it, so E varies inside elements); the "
         "uniform row is Gmsh's mesh of the same count with mid-side nodes added.",
+        "- heat on a uniform structured mesh (equal squares split in two, e.g. a quadtree of one level) is "
+        "nodally exact to ccx's precision for this law, whatever the element count (measured 5e-7 from 64 "
+        "to 8192 elements; graded columns x -> x^1.3, 512 elements: 3.2e-4): with k = exp(beta x) every "
+        "column's element-averaging error is the same factor, which cancels in T. Rows near 5e-7 show "
+        "that cancellation, not a general accuracy.",
         "",
         table(head, body),
     ])
