@@ -297,6 +297,14 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
                      tr.tracemalloc_mib, {"chord_tolerance": mesh.info.get("chord_tolerance")}, model))
     log(f"  hetcad: {mesh.n_elements} elements, {mesh_s:.2f} s, variation {g.max_variation:.4f}, "
         f"boundary edge {g.max_boundary_edge:.4g} (h_b {hb:.4g})")
+    # hetcad with triangulation="delaunay" (one quality Delaunay run refined by alpha, no templates)
+    dmesh, d_s, d_rss = best_of(lambda: hetcad_mesh(model, resolution, alpha, triangulation="delaunay"))
+    with measure() as dd:
+        _deck(dmesh, model, work / f"{name}_hetcad_delaunay.inp", _analysis_for_deck(ex, dmesh))
+    gd = guarantee(dmesh, model, alpha, hb)
+    rows.append(_row(label, "hetcad (delaunay)", dmesh, gd, d_s, d_s + dd.seconds, d_rss, None,
+                     {"chord_tolerance": dmesh.info.get("chord_tolerance")}, model))
+    log(f"  hetcad (delaunay): {dmesh.n_elements} elements, {d_s:.2f} s, variation {gd.max_variation:.4f}")
     if not peers:
         for r in rows:
             r.update(resolution=resolution, alpha=alpha)
@@ -336,13 +344,16 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
         dev = rows[-1]["boundary_deviation"]
         ctol = rows[0].get("chord_tolerance") or 0.0
         if tag == "gmsh" and dev > 1.5 * ctol:
-            mesh2, s2, rss2 = best_of(lambda: hetcad_mesh(model, resolution, alpha, chord_tolerance=dev))
-            with measure() as d2:
-                _deck(mesh2, model, work / f"{name}_hetcad_dev.inp", _analysis_for_deck(ex, mesh2))
-            g2 = guarantee(mesh2, model, alpha, hb)
-            rows.append(_row(label, "hetcad (chord tolerance = Gmsh's deviation)", mesh2, g2, s2,
-                             s2 + d2.seconds, rss2, None, {"chord_tolerance": dev}, model))
-            log(f"  hetcad at Gmsh's boundary deviation {dev:.3g}: {mesh2.n_elements} elements, {s2:.2f} s")
+            for tri, lab in (("templates", "hetcad (chord tolerance = Gmsh's deviation)"),
+                             ("delaunay", "hetcad (delaunay, chord tolerance = Gmsh's deviation)")):
+                mesh2, s2, rss2 = best_of(lambda: hetcad_mesh(model, resolution, alpha, chord_tolerance=dev,
+                                                              triangulation=tri))
+                with measure() as d2:
+                    _deck(mesh2, model, work / f"{name}_hetcad_dev_{tri}.inp", _analysis_for_deck(ex, mesh2))
+                g2 = guarantee(mesh2, model, alpha, hb)
+                rows.append(_row(label, lab, mesh2, g2, s2, s2 + d2.seconds, rss2, None, {"chord_tolerance": dev},
+                                 model))
+                log(f"  {lab} {dev:.3g}: {mesh2.n_elements} elements, {s2:.2f} s")
 
     # uniform (Gmsh, constant size)
     uni = uniform_gmsh_mesh(model, brep, alpha, hb, steps=steps, max_elements=uniform_cap)
@@ -470,7 +481,8 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
     for r in rows:
         by_model.setdefault(r["model"], {})[r["mesher"]] = r
     for model, d in by_model.items():
-        for hk in ("hetcad", "hetcad (chord tolerance = Gmsh's deviation)"):
+        for hk in ("hetcad", "hetcad (delaunay)", "hetcad (chord tolerance = Gmsh's deviation)",
+                   "hetcad (delaunay, chord tolerance = Gmsh's deviation)"):
             h = d.get(hk)
             for key in ("gmsh (size field)", "gmsh (size field, h_b = hetcad's)"):
                 gm = d.get(key)

@@ -151,7 +151,7 @@ def test_compare_and_scaling_code_paths(plate, tmp_path):
     rows = bench_vs_gmsh.compare_model("vm305_plate", "VM305", 3, 0.3, tmp_path, steps=1, grid=32,
                                        uniform_cap=20_000, example=SimpleNamespace(model=model),
                                        log=lambda *_: None)
-    assert [r["mesher"] for r in rows][:2] == ["hetcad", "gmsh (size field)"] and rows[-1]["mesher"] == "uniform"
+    assert [r["mesher"] for r in rows][:3] == ["hetcad", "hetcad (delaunay)", "gmsh (size field)"] and rows[-1]["mesher"] == "uniform"
     for r in rows:
         assert r["elements"] > 0 and r["mesh_s"] > 0 and r["deck_s"] >= r["mesh_s"]
         assert r["boundary_deviation"] < 1e-9  # the unit plate has straight boundaries only
