@@ -75,7 +75,7 @@ def check_case(spec: dict[str, Any], opts: dict[str, Any]) -> str:
         return "error"
     try:
         result = hc.mesh_model(model, opts["resolution"], opts["alpha"], element=opts["element"],
-                               smooth=opts["smooth"])
+                               smooth=opts["smooth"], triangulation=opts.get("triangulation", "templates"))
     except HetcadError as exc:
         assert str(exc).strip(), "HetcadError without a message"
         return "error"
@@ -158,6 +158,16 @@ def test_fuzz_fine_resolutions(record_property: Any) -> None:
         "resolution": st.integers(6, 8), "alpha": st.sampled_from([0.2, 0.3, 0.5]),
         "element": st.just("triangle"), "smooth": st.booleans()})
     _fuzz(record_property, model_specs(ops=("single", "union")), opts, 6)
+
+
+def test_fuzz_delaunay(record_property: Any) -> None:
+    """triangulation="delaunay" (one quality Triangle run over every leaf) on all three kinds of model."""
+    from hypothesis import strategies as st
+
+    opts = st.fixed_dictionaries({
+        "resolution": st.integers(3, 5), "alpha": st.sampled_from([0.05, 0.1, 0.2, 0.3, 0.5]),
+        "element": st.just("triangle"), "smooth": st.booleans(), "triangulation": st.just("delaunay")})
+    _fuzz(record_property, model_specs(ops=("single", "union", "difference")), opts, 60)
 
 
 def test_case_deadline_stops_a_hang() -> None:
