@@ -139,3 +139,48 @@ def test_loose_edges_and_empty() -> None:
     with pytest.raises(ModelError, match="loose edge"):
         as_face(bd.Edge.make_line((0, 0), (1, 0)), "feature 'x'")
 
+
+
+def _gprop_area(face) -> float:
+    from OCP.BRepGProp import BRepGProp
+    from OCP.GProp import GProp_GProps
+
+    from features.geometry import AREA_EPS
+
+    p = GProp_GProps()
+    BRepGProp.SurfaceProperties_s(face, p, AREA_EPS)
+    return float(p.Mass())
+
+
+@pytest.mark.parametrize("make, exact", [
+    (lambda: bd.Rectangle(40, 30) - bd.Pos(3, 2) * bd.Circle(7.5), 40 * 30 - math.pi * 7.5**2),
+    (lambda: bd.Pos(1e4, -2e4) * bd.Circle(1e-3), math.pi * 1e-6),  # small and far: no cancellation
+    (lambda: bd.RectangleRounded(120, 60, 8), 120 * 60 - (4 - math.pi) * 64),
+    (lambda: bd.Pos(-2, 3) * bd.Rot(0, 0, 33) * bd.SlotOverall(10, 4), 6 * 4 + math.pi * 4),
+    (lambda: bd.Circle(5) & bd.Pos(4, 0) * bd.Rectangle(3, 3), None),  # trimmed arc, REVERSED edges
+    (lambda: bd.Circle(5) - bd.Pos(2.5, 0) * bd.Circle(1) - bd.Pos(-2.5, 0) * bd.Circle(1), math.pi * 23),
+])
+def test_line_arc_area_in_closed_form(make, exact) -> None:
+    """Faces bounded by lines and circular arcs get their area in closed form; it agrees with OCCT's
+    adaptive integration (and with the exact value where it is known) to 1e-11 relative."""
+    from features.geometry import _line_arc_area
+
+    face = as_face(make(), "t")
+    a = _line_arc_area(face)
+    assert a is not None
+    assert a == pytest.approx(_gprop_area(face), rel=1e-11)
+    if exact is not None:
+        assert a == pytest.approx(exact, rel=1e-12)
+    assert face_area(face) == a
+    # mirrored (a REVERSED face): the same area
+    assert _line_arc_area(face.Reversed()) == pytest.approx(a, rel=1e-14)
+
+
+def test_face_area_of_splines_and_compounds_uses_occt() -> None:
+    from features.geometry import _line_arc_area
+
+    spline = as_face(bd.Face(bd.Wire([bd.Spline((0, 0), (2, 1), (4, 0)), bd.Line((4, 0), (0, 0))])), "s")
+    assert _line_arc_area(spline) is None
+    assert face_area(spline) == pytest.approx(_gprop_area(spline), rel=1e-12) and face_area(spline) > 0
+    two = (bd.Rectangle(2, 2) + bd.Pos(5, 0) * bd.Rectangle(1, 1)).wrapped
+    assert face_area(two) == pytest.approx(5.0, rel=1e-12)
