@@ -622,11 +622,12 @@ def main(argv: list[str] | None = None) -> int:
                 replace_sections(secs)
 
     if not args.no_fea:
-        fea_res = 4 if args.quick else 5
-        alphas = [0.1] if args.quick else [0.2, 0.1, 0.05]
-        print(f"FEA errors (resolution {fea_res}, alpha {alphas})")
-        fea += fea_study(fea_res, alphas, work / "fea", steps=steps)
-        save(False)
+        # resolution 5 with every alpha; resolution 6 too (hetcad's VM305 error is bound by the size of
+        # its elements along x = 0, which the resolution sets, whatever alpha)
+        for fea_res, alphas in ([(4, [0.1])] if args.quick else [(5, [0.2, 0.1, 0.05]), (6, [0.2, 0.1])]):
+            print(f"FEA errors (resolution {fea_res}, alpha {alphas})")
+            fea += fea_study(fea_res, alphas, work / f"fea{fea_res}", steps=steps)
+            save(False)
     for name, label, fixed in names:
         try:
             ex = load_example(name)
