@@ -209,10 +209,12 @@ def smooth(
     def elem_nodes(ei: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         return ei[ei < len(T)], ei[ei >= len(T)] - len(T)
 
+    sets = [np.flatnonzero(movable & (colour == c)) for c in range(n_col)]
+    adj_rows: dict[int, Any] = {}
     for it in range(iterations):
         acc_it = 0
         for c in range(n_col):
-            S = np.flatnonzero(movable & (colour == c))
+            S = sets[c]
             if len(S) == 0:
                 continue
             # proposals
@@ -222,7 +224,9 @@ def smooth(
             if it_.any():
                 # mean of edge neighbours
                 Si = S[it_]
-                lap[it_] = (Adj[Si] @ P) / deg[Si, None]
+                if c not in adj_rows:  # the same rows every iteration: slice the sparse matrix once
+                    adj_rows[c] = Adj[Si]
+                lap[it_] = (adj_rows[c] @ P) / deg[Si, None]
             if sl.any():
                 Ss = S[sl]
                 mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
