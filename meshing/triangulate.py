@@ -149,6 +149,10 @@ ZONE_MAX_ANGLE = 26.5
 so a higher bound would make Triangle split every template side next to the zone."""
 """Template triangles (local node numbers, CCW) for each of the 16 hanging-midpoint configurations."""
 
+ZONE_VARIATION_CACHE = True
+"""Keep the sampled variation of every zone element across refinement passes and rounds (keyed by its
+vertices and region; same mesh, far fewer composition evaluations). False: evaluate every pass afresh."""
+
 
 @dataclass
 class Triangulation:
@@ -506,7 +510,7 @@ def _refine_pieces(
 def _refine_zone(
     model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
     pleaf: NDArray[np.int64], Pt: _Points, tol: float, min_angle: float, area_tol: float,
-    protected: NDArray[np.bool_], max_passes: int = 6,
+    protected: NDArray[np.bool_], max_passes: int = 6, var_cache: dict[bytes, float] | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any]] | None:
     """Quality triangulation of the whole cut zone (all CDT pieces) in ONE Triangle run.
 
@@ -523,6 +527,12 @@ def _refine_zone(
     and an element not inside one leaf whose composition variation (sampled on the 28-point lattice of
     :func:`meshing.verify.element_variation`) exceeds the tree's alpha. The area outside the pieces
     (void, templates) is found by a plain CDT first: its triangles' centroids are Triangle's holes.
+
+    ``var_cache`` (kept by the caller across the zone's rounds) maps an element (its three vertices in
+    Triangle's order and its region, as bytes) to its sampled variation: refinement passes and later
+    rounds re-create most elements unchanged, and their compositions are not evaluated again (the
+    variation is a function of those bytes only, so the result is the same as without the cache);
+    ``None``: every pass evaluates all its elements.
 
     Returns (triangles, regions, info, new points) or ``None`` when Triangle's result does not tile the pieces (the
     caller then falls back to the per-leaf refinement).
@@ -629,6 +639,7 @@ def _refine_zone(
     alpha = float(tree.alpha)
     n_passes = 0
     n_size = n_fid = 0
+    n_var_evaluated = n_var_cached = 0
     while True:
         tv = np.asarray(res["vertices"], dtype=np.float64)
         tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
@@ -665,12 +676,23 @@ def _refine_zone(
         span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
         bad_fid = np.zeros(len(tt), bool)
         if len(span) and alpha > 0:
-            pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span]])
-            p = pts.shape[1]
-            comp = model.compositions(pts.reshape(-1, 2), np.repeat(att[span] - 1, p)).reshape(len(span), p, -1)
-            sq = np.einsum("mpk,mpk->mp", comp, comp)
-            d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
-            var = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
+            cache = {} if var_cache is None else var_cache  # None: no cache (the reference of the tests)
+            ekeys = np.column_stack([tv[tt[span]].reshape(-1, 6), (att[span] - 1).astype(np.float64)])
+            ekeys = [k.tobytes() for k in ekeys]
+            var = np.array([cache.get(k, np.nan) for k in ekeys], dtype=np.float64)
+            todo = np.flatnonzero(np.isnan(var))
+            n_var_cached += len(span) - len(todo)
+            if len(todo):
+                pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span[todo]]])
+                p = pts.shape[1]
+                comp = model.compositions(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p)).reshape(len(todo), p, -1)
+                sq = np.einsum("mpk,mpk->mp", comp, comp)
+                d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
+                var[todo] = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
+                if var_cache is not None:
+                    for j in todo.tolist():
+                        var_cache[ekeys[j]] = float(var[j])
+                n_var_evaluated += len(todo)
             lf = leaf[span]
             # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
             thr = np.where(tree.above_alpha[lf], np.maximum(alpha, tree.dmax[lf]), alpha)
@@ -705,7 +727,8 @@ def _refine_zone(
     n_new = int(used[n_in:].sum())
     g = np.concatenate([uid.astype(np.int64), len(Pt.xy) + np.arange(n_new, dtype=np.int64)])
     info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
-            "n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed}
+            "n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed,
+            "n_variation_evaluated": n_var_evaluated, "n_variation_cached": n_var_cached}
     return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
 
 
@@ -1141,6 +1164,7 @@ def triangulate(
 
             for _ in range(ring_layers - 1):
                 in_ring |= _neighbours(in_ring)
+            var_cache: dict[bytes, float] | None = {} if ZONE_VARIATION_CACHE else None  # shared by the rounds
             for _round in range(ZONE_ROUNDS):
                 ring = tl_[in_ring]
                 flat, off = _gather(leaf_ids, leaf_off, ring)
@@ -1149,7 +1173,7 @@ def triangulate(
                 zreg = np.concatenate([preg, tree.region[ring].astype(np.int64)])
                 zleaf = np.concatenate([pleaf, ring.astype(np.int64)])
                 zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                    model.tolerances.area, protected)
+                                    model.tolerances.area, protected, var_cache=var_cache)
                 if zres is None:
                     break
                 new_xy = zres[3]
@@ -1158,7 +1182,9 @@ def triangulate(
                     _, hit = tst.query(shapely.points(new_xy), predicate="dwithin", distance=tol)
                     grow[hit] = True
                     grow &= ~in_ring
-                log.debug("triangulate: zone round %d: %d template leaves join", _round, int(grow.sum()))
+                log.debug("triangulate: zone round %d: %d template leaves join (%d element variations evaluated, "
+                          "%d cached)", _round, int(grow.sum()), zres[2]["n_variation_evaluated"],
+                          zres[2]["n_variation_cached"])
                 if not grow.any() or _round == ZONE_ROUNDS - 1:
                     break
                 in_ring |= _neighbours(grow)

@@ -1,0 +1,50 @@
+"""meshing.triangulate: the zone's element-variation cache (ZONE_VARIATION_CACHE) evaluates fewer
+compositions and gives exactly the triangulation of the uncached zone, which stays conforming."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import meshing.triangulate as tr
+from meshcheck import triangulation_problems
+from synthetic import ALL_FACTORIES
+from meshing.balance import balanced
+from meshing.quadtree import build_quadtree
+
+
+class _Counting:
+    """The model with its ``compositions`` calls counted (points evaluated), everything else delegated."""
+
+    def __init__(self, model):
+        self._m = model
+        self.points = 0
+
+    def compositions(self, points, regions=None):
+        self.points += len(np.asarray(points).reshape(-1, 2))
+        return self._m.compositions(points, regions)
+
+    def __getattr__(self, name):
+        return getattr(self._m, name)
+
+
+@pytest.mark.parametrize("name,res", [("disk_in_square", 5), ("tangent_circle", 6), ("lone_disk", 6)])
+def test_cached_zone_equals_uncached(monkeypatch, name, res):
+    model = ALL_FACTORIES[name]()
+    tree = balanced(build_quadtree(model, res, 0.05, max_level=res + 2), model)
+    runs = {}
+    for cached in (True, False):
+        monkeypatch.setattr(tr, "ZONE_VARIATION_CACHE", cached)
+        m = _Counting(model)
+        runs[cached] = (tr.triangulate(m, tree), m.points)
+    (a, na), (b, nb) = runs[True], runs[False]
+    assert np.array_equal(a.points, b.points)
+    assert np.array_equal(a.triangles, b.triangles)
+    assert np.array_equal(a.tri_region, b.tri_region)
+    za, zb = a.info["zone"], b.info["zone"]
+    assert za and zb and zb["n_variation_cached"] == 0
+    # the zone re-creates elements in its refinement passes: the cache must have served some of them
+    assert za["n_variation_cached"] > 0
+    assert za["n_variation_evaluated"] + za["n_variation_cached"] == zb["n_variation_evaluated"]
+    assert na < nb
+    assert not triangulation_problems(model, a, 2e-2)
