@@ -22,8 +22,8 @@ import shapely
 from numpy.typing import NDArray
 from OCP.BRep import BRep_Tool
 from OCP.BRepAdaptor import BRepAdaptor_Curve, BRepAdaptor_Surface
-from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
-from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace
+from OCP.BRepAlgoAPI import BRepAlgoAPI_Common, BRepAlgoAPI_Splitter
+from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace
 from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
 from OCP.IntTools import IntTools_FClass2d
 from OCP.Extrema import Extrema_ExtPC
@@ -265,6 +265,9 @@ class HetObject:
 
         self._disc_cache: dict[tuple[float, float], Discretisation] = {}
         self._exact_projection = False  # True: Extrema for circles too (the reference path of the tests)
+        self.split_boxes = True
+        """``box_cells_many`` by one OCCT Splitter of the regions by the box sides (False: one Common per
+        region with all the box faces, the reference path of the tests)."""
         self._classifiers: dict[int, Any] = {}
         self._fine: Any = None
 
@@ -664,12 +667,15 @@ class HetObject:
         are the result faces its box face became (the Boolean's ``Modified`` history; the face itself when
         it lies inside). Same cells and the same polygon check as :meth:`box_cells` (measured 2.3x faster
         on the turbine blade's B-spline faces). If a batched Boolean fails, that region's boxes are done
-        one by one, so a kernel failure still names its box."""
+        one by one, so a kernel failure still names its box. With ``split_boxes`` (the default) the faces
+        come instead from ONE Splitter of all candidate regions by the box sides (:meth:`_split_many`,
+        about 3x faster again); the Commons above are its fallback."""
         B = [tuple(float(v) for v in b) for b in np.asarray(boxes, dtype=float).reshape(-1, 4)]
-        faces = [_box_face(b) for b in B]
         cands = [self._candidates(b) for b in B]
-        per: list[dict[int, list[TopoDS_Face]]] = [{} for _ in B]
-        for r in range(self.n_regions):
+        split = self._split_many(B, cands) if self.split_boxes and len(B) > 1 else None
+        per: list[dict[int, list[TopoDS_Face]]] = split if split is not None else [{} for _ in B]
+        faces = [_box_face(b) for b in B] if split is None else []
+        for r in range(self.n_regions) if split is None else ():
             idx = [i for i, c in enumerate(cands) if r in c]
             if not idx:
                 continue
@@ -683,6 +689,89 @@ class HetObject:
                 cells.extend(self._cells_of(b, r, per[i][r]))
             out.append(cells)
         return out
+
+    def _split_many(
+        self, B: list[tuple[float, ...]], cands: list[list[int]]
+    ) -> list[dict[int, list[TopoDS_Face]]] | None:
+        """The faces of every candidate region in every box ``B`` (disjoint interiors), from ONE OCCT
+        ``BRepAlgoAPI_Splitter``: the candidate region faces split by the boxes' sides (collinear sides
+        merged into one edge per run, so neighbouring boxes share it); each result face goes to the box
+        that contains its (optimal) bounding box, the faces outside every box are dropped. Measured 3x
+        faster than one Common per region with all the box faces on the turbine blade's B-spline faces
+        (the boxes' own coincident sides cost the Common most of its time). ``None`` when OCCT fails
+        (the caller then uses the Commons)."""
+        regs = sorted({r for c in cands for r in c})
+        if not regs:
+            return [{} for _ in B]
+        bx = np.array(B, dtype=float)
+        side = float(np.max(np.maximum(bx[:, 2] - bx[:, 0], bx[:, 3] - bx[:, 1])))
+        tol = max(1e-9 * side, self._tol.merge)
+        edges = []
+        # horizontal sides (y, x0, x1) and vertical sides (x, y0, y1): one edge per run of touching sides
+        hs = np.vstack([bx[:, [1, 0, 2]], bx[:, [3, 0, 2]]])
+        vs = np.vstack([bx[:, [0, 1, 3]], bx[:, [2, 1, 3]]])
+        for segs, horizontal in ((hs, True), (vs, False)):
+            # lines: sorted coordinates closer than tol are one line (at its first coordinate); then the
+            # sides of each line by their start
+            segs = segs[np.argsort(segs[:, 0], kind="stable")]
+            line_id = np.cumsum(np.r_[True, np.diff(segs[:, 0]) > tol])
+            line_val = segs[np.r_[0, np.flatnonzero(np.diff(line_id)) + 1], 0][line_id - 1]
+            o = np.lexsort((segs[:, 2], segs[:, 1], line_id))
+            segs, line_id, line_val = segs[o], line_id[o], line_val[o]
+            new_line = np.r_[True, np.diff(line_id) > 0]
+            runs: list[list[float]] = []
+            for c, a, b, first in zip(line_val.tolist(), segs[:, 1].tolist(), segs[:, 2].tolist(), new_line.tolist()):
+                if not first and a <= runs[-1][2] + tol:
+                    runs[-1][2] = max(runs[-1][2], b)
+                else:
+                    runs.append([c, a, b])
+            for c, a, b in runs:
+                p, q = (gp_Pnt(a, c, 0.0), gp_Pnt(b, c, 0.0)) if horizontal else (gp_Pnt(c, a, 0.0), gp_Pnt(c, b, 0.0))
+                edges.append(BRepBuilderAPI_MakeEdge(p, q).Edge())
+        try:
+            op = BRepAlgoAPI_Splitter()
+            op.SetArguments(list_of_shapes([self._regions[r] for r in regs]))
+            op.SetTools(list_of_shapes(edges))
+            op.SetRunParallel(False)
+            op.SetUseOBB(True)
+            op.Build()
+            if not op.IsDone():
+                log.debug("model %r: box splitter failed; one Common per region instead", self.name)
+                return None
+            per: list[dict[int, list[TopoDS_Face]]] = [{r: [] for r in c} for c in cands]
+            # OCCT's bounding boxes carry a gap of Precision::Confusion: containment with some slack
+            slack = max(1e-6 * side, 10.0 * Precision.Confusion_s(), self._tol.geometry)
+            grown = bx + np.array([-slack, -slack, slack, slack])
+            for r in regs:
+                face = self._regions[r]
+                mod = op.Modified(face)
+                if mod.Size() > 0:
+                    got = [to_face(g) for g in mod]
+                elif op.IsDeleted(face):  # pragma: no cover - a region face is never deleted by a split
+                    got = []
+                else:
+                    got = [face]
+                if not got:
+                    continue
+                fb = np.array([shape_bounds(f) for f in got], dtype=float).reshape(-1, 4)
+                cx, cy = 0.5 * (fb[:, 0] + fb[:, 2]), 0.5 * (fb[:, 1] + fb[:, 3])
+                # the box holding each face's bounding-box centre (disjoint interiors: at most one
+                # strictly, on shared sides the first), then containment of the whole bounding box
+                tree = shapely.STRtree(shapely.box(grown[:, 0], grown[:, 1], grown[:, 2], grown[:, 3]))
+                qi, bi = tree.query(shapely.points(cx, cy), predicate="intersects")
+                order = np.lexsort((bi, qi))
+                qi, bi = qi[order], bi[order]
+                inside = ((fb[qi, 0] >= grown[bi, 0]) & (fb[qi, 2] <= grown[bi, 2])
+                          & (fb[qi, 1] >= grown[bi, 1]) & (fb[qi, 3] <= grown[bi, 3]))
+                qi, bi = qi[inside], bi[inside]
+                first = np.r_[True, qi[1:] != qi[:-1]] if len(qi) else np.zeros(0, bool)
+                for k, i in zip(qi[first].tolist(), bi[first].tolist()):
+                    if r in per[i]:
+                        per[i][r].append(got[k])
+            return per
+        except Exception:  # pragma: no cover - a kernel exception: one Common per region instead
+            log.debug("model %r: box splitter raised; one Common per region instead", self.name)
+            return None
 
     def _common_many(self, box_faces: list[TopoDS_Face], r: int) -> list[list[TopoDS_Face]] | None:
         """Faces of the Common of each of ``box_faces`` with region ``r``, from one Boolean; ``None`` when

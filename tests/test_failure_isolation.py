@@ -160,6 +160,7 @@ def test_batched_common_failure_falls_back_box_by_box() -> None:
 
     model = _plate().evaluate(MATS)
     model.__class__ = BatchFails
+    model.split_boxes = False  # the Commons path (the default Splitter path is tested in test_box_split.py)
     m1 = hc.mesh(model, 4, 0.2)
     assert calls and max(calls) > 1
     ref = hc.mesh(_plate().evaluate(MATS), 4, 0.2)

@@ -1,0 +1,120 @@
+"""features.model: ``box_cells_many`` by one OCCT Splitter of the regions by the box sides (the default)
+gives the cells of the per-region Commons (the reference path, ``split_boxes = False``): the same cells
+per box and region, the same areas, the same shapes; and a failed Splitter falls back to the Commons."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+import hetcad as hc
+from features.model import HetObject
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _example(name: str):
+    key = f"hetcad_box_split_{name}"
+    if key not in sys.modules:
+        spec = importlib.util.spec_from_file_location(key, EXAMPLES / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[key] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules[key]
+
+
+def _cut_boxes(model, level: int) -> np.ndarray:
+    """The CUT boxes ``(m, 4)`` of the level-``level`` grid over the model's bounding square."""
+    x0, y0, x1, y1 = model.bounds
+    size = max(x1 - x0, y1 - y0)
+    n = 2 ** level
+    side = size / n
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    lo = np.column_stack([x0 + i.ravel() * side, y0 + j.ravel() * side])
+    boxes = np.hstack([lo, lo + side])
+    state, _ = model.classify_boxes(boxes)
+    return boxes[np.asarray(state) == 2]
+
+
+def _compare(model, boxes: np.ndarray) -> int:
+    """Assert the two paths agree; return the number of kernel fallbacks of the Splitter path."""
+    model.split_boxes = True
+    n0 = len(model.kernel_fallbacks)
+    split = model.box_cells_many(boxes)
+    n_split = len(model.kernel_fallbacks) - n0
+    model.split_boxes = False
+    try:
+        ref = model.box_cells_many(boxes)
+    finally:
+        model.split_boxes = True
+    assert len(split) == len(ref) == len(boxes)
+    tiny = model.tolerances.area
+    for b, cs, cr in zip(boxes, split, ref):
+        for r in range(model.n_regions):
+            a = [c for c in cs if c.region == r]
+            e = [c for c in cr if c.region == r]
+            assert len(a) == len(e), (b, r)
+            assert abs(sum(c.area for c in a) - sum(c.area for c in e)) <= max(tiny, 1e-11 * sum(c.area for c in e))
+            if not a:
+                continue
+            pa = shapely.union_all([shapely.Polygon(c.rings[0], c.rings[1:]) for c in a])
+            pe = shapely.union_all([shapely.Polygon(c.rings[0], c.rings[1:]) for c in e])
+            side = b[2] - b[0]
+            # the rings discretise the same curves within 1e-3 of the side (a Common the polygon check
+            # replaced by polygon cells is much finer)
+            assert shapely.symmetric_difference(pa, pe).area <= 1e-3 * side * (pa.length + pe.length), (b, r)
+    return n_split
+
+
+@pytest.mark.parametrize("name,levels", [("turbine_blade", (6,)), ("paper_h2", (5,)), ("twin_part", (5,)),
+                                         ("plate_holes_build123d", (5,))])
+def test_split_cells_equal_common_cells(name, levels):
+    model = _example(name).model
+    for level in levels:
+        boxes = _cut_boxes(model, level)
+        assert len(boxes) > 4
+        # the Splitter's cells pass the polygon check everywhere, also at the seam of the blade's periodic
+        # B-spline faces where two Commons of level 6 fail it
+        assert _compare(model, boxes) == 0
+
+
+def test_split_boxes_of_mixed_sizes():
+    """Boxes of two levels in one call (disjoint interiors, sides partly shared): same cells."""
+    model = _example("paper_h2").model
+    coarse = _cut_boxes(model, 4)
+    fine = []
+    for b in coarse[1::2]:
+        h = 0.5 * (b[2] - b[0])
+        for dx in (0.0, h):
+            for dy in (0.0, h):
+                fine.append([b[0] + dx, b[1] + dy, b[0] + dx + h, b[1] + dy + h])
+    boxes = np.vstack([coarse[0::2], np.array(fine)])
+    _compare(model, boxes)
+
+
+def test_failed_split_falls_back_to_commons():
+    """When the Splitter fails, box_cells_many uses the per-region Commons: the same mesh, byte for byte."""
+    calls: list[int] = []
+
+    class SplitFails(HetObject):
+        def _split_many(self, B, cands):
+            calls.append(len(B))
+            return None
+
+    ex = _example("paper_h2")
+    ref = hc.mesh(ex.model, 5, 0.1)
+    model = _example("paper_h2").model
+    cls = model.__class__
+    try:
+        model.__class__ = SplitFails
+        m1 = hc.mesh(model, 5, 0.1)
+    finally:
+        model.__class__ = cls
+    assert calls and max(calls) > 1
+    assert np.array_equal(m1.points, ref.points)
+    assert np.array_equal(m1.blocks[0].nodes, ref.blocks[0].nodes)
