@@ -26,7 +26,7 @@ from OCP.BRepAlgoAPI import BRepAlgoAPI_Common, BRepAlgoAPI_Splitter
 from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace
 from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
 from OCP.IntTools import IntTools_FClass2d
-from OCP.Extrema import Extrema_ExtPC
+from OCP.Extrema import Extrema_ExtPC, Extrema_LocateExtPC
 from OCP.GCPnts import GCPnts_UniformDeflection
 from OCP.GeomAbs import GeomAbs_Circle, GeomAbs_Line
 from OCP.gp import gp_Pln, gp_Pnt, gp_Pnt2d
@@ -274,6 +274,7 @@ class HetObject:
         region with all the box faces, the reference path of the tests)."""
         self._classifiers: dict[int, Any] = {}
         self._fine: Any = None
+        self._seed_polys: dict[int, Any] = {}  # curve id -> (params, points, k-d tree) for project()
 
     # ------------------------------------------------------------------------------------------------
     # properties
@@ -964,11 +965,60 @@ class HetObject:
         self._disc_cache[key] = disc
         return disc
 
+    def _projection_seeds(self, k: int, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Parameters ``(n,)`` on curve ``k`` near the closest points of ``p`` ``(n, 2)``: the foot on a fine
+        polyline of the curve (chord error 1e-5 of the model size, built once), on the segments next to
+        its nearest vertex."""
+        if k not in self._seed_polys:
+            from scipy.spatial import cKDTree
+
+            c = self._adaptors[k]
+            us = _curve_params(c, c.FirstParameter(), c.LastParameter(), 1e-5 * self._tol.size,
+                               BRep_Tool.IsClosed_s(self._edges[k]))
+            xy = _eval(c, us)
+            self._seed_polys[k] = (us, xy, cKDTree(xy))
+        us, xy, tree = self._seed_polys[k]
+        _, j = tree.query(p)
+        best_u = us[j].copy()
+        best_d = np.sum((p - xy[j]) ** 2, axis=1)
+        for a in (j - 1, j):  # the segments (a, a + 1) at the nearest vertex
+            ok = (a >= 0) & (a + 1 < len(us))
+            a = np.clip(a, 0, len(us) - 2)
+            e = xy[a + 1] - xy[a]
+            ee = np.maximum(np.sum(e * e, axis=1), 1e-300)
+            t = np.clip(np.sum((p - xy[a]) * e, axis=1) / ee, 0.0, 1.0)
+            d = np.sum((p - xy[a] - t[:, None] * e) ** 2, axis=1)
+            better = ok & (d < best_d)
+            best_d = np.where(better, d, best_d)
+            best_u = np.where(better, us[a] + t * (us[a + 1] - us[a]), best_u)
+        return best_u
+
+    @staticmethod
+    def _located(
+        c: BRepAdaptor_Curve, x: float, y: float, seed: float, u0: float, u1: float,
+        a0: NDArray[np.float64], a1: NDArray[np.float64],
+    ) -> tuple[float, float] | None:
+        """The closest point of ``(x, y)`` on curve ``c`` by Newton from ``seed`` (Extrema_LocateExtPC,
+        bounded to the edge), or the nearer edge end; ``None`` when the local search fails."""
+        loc = Extrema_LocateExtPC(gp_Pnt(x, y, 0.0), c, seed, u0, u1, 1e-10)
+        if not loc.IsDone():
+            return None
+        d2 = loc.SquareDistance()
+        q = loc.Point().Value()
+        best = (q.X(), q.Y())
+        for a in (a0, a1):
+            da = (x - a[0]) ** 2 + (y - a[1]) ** 2
+            if da < d2:
+                d2, best = da, (float(a[0]), float(a[1]))
+        return best
+
     def project(self, points: NDArray[np.float64], curve_ids: NDArray[np.int64]) -> NDArray[np.float64]:
         """Closest points ``(n, 2)`` on the true edges ``curve_ids`` ``(n,)`` (clamped to the edge ends).
 
-        Straight edges and circular arcs are projected in numpy (closed form); other curves with
-        ``Extrema_ExtPC`` point by point (about 10-20 us a point).
+        Straight edges and circular arcs are projected in numpy (closed form); other curves by Newton
+        (``Extrema_LocateExtPC``) from the foot on a fine polyline of the curve (a few microseconds a
+        point), with ``Extrema_ExtPC`` (the full search, about 10-20 us a point, the reference path with
+        ``_exact_projection``) where the local search fails.
         """
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         ids = np.asarray(curve_ids, dtype=np.int64).reshape(-1)
@@ -991,8 +1041,14 @@ class HetObject:
             if c.GetType() == GeomAbs_Circle and not self._exact_projection:
                 out[m] = _project_circle(c, p, a0, a1)
                 continue
+            seeds = None if self._exact_projection else self._projection_seeds(k, p)
             res = np.empty_like(p)
             for i, (x, y) in enumerate(p):
+                if seeds is not None:  # Newton from the seed (Extrema_LocateExtPC), else the full search
+                    q = self._located(c, float(x), float(y), float(seeds[i]), u0, u1, a0, a1)
+                    if q is not None:
+                        res[i] = q
+                        continue
                 g = gp_Pnt(float(x), float(y), 0.0)
                 best = a0 if (x - a0[0]) ** 2 + (y - a0[1]) ** 2 <= (x - a1[0]) ** 2 + (y - a1[1]) ** 2 else a1
                 bd2 = (x - best[0]) ** 2 + (y - best[1]) ** 2
