@@ -554,6 +554,32 @@ class HetObject:
             return INSIDE, found[0][0]
         return CUT, -1
 
+    def _exact_box_states_split(self, boxes: NDArray[np.float64]) -> list[tuple[int, int]] | None:
+        """:meth:`_exact_box_state` of every box ``(m, 4)`` from one Splitter (:meth:`_split_many`) instead
+        of one Common per box and candidate region; ``None`` when the Splitter does not apply (overlapping
+        boxes) or fails."""
+        B = [tuple(float(v) for v in x) for x in boxes]
+        cands = [self._candidates(x) for x in B]
+        per = self._split_many(B, cands)
+        if per is None:
+            return None
+        tiny = self._tol.area
+        out = []
+        for (x0, y0, x1, y1), c, faces in zip(B, cands, per):
+            full = (x1 - x0) * (y1 - y0)
+            found = []
+            for r in c:
+                a = sum(face_area(f) for f in faces.get(r, []))
+                if a > tiny:
+                    found.append((r, a))
+            if not found:
+                out.append((OUTSIDE, -1))
+            elif len(found) == 1 and abs(found[0][1] - full) <= max(tiny, 1e-9 * full):
+                out.append((INSIDE, found[0][0]))
+            else:
+                out.append((CUT, -1))
+        return out
+
     def _polygon_box_state(
         self, b: NDArray[np.float64], geoms: NDArray[Any], polys: list[Any]
     ) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
@@ -625,8 +651,9 @@ class HetObject:
             state[flat] = fs
             region[flat] = fr
         occt = np.nonzero(doubtful & curved_near)[0]
-        for i in occt:
-            s, r = self._exact_box_state(tuple(float(v) for v in b[i]))
+        split = self._exact_box_states_split(b[occt]) if self.split_boxes and occt.size >= 4 else None
+        for k, i in enumerate(occt):
+            s, r = split[k] if split is not None else self._exact_box_state(tuple(float(v) for v in b[i]))
             state[i] = s
             region[i] = r
         log.debug("classify_boxes: %d boxes, %d far, %d surely cut, %d by exact polygons, %d by OCCT", m,
@@ -735,6 +762,12 @@ class HetObject:
         bx = np.array(B, dtype=float)
         side = float(np.max(np.maximum(bx[:, 2] - bx[:, 0], bx[:, 3] - bx[:, 1])))
         tol = max(1e-9 * side, self._tol.merge)
+        # the faces go to boxes by containment: overlapping boxes (e.g. the grown boxes of a contact
+        # test) need the Commons
+        shrunk = shapely.box(bx[:, 0] + tol, bx[:, 1] + tol, bx[:, 2] - tol, bx[:, 3] - tol)
+        qa, qb = shapely.STRtree(shrunk).query(shrunk, predicate="intersects")
+        if np.any(qa != qb):
+            return None
         edges = []
         # horizontal sides (y, x0, x1) and vertical sides (x, y0, y1): one edge per run of touching sides
         hs = np.vstack([bx[:, [1, 0, 2]], bx[:, [3, 0, 2]]])

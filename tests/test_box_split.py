@@ -118,3 +118,22 @@ def test_failed_split_falls_back_to_commons():
     assert calls and max(calls) > 1
     assert np.array_equal(m1.points, ref.points)
     assert np.array_equal(m1.blocks[0].nodes, ref.blocks[0].nodes)
+
+
+def test_exact_box_states_by_one_split_equal_the_commons():
+    """The OCCT-decided states of classify_boxes from one Splitter equal the per-box Commons' states
+    (inside, outside and cut boxes of a level); overlapping boxes are refused (the caller uses Commons)."""
+    model = _example("paper_h2").model
+    x0, y0, x1, y1 = model.bounds
+    n = 16
+    side = max(x1 - x0, y1 - y0) / n
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    lo = np.column_stack([x0 + i.ravel() * side, y0 + j.ravel() * side])
+    boxes = np.hstack([lo, lo + side])
+    got = model._exact_box_states_split(boxes)
+    want = [model._exact_box_state(tuple(float(v) for v in b)) for b in boxes]
+    assert got == want
+    assert {s for s, _ in want} == {0, 1, 2}
+    grown = boxes[:8] + np.array([-0.1, -0.1, 0.1, 0.1]) * side
+    assert model._exact_box_states_split(grown) is None
+    assert model._split_many([tuple(b) for b in grown], [model._candidates(tuple(b)) for b in grown]) is None
