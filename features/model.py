@@ -817,15 +817,19 @@ class HetObject:
                     continue
                 fb = np.array([shape_bounds(f) for f in got], dtype=float).reshape(-1, 4)
                 cx, cy = 0.5 * (fb[:, 0] + fb[:, 2]), 0.5 * (fb[:, 1] + fb[:, 3])
-                # the box holding each face's bounding-box centre (disjoint interiors: at most one
-                # strictly, on shared sides the first), then containment of the whole bounding box
+                # the boxes near each face's bounding-box centre that contain the whole bounding box
+                # (with the slack); of those the one it sticks out of least (a sliver along a shared
+                # side), ties to the lower index
                 tree = shapely.STRtree(shapely.box(grown[:, 0], grown[:, 1], grown[:, 2], grown[:, 3]))
                 qi, bi = tree.query(shapely.points(cx, cy), predicate="intersects")
-                order = np.lexsort((bi, qi))
-                qi, bi = qi[order], bi[order]
                 inside = ((fb[qi, 0] >= grown[bi, 0]) & (fb[qi, 2] <= grown[bi, 2])
                           & (fb[qi, 1] >= grown[bi, 1]) & (fb[qi, 3] <= grown[bi, 3]))
                 qi, bi = qi[inside], bi[inside]
+                out_by = np.max(np.maximum(0.0, np.column_stack([bx[bi, 0] - fb[qi, 0], fb[qi, 2] - bx[bi, 2],
+                                                                 bx[bi, 1] - fb[qi, 1], fb[qi, 3] - bx[bi, 3]])),
+                                axis=1) if len(qi) else np.zeros(0)
+                order = np.lexsort((bi, out_by, qi))
+                qi, bi = qi[order], bi[order]
                 first = np.r_[True, qi[1:] != qi[:-1]] if len(qi) else np.zeros(0, bool)
                 for k, i in zip(qi[first].tolist(), bi[first].tolist()):
                     if r in per[i]:

@@ -137,3 +137,46 @@ def test_exact_box_states_by_one_split_equal_the_commons():
     grown = boxes[:8] + np.array([-0.1, -0.1, 0.1, 0.1]) * side
     assert model._exact_box_states_split(grown) is None
     assert model._split_many([tuple(b) for b in grown], [model._candidates(tuple(b)) for b in grown]) is None
+
+
+def _two_strips(x: float):
+    bd = pytest.importorskip("build123d")
+    from features.functions import Uniform
+    from features.hft import Feature, Union
+    from features.materials import Material
+
+    left = bd.Pos(x / 2, 0.5) * bd.Rectangle(x, 1.0)
+    right = bd.Pos((1.0 + x) / 2, 0.5) * bd.Rectangle(1.0 - x, 1.0)
+    return Union(Feature(left.faces()[0], Uniform((1, 0)), "left"),
+                 Feature(right.faces()[0], Uniform((0, 1)), "right")).evaluate(
+        [Material("a", E=1.0, nu=0.3), Material("b", E=2.0, nu=0.3)])
+
+
+QUAD = np.array([[0.25, 0.25, 0.5, 0.5], [0.5, 0.25, 0.75, 0.5], [0.25, 0.5, 0.5, 0.75], [0.5, 0.5, 0.75, 0.75]])
+
+
+@pytest.mark.parametrize("eps", [2e-6, -2e-6, 0.0])
+def test_split_sliver_along_a_shared_box_side(eps):
+    """An interface a hair (or exactly) off a side shared by two boxes: the sliver cell goes to its own
+    box, as with the Commons."""
+    model = _two_strips(0.5 + eps)
+    _compare(model, QUAD)
+    cells = model.box_cells_many(QUAD)
+    for cs in cells:
+        assert abs(sum(c.area for c in cs) - 0.0625) < 1e-12
+    assert sum(c.area for cs in cells for c in cs if c.region == 0) == pytest.approx(0.5 * (0.25 + eps), abs=1e-12)
+
+
+@pytest.mark.parametrize("eps", [3e-7, -3e-7])
+def test_split_interface_within_occt_tolerance_of_a_box_side(eps):
+    """An interface closer to a box side than OCCT's tolerance: the Splitter keeps the interface where it
+    is (the cells of one box stick out by eps) and loses no material; the Commons clip at the box side
+    and lose the sliver (0.5 x |eps| here, above the area tolerance). Documented, not a bug of either."""
+    model = _two_strips(0.5 + eps)
+    model.split_boxes = True
+    cells = model.box_cells_many(QUAD)
+    a0 = sum(c.area for cs in cells for c in cs if c.region == 0)
+    a1 = sum(c.area for cs in cells for c in cs if c.region == 1)
+    assert a0 == pytest.approx(0.5 * (0.25 + eps), abs=1e-12)
+    assert a1 == pytest.approx(0.5 * (0.25 - eps), abs=1e-12)
+    assert not model.kernel_fallbacks
