@@ -7,7 +7,10 @@ meaning of ``meshing.protocol``'s (duck-typed), and box states are the plain int
 
 Costs (2-core machine, see the H2 report): ``classify_boxes`` settles most boxes with shapely
 (STRtree over a fine boundary discretisation); doubtful boxes cost one OCCT Common per candidate region
-(~1 ms); ``box_cells`` costs one Common per region whose bounding box meets the box.
+(~1 ms); ``box_cells`` costs one Common per region whose bounding box meets the box. Many boxes at once
+(``box_cells_many``, and four or more doubtful boxes of one ``classify_boxes`` call) cost ONE OCCT
+Splitter of the candidate regions by the box sides (about 1.5 ms per box on the turbine blade's B-spline
+faces, a few ms fixed); the Commons remain its fallback.
 """
 
 from __future__ import annotations
@@ -804,6 +807,7 @@ class HetObject:
             # OCCT's bounding boxes carry a gap of Precision::Confusion: containment with some slack
             slack = max(1e-6 * side, 10.0 * Precision.Confusion_s(), self._tol.geometry)
             grown = bx + np.array([-slack, -slack, slack, slack])
+            tree = shapely.STRtree(shapely.box(grown[:, 0], grown[:, 1], grown[:, 2], grown[:, 3]))
             for r in regs:
                 face = self._regions[r]
                 mod = op.Modified(face)
@@ -820,7 +824,6 @@ class HetObject:
                 # the boxes near each face's bounding-box centre that contain the whole bounding box
                 # (with the slack); of those the one it sticks out of least (a sliver along a shared
                 # side), ties to the lower index
-                tree = shapely.STRtree(shapely.box(grown[:, 0], grown[:, 1], grown[:, 2], grown[:, 3]))
                 qi, bi = tree.query(shapely.points(cx, cy), predicate="intersects")
                 inside = ((fb[qi, 0] >= grown[bi, 0]) & (fb[qi, 2] <= grown[bi, 2])
                           & (fb[qi, 1] >= grown[bi, 1]) & (fb[qi, 3] <= grown[bi, 3]))
