@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from OCP.Bnd import Bnd_Box
 from OCP.BRep import BRep_Tool
 from OCP.BRepAdaptor import BRepAdaptor_Curve, BRepAdaptor_Surface
@@ -80,6 +82,8 @@ def _line_arc_area(face: TopoDS_Face) -> float | None:
     gives it); ``None`` when an edge is of another kind (the caller integrates with GProp)."""
     total = 0.0
     ox = oy = None  # the sum is taken about the first edge's start: no cancellation for small far faces
+    starts: list[tuple[float, float]] = []
+    ends: list[tuple[float, float]] = []
     exp = TopExp_Explorer(face, TopAbs_EDGE)
     while exp.More():
         e = to_edge(exp.Current())
@@ -102,8 +106,22 @@ def _line_arc_area(face: TopoDS_Face) -> float | None:
                  + r * r * _cross(X.X(), X.Y(), Y.X(), Y.Y()) * (u1 - u0))
         else:
             return None
-        total += -v if e.Orientation() == TopAbs_REVERSED else v
+        pa, pb = c.Value(u0), c.Value(u1)
+        if e.Orientation() == TopAbs_REVERSED:
+            pa, pb, v = pb, pa, -v
+        starts.append((pa.X(), pa.Y()))
+        ends.append((pb.X(), pb.Y()))
+        total += v
         exp.Next()
+    if not starts:
+        return None
+    # the formula needs closed loops: every edge's end is another's start. A Boolean may leave gaps within
+    # the vertex tolerance (an interface closer to a box side than OCCT's tolerance): GProp integrates those
+    a_s, a_e = np.array(starts), np.array(ends)
+    ext = float(np.ptp(a_s, axis=0).max())
+    gap = np.abs(a_s[:, None, :] - a_e[None, :, :]).max(axis=2)  # (edges, edges), a few edges per cell
+    if max(gap.min(axis=0).max(), gap.min(axis=1).max()) > 1e-9 * max(ext, 1e-300):
+        return None
     return abs(0.5 * total)
 
 

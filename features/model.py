@@ -7,7 +7,10 @@ meaning of ``meshing.protocol``'s (duck-typed), and box states are the plain int
 
 Costs (2-core machine, see the H2 report): ``classify_boxes`` settles most boxes with shapely
 (STRtree over a fine boundary discretisation); doubtful boxes cost one OCCT Common per candidate region
-(~1 ms); ``box_cells`` costs one Common per region whose bounding box meets the box.
+(~1 ms); ``box_cells`` costs one Common per region whose bounding box meets the box. Many boxes at once
+(``box_cells_many``, and four or more doubtful boxes of one ``classify_boxes`` call) cost ONE OCCT
+Splitter of the candidate regions by the box sides (about 1.5 ms per box on the turbine blade's B-spline
+faces, a few ms fixed); the Commons remain its fallback.
 """
 
 from __future__ import annotations
@@ -22,11 +25,11 @@ import shapely
 from numpy.typing import NDArray
 from OCP.BRep import BRep_Tool
 from OCP.BRepAdaptor import BRepAdaptor_Curve, BRepAdaptor_Surface
-from OCP.BRepAlgoAPI import BRepAlgoAPI_Common
-from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace
+from OCP.BRepAlgoAPI import BRepAlgoAPI_Common, BRepAlgoAPI_Splitter
+from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeEdge, BRepBuilderAPI_MakeFace
 from OCP.BRepTools import BRepTools, BRepTools_WireExplorer
 from OCP.IntTools import IntTools_FClass2d
-from OCP.Extrema import Extrema_ExtPC
+from OCP.Extrema import Extrema_ExtPC, Extrema_LocateExtPC
 from OCP.GCPnts import GCPnts_UniformDeflection
 from OCP.GeomAbs import GeomAbs_Circle, GeomAbs_Line
 from OCP.gp import gp_Pln, gp_Pnt, gp_Pnt2d
@@ -50,6 +53,10 @@ OUTSIDE, INSIDE, CUT = 0, 1, 2
 
 _COMPOSITION_CHUNK = 1 << 15
 """Points per material-function call in :meth:`HetObject.compositions` (cache-sized chunks)."""
+
+_DEDUP_MIN = 4096
+"""Calls of :meth:`HetObject.compositions` with at least this many points evaluate each distinct
+(point, region) row once."""
 
 
 class BoxState:  # mirror of meshing.protocol.BoxState values (features must not import meshing)
@@ -265,8 +272,12 @@ class HetObject:
 
         self._disc_cache: dict[tuple[float, float], Discretisation] = {}
         self._exact_projection = False  # True: Extrema for circles too (the reference path of the tests)
+        self.split_boxes = True
+        """``box_cells_many`` by one OCCT Splitter of the regions by the box sides (False: one Common per
+        region with all the box faces, the reference path of the tests)."""
         self._classifiers: dict[int, Any] = {}
         self._fine: Any = None
+        self._seed_polys: dict[int, Any] = {}  # curve id -> (params, points, k-d tree) for project()
 
     # ------------------------------------------------------------------------------------------------
     # properties
@@ -375,7 +386,31 @@ class HetObject:
     def compositions(
         self, points: NDArray[np.float64], regions: NDArray[np.int64] | None = None
     ) -> NDArray[np.float64]:
-        """Compositions ``(n, k)`` at ``points`` ``(n, 2)``; NaN rows outside (see the protocol)."""
+        """Compositions ``(n, k)`` at ``points`` ``(n, 2)``; NaN rows outside (see the protocol).
+
+        Repeated (point, region) rows of one call are evaluated once (the meshers' element lattices share
+        their vertices and edge points: a quarter of the rows on the turbine blade); the functions are
+        pointwise, so the values are the same, bit for bit."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        if pts.shape[0] < _DEDUP_MIN:
+            return self._compositions(pts, regions)
+        reg = self.regions_of(pts) if regions is None else np.asarray(regions, dtype=np.int64).reshape(-1)
+        if reg.shape[0] != pts.shape[0]:
+            raise ModelError(f"compositions: {pts.shape[0]} points but {reg.shape[0]} regions")
+        rows = np.ascontiguousarray(np.column_stack([pts, reg.astype(np.float64)]))
+        _, first, inv = np.unique(rows.view(np.dtype((np.void, 24))).ravel(), return_index=True,
+                                  return_inverse=True)
+        if len(first) == pts.shape[0]:
+            return self._compositions(pts, reg)
+        order = np.argsort(first)  # evaluate in the order of first appearance
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order))
+        sel = first[order]
+        return self._compositions(pts[sel], reg[sel])[rank[inv.ravel()]]
+
+    def _compositions(
+        self, points: NDArray[np.float64], regions: NDArray[np.int64] | None = None
+    ) -> NDArray[np.float64]:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         reg = self.regions_of(pts) if regions is None else np.asarray(regions, dtype=np.int64).reshape(-1)
         if reg.shape[0] != pts.shape[0]:
@@ -522,6 +557,32 @@ class HetObject:
             return INSIDE, found[0][0]
         return CUT, -1
 
+    def _exact_box_states_split(self, boxes: NDArray[np.float64]) -> list[tuple[int, int]] | None:
+        """:meth:`_exact_box_state` of every box ``(m, 4)`` from one Splitter (:meth:`_split_many`) instead
+        of one Common per box and candidate region; ``None`` when the Splitter does not apply (overlapping
+        boxes) or fails."""
+        B = [tuple(float(v) for v in x) for x in boxes]
+        cands = [self._candidates(x) for x in B]
+        per = self._split_many(B, cands)
+        if per is None:
+            return None
+        tiny = self._tol.area
+        out = []
+        for (x0, y0, x1, y1), c, faces in zip(B, cands, per):
+            full = (x1 - x0) * (y1 - y0)
+            found = []
+            for r in c:
+                a = sum(face_area(f) for f in faces.get(r, []))
+                if a > tiny:
+                    found.append((r, a))
+            if not found:
+                out.append((OUTSIDE, -1))
+            elif len(found) == 1 and abs(found[0][1] - full) <= max(tiny, 1e-9 * full):
+                out.append((INSIDE, found[0][0]))
+            else:
+                out.append((CUT, -1))
+        return out
+
     def _polygon_box_state(
         self, b: NDArray[np.float64], geoms: NDArray[Any], polys: list[Any]
     ) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
@@ -593,8 +654,9 @@ class HetObject:
             state[flat] = fs
             region[flat] = fr
         occt = np.nonzero(doubtful & curved_near)[0]
-        for i in occt:
-            s, r = self._exact_box_state(tuple(float(v) for v in b[i]))
+        split = self._exact_box_states_split(b[occt]) if self.split_boxes and occt.size >= 4 else None
+        for k, i in enumerate(occt):
+            s, r = split[k] if split is not None else self._exact_box_state(tuple(float(v) for v in b[i]))
             state[i] = s
             region[i] = r
         log.debug("classify_boxes: %d boxes, %d far, %d surely cut, %d by exact polygons, %d by OCCT", m,
@@ -664,12 +726,15 @@ class HetObject:
         are the result faces its box face became (the Boolean's ``Modified`` history; the face itself when
         it lies inside). Same cells and the same polygon check as :meth:`box_cells` (measured 2.3x faster
         on the turbine blade's B-spline faces). If a batched Boolean fails, that region's boxes are done
-        one by one, so a kernel failure still names its box."""
+        one by one, so a kernel failure still names its box. With ``split_boxes`` (the default) the faces
+        come instead from ONE Splitter of all candidate regions by the box sides (:meth:`_split_many`,
+        about 3x faster again); the Commons above are its fallback."""
         B = [tuple(float(v) for v in b) for b in np.asarray(boxes, dtype=float).reshape(-1, 4)]
-        faces = [_box_face(b) for b in B]
         cands = [self._candidates(b) for b in B]
-        per: list[dict[int, list[TopoDS_Face]]] = [{} for _ in B]
-        for r in range(self.n_regions):
+        split = self._split_many(B, cands) if self.split_boxes and len(B) > 1 else None
+        per: list[dict[int, list[TopoDS_Face]]] = split if split is not None else [{} for _ in B]
+        faces = [_box_face(b) for b in B] if split is None else []
+        for r in range(self.n_regions) if split is None else ():
             idx = [i for i, c in enumerate(cands) if r in c]
             if not idx:
                 continue
@@ -683,6 +748,99 @@ class HetObject:
                 cells.extend(self._cells_of(b, r, per[i][r]))
             out.append(cells)
         return out
+
+    def _split_many(
+        self, B: list[tuple[float, ...]], cands: list[list[int]]
+    ) -> list[dict[int, list[TopoDS_Face]]] | None:
+        """The faces of every candidate region in every box ``B`` (disjoint interiors), from ONE OCCT
+        ``BRepAlgoAPI_Splitter``: the candidate region faces split by the boxes' sides (collinear sides
+        merged into one edge per run, so neighbouring boxes share it); each result face goes to the box
+        that contains its (optimal) bounding box, the faces outside every box are dropped. Measured 3x
+        faster than one Common per region with all the box faces on the turbine blade's B-spline faces
+        (the boxes' own coincident sides cost the Common most of its time). ``None`` when OCCT fails
+        (the caller then uses the Commons)."""
+        regs = sorted({r for c in cands for r in c})
+        if not regs:
+            return [{} for _ in B]
+        bx = np.array(B, dtype=float)
+        side = float(np.max(np.maximum(bx[:, 2] - bx[:, 0], bx[:, 3] - bx[:, 1])))
+        tol = max(1e-9 * side, self._tol.merge)
+        # the faces go to boxes by containment: overlapping boxes (e.g. the grown boxes of a contact
+        # test) need the Commons
+        shrunk = shapely.box(bx[:, 0] + tol, bx[:, 1] + tol, bx[:, 2] - tol, bx[:, 3] - tol)
+        qa, qb = shapely.STRtree(shrunk).query(shrunk, predicate="intersects")
+        if np.any(qa != qb):
+            return None
+        edges = []
+        # horizontal sides (y, x0, x1) and vertical sides (x, y0, y1): one edge per run of touching sides
+        hs = np.vstack([bx[:, [1, 0, 2]], bx[:, [3, 0, 2]]])
+        vs = np.vstack([bx[:, [0, 1, 3]], bx[:, [2, 1, 3]]])
+        for segs, horizontal in ((hs, True), (vs, False)):
+            # lines: sorted coordinates closer than tol are one line (at its first coordinate); then the
+            # sides of each line by their start
+            segs = segs[np.argsort(segs[:, 0], kind="stable")]
+            line_id = np.cumsum(np.r_[True, np.diff(segs[:, 0]) > tol])
+            line_val = segs[np.r_[0, np.flatnonzero(np.diff(line_id)) + 1], 0][line_id - 1]
+            o = np.lexsort((segs[:, 2], segs[:, 1], line_id))
+            segs, line_id, line_val = segs[o], line_id[o], line_val[o]
+            new_line = np.r_[True, np.diff(line_id) > 0]
+            runs: list[list[float]] = []
+            for c, a, b, first in zip(line_val.tolist(), segs[:, 1].tolist(), segs[:, 2].tolist(), new_line.tolist()):
+                if not first and a <= runs[-1][2] + tol:
+                    runs[-1][2] = max(runs[-1][2], b)
+                else:
+                    runs.append([c, a, b])
+            for c, a, b in runs:
+                p, q = (gp_Pnt(a, c, 0.0), gp_Pnt(b, c, 0.0)) if horizontal else (gp_Pnt(c, a, 0.0), gp_Pnt(c, b, 0.0))
+                edges.append(BRepBuilderAPI_MakeEdge(p, q).Edge())
+        try:
+            op = BRepAlgoAPI_Splitter()
+            op.SetArguments(list_of_shapes([self._regions[r] for r in regs]))
+            op.SetTools(list_of_shapes(edges))
+            op.SetRunParallel(False)
+            op.SetUseOBB(True)
+            op.Build()
+            if not op.IsDone():
+                log.debug("model %r: box splitter failed; one Common per region instead", self.name)
+                return None
+            per: list[dict[int, list[TopoDS_Face]]] = [{r: [] for r in c} for c in cands]
+            # OCCT's bounding boxes carry a gap of Precision::Confusion: containment with some slack
+            slack = max(1e-6 * side, 10.0 * Precision.Confusion_s(), self._tol.geometry)
+            grown = bx + np.array([-slack, -slack, slack, slack])
+            tree = shapely.STRtree(shapely.box(grown[:, 0], grown[:, 1], grown[:, 2], grown[:, 3]))
+            for r in regs:
+                face = self._regions[r]
+                mod = op.Modified(face)
+                if mod.Size() > 0:
+                    got = [to_face(g) for g in mod]
+                elif op.IsDeleted(face):  # pragma: no cover - a region face is never deleted by a split
+                    got = []
+                else:
+                    got = [face]
+                if not got:
+                    continue
+                fb = np.array([shape_bounds(f) for f in got], dtype=float).reshape(-1, 4)
+                cx, cy = 0.5 * (fb[:, 0] + fb[:, 2]), 0.5 * (fb[:, 1] + fb[:, 3])
+                # the boxes near each face's bounding-box centre that contain the whole bounding box
+                # (with the slack); of those the one it sticks out of least (a sliver along a shared
+                # side), ties to the lower index
+                qi, bi = tree.query(shapely.points(cx, cy), predicate="intersects")
+                inside = ((fb[qi, 0] >= grown[bi, 0]) & (fb[qi, 2] <= grown[bi, 2])
+                          & (fb[qi, 1] >= grown[bi, 1]) & (fb[qi, 3] <= grown[bi, 3]))
+                qi, bi = qi[inside], bi[inside]
+                out_by = np.max(np.maximum(0.0, np.column_stack([bx[bi, 0] - fb[qi, 0], fb[qi, 2] - bx[bi, 2],
+                                                                 bx[bi, 1] - fb[qi, 1], fb[qi, 3] - bx[bi, 3]])),
+                                axis=1) if len(qi) else np.zeros(0)
+                order = np.lexsort((bi, out_by, qi))
+                qi, bi = qi[order], bi[order]
+                first = np.r_[True, qi[1:] != qi[:-1]] if len(qi) else np.zeros(0, bool)
+                for k, i in zip(qi[first].tolist(), bi[first].tolist()):
+                    if r in per[i]:
+                        per[i][r].append(got[k])
+            return per
+        except Exception:  # pragma: no cover - a kernel exception: one Common per region instead
+            log.debug("model %r: box splitter raised; one Common per region instead", self.name)
+            return None
 
     def _common_many(self, box_faces: list[TopoDS_Face], r: int) -> list[list[TopoDS_Face]] | None:
         """Faces of the Common of each of ``box_faces`` with region ``r``, from one Boolean; ``None`` when
@@ -847,11 +1005,60 @@ class HetObject:
         self._disc_cache[key] = disc
         return disc
 
+    def _projection_seeds(self, k: int, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Parameters ``(n,)`` on curve ``k`` near the closest points of ``p`` ``(n, 2)``: the foot on a fine
+        polyline of the curve (chord error 1e-5 of the model size, built once), on the segments next to
+        its nearest vertex."""
+        if k not in self._seed_polys:
+            from scipy.spatial import cKDTree
+
+            c = self._adaptors[k]
+            us = _curve_params(c, c.FirstParameter(), c.LastParameter(), 1e-5 * self._tol.size,
+                               BRep_Tool.IsClosed_s(self._edges[k]))
+            xy = _eval(c, us)
+            self._seed_polys[k] = (us, xy, cKDTree(xy))
+        us, xy, tree = self._seed_polys[k]
+        _, j = tree.query(p)
+        best_u = us[j].copy()
+        best_d = np.sum((p - xy[j]) ** 2, axis=1)
+        for a in (j - 1, j):  # the segments (a, a + 1) at the nearest vertex
+            ok = (a >= 0) & (a + 1 < len(us))
+            a = np.clip(a, 0, len(us) - 2)
+            e = xy[a + 1] - xy[a]
+            ee = np.maximum(np.sum(e * e, axis=1), 1e-300)
+            t = np.clip(np.sum((p - xy[a]) * e, axis=1) / ee, 0.0, 1.0)
+            d = np.sum((p - xy[a] - t[:, None] * e) ** 2, axis=1)
+            better = ok & (d < best_d)
+            best_d = np.where(better, d, best_d)
+            best_u = np.where(better, us[a] + t * (us[a + 1] - us[a]), best_u)
+        return best_u
+
+    @staticmethod
+    def _located(
+        c: BRepAdaptor_Curve, x: float, y: float, seed: float, u0: float, u1: float,
+        a0: NDArray[np.float64], a1: NDArray[np.float64],
+    ) -> tuple[float, float] | None:
+        """The closest point of ``(x, y)`` on curve ``c`` by Newton from ``seed`` (Extrema_LocateExtPC,
+        bounded to the edge), or the nearer edge end; ``None`` when the local search fails."""
+        loc = Extrema_LocateExtPC(gp_Pnt(x, y, 0.0), c, seed, u0, u1, 1e-10)
+        if not loc.IsDone():
+            return None
+        d2 = loc.SquareDistance()
+        q = loc.Point().Value()
+        best = (q.X(), q.Y())
+        for a in (a0, a1):
+            da = (x - a[0]) ** 2 + (y - a[1]) ** 2
+            if da < d2:
+                d2, best = da, (float(a[0]), float(a[1]))
+        return best
+
     def project(self, points: NDArray[np.float64], curve_ids: NDArray[np.int64]) -> NDArray[np.float64]:
         """Closest points ``(n, 2)`` on the true edges ``curve_ids`` ``(n,)`` (clamped to the edge ends).
 
-        Straight edges and circular arcs are projected in numpy (closed form); other curves with
-        ``Extrema_ExtPC`` point by point (about 10-20 us a point).
+        Straight edges and circular arcs are projected in numpy (closed form); other curves by Newton
+        (``Extrema_LocateExtPC``) from the foot on a fine polyline of the curve (a few microseconds a
+        point), with ``Extrema_ExtPC`` (the full search, about 10-20 us a point, the reference path with
+        ``_exact_projection``) where the local search fails.
         """
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         ids = np.asarray(curve_ids, dtype=np.int64).reshape(-1)
@@ -874,8 +1081,14 @@ class HetObject:
             if c.GetType() == GeomAbs_Circle and not self._exact_projection:
                 out[m] = _project_circle(c, p, a0, a1)
                 continue
+            seeds = None if self._exact_projection else self._projection_seeds(k, p)
             res = np.empty_like(p)
             for i, (x, y) in enumerate(p):
+                if seeds is not None:  # Newton from the seed (Extrema_LocateExtPC), else the full search
+                    q = self._located(c, float(x), float(y), float(seeds[i]), u0, u1, a0, a1)
+                    if q is not None:
+                        res[i] = q
+                        continue
                 g = gp_Pnt(float(x), float(y), 0.0)
                 best = a0 if (x - a0[0]) ** 2 + (y - a0[1]) ** 2 <= (x - a1[0]) ** 2 + (y - a1[1]) ** 2 else a1
                 bd2 = (x - best[0]) ** 2 + (y - best[1]) ** 2
