@@ -50,6 +50,11 @@ from benchmarks.gmsh_peer import (  # noqa: E402
 # reach; resolution 5, alpha 0.05 is used here instead. Models listed in PEERLESS (name -> reason) are
 # meshed by hetcad only (e.g. a composition that jumps inside a region: no mesh can meet alpha there).
 PEERLESS: dict[str, str] = {}
+# more hetcad rows per model: (mesher label, options). The turbine blade's default depth limit
+# (resolution + 4) stops leaves of its thin coating above alpha; one level more meets alpha.
+EXTRA_HETCAD: dict[str, list[tuple[str, dict[str, Any]]]] = {
+    "turbine_blade": [("hetcad (max_level 9)", {"max_level": 9})],
+}
 MODELS = [
     ("vm305_plate", "VM305 plate", {"resolution": 5, "alpha": 0.05}),
     ("plate_holes_build123d", "graded plate with holes", None),
@@ -305,6 +310,14 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
     rows.append(_row(label, "hetcad (delaunay)", dmesh, gd, d_s, d_s + dd.seconds, d_rss, None,
                      {"chord_tolerance": dmesh.info.get("chord_tolerance")}, model))
     log(f"  hetcad (delaunay): {dmesh.n_elements} elements, {d_s:.2f} s, variation {gd.max_variation:.4f}")
+    for lab, opts in EXTRA_HETCAD.get(name, []):
+        xm, x_s, x_rss = best_of(lambda: hetcad_mesh(model, resolution, alpha, **opts))
+        with measure() as dx:
+            _deck(xm, model, work / f"{name}_hetcad_extra.inp", _analysis_for_deck(ex, xm))
+        gx = guarantee(xm, model, alpha, hb)
+        rows.append(_row(label, lab, xm, gx, x_s, x_s + dx.seconds, x_rss, None,
+                         {"chord_tolerance": xm.info.get("chord_tolerance"), "options": opts}, model))
+        log(f"  {lab}: {xm.n_elements} elements, {x_s:.2f} s, variation {gx.max_variation:.4f}")
     if not peers:
         for r in rows:
             r.update(resolution=resolution, alpha=alpha)
@@ -481,8 +494,9 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
     for r in rows:
         by_model.setdefault(r["model"], {})[r["mesher"]] = r
     for model, d in by_model.items():
-        for hk in ("hetcad", "hetcad (delaunay)", "hetcad (chord tolerance = Gmsh's deviation)",
-                   "hetcad (delaunay, chord tolerance = Gmsh's deviation)"):
+        for hk in ["hetcad", "hetcad (delaunay)", "hetcad (chord tolerance = Gmsh's deviation)",
+                   "hetcad (delaunay, chord tolerance = Gmsh's deviation)"] + [
+                       k for k in d if k.startswith("hetcad (max_level")]:
             h = d.get(hk)
             for key in ("gmsh (size field)", "gmsh (size field, h_b = hetcad's)"):
                 gm = d.get(key)
