@@ -39,6 +39,10 @@ Steps (all vectorised with numpy / scipy / shapely):
    re-triangulation is used instead: every leaf with a CDT triangle below ``min_angle`` becomes one PSLG
    (``YY``: no Steiner points on its sides, so the neighbours conform). Licence: Triangle is free for
    research and non-commercial use only; commercial use needs its authors' permission.
+   With ``ring_layers=None`` every leaf joins the zone (no templates; it also runs when no leaf is cut)
+   and ``zone_area=math.inf`` drops the size bound: elements are refined only until each meets alpha
+   (asking Triangle for the area that brings it to 0.8 alpha) and the quality bound, so sizes grade
+   continuously (``generate_mesh(triangulation="delaunay")``).
 
 Discretisation: ``max_segment`` = the finest leaf side (``tree.finest_size``) and ``chord_tolerance``
 defaults to ``min(1e-2 * h, 5e-5 * model size)`` (``h`` the finest Het-Bound leaf side).
