@@ -18,7 +18,7 @@ from meshing.verify import conformity_problems, element_edges, element_variation
 
 __all__ = [
     "check_conforming", "check_boundary", "check_regions", "check_area", "check_fidelity",
-    "boundary_edges", "grid_tree", "tree_from_leaves", "in_above_alpha_leaves",
+    "boundary_edges", "grid_tree", "tree_from_leaves", "in_above_alpha_leaves", "exact_project",
 ]
 
 
@@ -251,3 +251,13 @@ def triangulation_problems(model: MeshableModel, tri, rel: float) -> list[str]:
     mesh = raw_mesh(model, tri)
     return (check_conforming(mesh) + check_regions(mesh, model) + check_area(mesh, model, rel)
             + check_boundary(mesh, model, 1.01 * tri.info["chord_tolerance"]))
+
+
+def exact_project(model: MeshableModel, points: NDArray[np.float64], ids: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``model.project`` through the full OCCT search (the reference the fast paths are checked against):
+    the model's ``_exact_projection`` switch on for this call only."""
+    model._exact_projection = True  # type: ignore[attr-defined]
+    try:
+        return model.project(points, ids)
+    finally:
+        model._exact_projection = False  # type: ignore[attr-defined]

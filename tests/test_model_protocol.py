@@ -18,6 +18,7 @@ from features.geometry import face_area
 from features.hft import Feature, Model, Union
 from features.materials import Material
 from features.sources import Source
+from meshcheck import exact_project
 from meshing.protocol import BoxState, MeshableModel
 
 MATS = [Material("A", E=100.0, nu=0.3), Material("B", E=200.0, nu=0.25)]
@@ -288,11 +289,7 @@ def test_project_circle_closed_form_matches_extrema(mixed, disc) -> None:
         for k in arcs:
             ids = np.full(len(pts), k)
             fast = obj.project(pts, ids)
-            obj._exact_projection = True
-            try:
-                ref = obj.project(pts, ids)
-            finally:
-                obj._exact_projection = False
+            ref = exact_project(obj, pts, ids)
             np.testing.assert_allclose(fast, ref, atol=1e-9)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from meshcheck import exact_project
 from test_box_split import _example
 
 
@@ -22,11 +23,7 @@ def test_located_projection_equals_full_search_on_the_blade_splines():
         x = np.vstack([near, far, pts[[0, -1]]])
         ids = np.full(len(x), k)
         fast = model.project(x, ids)
-        model._exact_projection = True
-        try:
-            ref = model.project(x, ids)
-        finally:
-            model._exact_projection = False
+        ref = exact_project(model, x, ids)
         np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-9 * model.tolerances.size)
         # never farther than the full search's answer
         d_fast = np.hypot(*(x - fast).T)
