@@ -48,7 +48,7 @@ def _above_alpha_elements(mesh: Any, tree: Any) -> Any:
     return out
 
 
-def run_example(name: str) -> dict[str, Any] | None:
+def run_example(name: str, triangulation: str = "templates") -> dict[str, Any] | None:
     import hetcad as hc
     from meshing.quality import quality_summary
     from meshing.verify import element_variation
@@ -59,6 +59,8 @@ def run_example(name: str) -> dict[str, Any] | None:
         print(f"{name}: skipped ({exc})", flush=True)
         return None
     opts = dict(getattr(ex, "mesh_options", {}))
+    if triangulation != "templates":
+        opts["triangulation"] = triangulation
     best, r = float("inf"), None
     for _ in range(2):
         t0 = time.perf_counter()
@@ -69,7 +71,8 @@ def run_example(name: str) -> dict[str, Any] | None:
     v = element_variation(r.mesh, ex.model)
     above = _above_alpha_elements(r.mesh, r.balanced)
     row = {
-        "example": name, "options": ", ".join(f"{k}={v_}" for k, v_ in sorted(opts.items())),
+        "example": name, "triangulation": triangulation,
+        "options": ", ".join(f"{k}={v_}" for k, v_ in sorted(opts.items()) if k != "triangulation"),
         "elements": r.mesh.n_elements, "nodes": r.mesh.n_nodes, "seconds": best,
         "min_angle": q["min_angle"]["min"], "below20": q["n_min_angle_below"]["20"],
         "max_var": float(v.max()), "max_var_ok": float(v[~above].max()) if (~above).any() else float("nan"),
@@ -80,7 +83,7 @@ def run_example(name: str) -> dict[str, Any] | None:
 
 
 def main() -> None:
-    rows = [r for r in (run_example(n) for n in EXAMPLES) if r is not None]
+    rows = [r for r in (run_example(n, t) for n in EXAMPLES for t in ("templates", "delaunay")) if r is not None]
     body = "\n".join([
         machine_markdown(),
         "",
@@ -88,12 +91,13 @@ def main() -> None:
         "`mesh_options` through `hetcad.mesh_model` (best of two runs, model built beforehand). "
         "'max variation' is the dense-sampling figure over all elements; 'outside depth-limited leaves' "
         "leaves out the elements in leaves that the example's `max_level` kept above alpha (their count "
-        "in the last column).",
+        "in the last column). Each example twice: the default triangulation (templates) and "
+        "`triangulation=\"delaunay\"`.",
         "",
-        table(["example", "options", "elements", "nodes", "model to mesh s", "min angle (deg)",
+        table(["example", "triangulation", "options", "elements", "nodes", "model to mesh s", "min angle (deg)",
                "elements < 20 deg", "max variation", "alpha", "max variation outside depth-limited leaves",
                "elements in depth-limited leaves"],
-              [[r["example"], r["options"], r["elements"], r["nodes"], r["seconds"], r["min_angle"],
+              [[r["example"], r["triangulation"], r["options"], r["elements"], r["nodes"], r["seconds"], r["min_angle"],
                 r["below20"], r["max_var"], r["alpha"], r["max_var_ok"], r["above"]] for r in rows]),
     ])
     replace_sections({"## Examples": body})

@@ -173,8 +173,9 @@ def test_bench_examples_row() -> None:
     """benchmarks/bench_examples.py measures one example: counts, a positive time, angles, fidelity."""
     from benchmarks import bench_examples
 
-    row = bench_examples.run_example("vm305_plate")
-    assert row is not None
-    assert row["elements"] > 0 and row["nodes"] > 0 and row["seconds"] > 0
-    assert 20.0 <= row["min_angle"] <= 60.0 and row["below20"] == 0
-    assert row["max_var_ok"] <= row["alpha"] + 1e-12
+    for tri in ("templates", "delaunay"):
+        row = bench_examples.run_example("vm305_plate", tri)
+        assert row is not None and row["triangulation"] == tri
+        assert row["elements"] > 0 and row["nodes"] > 0 and row["seconds"] > 0
+        assert 20.0 <= row["min_angle"] <= 60.0 and row["below20"] == 0
+        assert row["max_var_ok"] <= row["alpha"] + 1e-12
