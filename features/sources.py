@@ -7,15 +7,22 @@ source's bounding size, or ``tolerance=``); straight edges keep their two end po
 source from then on: distances are exact distances to them, ``to_dict`` stores them and ``from_dict``
 rebuilds a source that gives the same distances bit for bit, without OCCT.
 
-Distances to a polyline with many segments (:func:`polyline_distances`) use a k-d tree on the vertices:
-for each point the ``K`` nearest vertices are found and the exact distances to the segments adjacent to
-them are taken; call their minimum ``d_c``. Correctness: the true nearest segment ``s*`` (length
-``l <= h``, ``h`` the longest segment) lies at distance ``d* <= d_c``; the foot of the perpendicular is
-within ``l / 2`` of one end point of ``s*``, so by Pythagoras that end point is at distance
-``<= sqrt(d*^2 + h^2/4) <= sqrt(d_c^2 + h^2/4)``. If the K-th nearest vertex is farther than that, the end
-point is among the K found, ``s*`` was examined, and ``d_c`` is exact. Rows where the test fails (points
-near a centre of curvature, where many vertices are nearly equidistant) are recomputed by brute force over
-all segments.
+Distances to a polyline with many segments (:func:`polyline_distances`) use a k-d tree on SITES: the
+vertices plus, on every segment longer than the step ``s`` (the 25 % quantile of the segment lengths, at
+least total length / (8 x segments)), ``n - 1`` evenly spaced interior points cutting it into ``n``
+pieces of length ``<= s``; each site points to the segments it lies on. For each point the ``K``
+nearest sites are found and the exact distances to their segments are taken; call their minimum ``d_c``.
+The sites only choose the candidates: distances are always point-to-segment distances of the ORIGINAL
+segments, with the same arithmetic as the brute force, so the result does not depend on the sites.
+Correctness: the true nearest segment ``s*`` lies at distance ``d* <= d_c``; the foot of the
+perpendicular lies on a piece of ``s*`` (length ``<= h``, ``h`` the longest piece plus a rounding
+margin for the computed interior sites), so it is within ``h / 2`` of a site of ``s*`` and by Pythagoras
+that site is at distance ``<= sqrt(d*^2 + h^2/4) <= sqrt(d_c^2 + h^2/4)``. If the K-th nearest site is
+farther than that, the site is among the K found, ``s*`` was examined, and ``d_c`` is exact. Rows where
+the test fails (points near a centre of curvature, where many sites are nearly equidistant) are retried
+with more sites, then recomputed by brute force over all segments. Splitting the long segments keeps
+``h`` local: with the longest SEGMENT as ``h`` (before), B-spline polylines whose segment lengths vary
+thirty-fold failed the test for most points near the curve.
 """
 
 from __future__ import annotations
@@ -36,7 +43,9 @@ __all__ = ["Source", "polyline_distances", "discretise_edge"]
 REL_DEFLECTION = 1e-7
 """Deflection of a curved source's polyline, relative to the source's bounding size."""
 
-_KS = (4, 16, 64)  # nearest vertices examined per point, escalating for points that fail the test
+_KS = (3, 16, 64)  # nearest sites examined per point, escalating for points that fail the test
+_STEP_QUANTILE = 0.25  # sites cut segments into pieces no longer than this quantile of the lengths
+_MAX_SITES_PER_SEGMENT = 8  # ... unless that makes more than 8 x (segments) pieces in all
 _BRUTE_MAX_SEGMENTS = 32  # below this, brute force is faster than the tree
 _CHUNK = 1 << 16
 
@@ -121,13 +130,39 @@ class _SegmentTable:
 
 
 class _PolylineIndex:
-    """Segments of a set of polylines with a k-d tree on their vertices (see the module docstring)."""
+    """Segments of a set of polylines with a k-d tree on their sites (see the module docstring)."""
 
     def __init__(self, paths: Sequence[NDArray[np.float64]]) -> None:
         self.A, self.B, self.V, self.adj = _segment_arrays(paths)
         self.seg = _SegmentTable(self.A, self.B)
-        self.h = float(np.sqrt(((self.B - self.A) ** 2).sum(axis=1)).max())
+        self.lengths = np.sqrt(((self.B - self.A) ** 2).sum(axis=1))
+        self.h_segments = float(self.lengths.max())
         self._tree: Any = None
+        self._sites: NDArray[np.float64] | None = None
+        self._site_adj: NDArray[np.int64] | None = None
+        self.h = self.h_segments  # set to the longest piece (plus margin) when the sites are built
+
+    def _build_sites(self) -> None:
+        """Sites ``(v + extra, 2)`` (vertices, then interior points of the long segments), their
+        segments ``(., 2)``, and ``h`` (see the module docstring)."""
+        L = self.lengths
+        m = len(L)
+        total = float(L.sum())
+        step = max(float(np.quantile(L, _STEP_QUANTILE)), total / (_MAX_SITES_PER_SEGMENT * m))
+        if step > 0.0:
+            n = np.maximum(1, np.ceil(L / step)).astype(np.int64)
+        else:  # every segment has zero length
+            n = np.ones(m, dtype=np.int64)
+        extra = n - 1
+        seg = np.repeat(np.arange(m, dtype=np.int64), extra)
+        first = np.repeat(np.cumsum(extra) - extra, extra)
+        t = (np.arange(len(seg), dtype=np.int64) - first + 1) / n[seg]
+        inner = self.A[seg] + t[:, None] * (self.B[seg] - self.A[seg])
+        self._sites = np.concatenate([self.V, inner])
+        self._site_adj = np.concatenate([self.adj, np.stack([seg, seg], axis=1)])
+        # computed interior sites lie within a few ulp of the coordinates off their exact positions
+        margin = 16.0 * np.finfo(np.float64).eps * float(np.abs(self.V).max())
+        self.h = float((L / n).max()) * (1.0 + 1e-12) + margin
 
     def distances(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Exact distances ``(n,)`` from ``points`` ``(n, 2)`` to the union of the segments."""
@@ -140,7 +175,8 @@ class _PolylineIndex:
             from scipy.spatial import cKDTree
 
             # sliding-midpoint tree: several times faster than the balanced default on curve vertices
-            self._tree = cKDTree(self.V, leafsize=64, balanced_tree=False, compact_nodes=False)
+            self._build_sites()
+            self._tree = cKDTree(self._sites, leafsize=64, balanced_tree=False, compact_nodes=False)
         out = np.empty(n)
         for s in range(0, n, _CHUNK):
             p = points[s : s + _CHUNK]
@@ -148,10 +184,11 @@ class _PolylineIndex:
         return out
 
     def _tree_sq(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Squared distances of ``p`` ``(n, 2)``: K nearest vertices, certified, K escalating for the rows
+        """Squared distances of ``p`` ``(n, 2)``: K nearest sites, certified, K escalating for the rows
         that fail the test, brute force for what is left."""
+        assert self._sites is not None and self._site_adj is not None
         quarter_h2 = 0.25 * self.h * self.h
-        nv = len(self.V)
+        nv = len(self._sites)
         dc2 = np.empty(len(p))
         todo = np.arange(len(p))
         for k in _KS:
@@ -160,7 +197,7 @@ class _PolylineIndex:
             r, idx = self._tree.query(q, k=k, workers=-1)
             if k == 1:
                 r, idx = r[:, None], idx[:, None]
-            d2 = _cand_sq(q, self.seg, self.adj[idx].reshape(len(q), -1))
+            d2 = _cand_sq(q, self.seg, self._site_adj[idx].reshape(len(q), -1))
             dc2[todo] = d2
             if k == nv:
                 return dc2
