@@ -1,0 +1,198 @@
+"""The k-d tree path of polyline distances (features/sources.py, ``_PolylineIndex``): sites on long
+segments, the certification test, and equality with brute force and with independent references."""
+
+from __future__ import annotations
+
+import math
+
+import build123d as bd
+import numpy as np
+import pytest
+import shapely
+
+from features.sources import (
+    _KS,
+    Source,
+    _brute_sq,
+    _cand_sq,
+    _PolylineIndex,
+    arc_distances,
+    arc_polyline,
+    polyline_distances,
+)
+
+
+def _blade_like_spline() -> bd.Edge:
+    """A periodic B-spline through points of a slender ellipse (aspect 8): tight curvature at the two
+    ends, nearly flat sides, so the discretisation has segments of very different lengths (as on the
+    turbine blade's profiles)."""
+    u = np.linspace(0.0, 2.0 * math.pi, 40, endpoint=False)
+    pts = np.c_[4.0 * np.cos(u), 0.5 * np.sin(u) + 0.1 * np.cos(2 * u)]
+    return bd.Edge.make_spline([bd.Vector(float(x), float(y), 0.0) for x, y in pts], periodic=True)
+
+
+def _s_curve() -> bd.Edge:
+    return bd.Spline((0, 0), (1, 1), (2, -1), (3, 0.5), (4, 0))
+
+
+def _query_points(vertices: np.ndarray, size: float, seed: int) -> np.ndarray:
+    """Points ``(n, 2)``: uniform far and wide, Gaussian clouds hugging the curve at several scales,
+    the vertices themselves, and points a hair off them."""
+    rng = np.random.default_rng(seed)
+    lo, hi = vertices.min(axis=0) - size, vertices.max(axis=0) + size
+    near = []
+    for sigma in (1e-4, 1e-2, 0.1, 0.5):
+        base = vertices[rng.integers(0, len(vertices), 1500)]
+        near.append(base + rng.normal(0.0, sigma * size, base.shape))
+    return np.concatenate(
+        [rng.uniform(lo, hi, (3000, 2)), *near, vertices, vertices + 1e-9 * size]
+    )
+
+
+def _brute(points: np.ndarray, idx: _PolylineIndex) -> np.ndarray:
+    return np.sqrt(_brute_sq(points, idx.A, idx.B))
+
+
+@pytest.mark.parametrize("make, tol", [(_blade_like_spline, 1e-4), (_s_curve, None)])
+def test_tree_equals_brute_force_and_shapely(make, tol) -> None:
+    src = Source(make(), [1.0, 0.0], tolerance=tol)
+    assert not src.arcs and len(src.paths) == 1 and len(src.paths[0]) > 100
+    idx = _PolylineIndex(src.paths)
+    v = src.paths[0]
+    size = float(np.ptp(v, axis=0).max())
+    pts = _query_points(v, size, 3)
+    fast = idx.distances(pts)
+    # same arithmetic on the same segments: equal bit for bit
+    np.testing.assert_array_equal(fast, _brute(pts, idx))
+    # the Source gives the same numbers
+    np.testing.assert_array_equal(src.distances(pts), fast)
+    # independent reference: GEOS
+    ref = shapely.distance(shapely.points(pts), shapely.LineString(v))
+    np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-14 * size)
+
+
+def test_sites_lie_on_their_segments_and_pieces_are_short() -> None:
+    src = Source(_blade_like_spline(), [1.0, 0.0], tolerance=1e-4)
+    idx = _PolylineIndex(src.paths)
+    idx.distances(np.zeros((1, 2)))  # builds the sites
+    sites, adj = idx._sites, idx._site_adj
+    assert sites is not None and adj is not None
+    # the segment lengths vary a lot; the longest piece is much shorter than the longest segment
+    assert idx.lengths.max() > 10.0 * idx.lengths.min()
+    assert idx.h < 0.25 * idx.h_segments
+    # the number of sites is bounded (at most ~ 8 pieces per segment on average, plus the vertices)
+    assert len(sites) <= len(idx.V) + 9 * len(idx.A)
+    # the vertices come first and are unchanged
+    np.testing.assert_array_equal(sites[: len(idx.V)], idx.V)
+    # every site lies on both of its segments (up to rounding)
+    for col in (0, 1):
+        s = adj[:, col]
+        d = np.sqrt(_cand_sq(sites, idx.seg, s[:, None]))
+        assert d.max() <= 1e-14 * float(np.abs(idx.V).max())
+    # along every segment, consecutive sites (end points included) are at most h apart
+    inner = np.arange(len(idx.V), len(sites))
+    seg = adj[inner, 0]
+    assert np.all(np.diff(seg) >= 0)
+    for i in np.unique(seg):
+        on = sites[inner[seg == i]]
+        chain = np.concatenate([idx.A[i : i + 1], on, idx.B[i : i + 1]])
+        gaps = np.sqrt((np.diff(chain, axis=0) ** 2).sum(axis=1))
+        assert gaps.max() <= idx.h
+    unsplit = np.setdiff1d(np.arange(len(idx.A)), seg)
+    assert idx.lengths[unsplit].max() <= idx.h
+
+
+def test_certified_rows_contain_the_nearest_segment() -> None:
+    """The certification test: whenever a row passes at K sites, the true nearest segment (brute-force
+    argmin) is among its candidates. Checked row by row on clouds hugging the curve."""
+    src = Source(_blade_like_spline(), [1.0, 0.0], tolerance=1e-4)
+    idx = _PolylineIndex(src.paths)
+    idx.distances(np.zeros((1, 2)))
+    v = src.paths[0]
+    size = float(np.ptp(v, axis=0).max())
+    pts = _query_points(v, size, 5)
+    # brute-force argmin segment
+    best = np.full(len(pts), np.inf)
+    arg = np.zeros(len(pts), dtype=np.int64)
+    for i in range(len(idx.A)):
+        d = _cand_sq(pts, idx.seg, np.full((len(pts), 1), i))
+        better = d < best
+        best[better] = d[better]
+        arg[better] = i
+    passed_first = None
+    for k in _KS:
+        r, site = idx._tree.query(pts, k=k)
+        cand = idx._site_adj[site].reshape(len(pts), -1)
+        d2 = _cand_sq(pts, idx.seg, cand)
+        rk = r[:, -1]
+        ok = rk * rk > (d2 + 0.25 * idx.h * idx.h) * (1.0 + 1e-9) + 1e-300
+        assert ok.any()
+        contains = (cand == arg[:, None]).any(axis=1) | (d2 == best)
+        assert contains[ok].all(), k
+        np.testing.assert_array_equal(d2[ok], best[ok])
+        if passed_first is None:
+            passed_first = ok.mean()
+    # local pieces: few rows need more than K sites (with the longest SEGMENT as h, most did)
+    assert passed_first is not None and passed_first > 0.95
+    r, site = idx._tree.query(pts, k=_KS[0])
+    d2 = _cand_sq(pts, idx.seg, idx._site_adj[site].reshape(len(pts), -1))
+    old_ok = r[:, -1] ** 2 > (d2 + 0.25 * idx.h_segments**2) * (1.0 + 1e-9)
+    assert old_ok.mean() < passed_first
+
+
+def test_arc_sources_and_arc_polylines() -> None:
+    """Arcs: the analytic distance against a fine polyline (through the tree) and against GEOS; a wire
+    of a B-spline and an arc gives the minimum of both parts."""
+    arc = (0.3, -0.2, 1.5, 0.4, 2.5)
+    tol = 1e-7
+    poly = arc_polyline(arc, tol)
+    assert len(poly) > 100
+    idx = _PolylineIndex([poly])
+    pts = _query_points(poly, 3.0, 9)
+    pts = np.concatenate([pts, [[0.3, -0.2], [0.3 + 1e-6, -0.2]]])  # the centre of curvature
+    fast = idx.distances(pts)
+    np.testing.assert_array_equal(fast, _brute(pts, idx))
+    exact = arc_distances(pts, arc)
+    assert np.abs(fast - exact).max() <= 2 * tol
+    np.testing.assert_array_equal(polyline_distances(pts, [poly]), fast)
+
+    spline = bd.Spline((1.5, 0.0), (2.5, 1.0), (3.5, 0.0))
+    circ = bd.CenterArc((0.0, 0.0), 1.5, 0.0, 120.0)
+    both = Source(bd.Compound([spline, circ]), [1.0, 0.0])  # the ends do not meet: a compound
+    assert len(both.arcs) == 1 and len(both.paths) == 1
+    only_spline = Source(spline, [1.0, 0.0], tolerance=both.tolerance)
+    only_arc = Source(circ, [1.0, 0.0])
+    q = np.random.default_rng(4).uniform(-2, 4, (4000, 2))
+    np.testing.assert_array_equal(
+        both.distances(q), np.minimum(only_spline.distances(q), only_arc.distances(q))
+    )
+
+
+def test_several_paths_points_and_zero_length_segments() -> None:
+    rng = np.random.default_rng(8)
+    t = np.linspace(0.0, 1.0, 60) ** 3  # strongly non-uniform spacing
+    a = np.c_[t, np.sin(3 * t)]
+    b = np.c_[2.0 + np.cos(t * 6), 1.0 + t]
+    b = np.insert(b, 10, b[10], axis=0)  # a repeated vertex: a zero-length segment
+    paths = [a, np.array([[0.5, 0.5]]), b]
+    idx = _PolylineIndex(paths)
+    assert len(idx.A) > 32  # the tree path
+    pts = np.concatenate([rng.uniform(-1, 3, (5000, 2)), rng.normal([0.5, 0.5], 1e-3, (500, 2))])
+    fast = idx.distances(pts)
+    np.testing.assert_array_equal(fast, _brute(pts, idx))
+    geos = shapely.distance(
+        shapely.points(pts),
+        shapely.GeometryCollection([shapely.LineString(a), shapely.Point(0.5, 0.5), shapely.LineString(b)]),
+    )
+    np.testing.assert_allclose(fast, geos, rtol=1e-12, atol=1e-15)
+    # deterministic
+    np.testing.assert_array_equal(_PolylineIndex(paths).distances(pts), fast)
+
+
+def test_all_zero_length_segments() -> None:
+    p = np.repeat([[1.0, 2.0]], 40, axis=0)
+    idx = _PolylineIndex([p])
+    pts = np.random.default_rng(0).uniform(0, 3, (100, 2))
+    d = idx.distances(pts)
+    np.testing.assert_array_equal(d, _brute(pts, idx))
+    np.testing.assert_allclose(d, np.hypot(pts[:, 0] - 1.0, pts[:, 1] - 2.0), rtol=1e-15)
