@@ -8,9 +8,11 @@ source from then on: distances are exact distances to them, ``to_dict`` stores t
 rebuilds a source that gives the same distances bit for bit, without OCCT.
 
 Distances to a polyline with many segments (:func:`polyline_distances`) use a k-d tree on SITES: the
-vertices plus, on every segment longer than the step ``s`` (the 25 % quantile of the segment lengths, at
-least total length / (8 x segments)), ``n - 1`` evenly spaced interior points cutting it into ``n``
-pieces of length ``<= s``; each site points to the segments it lies on. For each point the ``K``
+vertices plus, if the longest segment is longer than 3 x the step ``s`` (the 25 % quantile of the
+segment lengths, at least total length / (8 x segments)), on every segment longer than ``s``, ``n - 1``
+evenly spaced interior points cutting it into ``n`` pieces of length ``<= s``; each site points to the
+segments it lies on (nearly uniform polylines, e.g. of arcs, keep their vertices only: more sites would
+slow the queries of points far from the curve and shrink ``h`` little). For each point the ``K``
 nearest sites are found and the exact distances to their segments are taken; call their minimum ``d_c``.
 The sites only choose the candidates: distances are always point-to-segment distances of the ORIGINAL
 segments, with the same arithmetic as the brute force, so the result does not depend on the sites.
@@ -46,6 +48,7 @@ REL_DEFLECTION = 1e-7
 _KS = (3, 16, 64)  # nearest sites examined per point, escalating for points that fail the test
 _STEP_QUANTILE = 0.25  # sites cut segments into pieces no longer than this quantile of the lengths
 _MAX_SITES_PER_SEGMENT = 8  # ... unless that makes more than 8 x (segments) pieces in all
+_SPLIT_RATIO = 3.0  # ... and only if the longest segment is longer than this x the step
 _BRUTE_MAX_SEGMENTS = 32  # below this, brute force is faster than the tree
 _CHUNK = 1 << 16
 
@@ -149,9 +152,9 @@ class _PolylineIndex:
         m = len(L)
         total = float(L.sum())
         step = max(float(np.quantile(L, _STEP_QUANTILE)), total / (_MAX_SITES_PER_SEGMENT * m))
-        if step > 0.0:
+        if self.h_segments > _SPLIT_RATIO * step:
             n = np.maximum(1, np.ceil(L / step)).astype(np.int64)
-        else:  # every segment has zero length
+        else:  # nearly uniform (or all zero-length) segments: the longest segment is local enough
             n = np.ones(m, dtype=np.int64)
         extra = n - 1
         seg = np.repeat(np.arange(m, dtype=np.int64), extra)
@@ -161,8 +164,11 @@ class _PolylineIndex:
         self._sites = np.concatenate([self.V, inner])
         self._site_adj = np.concatenate([self.adj, np.stack([seg, seg], axis=1)])
         # computed interior sites lie within a few ulp of the coordinates off their exact positions
-        margin = 16.0 * np.finfo(np.float64).eps * float(np.abs(self.V).max())
-        self.h = float((L / n).max()) * (1.0 + 1e-12) + margin
+        if len(seg):
+            margin = 16.0 * np.finfo(np.float64).eps * float(np.abs(self.V).max())
+            self.h = float((L / n).max()) * (1.0 + 1e-12) + margin
+        else:
+            self.h = self.h_segments
 
     def distances(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Exact distances ``(n,)`` from ``points`` ``(n, 2)`` to the union of the segments."""

@@ -155,6 +155,8 @@ def test_arc_sources_and_arc_polylines() -> None:
     exact = arc_distances(pts, arc)
     assert np.abs(fast - exact).max() <= 2 * tol
     np.testing.assert_array_equal(polyline_distances(pts, [poly]), fast)
+    # a uniform polyline keeps its vertices as the only sites
+    assert idx._sites is not None and len(idx._sites) == len(poly) and idx.h == idx.h_segments
 
     spline = bd.Spline((1.5, 0.0), (2.5, 1.0), (3.5, 0.0))
     circ = bd.CenterArc((0.0, 0.0), 1.5, 0.0, 120.0)
@@ -177,6 +179,8 @@ def test_several_paths_points_and_zero_length_segments() -> None:
     paths = [a, np.array([[0.5, 0.5]]), b]
     idx = _PolylineIndex(paths)
     assert len(idx.A) > 32  # the tree path
+    idx.distances(np.zeros((1, 2)))
+    assert idx._sites is not None and len(idx._sites) > len(idx.V)  # the long segments were split
     pts = np.concatenate([rng.uniform(-1, 3, (5000, 2)), rng.normal([0.5, 0.5], 1e-3, (500, 2))])
     fast = idx.distances(pts)
     np.testing.assert_array_equal(fast, _brute(pts, idx))
