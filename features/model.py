@@ -54,10 +54,6 @@ OUTSIDE, INSIDE, CUT = 0, 1, 2
 _COMPOSITION_CHUNK = 1 << 15
 """Points per material-function call in :meth:`HetObject.compositions` (cache-sized chunks)."""
 
-_DEDUP_MIN = 4096
-"""Calls of :meth:`HetObject.compositions` with at least this many points evaluate each distinct
-(point, region) row once."""
-
 
 class BoxState:  # mirror of meshing.protocol.BoxState values (features must not import meshing)
     OUTSIDE = OUTSIDE
@@ -386,31 +382,7 @@ class HetObject:
     def compositions(
         self, points: NDArray[np.float64], regions: NDArray[np.int64] | None = None
     ) -> NDArray[np.float64]:
-        """Compositions ``(n, k)`` at ``points`` ``(n, 2)``; NaN rows outside (see the protocol).
-
-        Repeated (point, region) rows of one call are evaluated once (the meshers' element lattices share
-        their vertices and edge points: a quarter of the rows on the turbine blade); the functions are
-        pointwise, so the values are the same, bit for bit."""
-        pts = np.asarray(points, dtype=float).reshape(-1, 2)
-        if pts.shape[0] < _DEDUP_MIN:
-            return self._compositions(pts, regions)
-        reg = self.regions_of(pts) if regions is None else np.asarray(regions, dtype=np.int64).reshape(-1)
-        if reg.shape[0] != pts.shape[0]:
-            raise ModelError(f"compositions: {pts.shape[0]} points but {reg.shape[0]} regions")
-        rows = np.ascontiguousarray(np.column_stack([pts, reg.astype(np.float64)]))
-        _, first, inv = np.unique(rows.view(np.dtype((np.void, 24))).ravel(), return_index=True,
-                                  return_inverse=True)
-        if len(first) == pts.shape[0]:
-            return self._compositions(pts, reg)
-        order = np.argsort(first)  # evaluate in the order of first appearance
-        rank = np.empty_like(order)
-        rank[order] = np.arange(len(order))
-        sel = first[order]
-        return self._compositions(pts[sel], reg[sel])[rank[inv.ravel()]]
-
-    def _compositions(
-        self, points: NDArray[np.float64], regions: NDArray[np.int64] | None = None
-    ) -> NDArray[np.float64]:
+        """Compositions ``(n, k)`` at ``points`` ``(n, 2)``; NaN rows outside (see the protocol)."""
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         reg = self.regions_of(pts) if regions is None else np.asarray(regions, dtype=np.int64).reshape(-1)
         if reg.shape[0] != pts.shape[0]:
