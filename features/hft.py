@@ -41,7 +41,7 @@ from OCP.TopExp import TopExp
 from OCP.TopoDS import TopoDS_Edge, TopoDS_Face, TopoDS_Shape
 
 from features.geometry import AREA_EPS, as_face, face_area, face_edges, face_normal_z, shape_bounds, to_edge, to_face
-from features.occ import IndexedMapOfShape, _compound, shapes_of, unwrap
+from features.occ import IndexedMapOfShape, ListOfShape, _compound, shapes_of, unwrap
 from hetcad.errors import ModelError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -383,15 +383,15 @@ class _NoFuse:
     def Shape(self) -> TopoDS_Shape:
         return self._shape
 
-    def Modified(self, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
-        return []
+    def Modified(self, shape: TopoDS_Shape) -> Any:
+        return ListOfShape()
 
     def IsDeleted(self, shape: TopoDS_Shape) -> bool:
         return False
 
 
 def _images(builder: Any, shape: TopoDS_Shape) -> list[TopoDS_Shape]:
-    mod = shapes_of(builder.Modified(shape)) if not isinstance(builder, _NoFuse) else []
+    mod = shapes_of(builder.Modified(shape))
     if mod:
         return mod
     if builder.IsDeleted(shape):
