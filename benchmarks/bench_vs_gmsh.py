@@ -302,22 +302,21 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
                      tr.tracemalloc_mib, {"chord_tolerance": mesh.info.get("chord_tolerance")}, model))
     log(f"  hetcad: {mesh.n_elements} elements, {mesh_s:.2f} s, variation {g.max_variation:.4f}, "
         f"boundary edge {g.max_boundary_edge:.4g} (h_b {hb:.4g})")
+
+    def variant(mesher: str, tag: str, opts: dict[str, Any], extra: dict[str, Any] | None = None) -> None:
+        """One more hetcad row with ``opts`` (timed best of REPEATS, deck, guarantee; no traced run)."""
+        vm, v_s, v_rss = best_of(lambda: hetcad_mesh(model, resolution, alpha, **opts))
+        with measure() as dv:
+            _deck(vm, model, work / f"{name}_hetcad_{tag}.inp", _analysis_for_deck(ex, vm))
+        gv = guarantee(vm, model, alpha, hb)
+        rows.append(_row(label, mesher, vm, gv, v_s, v_s + dv.seconds, v_rss, None,
+                         {"chord_tolerance": vm.info.get("chord_tolerance"), **(extra or {})}, model))
+        log(f"  {mesher}: {vm.n_elements} elements, {v_s:.2f} s, variation {gv.max_variation:.4f}")
+
     # hetcad with triangulation="delaunay" (one quality Delaunay run refined by alpha, no templates)
-    dmesh, d_s, d_rss = best_of(lambda: hetcad_mesh(model, resolution, alpha, triangulation="delaunay"))
-    with measure() as dd:
-        _deck(dmesh, model, work / f"{name}_hetcad_delaunay.inp", _analysis_for_deck(ex, dmesh))
-    gd = guarantee(dmesh, model, alpha, hb)
-    rows.append(_row(label, "hetcad (delaunay)", dmesh, gd, d_s, d_s + dd.seconds, d_rss, None,
-                     {"chord_tolerance": dmesh.info.get("chord_tolerance")}, model))
-    log(f"  hetcad (delaunay): {dmesh.n_elements} elements, {d_s:.2f} s, variation {gd.max_variation:.4f}")
+    variant("hetcad (delaunay)", "delaunay", {"triangulation": "delaunay"})
     for lab, opts in EXTRA_HETCAD.get(name, []):
-        xm, x_s, x_rss = best_of(lambda: hetcad_mesh(model, resolution, alpha, **opts))
-        with measure() as dx:
-            _deck(xm, model, work / f"{name}_hetcad_extra.inp", _analysis_for_deck(ex, xm))
-        gx = guarantee(xm, model, alpha, hb)
-        rows.append(_row(label, lab, xm, gx, x_s, x_s + dx.seconds, x_rss, None,
-                         {"chord_tolerance": xm.info.get("chord_tolerance"), "options": opts}, model))
-        log(f"  {lab}: {xm.n_elements} elements, {x_s:.2f} s, variation {gx.max_variation:.4f}")
+        variant(lab, "extra", opts, {"options": opts})
     if not peers:
         for r in rows:
             r.update(resolution=resolution, alpha=alpha)
@@ -359,14 +358,7 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
         if tag == "gmsh" and dev > 1.5 * ctol:
             for tri, lab in (("templates", "hetcad (chord tolerance = Gmsh's deviation)"),
                              ("delaunay", "hetcad (delaunay, chord tolerance = Gmsh's deviation)")):
-                mesh2, s2, rss2 = best_of(lambda: hetcad_mesh(model, resolution, alpha, chord_tolerance=dev,
-                                                              triangulation=tri))
-                with measure() as d2:
-                    _deck(mesh2, model, work / f"{name}_hetcad_dev_{tri}.inp", _analysis_for_deck(ex, mesh2))
-                g2 = guarantee(mesh2, model, alpha, hb)
-                rows.append(_row(label, lab, mesh2, g2, s2, s2 + d2.seconds, rss2, None, {"chord_tolerance": dev},
-                                 model))
-                log(f"  {lab} {dev:.3g}: {mesh2.n_elements} elements, {s2:.2f} s")
+                variant(lab, f"dev_{tri}", {"chord_tolerance": dev, "triangulation": tri})
 
     # uniform (Gmsh, constant size)
     uni = uniform_gmsh_mesh(model, brep, alpha, hb, steps=steps, max_elements=uniform_cap)
