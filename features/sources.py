@@ -200,7 +200,9 @@ class _PolylineIndex:
         for k in _KS:
             k = min(k, nv)
             q = p[todo]
-            r, idx = self._tree.query(q, k=k, workers=-1)
+            # one thread: scipy's workers=-1 starts Python threads per call, which cost more than they
+            # save at these chunk sizes (measured: 0.9 vs 0.16 ms per 100 points, 17 vs 13 ms per 50k)
+            r, idx = self._tree.query(q, k=k, workers=1)
             if k == 1:
                 r, idx = r[:, None], idx[:, None]
             d2 = _cand_sq(q, self.seg, self._site_adj[idx].reshape(len(q), -1))
