@@ -179,3 +179,25 @@ def test_bench_examples_row() -> None:
         assert row["elements"] > 0 and row["nodes"] > 0 and row["seconds"] > 0
         assert 20.0 <= row["min_angle"] <= 60.0 and row["below20"] == 0
         assert row["max_var_ok"] <= row["alpha"] + 1e-12
+
+
+@pytest.mark.ccx
+@pytest.mark.skipif(shutil.which("ccx") is None, reason="ccx not on PATH")
+def test_heat_averaging_rules(plate, brep, tmp_path):
+    """bench_heat_averaging on one coarse mesh: the four conductivity rules give nearly the same error,
+    the laminate's k_x (harmonic) is at most its k_y (arithmetic), the interpolation error is small and
+    positive, and the reading is computed from the rows."""
+    from benchmarks import bench_heat_averaging as H
+
+    model, mats = plate
+    mesh = gmsh_mesh(model, brep, constant=0.1).mesh
+    errs = {r: H.heat_error(mesh, mats, r, tmp_path / r) for r in H.RULES}
+    assert all(0.0 < e < 0.02 for e in errs.values()), errs
+    assert max(errs.values()) / min(errs.values()) < 1.5, errs
+    k = H._conductivities(mesh.points, mesh.blocks[0].nodes, "laminate")
+    assert k.shape == (mesh.n_elements, 2) and np.all(k[:, 0] <= k[:, 1] * (1 + 1e-12))
+    assert 0.0 < H.interpolation_error(mesh) < 0.05
+    rows = [[5, 0.1, "hetcad", 10, 2e-3, 2e-3, 1.9e-3, 1.9e-3, 6e-3],
+            [5, 0.1, "uniform (same count)", 10, 2e-4, 2e-4, 2e-4, 2e-4, 1e-3]]
+    text = H.reading(rows)
+    assert "at most 5 %" in text and "10.0-10.0x" in text and "6.0-6.0x" in text

@@ -1,0 +1,184 @@
+"""Why graded meshes lose to uniform ones on the heat plate: element property averaging or the mesh?
+
+    /work/venv/bin/python benchmarks/bench_heat_averaging.py               # write "## Heat plate: ..."
+    /work/venv/bin/python benchmarks/bench_heat_averaging.py --no-results
+
+The heat plate of bench_vs_gmsh.py (unit square, k = exp(beta x), T = 0 at x = 0, T = 100 at x = 1,
+insulated sides) is solved by ccx on hetcad's mesh and on Gmsh's uniform mesh of the same element count,
+each with four rules for the conductivity of an element:
+
+- "deck": hetcad's deck writer (one material per element from its mean composition, Voigt);
+- "arithmetic": the mean of k over the element (a 231-point barycentric lattice);
+- "harmonic": 1 / mean(1/k) over the element;
+- "laminate": orthotropic, harmonic along x (the direction k varies in) and arithmetic across it: the
+  exact homogenisation of a layered medium, exact for 1D flux through the element.
+
+If the averaging error made the graded mesh lose, the harmonic or laminate rows would close the gap. The
+last column, the largest error of the linear interpolant of the exact T at the element centroids, is what
+the mesh itself can represent, independent of any solver.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks.bench_vs_gmsh import BETA, HEAT_T0, HEAT_TW, graded_unit_plate, heat_exact  # noqa: E402
+from benchmarks.common import machine_markdown, replace_sections, table  # noqa: E402
+from benchmarks.gmsh_peer import constant_for_count, write_brep  # noqa: E402
+
+RULES = ("deck", "arithmetic", "harmonic", "laminate")
+RULE_TEXT = {
+    "deck": "hetcad's deck writer (one material per element from its mean composition, Voigt)",
+    "arithmetic": "the mean of k over the element (231-point barycentric lattice)",
+    "harmonic": "1 / mean(1/k) over the element",
+    "laminate": "orthotropic, harmonic along x (where k varies) and arithmetic across: the exact "
+                "homogenisation of a layered medium for flux through the layers",
+}
+CASES = ((5, 0.2), (5, 0.1), (5, 0.05), (6, 0.1))
+_N = 20  # barycentric lattice: (n + 1)(n + 2) / 2 = 231 points per element
+LATTICE = np.array([(i, j, _N - i - j) for i in range(_N + 1) for j in range(_N + 1 - i)], float) / _N
+
+
+def _conductivities(points: np.ndarray, tri: np.ndarray, rule: str) -> np.ndarray:
+    """Per element: (k,) for the isotropic rules, (k_x, k_y) for "laminate"."""
+    x = np.einsum("lk,ek->el", LATTICE, points[tri[:, :3], 0])  # (elements, lattice) x coordinates
+    k = np.exp(BETA * x)
+    arith = k.mean(axis=1)
+    harm = 1.0 / (1.0 / k).mean(axis=1)
+    if rule == "arithmetic":
+        return arith[:, None]
+    if rule == "harmonic":
+        return harm[:, None]
+    return np.column_stack([harm, arith])
+
+
+def _heat_deck(path: Path, mesh, props: np.ndarray) -> None:
+    """A ccx heat deck of ``mesh`` (3-node triangles) with one material per element: ``props`` (e, 1)
+    isotropic or (e, 2) orthotropic conductivities in the global axes."""
+    P, tri = mesh.points, mesh.blocks[0].nodes[:, :3]
+    left = np.flatnonzero(np.abs(P[:, 0]) < 1e-12) + 1
+    right = np.flatnonzero(np.abs(P[:, 0] - 1.0) < 1e-12) + 1
+    out = ["*NODE, NSET=NALL"]
+    out += [f"{i + 1}, {x!r}, {y!r}" for i, (x, y) in enumerate(P[:, :2].tolist())]
+    out.append("*ELEMENT, TYPE=CPS3, ELSET=EALL")
+    out += [f"{e + 1}, {a + 1}, {b + 1}, {c + 1}" for e, (a, b, c) in enumerate(tri.tolist())]
+    for name, ids in (("LEFT", left), ("RIGHT", right)):
+        out.append(f"*NSET, NSET={name}")
+        out += [", ".join(str(int(v)) for v in ids[s:s + 16]) for s in range(0, len(ids), 16)]
+    for e, p in enumerate(props.tolist()):
+        ortho = len(p) == 2
+        vals = f"{p[0]!r}, {p[1]!r}, {p[1]!r}" if ortho else f"{p[0]!r}"
+        out += [f"*ELSET, ELSET=E{e + 1}", str(e + 1), f"*MATERIAL, NAME=E{e + 1}",
+                "*CONDUCTIVITY, TYPE=ORTHO" if ortho else "*CONDUCTIVITY", vals,
+                f"*SOLID SECTION, ELSET=E{e + 1}, MATERIAL=E{e + 1}", "1.0"]
+    out += ["*STEP", "*HEAT TRANSFER, STEADY STATE", "1.0, 1.0", "*BOUNDARY", f"LEFT, 11, 11, {HEAT_T0!r}",
+            f"RIGHT, 11, 11, {HEAT_TW!r}", "*NODE FILE", "NT", "*END STEP", ""]
+    path.write_text("\n".join(out))
+
+
+def heat_error(mesh, materials, rule: str, work: Path) -> float:
+    """Largest nodal |T - T_exact| / (TW - T0) of ccx's solution with conductivity rule ``rule``."""
+    import hetcad.io as hio
+    from hetcad.analysis import Analysis, Temperature
+    from hetcad.io.inp import run_ccx
+
+    work.mkdir(parents=True, exist_ok=True)
+    inp = work / f"heat_{rule}.inp"
+    if rule == "deck":
+        an = Analysis("heat", loads=[Temperature("left", HEAT_T0), Temperature("right", HEAT_TW)])
+        hio.write(mesh, inp, materials=materials, analysis=an)
+    else:
+        _heat_deck(inp, mesh, _conductivities(mesh.points, mesh.blocks[0].nodes, rule))
+    T = run_ccx(inp, work, n_nodes=mesh.n_nodes).temperature
+    return float(np.nanmax(np.abs(T - heat_exact(mesh.points[:, 0]))) / (HEAT_TW - HEAT_T0))
+
+
+def interpolation_error(mesh) -> float:
+    """Largest |I_h T - T| / (TW - T0) over the lattice points of every element (I_h: the linear
+    interpolant of the exact T at the nodes)."""
+    P, tri = mesh.points, mesh.blocks[0].nodes[:, :3]
+    x = np.einsum("lk,ek->el", LATTICE, P[tri, 0])
+    lin = np.einsum("lk,ek->el", LATTICE, heat_exact(P[:, 0])[tri])
+    return float(np.max(np.abs(lin - heat_exact(x)))) / (HEAT_TW - HEAT_T0)
+
+
+def run(work: Path, log=print) -> list[list]:
+    from hetcad.pipeline import mesh_model
+
+    model, mats = graded_unit_plate(conductivity=True)
+    brep = write_brep(model.regions, work / "heat_plate.brep")
+    rows = []
+    for res, alpha in CASES:
+        hm = mesh_model(model, res, alpha).mesh
+        um = constant_for_count(model, brep, hm.n_elements).mesh
+        for label, mesh in (("hetcad", hm), ("uniform (same count)", um)):
+            errs = [heat_error(mesh, mats, r, work / f"{res}_{alpha}_{label[:3]}") for r in RULES]
+            rows.append([res, alpha, label, mesh.n_elements, *errs, interpolation_error(mesh)])
+            log(f"  res {res} alpha {alpha} {label}: {mesh.n_elements} el, errors "
+                + ", ".join(f"{r} {e:.2e}" for r, e in zip(RULES, errs)), flush=True)
+    return rows
+
+
+def reading(rows: list[list]) -> str:
+    """What the rows say, from the figures: how much the best averaging rule changes hetcad's error, and
+    the interpolation ratios."""
+    hets = rows[0::2]
+    change = max(abs(min(h[4 + i] for i in range(1, len(RULES))) / h[4] - 1.0) for h in hets)
+    lost = [h[4] / u[4] for h, u in zip(rows[0::2], rows[1::2])]
+    interp = [h[-1] / u[-1] for h, u in zip(rows[0::2], rows[1::2])]
+    return (f"Reading: the best of the other rules changes hetcad's error by at most {100 * change:.0f} % "
+            f"while hetcad's mesh is {min(lost):.1f}-{max(lost):.1f}x less accurate than the uniform one, so "
+            "the element property averaging is not why the graded mesh loses. The interpolation error of "
+            f"hetcad's mesh is {min(interp):.1f}-{max(interp):.1f}x the uniform mesh's: the mesh itself "
+            "represents T worse (the composition, and so the mesh, is finest where k is large, at x = 1, "
+            "while T curves most where k is small, at x = 0).")
+
+
+def report(rows: list[list], command: str, seconds: float) -> str:
+    head = ["res", "alpha", "mesh", "elements"] + [f"error, {r}" for r in RULES] + ["interpolation error"]
+    ratios = []
+    for h, u in zip(rows[0::2], rows[1::2]):
+        ratios.append([h[0], h[1], h[3], u[3]] + [h[4 + i] / u[4 + i] for i in range(len(RULES))]
+                      + [h[-1] / u[-1]])
+    return "\n\n".join([
+        machine_markdown(),
+        f"Reproduce: `{command}` (this run: {seconds:.0f} s). The heat plate of bench_vs_gmsh.py (k = "
+        "exp(beta x)) solved by ccx on hetcad's mesh and on Gmsh's uniform mesh of the same element count, "
+        "each with four rules for an element's conductivity:",
+        "\n".join(f"- {r}: {RULE_TEXT[r]}" for r in RULES),
+        "Errors: largest nodal |T - T_exact| / 100; interpolation error: largest |I_h T - T| / 100 over a "
+        "231-point lattice per element (I_h: linear interpolant of the exact T at the nodes).",
+        table(head, rows),
+        "Ratios hetcad / uniform (same count):",
+        table(["res", "alpha", "hetcad elements", "uniform elements"] + [f"{r}" for r in RULES]
+              + ["interpolation"], ratios),
+        reading(rows),
+    ])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--no-results", action="store_true", help="do not write benchmarks/RESULTS.md")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="hetcad_heat_") as tmp:
+        rows = run(Path(tmp))
+    seconds = time.perf_counter() - t0
+    body = report(rows, "/work/venv/bin/python benchmarks/bench_heat_averaging.py", seconds)
+    print(body)
+    if not args.no_results:
+        replace_sections({"## Heat plate: element property averaging vs the mesh": body})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
