@@ -20,15 +20,17 @@ from OCP.BRepBndLib import BRepBndLib
 from OCP.BRepBuilderAPI import BRepBuilderAPI_MakeFace
 from OCP.BRepCheck import BRepCheck_Analyzer
 from OCP.BRepGProp import BRepGProp
-from OCP.GeomAbs import GeomAbs_Circle, GeomAbs_Line, GeomAbs_Plane
+from OCP.GeomAbs import GeomAbs_BezierCurve, GeomAbs_BSplineCurve, GeomAbs_Circle, GeomAbs_Line, GeomAbs_Plane
 from OCP.GProp import GProp_GProps
 from OCP.ShapeAnalysis import ShapeAnalysis_Wire
 from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_REVERSED, TopAbs_SHELL, TopAbs_SOLID, TopAbs_WIRE
 from OCP.TopAbs import TopAbs_COMPSOLID, TopAbs_ShapeEnum
 from OCP.TopExp import TopExp, TopExp_Explorer
+from OCP.TopLoc import TopLoc_Location
 from OCP.TopoDS import TopoDS, TopoDS_Edge, TopoDS_Face, TopoDS_Shape, TopoDS_Wire
 
 from features.occ import IndexedMapOfShape, unwrap
+from features.splines import SplineImage, spline_image
 from hetcad.errors import ModelError
 
 __all__ = [
@@ -72,31 +74,62 @@ fixed Gauss rule that is badly wrong on faces bounded by periodic B-splines (mea
 blade's coating: 12.017 instead of 55.066 mm^2; pinned by tests/test_geometry.py)."""
 
 
+_LINE, _CIRCLE = GeomAbs_Line.value, GeomAbs_Circle.value
+_SPLINES = (GeomAbs_BSplineCurve.value, GeomAbs_BezierCurve.value)
+
+
 def _cross(ax: float, ay: float, bx: float, by: float) -> float:
     return ax * by - ay * bx
 
 
-def _line_arc_area(face: TopoDS_Face) -> float | None:
-    """The area of a planar face bounded by lines and circular arcs only, in closed form (Green's theorem:
-    half the sum over its edges of the integral of x dy - y dx, each edge with the orientation the face
-    gives it); ``None`` when an edge is of another kind (the caller integrates with GProp)."""
+def curve_image(edge: TopoDS_Edge, images: dict[int, tuple[Any, SplineImage | None]] | None) -> SplineImage | None:
+    """The :class:`features.splines.SplineImage` of an edge's B-spline / Bezier 3D curve (``None`` if it has
+    none, or a location), cached in ``images`` by the curve handle: the pieces a Boolean cuts from one edge
+    share its curve handle, so a model reads each curve's poles once. ``images`` maps ``id(handle)`` to
+    ``(handle, image)``; holding the handle keeps its Python wrapper (and so the id) alive, and the entry
+    is used only when the handle returned is that same object."""
+    loc = TopLoc_Location()
+    g = BRep_Tool.Curve_s(edge, loc, 0.0, 0.0)
+    if g is None or not loc.IsIdentity():
+        return None
+    if images is None:
+        return spline_image(g)
+    hit = images.get(id(g))
+    if hit is not None and hit[0] is g:
+        return hit[1]
+    img = spline_image(g)
+    images[id(g)] = (g, img)
+    return img
+
+
+def _line_arc_area(face: TopoDS_Face, images: dict[int, tuple[Any, SplineImage | None]] | None = None,
+                   splines: bool = True) -> float | None:
+    """The area of a planar face bounded by lines, circular arcs and (with ``splines``) B-spline / Bezier
+    curves, by Green's theorem: half the sum over its edges of the integral of x dy - y dx, each edge with
+    the orientation the face gives it; lines and arcs in closed form, B-splines by Gauss-Legendre
+    quadrature per knot span (exact for polynomial ones, :mod:`features.splines`; ``images`` caches the
+    curves, see :func:`curve_image`). ``None`` when an edge is of another kind or its curve cannot be
+    imaged, or the edges do not close up (the caller integrates with GProp)."""
     total = 0.0
     ox = oy = None  # the sum is taken about the first edge's start: no cancellation for small far faces
-    starts: list[tuple[float, float]] = []
-    ends: list[tuple[float, float]] = []
+    sx: list[float] = []  # start and end points of the edges, as the face orients them
+    sy: list[float] = []
+    ex: list[float] = []
+    ey: list[float] = []
     exp = TopExp_Explorer(face, TopAbs_EDGE)
     while exp.More():
         e = to_edge(exp.Current())
+        exp.Next()
         c = BRepAdaptor_Curve(e)
-        kind = c.GetType()
+        kind = c.GetType().value  # an int: comparing OCP's enums costs ~1 us each
         u0, u1 = c.FirstParameter(), c.LastParameter()
+        pa, pb = c.Value(u0), c.Value(u1)
+        ax, ay, bx, by = pa.X(), pa.Y(), pb.X(), pb.Y()
         if ox is None:
-            p0 = c.Value(u0)
-            ox, oy = p0.X(), p0.Y()
-        if kind == GeomAbs_Line:
-            p, q = c.Value(u0), c.Value(u1)
-            v = _cross(p.X() - ox, p.Y() - oy, q.X() - ox, q.Y() - oy)
-        elif kind == GeomAbs_Circle:
+            ox, oy = ax, ay
+        if kind == _LINE:
+            v = _cross(ax - ox, ay - oy, bx - ox, by - oy)
+        elif kind == _CIRCLE:
             circ = c.Circle()
             ctr, r = circ.Location(), circ.Radius()
             X, Y = circ.XAxis().Direction(), circ.YAxis().Direction()
@@ -104,34 +137,41 @@ def _line_arc_area(face: TopoDS_Face) -> float | None:
             v = (r * ((math.cos(u1) - math.cos(u0)) * _cross(cx, cy, X.X(), X.Y())
                       + (math.sin(u1) - math.sin(u0)) * _cross(cx, cy, Y.X(), Y.Y()))
                  + r * r * _cross(X.X(), X.Y(), Y.X(), Y.Y()) * (u1 - u0))
+        elif splines and kind in _SPLINES:
+            img = curve_image(e, images)
+            if img is None:
+                return None
+            v = img.green(u0, u1, ox, oy)
         else:
             return None
-        pa, pb = c.Value(u0), c.Value(u1)
         if e.Orientation() == TopAbs_REVERSED:
-            pa, pb, v = pb, pa, -v
-        starts.append((pa.X(), pa.Y()))
-        ends.append((pb.X(), pb.Y()))
+            ax, ay, bx, by, v = bx, by, ax, ay, -v
+        sx.append(ax)
+        sy.append(ay)
+        ex.append(bx)
+        ey.append(by)
         total += v
-        exp.Next()
-    if not starts:
+    if not sx:
         return None
     # the formula needs closed loops: every edge's end is another's start. A Boolean may leave gaps within
-    # the vertex tolerance (an interface closer to a box side than OCCT's tolerance): GProp integrates those
-    a_s, a_e = np.array(starts), np.array(ends)
-    ext = float(np.ptp(a_s, axis=0).max())
-    gap = np.abs(a_s[:, None, :] - a_e[None, :, :]).max(axis=2)  # (edges, edges), a few edges per cell
-    if max(gap.min(axis=0).max(), gap.min(axis=1).max()) > 1e-9 * max(ext, 1e-300):
+    # the vertex tolerance (an interface closer to a box side than OCCT's tolerance): GProp integrates those.
+    # (Plain Python: a cell has a few edges, where numpy's per-call cost dominated.)
+    lim = 1e-9 * max(max(max(sx) - min(sx), max(sy) - min(sy)), 1e-300)
+    n = len(sx)
+    gap = [[max(abs(sx[i] - ex[j]), abs(sy[i] - ey[j])) for j in range(n)] for i in range(n)]
+    if max(min(row) for row in gap) > lim or max(min(gap[i][j] for i in range(n)) for j in range(n)) > lim:
         return None
     return abs(0.5 * total)
 
 
-def face_area(face: TopoDS_Shape) -> float:
-    """Exact area of a face or a compound of faces: in closed form for a single face bounded by lines and
-    circular arcs (:func:`_line_arc_area`, 0.01 ms against GProp's 0.3 ms for a quadtree cell; they agree
-    to 1e-12 relative, tests/test_geometry.py), else by GProp surface properties (adaptive, relative
-    accuracy AREA_EPS)."""
+def face_area(face: TopoDS_Shape, images: dict[int, tuple[Any, SplineImage | None]] | None = None) -> float:
+    """Exact area of a face or a compound of faces: for a single face bounded by lines, circular arcs and
+    B-spline / Bezier curves by Green's theorem (:func:`_line_arc_area`: 0.01 ms against GProp's 0.3 ms
+    for a line/arc quadtree cell; they agree with GProp to 1e-12 relative, tests/test_geometry.py and
+    tests/test_splines.py; ``images`` caches the B-spline curves, see :func:`curve_image`), else by GProp
+    surface properties (adaptive, relative accuracy AREA_EPS)."""
     if face.ShapeType() == TopAbs_FACE:
-        a = _line_arc_area(to_face(face))
+        a = _line_arc_area(to_face(face), images)
         if a is not None:
             return a
     props = GProp_GProps()

@@ -204,7 +204,9 @@ class HetObject:
         self.kernel_fallbacks: list[tuple[int, tuple[float, float, float, float]]] = []
         """(region, box) of every box whose OCCT Common had to be replaced by polygon cells."""
         self._region_bounds = tuple(shape_bounds(f) for f in self._regions)
-        self._region_areas = tuple(face_area(f) for f in self._regions)
+        self._curve_images: dict[int, Any] = {}
+        """numpy images of the B-spline curves of the cell faces (features.geometry.curve_image)."""
+        self._region_areas = tuple(face_area(f, self._curve_images) for f in self._regions)
 
         # unique edges of the compound: curve id = map index - 1
         emap = IndexedMapOfShape()
@@ -520,7 +522,7 @@ class HetObject:
         tiny = self._tol.area
         found = []
         for r in self._candidates(box):
-            a = sum(face_area(f) for f in self._common_in_box(bf, box, r))
+            a = sum(face_area(f, self._curve_images) for f in self._common_in_box(bf, box, r))
             if a > tiny:
                 found.append((r, a))
         if not found:
@@ -544,7 +546,7 @@ class HetObject:
             full = (x1 - x0) * (y1 - y0)
             found = []
             for r in c:
-                a = sum(face_area(f) for f in faces.get(r, []))
+                a = sum(face_area(f, self._curve_images) for f in faces.get(r, []))
                 if a > tiny:
                     found.append((r, a))
             if not found:
@@ -847,7 +849,7 @@ class HetObject:
         defl = max(1e-3 * side, self._tol.geometry)
         got = []
         for f in faces:
-            a = face_area(f)
+            a = face_area(f, self._curve_images)
             if a < self._tol.area:
                 continue
             got.append(Cell(region=r, area=a, rings=self._face_rings(f, defl)))

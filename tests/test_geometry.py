@@ -176,11 +176,14 @@ def test_line_arc_area_in_closed_form(make, exact) -> None:
     assert _line_arc_area(face.Reversed()) == pytest.approx(a, rel=1e-14)
 
 
-def test_face_area_of_splines_and_compounds_uses_occt() -> None:
+def test_face_area_of_splines_in_closed_form_and_compounds_by_occt() -> None:
+    """B-spline faces: Green's theorem with exact quadrature (tests/test_splines.py), not GProp; compounds
+    still go to GProp."""
     from features.geometry import _line_arc_area
 
     spline = as_face(bd.Face(bd.Wire([bd.Spline((0, 0), (2, 1), (4, 0)), bd.Line((4, 0), (0, 0))])), "s")
-    assert _line_arc_area(spline) is None
+    assert _line_arc_area(spline, splines=False) is None
+    assert face_area(spline) == _line_arc_area(spline)
     assert face_area(spline) == pytest.approx(_gprop_area(spline), rel=1e-12) and face_area(spline) > 0
     two = (bd.Rectangle(2, 2) + bd.Pos(5, 0) * bd.Rectangle(1, 1)).wrapped
     assert face_area(two) == pytest.approx(5.0, rel=1e-12)

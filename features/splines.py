@@ -1,0 +1,175 @@
+"""numpy images of OCCT B-spline and Bezier curves, for exact areas without GProp.
+
+A quadtree cell's face is bounded by box sides (lines) and by pieces of the model's edges: the same
+``Geom_BSplineCurve`` (the Boolean keeps the curve handle and changes only the parameter range). This
+module reads a curve's poles, weights and knots once (:class:`SplineImage`, cached per curve by the caller)
+and integrates Green's theorem on any parameter range with a few numpy calls (``scipy.interpolate.BSpline``
+on homogeneous coordinates), instead of OCCT's adaptive surface integration (~0.3 ms per cell face).
+
+Quadrature: Gauss-Legendre per knot span. For a polynomial curve of degree p the integrand
+``(x - ox) y' - (y - oy) x'`` has degree 2p - 1 in a span, so p points are exact; a rational curve gets
+``p + _RATIONAL_EXTRA`` points per span (measured against GProp and against exact circle areas, see
+tests/test_splines.py).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from OCP.Geom import Geom_BezierCurve, Geom_BSplineCurve, Geom_TrimmedCurve
+from scipy.interpolate import BSpline
+
+__all__ = ["SplineImage", "spline_image"]
+
+_RATIONAL_EXTRA = 12
+"""Gauss points per knot span beyond the degree to start from for rational curves (measured on OCCT's
+NURBS circles: the 120-degree spans of ``Convert_TgtThetaOver2`` reach 2e-16 relative with degree + 12
+points, 5e-12 with degree + 8; ``Convert_QuasiAngular`` and ``Convert_RationalC1`` need degree + 8 and
++ 6). :class:`SplineImage` doubles the count until every whole span agrees with twice as many points to
+``_RATIONAL_REL``."""
+
+_RATIONAL_REL = 1e-14
+"""Agreement asked of a rational curve's span integrals between n and 2n Gauss points (relative to the
+sum of their magnitudes)."""
+
+_RATIONAL_MAX = 256
+"""Most Gauss points per span; a rational curve that has not converged by then is not imaged."""
+
+_CHECK_REL = 1e-12
+"""Largest distance (relative to the curve's size) between the numpy image and OCCT's own evaluation at
+the check parameters; a curve whose image disagrees is not imaged (its faces keep GProp)."""
+
+
+class SplineImage:
+    """A B-spline or Bezier curve as a scipy ``BSpline`` of homogeneous coordinates ``(wx, wy, w)``.
+
+    ``first``, ``last``: the curve's parameter range (a periodic curve's period is ``last - first`` and
+    any parameter is accepted); ``breaks``: its distinct knots in ``[first, last]``."""
+
+    __slots__ = ("handle", "spline", "deriv", "rational", "breaks", "first", "last", "period", "xi", "wi")
+
+    def __init__(self, handle: Any, t: NDArray[np.float64], c: NDArray[np.float64], k: int,
+                 rational: bool, first: float, last: float, periodic: bool) -> None:
+        self.handle = handle  # keeps the OCCT curve (and so its Python wrapper's id) alive
+        self.spline = BSpline(t, c, k, extrapolate="periodic" if periodic else True)
+        self.deriv = self.spline.derivative()
+        self.rational = rational
+        self.first, self.last = first, last
+        self.period = (last - first) if periodic else 0.0
+        b = np.unique(t[(t >= first) & (t <= last)])
+        self.breaks = np.unique(np.r_[b, b + self.period]) if periodic else b
+        n = max(k, 1) + (_RATIONAL_EXTRA if rational else 0)
+        self.xi, self.wi = np.polynomial.legendre.leggauss(n)
+        if rational:  # more points until the whole spans agree with twice as many (once per curve)
+            spans = np.unique(np.r_[first, b[(b > first) & (b < last)], last])
+            ctr = c[:, :2].sum(axis=0) / c[:, 2].sum()
+            v = self._spans(spans, float(ctr[0]), float(ctr[1]))
+            while True:
+                xi, wi = self.xi, self.wi
+                self.xi, self.wi = np.polynomial.legendre.leggauss(2 * len(xi))
+                v2 = self._spans(spans, float(ctr[0]), float(ctr[1]))
+                if np.abs(v2 - v).max() <= _RATIONAL_REL * max(float(np.abs(v2).sum()), 1e-300):
+                    self.xi, self.wi = xi, wi
+                    break
+                if len(self.xi) > _RATIONAL_MAX:
+                    self.xi = self.wi = np.zeros(0)  # not converged: the caller drops the image
+                    break
+                v = v2
+
+    def _spans(self, nodes: NDArray[np.float64], ox: float, oy: float) -> NDArray[np.float64]:
+        """The integrals of ``(x - ox) dy - (y - oy) dx`` over the intervals between ``nodes`` ``(m,)``."""
+        half = 0.5 * (nodes[1:] - nodes[:-1])
+        mid = 0.5 * (nodes[1:] + nodes[:-1])
+        u = (mid[:, None] + half[:, None] * self.xi).ravel()
+        p, d = self._xy(u)
+        f = ((p[:, 0] - ox) * d[:, 1] - (p[:, 1] - oy) * d[:, 0]).reshape(len(half), -1)
+        return (f @ self.wi) * half
+
+    def _xy(self, u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Points ``(n, 2)`` and first derivatives ``(n, 2)`` at parameters ``u`` ``(n,)``."""
+        h = self.spline(u)
+        d = self.deriv(u)
+        if not self.rational:
+            return h[:, :2], d[:, :2]
+        w = h[:, 2:3]
+        p = h[:, :2] / w
+        return p, (d[:, :2] - p * d[:, 2:3]) / w
+
+    def points(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Points ``(n, 2)`` at parameters ``u`` ``(n,)``."""
+        h = self.spline(np.asarray(u, dtype=float))
+        return h[:, :2] / h[:, 2:3] if self.rational else h[:, :2]
+
+    def green(self, u0: float, u1: float, ox: float, oy: float) -> float:
+        """The integral over ``[u0, u1]`` (``u0 <= u1``) of ``(x - ox) dy - (y - oy) dx``: twice the signed
+        area swept about ``(ox, oy)``."""
+        if self.period:
+            s = math.floor((u0 - self.first) / self.period) * self.period
+            u0, u1 = u0 - s, u1 - s
+        b = self.breaks
+        i0, i1 = int(np.searchsorted(b, u0, "right")), int(np.searchsorted(b, u1, "left"))
+        nodes = np.empty(i1 - i0 + 2)
+        nodes[0], nodes[-1] = u0, u1
+        nodes[1:-1] = b[i0:i1]
+        half = 0.5 * (nodes[1:] - nodes[:-1])
+        mid = 0.5 * (nodes[1:] + nodes[:-1])
+        u = (mid[:, None] + half[:, None] * self.xi).ravel()
+        wq = (half[:, None] * self.wi).ravel()
+        p, d = self._xy(u)
+        f = (p[:, 0] - ox) * d[:, 1] - (p[:, 1] - oy) * d[:, 0]
+        return float(wq @ f)
+
+
+def _weights(curve: Any, n: int) -> NDArray[np.float64]:
+    """The weights of a rational curve, one by one: ``Weights()`` returns OCCT's own array by pointer on OCP
+    8, which Python then frees a second time (an abort at exit, seen here)."""
+    return np.array([curve.Weight(i) for i in range(1, n + 1)], dtype=float)
+
+
+def spline_image(curve: Any) -> SplineImage | None:
+    """The :class:`SplineImage` of a ``Geom_BSplineCurve`` / ``Geom_BezierCurve`` (a ``Geom_TrimmedCurve``
+    on one: its basis curve, same parameter), or ``None`` for any other curve or when the image disagrees
+    with OCCT's evaluation by more than ``_CHECK_REL`` of the curve's size."""
+    handle = curve
+    while isinstance(curve, Geom_TrimmedCurve):
+        curve = curve.BasisCurve()
+    if isinstance(curve, Geom_BSplineCurve):
+        k = curve.Degree()
+        poles = np.array([(q.X(), q.Y()) for q in curve.Poles()], dtype=float)
+        t = np.array(list(curve.KnotSequence()), dtype=float)
+        rational = bool(curve.IsRational())
+        w = _weights(curve, len(poles)) if rational else np.ones(len(poles))
+        periodic = bool(curve.IsPeriodic())
+        first, last = float(curve.FirstParameter()), float(curve.LastParameter())
+        ncoef = len(t) - k - 1
+        if periodic:  # OCCT's flat knots of a periodic curve: the poles wrap around
+            idx = np.arange(ncoef) % len(poles)
+            poles, w = poles[idx], w[idx]
+        if ncoef != len(poles):
+            return None
+    elif isinstance(curve, Geom_BezierCurve):
+        k = curve.Degree()
+        poles = np.array([(q.X(), q.Y()) for q in curve.Poles()], dtype=float)
+        rational = bool(curve.IsRational())
+        w = _weights(curve, len(poles)) if rational else np.ones(len(poles))
+        t = np.r_[np.zeros(k + 1), np.ones(k + 1)]
+        periodic, first, last = False, 0.0, 1.0
+    else:
+        return None
+    c = np.column_stack([poles * w[:, None], w])
+    img = SplineImage(handle, t, c, k, rational, first, last, periodic)
+    if not len(img.xi):
+        return None
+    # self-check against OCCT at the span midpoints and the ends (at most ~200 points, once per curve)
+    b = img.breaks[img.breaks <= last]
+    us = np.unique(np.r_[first, last, 0.5 * (b[1:] + b[:-1])])
+    if len(us) > 200:
+        us = us[np.linspace(0, len(us) - 1, 200).astype(int)]
+    ref = np.array([(p.X(), p.Y()) for p in (curve.Value(float(u)) for u in us)])
+    size = max(float(np.ptp(poles, axis=0).max()), 1e-300)
+    if not np.all(np.isfinite(ref)) or np.abs(img.points(us) - ref).max() > _CHECK_REL * size:
+        return None
+    return img
