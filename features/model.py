@@ -51,6 +51,8 @@ log = logging.getLogger("hetcad")
 # BoxState values of meshing.protocol (IntEnum there; plain ints here, same values)
 OUTSIDE, INSIDE, CUT = 0, 1, 2
 
+_LINE = GeomAbs_Line.value  # OCP enums compare slowly (~1 us): their int values
+
 _COMPOSITION_CHUNK = 1 << 15
 """Points per material-function call in :meth:`HetObject.compositions` (cache-sized chunks)."""
 
@@ -113,19 +115,30 @@ def _box_face(box: Sequence[float]) -> TopoDS_Face:
 
 
 def _curve_params(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float, closed: bool) -> np.ndarray:
-    """Parameters of a deflection-bounded discretisation of a curved edge."""
+    """Parameters of a deflection-bounded discretisation of a curved edge.
+
+    (Plain Python on the few parameters of a cell's edge piece, where numpy's clip / unique / linspace
+    cost ~50 us per edge; the values are exactly numpy's.)"""
     d = GCPnts_UniformDeflection(c, deflection, u0, u1)
     if d.IsDone() and d.NbPoints() >= 2:
-        us = np.array([d.Parameter(i) for i in range(1, d.NbPoints() + 1)])
+        us = [min(max(d.Parameter(i), u0), u1) for i in range(1, d.NbPoints() + 1)]
     else:  # pragma: no cover - OCCT failure fallback
-        us = np.linspace(u0, u1, 65)
-    us = np.clip(us, u0, u1)
+        us = _linspace(u0, u1, 65)
     us[0], us[-1] = u0, u1
-    us = np.unique(us)
+    us.sort()
+    us = [u for k, u in enumerate(us) if k == 0 or u != us[k - 1]]  # np.unique
     minimum = 4 if closed else 2  # a closed curve needs a proper polygon
     if len(us) < minimum + 1:
-        us = np.linspace(u0, u1, minimum + 1)
-    return us
+        us = _linspace(u0, u1, minimum + 1)
+    return np.array(us, dtype=float)
+
+
+def _linspace(a: float, b: float, n: int) -> list[float]:
+    """``np.linspace(a, b, n).tolist()`` (n >= 2), bit for bit: ``i * step + a``, the last exactly ``b``."""
+    step = (b - a) / (n - 1)
+    if step == 0:
+        return [i / (n - 1) * (b - a) + a for i in range(n - 1)] + [b]
+    return [i * step + a for i in range(n - 1)] + [b]
 
 
 def _project_circle(
@@ -154,11 +167,8 @@ def _project_circle(
 
 
 def _eval(c: BRepAdaptor_Curve, us: np.ndarray) -> np.ndarray:
-    out = np.empty((len(us), 2))
-    for i, u in enumerate(us):
-        p = c.Value(float(u))
-        out[i] = (p.X(), p.Y())
-    return out
+    """Points ``(n, 2)`` of curve ``c`` at parameters ``us`` ``(n,)``."""
+    return np.array([(p.X(), p.Y()) for p in map(c.Value, us.tolist())], dtype=float).reshape(-1, 2)
 
 
 class HetObject:
@@ -641,33 +651,36 @@ class HetObject:
         outer = BRepTools.OuterWire_s(face)
         rings = []
         wires = [outer] + [w for w in face_wires(face) if not w.IsSame(outer)]
+        merge = self._tol.merge
         for wi, w in enumerate(wires):
             pts = []
             we = BRepTools_WireExplorer(w, face)
             while we.More():
                 e = we.Current()
+                we.Next()
                 c = BRepAdaptor_Curve(e)
                 u0, u1 = c.FirstParameter(), c.LastParameter()
-                if c.GetType() == GeomAbs_Line:
-                    us = np.array([u0, u1])
-                else:
-                    closed = BRep_Tool.IsClosed_s(e)
-                    us = _curve_params(c, u0, u1, deflection, closed)
-                p = _eval(c, us)
+                if c.GetType().value == _LINE:  # the start only: the end is the next edge's start
+                    a = c.Value(u1 if e.Orientation() == TopAbs_REVERSED else u0)
+                    pts.append(np.array([[a.X(), a.Y()]]))
+                    continue
+                closed = BRep_Tool.IsClosed_s(e)
+                p = _eval(c, _curve_params(c, u0, u1, deflection, closed))
                 if e.Orientation() == TopAbs_REVERSED:
                     p = p[::-1]
                 pts.append(p[:-1])
-                we.Next()
             if not pts:
                 continue
             ring = np.concatenate(pts, axis=0)
             # drop consecutive duplicates
             keep = np.ones(len(ring), dtype=bool)
-            keep[1:] = np.any(np.abs(np.diff(ring, axis=0)) > self._tol.merge, axis=1)
+            keep[1:] = np.any(np.abs(ring[1:] - ring[:-1]) > merge, axis=1)
             ring = ring[keep]
-            if len(ring) > 1 and np.all(np.abs(ring[-1] - ring[0]) <= self._tol.merge):
+            if len(ring) > 1 and np.all(np.abs(ring[-1] - ring[0]) <= merge):
                 ring = ring[:-1]
-            sa = _signed_area(ring)
+            # orientation from the sign of the shoelace sum (slices, not np.roll: a cell has few points)
+            x, y = ring[:, 0], ring[:, 1]
+            sa = float(x[:-1] @ y[1:] - x[1:] @ y[:-1]) + float(x[-1] * y[0] - x[0] * y[-1])
             if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
                 ring = ring[::-1].copy()
             rings.append(np.ascontiguousarray(ring))
