@@ -15,10 +15,11 @@ faces, a few ms fixed); the Commons remain its fallback.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 import shapely
@@ -283,6 +284,8 @@ class HetObject:
         self.split_boxes = True
         """``box_cells_many`` by one OCCT Splitter of the regions by the box sides (False: one Common per
         region with all the box faces, the reference path of the tests)."""
+        self._cell_cache: dict[tuple[float, ...], dict[int, list[TopoDS_Face]]] | None = None
+        """Inside :meth:`cell_cache`: the faces of every box split so far, by box (else None)."""
         self._classifiers: dict[int, Any] = {}
         self._fine: Any = None
         self._seed_polys: dict[int, Any] = {}  # curve id -> (params, points, k-d tree) for project()
@@ -745,7 +748,12 @@ class HetObject:
         that contains its (optimal) bounding box, the faces outside every box are dropped. Measured 3x
         faster than one Common per region with all the box faces on the turbine blade's B-spline faces
         (the boxes' own coincident sides cost the Common most of its time). ``None`` when OCCT fails
-        (the caller then uses the Commons)."""
+        (the caller then uses the Commons).
+
+        Inside :meth:`cell_cache` (the pipeline's quadtree and balancing), when every box is a quadrant
+        of a box split before (its parent, twice its side), the Splitter's arguments are instead the
+        parents' faces and its tools the parents' two mid-lines: the same cells from small faces
+        (see :meth:`cell_cache` for the measured gain)."""
         regs = sorted({r for c in cands for r in c})
         if not regs:
             return [{} for _ in B]
@@ -758,10 +766,82 @@ class HetObject:
         qa, qb = shapely.STRtree(shrunk).query(shrunk, predicate="intersects")
         if np.any(qa != qb):
             return None
+        per = None
+        cache = self._cell_cache
+        if cache is not None:
+            parents = self._cached_parents(bx)
+            if parents is not None:
+                P = np.array(parents, dtype=float)
+                args = [(r, f) for p in parents for r in sorted(cache[p]) for f in cache[p][r]]
+                mx, my = 0.5 * (P[:, 0] + P[:, 2]), 0.5 * (P[:, 1] + P[:, 3])
+                hs = np.column_stack([my, P[:, 0], P[:, 2]])
+                vs = np.column_stack([mx, P[:, 1], P[:, 3]])
+                per = self._split_faces(bx, cands, args, hs, vs, side, tol)
+        if per is None:
+            # horizontal sides (y, x0, x1) and vertical sides (x, y0, y1)
+            hs = np.vstack([bx[:, [1, 0, 2]], bx[:, [3, 0, 2]]])
+            vs = np.vstack([bx[:, [0, 1, 3]], bx[:, [2, 1, 3]]])
+            per = self._split_faces(bx, cands, [(r, self._regions[r]) for r in regs], hs, vs, side, tol)
+        if per is not None and cache is not None:
+            for b, d in zip(B, per):
+                cache[b] = d
+        return per
+
+    def _cached_parents(self, bx: NDArray[np.float64]) -> list[tuple[float, ...]] | None:
+        """The cached boxes (keys of ``_cell_cache``) of which boxes ``bx`` ``(m, 4)`` are quadrants (to
+        1e-9 of their side), each once, in the order of their first quadrant; ``None`` unless every box
+        is a quadrant of one."""
+        keys = list(self._cell_cache or ())
+        if not keys:
+            return None
+        K = np.array(keys, dtype=float)
+        mid = 0.5 * (K[:, :2] + K[:, 2:])
+        out = []
+        seen: set[int] = set()
+        for x0, y0, x1, y1 in bx.tolist():
+            e = 1e-9 * (x1 - x0)
+            # x range [K.x0, mid] or [mid, K.x1], y likewise
+            qx = (((np.abs(K[:, 0] - x0) <= e) & (np.abs(mid[:, 0] - x1) <= e))
+                  | ((np.abs(mid[:, 0] - x0) <= e) & (np.abs(K[:, 2] - x1) <= e)))
+            qy = (((np.abs(K[:, 1] - y0) <= e) & (np.abs(mid[:, 1] - y1) <= e))
+                  | ((np.abs(mid[:, 1] - y0) <= e) & (np.abs(K[:, 3] - y1) <= e)))
+            hit = np.flatnonzero(qx & qy)
+            if not len(hit):
+                return None
+            j = int(hit[0])
+            if j not in seen:
+                seen.add(j)
+                out.append(keys[j])
+        return out
+
+    @contextlib.contextmanager
+    def cell_cache(self) -> Iterator[None]:
+        """Within this context, :meth:`box_cells_many` and :meth:`classify_boxes` remember the faces of
+        every box they split, and split a box whose parent (the box it is a quadrant of) was split before
+        from the parent's faces (two mid-lines) instead of the whole region faces. The pipeline opens it
+        around the quadtree and the balancing (level by level, every cut box's children are asked for
+        next). Outside it nothing is remembered, so every call stands alone.
+
+        Measured on the turbine blade at (4, 0.5): Splitter time 3.1-3.2 s -> 2.6-3.0 s, the same mesh
+        byte for byte."""
+        if self._cell_cache is not None:  # nested: the outer context owns the cache
+            yield
+            return
+        self._cell_cache = {}
+        try:
+            yield
+        finally:
+            self._cell_cache = None
+
+    def _split_faces(
+        self, bx: NDArray[np.float64], cands: list[list[int]], args: list[tuple[int, TopoDS_Face]],
+        hs: NDArray[np.float64], vs: NDArray[np.float64], side: float, tol: float,
+    ) -> list[dict[int, list[TopoDS_Face]]] | None:
+        """Split the faces ``args`` (region, face) by the segments ``hs`` ``(a, 3)`` horizontal ``(y, x0, x1)``
+        and ``vs`` ``(b, 3)`` vertical ``(x, y0, y1)`` (collinear touching ones merged into one edge per
+        run) with one OCCT Splitter; each result face goes to the box of ``bx`` ``(m, 4)`` that contains
+        its bounding box. ``None`` when OCCT fails."""
         edges = []
-        # horizontal sides (y, x0, x1) and vertical sides (x, y0, y1): one edge per run of touching sides
-        hs = np.vstack([bx[:, [1, 0, 2]], bx[:, [3, 0, 2]]])
-        vs = np.vstack([bx[:, [0, 1, 3]], bx[:, [2, 1, 3]]])
         for segs, horizontal in ((hs, True), (vs, False)):
             # lines: sorted coordinates closer than tol are one line (at its first coordinate); then the
             # sides of each line by their start
@@ -782,7 +862,7 @@ class HetObject:
                 edges.append(BRepBuilderAPI_MakeEdge(p, q).Edge())
         try:
             op = BRepAlgoAPI_Splitter()
-            op.SetArguments(list_of_shapes([self._regions[r] for r in regs]))
+            op.SetArguments(list_of_shapes([f for _, f in args]))
             op.SetTools(list_of_shapes(edges))
             op.SetRunParallel(False)
             op.SetUseOBB(True)
@@ -795,8 +875,7 @@ class HetObject:
             slack = max(1e-6 * side, 10.0 * Precision.Confusion_s(), self._tol.geometry)
             grown = bx + np.array([-slack, -slack, slack, slack])
             tree = shapely.STRtree(shapely.box(grown[:, 0], grown[:, 1], grown[:, 2], grown[:, 3]))
-            for r in regs:
-                face = self._regions[r]
+            for r, face in args:
                 mod = op.Modified(face)
                 if mod.Size() > 0:
                     got = [to_face(g) for g in mod]

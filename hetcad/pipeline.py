@@ -10,6 +10,7 @@ one property set per element (benchmarks/RESULTS.md, "FEA error").
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from dataclasses import dataclass, field
@@ -202,13 +203,17 @@ def mesh_model(
     model = with_variation(model, metric)
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
-    t = time.perf_counter()
-    tree = build_quadtree(model, resolution, alpha, max_level=max_level, certified=certified,
-                          refine_contact=refine_contact, progress=progress)
-    seconds["quadtree"] = time.perf_counter() - t
-    t = time.perf_counter()
-    btree = balance_tree(tree, model, corners=balance_corners)
-    seconds["balance"] = time.perf_counter() - t
+    # a model that can reuse the faces of split boxes for their quadrants (features.HetObject.cell_cache)
+    # does so for the quadtree and the balancing, and forgets them afterwards
+    cells = getattr(model, "cell_cache", None)
+    with cells() if callable(cells) else contextlib.nullcontext():
+        t = time.perf_counter()
+        tree = build_quadtree(model, resolution, alpha, max_level=max_level, certified=certified,
+                              refine_contact=refine_contact, progress=progress)
+        seconds["quadtree"] = time.perf_counter() - t
+        t = time.perf_counter()
+        btree = balance_tree(tree, model, corners=balance_corners)
+        seconds["balance"] = time.perf_counter() - t
     mesh = generate_mesh(model, btree, element=element, chord_tolerance=chord_tolerance,
                          smooth=smooth, min_angle=min_angle, triangulation=triangulation, progress=progress)
     gen_seconds = dict(mesh.info.get("seconds", {}))

@@ -1,0 +1,124 @@
+"""features.model.HetObject.cell_cache: inside it, the quadrants of a box split before are split from the
+parent's faces by its two mid-lines; they get the same cells as the Splitter of the whole region faces
+(same count per region, same areas, same rings), and outside it nothing is remembered."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hetcad as hc
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _example(name: str):
+    key = f"hetcad_cell_cache_{name}"
+    if key not in sys.modules:
+        spec = importlib.util.spec_from_file_location(key, EXAMPLES / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[key] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules[key]
+
+
+def _grid_cut(model, level: int) -> np.ndarray:
+    x0, y0, x1, y1 = model.bounds
+    size = max(x1 - x0, y1 - y0)
+    n = 2 ** level
+    side = size / n
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    lo = np.column_stack([x0 + i.ravel() * side, y0 + j.ravel() * side])
+    boxes = np.hstack([lo, lo + side])
+    state, _ = model.classify_boxes(boxes)
+    return boxes[np.asarray(state) == 2]
+
+
+def _quadrants(boxes: np.ndarray) -> np.ndarray:
+    mx, my = 0.5 * (boxes[:, 0] + boxes[:, 2]), 0.5 * (boxes[:, 1] + boxes[:, 3])
+    q = [np.column_stack([boxes[:, 0], boxes[:, 1], mx, my]), np.column_stack([mx, boxes[:, 1], boxes[:, 2], my]),
+         np.column_stack([boxes[:, 0], my, mx, boxes[:, 3]]), np.column_stack([mx, my, boxes[:, 2], boxes[:, 3]])]
+    return np.vstack(q)
+
+
+@pytest.mark.parametrize("name,level", [("turbine_blade", 4), ("paper_h2", 4)])
+def test_quadrant_cells_from_parent_faces(name: str, level: int) -> None:
+    model = _example(name).model
+    parents = _grid_cut(model, level)
+    kids = _quadrants(parents)
+    ref = model.box_cells_many(kids)  # outside the context: the whole region faces split by all box sides
+    assert model._cell_cache is None
+    with model.cell_cache():
+        model.box_cells_many(parents)
+        assert len(model._cell_cache) == len(parents)
+        assert model._cached_parents(kids) is not None
+        calls = []
+        split = model._split_faces
+
+        def spy(bx, cands, args, *a):
+            calls.append([f for _, f in args])
+            return split(bx, cands, args, *a)
+
+        model._split_faces = spy
+        try:
+            got = model.box_cells_many(kids)
+        finally:
+            del model._split_faces
+    assert model._cell_cache is None
+    # one Splitter, of the parents' faces (not of the region faces)
+    assert len(calls) == 1
+    assert not any(f.IsSame(g) for f in calls[0] for g in model.regions)
+    n_cells, worst = 0, 0.0
+    for b, cg, cr in zip(kids, got, ref):
+        side = b[2] - b[0]
+        for r in range(model.n_regions):
+            a = sorted((c for c in cg if c.region == r), key=lambda c: c.area)
+            e = sorted((c for c in cr if c.region == r), key=lambda c: c.area)
+            assert len(a) == len(e), (b, r)
+            for ca, ce in zip(a, e):
+                n_cells += 1
+                assert ca.area == pytest.approx(ce.area, rel=1e-11, abs=model.tolerances.area)
+                assert len(ca.rings) == len(ce.rings)
+                for ra, re_ in zip(ca.rings, ce.rings):
+                    assert ra.shape == re_.shape
+                    # the same points up to a cyclic shift (the ring may start at another vertex), within
+                    # OCCT's intersection accuracy: a boundary's crossing with a box side comes from another
+                    # intersection (a curve piece with a mid-line instead of the whole curve with a run of
+                    # sides), seen up to 1.5e-7 apart on the blade (tolerances.geometry is 5.2e-6 there)
+                    k = int(np.argmin(np.abs(re_ - ra[0]).sum(axis=1)))
+                    dev = float(np.abs(np.roll(re_, -k, axis=0) - ra).max())
+                    assert dev <= model.tolerances.geometry, (b, r, dev)
+                    worst = max(worst, dev / side)
+    assert n_cells > len(parents)
+    assert worst <= 1e-6
+
+
+def test_only_quadrants_use_parents() -> None:
+    """Boxes that are not quadrants of a cached box (shifted by a third of their side, or of another
+    size) are split from the region faces."""
+    model = _example("paper_h2").model
+    parents = _grid_cut(model, 4)
+    with model.cell_cache():
+        model.box_cells_many(parents)
+        kids = _quadrants(parents)
+        side = kids[0, 2] - kids[0, 0]
+        assert model._cached_parents(kids) is not None
+        assert model._cached_parents(kids + np.array([side / 3, 0, side / 3, 0])) is None
+        assert model._cached_parents(parents) is None
+        with model.cell_cache():  # nested: the outer context keeps its cache
+            assert len(model._cell_cache) == len(parents)
+        assert model._cell_cache is not None
+    assert model._cell_cache is None
+
+
+def test_pipeline_forgets_the_cache_and_is_deterministic() -> None:
+    model = _example("paper_h2").model
+    a = hc.mesh_model(model, 4, 0.5)
+    assert model._cell_cache is None
+    b = hc.mesh_model(model, 4, 0.5)
+    assert np.array_equal(a.mesh.points, b.mesh.points)
+    assert np.array_equal(a.mesh.blocks[0].nodes, b.mesh.blocks[0].nodes)
