@@ -878,7 +878,7 @@ class HetObject:
             for r, face in args:
                 mod = op.Modified(face)
                 if mod.Size() > 0:
-                    got = [to_face(g) for g in mod]
+                    got = [to_face(g) for g in shapes_of(mod)]  # not Python iteration: ~0.5 ms per list
                 elif op.IsDeleted(face):  # pragma: no cover - a region face is never deleted by a split
                     got = []
                 else:
