@@ -105,6 +105,9 @@ MIN_SIZE = 1e3 * 1e-7
 _CHECK_REL = 1e-7
 """Chord error (relative to the model size) of the polygons that check every OCCT Common."""
 
+_CHECK_TILES = 16
+"""Tiles per side of the grid whose pieces of the check polygons the boxes are clipped from."""
+
 _FALLBACK_REL = 1e-10
 """Chord error (relative to the model size) of the polygons whose cells replace a failed OCCT Common."""
 
@@ -212,6 +215,7 @@ class HetObject:
         self._tol = Tolerances(size=size)
         self._check_chord = _CHECK_REL * self._tol.size
         self._check_polys: dict[tuple[int, bool], Any] = {}
+        self._check_tiles: dict[tuple[int, int, int], Any] = {}
         self.kernel_fallbacks: list[tuple[int, tuple[float, float, float, float]]] = []
         """(region, box) of every box whose OCCT Common had to be replaced by polygon cells."""
         self._region_bounds = tuple(shape_bounds(f) for f in self._regions)
@@ -945,7 +949,7 @@ class HetObject:
             if a < self._tol.area:
                 continue
             got.append(Cell(region=r, area=a, rings=self._face_rings(f, defl)))
-        expected = shapely.clip_by_rect(self._check_polygon(r), *bx)
+        expected = shapely.clip_by_rect(self._check_piece(r, bx), *bx)
         bound = 4.0 * self._check_chord * (expected.length + 4.0 * side) + self._tol.area
         if abs(sum(c.area for c in got) - expected.area) > bound:
             fine = shapely.clip_by_rect(self._check_polygon(r, fine=True), *bx)
@@ -954,6 +958,28 @@ class HetObject:
             log.warning("model %r: OCCT Common of box %s with region %d (%s) disagrees with the region's "
                         "polygon; using the polygon's cells", self.name, bx, r, self._region_names[r])
         return got
+
+    def _check_piece(self, r: int, bx: tuple[float, ...]) -> Any:
+        """The part of :meth:`_check_polygon` ``(r)`` that box ``bx`` needs: the polygon clipped to the tile
+        of a ``_CHECK_TILES`` x ``_CHECK_TILES`` grid over the bounding square (grown by 1e-6 of a tile)
+        that contains the box, cached; the whole polygon for a box that no tile contains. Clipping a
+        piece costs a fraction of clipping the whole fine polygon (0.14 ms per box on the turbine blade)
+        and gives the same polygon inside the box."""
+        x0, y0, x1, y1 = self._bounds
+        tile = max(x1 - x0, y1 - y0) / _CHECK_TILES
+        i = math.floor((0.5 * (bx[0] + bx[2]) - x0) / tile)
+        j = math.floor((0.5 * (bx[1] + bx[3]) - y0) / tile)
+        g = 1e-6 * tile
+        tx0, ty0 = x0 + i * tile - g, y0 + j * tile - g
+        tx1, ty1 = x0 + (i + 1) * tile + g, y0 + (j + 1) * tile + g
+        if not (bx[0] >= tx0 and bx[1] >= ty0 and bx[2] <= tx1 and bx[3] <= ty1):
+            return self._check_polygon(r)
+        key = (r, i, j)
+        piece = self._check_tiles.get(key)
+        if piece is None:
+            piece = shapely.clip_by_rect(self._check_polygon(r), tx0, ty0, tx1, ty1)
+            self._check_tiles[key] = piece
+        return piece
 
     def _check_polygon(self, r: int, fine: bool = False) -> Any:
         """Region ``r``'s polygonal image (cached): chord error ``_check_chord`` for the check of every

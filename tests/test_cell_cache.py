@@ -122,3 +122,27 @@ def test_pipeline_forgets_the_cache_and_is_deterministic() -> None:
     b = hc.mesh_model(model, 4, 0.5)
     assert np.array_equal(a.mesh.points, b.mesh.points)
     assert np.array_equal(a.mesh.blocks[0].nodes, b.mesh.blocks[0].nodes)
+
+
+def test_check_piece_clips_like_the_whole_polygon() -> None:
+    """The polygon check clips each box from the piece of the region's check polygon in its tile: the
+    same area and length as clipping the whole polygon; a box across tiles gets the whole polygon."""
+    import shapely
+
+    model = _example("turbine_blade").model
+    boxes = np.vstack([_grid_cut(model, 5), _quadrants(_grid_cut(model, 5))])
+    n_tiled = 0
+    for b in boxes:
+        bx = tuple(float(v) for v in b)
+        for r in range(model.n_regions):
+            whole = shapely.clip_by_rect(model._check_polygon(r), *bx)
+            piece = model._check_piece(r, bx)
+            n_tiled += piece is not model._check_polygon(r)
+            got = shapely.clip_by_rect(piece, *bx)
+            assert got.area == pytest.approx(whole.area, rel=1e-10, abs=1e-15)
+            assert got.length == pytest.approx(whole.length, rel=1e-10, abs=1e-15)
+    assert n_tiled == len(boxes) * model.n_regions
+    x0, y0, x1, y1 = model.bounds
+    tile = max(x1 - x0, y1 - y0) / 16
+    across = (x0 + 0.5 * tile, y0, x0 + 1.5 * tile, y0 + tile)
+    assert model._check_piece(0, across) is model._check_polygon(0)
