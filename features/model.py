@@ -800,19 +800,18 @@ class HetObject:
             return None
         K = np.array(keys, dtype=float)
         mid = 0.5 * (K[:, :2] + K[:, 2:])
+        x0, y0, x1, y1 = (bx[:, k, None] for k in range(4))  # (m, 1) each, against the K keys
+        e = 1e-9 * (x1 - x0)
+        # x range [K.x0, mid] or [mid, K.x1], y likewise: (m, K)
+        qx = (((np.abs(K[:, 0] - x0) <= e) & (np.abs(mid[:, 0] - x1) <= e))
+              | ((np.abs(mid[:, 0] - x0) <= e) & (np.abs(K[:, 2] - x1) <= e)))
+        hit = qx & (((np.abs(K[:, 1] - y0) <= e) & (np.abs(mid[:, 1] - y1) <= e))
+                    | ((np.abs(mid[:, 1] - y0) <= e) & (np.abs(K[:, 3] - y1) <= e)))
+        if not hit.any(axis=1).all():
+            return None
         out = []
         seen: set[int] = set()
-        for x0, y0, x1, y1 in bx.tolist():
-            e = 1e-9 * (x1 - x0)
-            # x range [K.x0, mid] or [mid, K.x1], y likewise
-            qx = (((np.abs(K[:, 0] - x0) <= e) & (np.abs(mid[:, 0] - x1) <= e))
-                  | ((np.abs(mid[:, 0] - x0) <= e) & (np.abs(K[:, 2] - x1) <= e)))
-            qy = (((np.abs(K[:, 1] - y0) <= e) & (np.abs(mid[:, 1] - y1) <= e))
-                  | ((np.abs(mid[:, 1] - y0) <= e) & (np.abs(K[:, 3] - y1) <= e)))
-            hit = np.flatnonzero(qx & qy)
-            if not len(hit):
-                return None
-            j = int(hit[0])
+        for j in np.argmax(hit, axis=1).tolist():  # the first key each box is a quadrant of
             if j not in seen:
                 seen.add(j)
                 out.append(keys[j])
@@ -879,6 +878,8 @@ class HetObject:
             slack = max(1e-6 * side, 10.0 * Precision.Confusion_s(), self._tol.geometry)
             grown = bx + np.array([-slack, -slack, slack, slack])
             tree = shapely.STRtree(shapely.box(grown[:, 0], grown[:, 1], grown[:, 2], grown[:, 3]))
+            faces: list[TopoDS_Face] = []  # every result face, argument by argument, and its region
+            f_reg: list[int] = []
             for r, face in args:
                 mod = op.Modified(face)
                 if mod.Size() > 0:
@@ -887,26 +888,29 @@ class HetObject:
                     got = []
                 else:
                     got = [face]
-                if not got:
-                    continue
-                fb = np.array([shape_bounds(f) for f in got], dtype=float).reshape(-1, 4)
-                cx, cy = 0.5 * (fb[:, 0] + fb[:, 2]), 0.5 * (fb[:, 1] + fb[:, 3])
-                # the boxes near each face's bounding-box centre that contain the whole bounding box
-                # (with the slack); of those the one it sticks out of least (a sliver along a shared
-                # side), ties to the lower index
-                qi, bi = tree.query(shapely.points(cx, cy), predicate="intersects")
-                inside = ((fb[qi, 0] >= grown[bi, 0]) & (fb[qi, 2] <= grown[bi, 2])
-                          & (fb[qi, 1] >= grown[bi, 1]) & (fb[qi, 3] <= grown[bi, 3]))
-                qi, bi = qi[inside], bi[inside]
-                out_by = np.max(np.maximum(0.0, np.column_stack([bx[bi, 0] - fb[qi, 0], fb[qi, 2] - bx[bi, 2],
-                                                                 bx[bi, 1] - fb[qi, 1], fb[qi, 3] - bx[bi, 3]])),
-                                axis=1) if len(qi) else np.zeros(0)
-                order = np.lexsort((bi, out_by, qi))
-                qi, bi = qi[order], bi[order]
-                first = np.r_[True, qi[1:] != qi[:-1]] if len(qi) else np.zeros(0, bool)
-                for k, i in zip(qi[first].tolist(), bi[first].tolist()):
-                    if r in per[i]:
-                        per[i][r].append(got[k])
+                faces.extend(got)
+                f_reg.extend([r] * len(got))
+            if not faces:
+                return per
+            fb = np.array([shape_bounds(f) for f in faces], dtype=float).reshape(-1, 4)
+            cx, cy = 0.5 * (fb[:, 0] + fb[:, 2]), 0.5 * (fb[:, 1] + fb[:, 3])
+            # the boxes near each face's bounding-box centre that contain the whole bounding box (with the
+            # slack); of those the one it sticks out of least (a sliver along a shared side), ties to the
+            # lower index; the faces in order (one query for all of them)
+            qi, bi = tree.query(shapely.points(cx, cy), predicate="intersects")
+            inside = ((fb[qi, 0] >= grown[bi, 0]) & (fb[qi, 2] <= grown[bi, 2])
+                      & (fb[qi, 1] >= grown[bi, 1]) & (fb[qi, 3] <= grown[bi, 3]))
+            qi, bi = qi[inside], bi[inside]
+            out_by = np.max(np.maximum(0.0, np.column_stack([bx[bi, 0] - fb[qi, 0], fb[qi, 2] - bx[bi, 2],
+                                                             bx[bi, 1] - fb[qi, 1], fb[qi, 3] - bx[bi, 3]])),
+                            axis=1) if len(qi) else np.zeros(0)
+            order = np.lexsort((bi, out_by, qi))
+            qi, bi = qi[order], bi[order]
+            first = np.r_[True, qi[1:] != qi[:-1]] if len(qi) else np.zeros(0, bool)
+            for k, i in zip(qi[first].tolist(), bi[first].tolist()):
+                r = f_reg[k]
+                if r in per[i]:
+                    per[i][r].append(faces[k])
             return per
         except Exception:  # pragma: no cover - a kernel exception: one Common per region instead
             log.debug("model %r: box splitter raised; one Common per region instead", self.name)
