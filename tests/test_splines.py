@@ -117,3 +117,18 @@ def test_other_curves_keep_gprop() -> None:
     face = as_face(bd.Ellipse(3, 1), "ellipse")
     assert _line_arc_area(face) is None
     assert face_area(face) == pytest.approx(math.pi * 3, rel=1e-10)
+
+
+def test_located_spline_face_keeps_gprop() -> None:
+    """A moved face's B-spline edges carry a location: no image (the curve is not where its poles say),
+    GProp's area, the same as the unmoved face's."""
+    from OCP.TopoDS import TopoDS_Face
+
+    face = _periodic_spline_face()
+    moved = as_face(bd.Pos(7, -3) * bd.Face(face), "moved")
+    assert isinstance(moved, TopoDS_Face)
+    images: dict = {}
+    a = face_area(moved, images)
+    assert a == pytest.approx(face_area(face), rel=1e-10)
+    assert _line_arc_area(moved, images) is None  # a location on the edge: GProp
+    assert a == _gprop(moved)
