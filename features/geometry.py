@@ -166,10 +166,11 @@ def _line_arc_area(face: TopoDS_Face, images: dict[int, tuple[Any, SplineImage |
 
 def face_area(face: TopoDS_Shape, images: dict[int, tuple[Any, SplineImage | None]] | None = None) -> float:
     """Exact area of a face or a compound of faces: for a single face bounded by lines, circular arcs and
-    B-spline / Bezier curves by Green's theorem (:func:`_line_arc_area`: 0.01 ms against GProp's 0.3 ms
-    for a line/arc quadtree cell; they agree with GProp to 1e-12 relative, tests/test_geometry.py and
-    tests/test_splines.py; ``images`` caches the B-spline curves, see :func:`curve_image`), else by GProp
-    surface properties (adaptive, relative accuracy AREA_EPS)."""
+    B-spline / Bezier curves by Green's theorem (:func:`_line_arc_area`: measured ~60-75 us per quadtree
+    cell face, line/arc or B-spline, against GProp's ~200-340 us on this loaded 2-core machine; they
+    agree with GProp to its own accuracy, 2e-10 relative at worst, median 3e-14 on the turbine blade's
+    cells; tests/test_geometry.py and tests/test_splines.py; ``images`` caches the B-spline curves, see
+    :func:`curve_image`), else by GProp surface properties (adaptive, relative accuracy AREA_EPS)."""
     if face.ShapeType() == TopAbs_FACE:
         a = _line_arc_area(to_face(face), images)
         if a is not None:
