@@ -15,10 +15,11 @@ faces, a few ms fixed); the Commons remain its fallback.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 import shapely
@@ -50,6 +51,8 @@ log = logging.getLogger("hetcad")
 
 # BoxState values of meshing.protocol (IntEnum there; plain ints here, same values)
 OUTSIDE, INSIDE, CUT = 0, 1, 2
+
+_LINE = GeomAbs_Line.value  # OCP enums compare slowly (~1 us): their int values
 
 _COMPOSITION_CHUNK = 1 << 15
 """Points per material-function call in :meth:`HetObject.compositions` (cache-sized chunks)."""
@@ -102,6 +105,9 @@ MIN_SIZE = 1e3 * 1e-7
 _CHECK_REL = 1e-7
 """Chord error (relative to the model size) of the polygons that check every OCCT Common."""
 
+_CHECK_TILES = 16
+"""Tiles per side of the grid whose pieces of the check polygons the boxes are clipped from."""
+
 _FALLBACK_REL = 1e-10
 """Chord error (relative to the model size) of the polygons whose cells replace a failed OCCT Common."""
 
@@ -113,19 +119,30 @@ def _box_face(box: Sequence[float]) -> TopoDS_Face:
 
 
 def _curve_params(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float, closed: bool) -> np.ndarray:
-    """Parameters of a deflection-bounded discretisation of a curved edge."""
+    """Parameters of a deflection-bounded discretisation of a curved edge.
+
+    (Plain Python on the few parameters of a cell's edge piece, where numpy's clip / unique / linspace
+    cost ~50 us per edge; the values are exactly numpy's.)"""
     d = GCPnts_UniformDeflection(c, deflection, u0, u1)
     if d.IsDone() and d.NbPoints() >= 2:
-        us = np.array([d.Parameter(i) for i in range(1, d.NbPoints() + 1)])
+        us = [min(max(d.Parameter(i), u0), u1) for i in range(1, d.NbPoints() + 1)]
     else:  # pragma: no cover - OCCT failure fallback
-        us = np.linspace(u0, u1, 65)
-    us = np.clip(us, u0, u1)
+        us = _linspace(u0, u1, 65)
     us[0], us[-1] = u0, u1
-    us = np.unique(us)
+    us.sort()
+    us = [u for k, u in enumerate(us) if k == 0 or u != us[k - 1]]  # np.unique
     minimum = 4 if closed else 2  # a closed curve needs a proper polygon
     if len(us) < minimum + 1:
-        us = np.linspace(u0, u1, minimum + 1)
-    return us
+        us = _linspace(u0, u1, minimum + 1)
+    return np.array(us, dtype=float)
+
+
+def _linspace(a: float, b: float, n: int) -> list[float]:
+    """``np.linspace(a, b, n).tolist()`` (n >= 2), bit for bit: ``i * step + a``, the last exactly ``b``."""
+    step = (b - a) / (n - 1)
+    if step == 0:
+        return [i / (n - 1) * (b - a) + a for i in range(n - 1)] + [b]
+    return [i * step + a for i in range(n - 1)] + [b]
 
 
 def _project_circle(
@@ -154,11 +171,8 @@ def _project_circle(
 
 
 def _eval(c: BRepAdaptor_Curve, us: np.ndarray) -> np.ndarray:
-    out = np.empty((len(us), 2))
-    for i, u in enumerate(us):
-        p = c.Value(float(u))
-        out[i] = (p.X(), p.Y())
-    return out
+    """Points ``(n, 2)`` of curve ``c`` at parameters ``us`` ``(n,)``."""
+    return np.array([(p.X(), p.Y()) for p in map(c.Value, us.tolist())], dtype=float).reshape(-1, 2)
 
 
 class HetObject:
@@ -201,10 +215,13 @@ class HetObject:
         self._tol = Tolerances(size=size)
         self._check_chord = _CHECK_REL * self._tol.size
         self._check_polys: dict[tuple[int, bool], Any] = {}
+        self._check_tiles: dict[tuple[int, int, int], Any] = {}
         self.kernel_fallbacks: list[tuple[int, tuple[float, float, float, float]]] = []
         """(region, box) of every box whose OCCT Common had to be replaced by polygon cells."""
         self._region_bounds = tuple(shape_bounds(f) for f in self._regions)
-        self._region_areas = tuple(face_area(f) for f in self._regions)
+        self._curve_images: dict[int, Any] = {}
+        """numpy images of the B-spline curves of the cell faces (features.geometry.curve_image)."""
+        self._region_areas = tuple(face_area(f, self._curve_images) for f in self._regions)
 
         # unique edges of the compound: curve id = map index - 1
         emap = IndexedMapOfShape()
@@ -271,6 +288,8 @@ class HetObject:
         self.split_boxes = True
         """``box_cells_many`` by one OCCT Splitter of the regions by the box sides (False: one Common per
         region with all the box faces, the reference path of the tests)."""
+        self._cell_cache: dict[tuple[float, ...], dict[int, list[TopoDS_Face]]] | None = None
+        """Inside :meth:`cell_cache`: the faces of every box split so far, by box (else None)."""
         self._classifiers: dict[int, Any] = {}
         self._fine: Any = None
         self._seed_polys: dict[int, Any] = {}  # curve id -> (params, points, k-d tree) for project()
@@ -520,7 +539,7 @@ class HetObject:
         tiny = self._tol.area
         found = []
         for r in self._candidates(box):
-            a = sum(face_area(f) for f in self._common_in_box(bf, box, r))
+            a = sum(face_area(f, self._curve_images) for f in self._common_in_box(bf, box, r))
             if a > tiny:
                 found.append((r, a))
         if not found:
@@ -544,7 +563,7 @@ class HetObject:
             full = (x1 - x0) * (y1 - y0)
             found = []
             for r in c:
-                a = sum(face_area(f) for f in faces.get(r, []))
+                a = sum(face_area(f, self._curve_images) for f in faces.get(r, []))
                 if a > tiny:
                     found.append((r, a))
             if not found:
@@ -639,33 +658,36 @@ class HetObject:
         outer = BRepTools.OuterWire_s(face)
         rings = []
         wires = [outer] + [w for w in face_wires(face) if not w.IsSame(outer)]
+        merge = self._tol.merge
         for wi, w in enumerate(wires):
             pts = []
             we = BRepTools_WireExplorer(w, face)
             while we.More():
                 e = we.Current()
+                we.Next()
                 c = BRepAdaptor_Curve(e)
                 u0, u1 = c.FirstParameter(), c.LastParameter()
-                if c.GetType() == GeomAbs_Line:
-                    us = np.array([u0, u1])
-                else:
-                    closed = BRep_Tool.IsClosed_s(e)
-                    us = _curve_params(c, u0, u1, deflection, closed)
-                p = _eval(c, us)
+                if c.GetType().value == _LINE:  # the start only: the end is the next edge's start
+                    a = c.Value(u1 if e.Orientation() == TopAbs_REVERSED else u0)
+                    pts.append(np.array([[a.X(), a.Y()]]))
+                    continue
+                closed = BRep_Tool.IsClosed_s(e)
+                p = _eval(c, _curve_params(c, u0, u1, deflection, closed))
                 if e.Orientation() == TopAbs_REVERSED:
                     p = p[::-1]
                 pts.append(p[:-1])
-                we.Next()
             if not pts:
                 continue
             ring = np.concatenate(pts, axis=0)
             # drop consecutive duplicates
             keep = np.ones(len(ring), dtype=bool)
-            keep[1:] = np.any(np.abs(np.diff(ring, axis=0)) > self._tol.merge, axis=1)
+            keep[1:] = np.any(np.abs(ring[1:] - ring[:-1]) > merge, axis=1)
             ring = ring[keep]
-            if len(ring) > 1 and np.all(np.abs(ring[-1] - ring[0]) <= self._tol.merge):
+            if len(ring) > 1 and np.all(np.abs(ring[-1] - ring[0]) <= merge):
                 ring = ring[:-1]
-            sa = _signed_area(ring)
+            # orientation from the sign of the shoelace sum (slices, not np.roll: a cell has few points)
+            x, y = ring[:, 0], ring[:, 1]
+            sa = float(x[:-1] @ y[1:] - x[1:] @ y[:-1]) + float(x[-1] * y[0] - x[0] * y[-1])
             if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
                 ring = ring[::-1].copy()
             rings.append(np.ascontiguousarray(ring))
@@ -730,7 +752,12 @@ class HetObject:
         that contains its (optimal) bounding box, the faces outside every box are dropped. Measured 3x
         faster than one Common per region with all the box faces on the turbine blade's B-spline faces
         (the boxes' own coincident sides cost the Common most of its time). ``None`` when OCCT fails
-        (the caller then uses the Commons)."""
+        (the caller then uses the Commons).
+
+        Inside :meth:`cell_cache` (the pipeline's quadtree and balancing), when every box is a quadrant
+        of a box split before (its parent, twice its side), the Splitter's arguments are instead the
+        parents' faces and its tools the parents' two mid-lines: the same cells from small faces
+        (see :meth:`cell_cache` for the measured gain)."""
         regs = sorted({r for c in cands for r in c})
         if not regs:
             return [{} for _ in B]
@@ -743,10 +770,81 @@ class HetObject:
         qa, qb = shapely.STRtree(shrunk).query(shrunk, predicate="intersects")
         if np.any(qa != qb):
             return None
+        per = None
+        cache = self._cell_cache
+        if cache is not None:
+            parents = self._cached_parents(bx)
+            if parents is not None:
+                P = np.array(parents, dtype=float)
+                args = [(r, f) for p in parents for r in sorted(cache[p]) for f in cache[p][r]]
+                mx, my = 0.5 * (P[:, 0] + P[:, 2]), 0.5 * (P[:, 1] + P[:, 3])
+                hs = np.column_stack([my, P[:, 0], P[:, 2]])
+                vs = np.column_stack([mx, P[:, 1], P[:, 3]])
+                per = self._split_faces(bx, cands, args, hs, vs, side, tol)
+        if per is None:
+            # horizontal sides (y, x0, x1) and vertical sides (x, y0, y1)
+            hs = np.vstack([bx[:, [1, 0, 2]], bx[:, [3, 0, 2]]])
+            vs = np.vstack([bx[:, [0, 1, 3]], bx[:, [2, 1, 3]]])
+            per = self._split_faces(bx, cands, [(r, self._regions[r]) for r in regs], hs, vs, side, tol)
+        if per is not None and cache is not None:
+            for b, d in zip(B, per):
+                cache[b] = d
+        return per
+
+    def _cached_parents(self, bx: NDArray[np.float64]) -> list[tuple[float, ...]] | None:
+        """The cached boxes (keys of ``_cell_cache``) of which boxes ``bx`` ``(m, 4)`` are quadrants (to
+        1e-9 of their side), each once, in the order of their first quadrant; ``None`` unless every box
+        is a quadrant of one."""
+        keys = list(self._cell_cache or ())
+        if not keys:
+            return None
+        K = np.array(keys, dtype=float)
+        mid = 0.5 * (K[:, :2] + K[:, 2:])
+        x0, y0, x1, y1 = (bx[:, k, None] for k in range(4))  # (m, 1) each, against the K keys
+        e = 1e-9 * (x1 - x0)
+        # x range [K.x0, mid] or [mid, K.x1], y likewise: (m, K)
+        qx = (((np.abs(K[:, 0] - x0) <= e) & (np.abs(mid[:, 0] - x1) <= e))
+              | ((np.abs(mid[:, 0] - x0) <= e) & (np.abs(K[:, 2] - x1) <= e)))
+        hit = qx & (((np.abs(K[:, 1] - y0) <= e) & (np.abs(mid[:, 1] - y1) <= e))
+                    | ((np.abs(mid[:, 1] - y0) <= e) & (np.abs(K[:, 3] - y1) <= e)))
+        if not hit.any(axis=1).all():
+            return None
+        out = []
+        seen: set[int] = set()
+        for j in np.argmax(hit, axis=1).tolist():  # the first key each box is a quadrant of
+            if j not in seen:
+                seen.add(j)
+                out.append(keys[j])
+        return out
+
+    @contextlib.contextmanager
+    def cell_cache(self) -> Iterator[None]:
+        """Within this context, :meth:`box_cells_many` and :meth:`classify_boxes` remember the faces of
+        every box they split, and split a box whose parent (the box it is a quadrant of) was split before
+        from the parent's faces (two mid-lines) instead of the whole region faces. The pipeline opens it
+        around the quadtree and the balancing (level by level, every cut box's children are asked for
+        next). Outside it nothing is remembered, so every call stands alone.
+
+        Measured on the turbine blade at (4, 0.5): Splitter time 3.1-3.2 s -> 2.6-3.0 s, the same mesh
+        byte for byte."""
+        if self._cell_cache is not None:  # nested: the outer context owns the cache
+            yield
+            return
+        self._cell_cache = {}
+        try:
+            yield
+        finally:
+            self._cell_cache = None
+
+    def _split_faces(
+        self, bx: NDArray[np.float64], cands: list[list[int]], args: list[tuple[int, TopoDS_Face]],
+        hs: NDArray[np.float64], vs: NDArray[np.float64], side: float, tol: float,
+    ) -> list[dict[int, list[TopoDS_Face]]] | None:
+        """Split the faces ``args`` (region, face) by the segments ``hs`` ``(a, 3)`` horizontal ``(y, x0, x1)``
+        and ``vs`` ``(b, 3)`` vertical ``(x, y0, y1)`` (collinear touching ones merged into one edge per
+        run) with one OCCT Splitter; each result face goes to the box of ``bx`` ``(m, 4)`` that contains
+        its bounding box. ``None`` when OCCT fails."""
         edges = []
-        # horizontal sides (y, x0, x1) and vertical sides (x, y0, y1): one edge per run of touching sides
-        hs = np.vstack([bx[:, [1, 0, 2]], bx[:, [3, 0, 2]]])
-        vs = np.vstack([bx[:, [0, 1, 3]], bx[:, [2, 1, 3]]])
         for segs, horizontal in ((hs, True), (vs, False)):
             # lines: sorted coordinates closer than tol are one line (at its first coordinate); then the
             # sides of each line by their start
@@ -767,7 +865,7 @@ class HetObject:
                 edges.append(BRepBuilderAPI_MakeEdge(p, q).Edge())
         try:
             op = BRepAlgoAPI_Splitter()
-            op.SetArguments(list_of_shapes([self._regions[r] for r in regs]))
+            op.SetArguments(list_of_shapes([f for _, f in args]))
             op.SetTools(list_of_shapes(edges))
             op.SetRunParallel(False)
             op.SetUseOBB(True)
@@ -780,35 +878,39 @@ class HetObject:
             slack = max(1e-6 * side, 10.0 * Precision.Confusion_s(), self._tol.geometry)
             grown = bx + np.array([-slack, -slack, slack, slack])
             tree = shapely.STRtree(shapely.box(grown[:, 0], grown[:, 1], grown[:, 2], grown[:, 3]))
-            for r in regs:
-                face = self._regions[r]
+            faces: list[TopoDS_Face] = []  # every result face, argument by argument, and its region
+            f_reg: list[int] = []
+            for r, face in args:
                 mod = op.Modified(face)
                 if mod.Size() > 0:
-                    got = [to_face(g) for g in mod]
+                    got = [to_face(g) for g in shapes_of(mod)]  # not Python iteration: ~0.5 ms per list
                 elif op.IsDeleted(face):  # pragma: no cover - a region face is never deleted by a split
                     got = []
                 else:
                     got = [face]
-                if not got:
-                    continue
-                fb = np.array([shape_bounds(f) for f in got], dtype=float).reshape(-1, 4)
-                cx, cy = 0.5 * (fb[:, 0] + fb[:, 2]), 0.5 * (fb[:, 1] + fb[:, 3])
-                # the boxes near each face's bounding-box centre that contain the whole bounding box
-                # (with the slack); of those the one it sticks out of least (a sliver along a shared
-                # side), ties to the lower index
-                qi, bi = tree.query(shapely.points(cx, cy), predicate="intersects")
-                inside = ((fb[qi, 0] >= grown[bi, 0]) & (fb[qi, 2] <= grown[bi, 2])
-                          & (fb[qi, 1] >= grown[bi, 1]) & (fb[qi, 3] <= grown[bi, 3]))
-                qi, bi = qi[inside], bi[inside]
-                out_by = np.max(np.maximum(0.0, np.column_stack([bx[bi, 0] - fb[qi, 0], fb[qi, 2] - bx[bi, 2],
-                                                                 bx[bi, 1] - fb[qi, 1], fb[qi, 3] - bx[bi, 3]])),
-                                axis=1) if len(qi) else np.zeros(0)
-                order = np.lexsort((bi, out_by, qi))
-                qi, bi = qi[order], bi[order]
-                first = np.r_[True, qi[1:] != qi[:-1]] if len(qi) else np.zeros(0, bool)
-                for k, i in zip(qi[first].tolist(), bi[first].tolist()):
-                    if r in per[i]:
-                        per[i][r].append(got[k])
+                faces.extend(got)
+                f_reg.extend([r] * len(got))
+            if not faces:
+                return per
+            fb = np.array([shape_bounds(f) for f in faces], dtype=float).reshape(-1, 4)
+            cx, cy = 0.5 * (fb[:, 0] + fb[:, 2]), 0.5 * (fb[:, 1] + fb[:, 3])
+            # the boxes near each face's bounding-box centre that contain the whole bounding box (with the
+            # slack); of those the one it sticks out of least (a sliver along a shared side), ties to the
+            # lower index; the faces in order (one query for all of them)
+            qi, bi = tree.query(shapely.points(cx, cy), predicate="intersects")
+            inside = ((fb[qi, 0] >= grown[bi, 0]) & (fb[qi, 2] <= grown[bi, 2])
+                      & (fb[qi, 1] >= grown[bi, 1]) & (fb[qi, 3] <= grown[bi, 3]))
+            qi, bi = qi[inside], bi[inside]
+            out_by = np.max(np.maximum(0.0, np.column_stack([bx[bi, 0] - fb[qi, 0], fb[qi, 2] - bx[bi, 2],
+                                                             bx[bi, 1] - fb[qi, 1], fb[qi, 3] - bx[bi, 3]])),
+                            axis=1) if len(qi) else np.zeros(0)
+            order = np.lexsort((bi, out_by, qi))
+            qi, bi = qi[order], bi[order]
+            first = np.r_[True, qi[1:] != qi[:-1]] if len(qi) else np.zeros(0, bool)
+            for k, i in zip(qi[first].tolist(), bi[first].tolist()):
+                r = f_reg[k]
+                if r in per[i]:
+                    per[i][r].append(faces[k])
             return per
         except Exception:  # pragma: no cover - a kernel exception: one Common per region instead
             log.debug("model %r: box splitter raised; one Common per region instead", self.name)
@@ -847,11 +949,11 @@ class HetObject:
         defl = max(1e-3 * side, self._tol.geometry)
         got = []
         for f in faces:
-            a = face_area(f)
+            a = face_area(f, self._curve_images)
             if a < self._tol.area:
                 continue
             got.append(Cell(region=r, area=a, rings=self._face_rings(f, defl)))
-        expected = shapely.clip_by_rect(self._check_polygon(r), *bx)
+        expected = shapely.clip_by_rect(self._check_piece(r, bx), *bx)
         bound = 4.0 * self._check_chord * (expected.length + 4.0 * side) + self._tol.area
         if abs(sum(c.area for c in got) - expected.area) > bound:
             fine = shapely.clip_by_rect(self._check_polygon(r, fine=True), *bx)
@@ -860,6 +962,28 @@ class HetObject:
             log.warning("model %r: OCCT Common of box %s with region %d (%s) disagrees with the region's "
                         "polygon; using the polygon's cells", self.name, bx, r, self._region_names[r])
         return got
+
+    def _check_piece(self, r: int, bx: tuple[float, ...]) -> Any:
+        """The part of :meth:`_check_polygon` ``(r)`` that box ``bx`` needs: the polygon clipped to the tile
+        of a ``_CHECK_TILES`` x ``_CHECK_TILES`` grid over the bounding square (grown by 1e-6 of a tile)
+        that contains the box, cached; the whole polygon for a box that no tile contains. Clipping a
+        piece costs a fraction of clipping the whole fine polygon (0.14 ms per box on the turbine blade)
+        and gives the same polygon inside the box."""
+        x0, y0, x1, y1 = self._bounds
+        tile = max(x1 - x0, y1 - y0) / _CHECK_TILES
+        i = math.floor((0.5 * (bx[0] + bx[2]) - x0) / tile)
+        j = math.floor((0.5 * (bx[1] + bx[3]) - y0) / tile)
+        g = 1e-6 * tile
+        tx0, ty0 = x0 + i * tile - g, y0 + j * tile - g
+        tx1, ty1 = x0 + (i + 1) * tile + g, y0 + (j + 1) * tile + g
+        if not (bx[0] >= tx0 and bx[1] >= ty0 and bx[2] <= tx1 and bx[3] <= ty1):
+            return self._check_polygon(r)
+        key = (r, i, j)
+        piece = self._check_tiles.get(key)
+        if piece is None:
+            piece = shapely.clip_by_rect(self._check_polygon(r), tx0, ty0, tx1, ty1)
+            self._check_tiles[key] = piece
+        return piece
 
     def _check_polygon(self, r: int, fine: bool = False) -> Any:
         """Region ``r``'s polygonal image (cached): chord error ``_check_chord`` for the check of every
