@@ -1199,8 +1199,15 @@ def triangulate(
                 zpolys = np.concatenate([polys, rpoly])
                 zreg = np.concatenate([preg, tree.region[ring].astype(np.int64)])
                 zleaf = np.concatenate([pleaf, ring.astype(np.int64)])
-                zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                    model.tolerances.area, protected, zone_area=z_area, var_cache=var_cache)
+                if all_zone:
+                    from meshing.delaunay import refine_delaunay
+
+                    zres = refine_delaunay(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
+                                           model.tolerances.area, protected, region_polys, zone_area=z_area,
+                                           var_cache=var_cache)
+                else:
+                    zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
+                                        model.tolerances.area, protected, zone_area=z_area, var_cache=var_cache)
                 if zres is None:
                     break
                 new_xy = zres[3]

@@ -1,0 +1,311 @@
+"""The whole-object quality Delaunay run of ``triangulation="delaunay"`` (``triangulate(ring_layers=None)``).
+
+:func:`meshing.triangulate.triangulate` gathers the pieces (every kept leaf: the cut leaves clipped with
+the regions, the others whole) and calls :func:`refine_delaunay` instead of the zone run
+(``_refine_zone``) when every leaf is in the zone. The PSLG is the zone's (leaf sides between two pieces
+of one region dropped, boundary and interface chords kept; crossings that only served dropped sides
+removed); what differs:
+
+- hole points come from the geometry (a point inside each hole of the union of the region polygons,
+  checked to lie in no piece) instead of a plain CDT of the PSLG; Triangle eats the concavities from the
+  convex hull itself. A hole point that falls inside a piece (a hole narrower than the chord tolerance)
+  makes the run use the plain CDT after all;
+- refinement by alpha asks for the area that would bring an element to ``DELAUNAY_TARGET`` x its bound
+  (variation ~ element size, so area ~ (bound / variation)^2 x area), clipped to
+  ``DELAUNAY_SHRINK`` of its area: Triangle splits an element above the area it is given into pieces
+  well below it (measured: an area request of exactly the bound leaves the elements at a median 0.6 of
+  alpha, the zone's 0.8 x bound with at most half the area at 0.37-0.61), so the request aims above the
+  bound; the elements still above it are caught by the next pass. After ``DELAUNAY_GENTLE_PASSES``
+  passes the zone's conservative request (0.8 x bound, at most half the area) takes over, so that the
+  passes end.
+
+Measured (resolution / alpha of the benchmark, elements before -> after): paper example H2 (7, 0.1)
+2266 -> 1898, VM305 (5, 0.05) 5930 -> 3954, plate with holes (6, 0.1) 2075 -> 1821, same guarantee
+(every element's variation on the 28-point lattice within alpha, smallest angle >= 26 degrees).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from meshing.protocol import MeshableModel
+from meshing.tree import MaterialQuadtree
+from meshing.variation import variation_values
+
+__all__ = ["refine_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES", "DELAUNAY_PASSES"]
+
+log = logging.getLogger("hetcad")
+
+DELAUNAY_TARGET = 1.3
+"""Refinement by alpha asks Triangle for ``(DELAUNAY_TARGET * bound / variation)^2`` x the element's area
+(measured on the paper example, VM305 and the plate with holes: 0.8, the zone's factor, 2266 / 5930 / 2075
+elements; 1.0: 1998 / 4606 / 1891; 1.3: 1898 / 3954 / 1821; 1.5 and 2.0 no fewer, more passes)."""
+
+DELAUNAY_SHRINK = (0.05, 0.9)
+"""The area request as a fraction of the element's present area is clipped to this range."""
+
+DELAUNAY_GENTLE_PASSES = 10
+"""Passes with the request above; later passes use the zone's (0.8 x bound, between 0.05 and 0.5 of the
+area), which shrinks every element left above alpha at least by half."""
+
+DELAUNAY_PASSES = 24
+"""Refinement passes at most (the elements still above alpha after them stay so; none measured)."""
+
+
+def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64], sides: NDArray[np.float64],
+          Pt: Any, tol: float, protected: NDArray[np.bool_]) -> tuple[NDArray[np.int64], dict[str, int]] | None:
+    """The zone's PSLG (as ``_refine_zone`` builds it): ``(segments (s, 2) ids of Pt, counts)`` or ``None``
+    when a piece vertex is not a global point."""
+    rings, ring_piece = shapely.get_rings(polys, return_index=True)
+    coords, cidx = shapely.get_coordinates(rings, return_index=True)
+    last = np.r_[cidx[1:] != cidx[:-1], True]
+    coords, cidx = coords[~last], cidx[~last]
+    d, gid = Pt.tree.query(coords, distance_upper_bound=tol)
+    if not np.all(np.isfinite(d)):
+        return None
+    gid = gid.astype(np.int64)
+    nxt = np.arange(len(gid)) + 1
+    ends = np.r_[cidx[1:] != cidx[:-1], True]
+    starts = np.flatnonzero(np.r_[True, cidx[1:] != cidx[:-1]])
+    nxt[ends] = starts
+    a, b = gid, gid[nxt]
+    epiece = ring_piece[cidx]
+    ok = a != b
+    a, b, epiece = a[ok], b[ok], epiece[ok]
+    key = np.sort(np.column_stack([a, b]), axis=1)
+    ereg = preg[epiece]
+    order = np.lexsort((ereg, key[:, 1], key[:, 0]))
+    key, ereg = key[order], ereg[order]
+    uk, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    rmin = np.full(len(uk), np.iinfo(np.int64).max)
+    rmax = np.full(len(uk), -1)
+    np.minimum.at(rmin, inv, ereg)
+    np.maximum.at(rmax, inv, ereg)
+    drop = (cnt == 2) & (rmin == rmax)
+    S = uk[~drop]
+    # points that only served the dropped sides go (the two chord halves become one chord again when it
+    # is not longer than the local leaf side)
+    eside = np.full(len(uk), np.inf)
+    np.minimum.at(eside, inv, sides[pleaf[epiece[order]]])
+    S_side = eside[~drop]
+    prot = protected if len(protected) >= len(Pt.xy) else np.pad(protected, (0, len(Pt.xy) - len(protected)))
+    n_removed = 0
+    for _ in range(16):
+        if len(S) == 0:
+            break
+        deg = np.bincount(S.ravel(), minlength=len(Pt.xy))
+        cand = (deg == 2) & ~prot[: len(deg)]
+        ends_ = np.column_stack([S.ravel(), np.repeat(np.arange(len(S)), 2)])  # (vertex, segment)
+        ends_ = ends_[cand[ends_[:, 0]]]
+        if len(ends_) == 0:
+            break
+        o = np.argsort(ends_[:, 0], kind="stable")
+        ends_ = ends_[o]
+        B = ends_[0::2, 0]
+        s1, s2 = ends_[0::2, 1], ends_[1::2, 1]
+        A = np.where(S[s1, 0] == B, S[s1, 1], S[s1, 0])
+        C = np.where(S[s2, 0] == B, S[s2, 1], S[s2, 0])
+        AC = Pt.xy[C] - Pt.xy[A]
+        L = np.hypot(AC[:, 0], AC[:, 1])
+        AB = Pt.xy[B] - Pt.xy[A]
+        off = np.abs(AC[:, 0] * AB[:, 1] - AC[:, 1] * AB[:, 0]) / np.maximum(L, 1e-300)
+        sl = np.minimum(S_side[s1], S_side[s2])
+        ok = (A != C) & (L <= sl) & (off <= 4 * tol)
+        okv = np.zeros(len(Pt.xy), bool)
+        okv[B[ok]] = True
+        ok &= ~(okv[A] & (A < B)) & ~(okv[C] & (C < B))
+        if not ok.any():
+            break
+        rm = np.zeros(len(S), bool)
+        rm[s1[ok]] = True
+        rm[s2[ok]] = True
+        S = np.vstack([S[~rm], np.sort(np.column_stack([A[ok], C[ok]]), axis=1)])
+        S_side = np.concatenate([S_side[~rm], sl[ok]])
+        n_removed += int(ok.sum())
+    return S, {"n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed}
+
+
+def _hole_points(region_polys: list[Any], pst: Any) -> NDArray[np.float64] | None:
+    """``(h, 2)`` one point inside each hole of the union of ``region_polys`` (the object), or ``None``
+    when one of them lies in a piece (``pst``: STRtree of the pieces), i.e. it cannot be trusted."""
+    parts = [p for p in region_polys if not p.is_empty]
+    if not parts:
+        return np.zeros((0, 2))
+    obj = shapely.union_all(parts) if len(parts) > 1 else parts[0]
+    holes = []
+    for g in shapely.get_parts(obj):
+        if shapely.get_type_id(g) != 3:
+            continue
+        for r in g.interiors:
+            void = shapely.difference(shapely.Polygon(r), obj)
+            for v in shapely.get_parts(void):
+                if shapely.get_type_id(v) == 3 and not v.is_empty:
+                    holes.append(v)
+    if not holes:
+        return np.zeros((0, 2))
+    pts = shapely.point_on_surface(np.asarray(holes, dtype=object))
+    if len(pst.query(pts, predicate="intersects")[0]):
+        return None
+    return shapely.get_coordinates(pts)
+
+
+def refine_delaunay(
+    model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
+    pleaf: NDArray[np.int64], Pt: Any, tol: float, min_angle: float, area_tol: float,
+    protected: NDArray[np.bool_], region_polys: list[Any], zone_area: float = float("inf"),
+    var_cache: dict[bytes, float] | None = None, max_passes: int = DELAUNAY_PASSES,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any], NDArray[np.float64]] | None:
+    """One quality Triangle run over all ``polys`` (pieces: shapely polygons whose vertices are points of
+    ``Pt``; ``preg`` / ``pleaf`` (p,) their region and leaf), refined until every element meets alpha (see
+    the module docstring) and, for a finite ``zone_area``, is not larger than ``zone_area`` x the square of
+    the side of the leaf holding its centroid. ``region_polys``: the model's region polygons (for the hole
+    points). ``var_cache``: as in ``_refine_zone`` (element bytes -> sampled variation; ``None``: no cache).
+
+    Returns (triangles (t, 3) ids (Steiner points numbered from ``len(Pt.xy)``), regions (t,), info, new
+    points (n, 2)) or ``None`` when Triangle's result does not tile the pieces (the caller then uses the
+    per-leaf refinement).
+    """
+    import triangle as _triangle  # Shewchuk's Triangle (see meshing.triangulate for its licence)
+
+    from meshing.verify import lattice_barycentric
+
+    n_p = len(polys)
+    sides = tree.sides()
+    built = _pslg(polys, preg, pleaf, sides, Pt, tol, protected)
+    if built is None:
+        log.debug("triangulate: delaunay run rejected: a piece vertex is not a global point")
+        return None
+    S, pinfo = built
+    uid, Sl = np.unique(S, return_inverse=True)
+    Sl = Sl.reshape(-1, 2)
+    Vx = Pt.xy[uid]
+    n_in = len(Vx)
+    seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys)), preg + 1.0, np.zeros(n_p)])
+    inp: dict[str, Any] = {"vertices": Vx, "segments": Sl.astype(np.int32), "regions": seeds}
+    pst = shapely.STRtree(polys)
+    holes = _hole_points(region_polys, pst)
+    plain_cdt = holes is None
+    try:
+        if holes is None:
+            # a plain CDT: its triangles outside every piece give the hole points
+            res0 = _triangle.triangulate(inp, "pYYAQ")
+            t0_ = np.asarray(res0.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+            a0 = np.asarray(res0.get("triangle_attributes", np.zeros((len(t0_), 1)))).reshape(-1).round()
+            v0 = np.asarray(res0["vertices"], dtype=np.float64)
+            holes = v0[t0_[a0 == 0]].mean(axis=1) if (a0 == 0).any() else np.zeros((0, 2))
+        if len(holes):
+            inp["holes"] = holes
+        res = _triangle.triangulate(inp, f"pq{min_angle:.6g}AQ")
+    except Exception:  # pragma: no cover - Triangle refused the input
+        log.debug("triangulate: delaunay run rejected: Triangle refused the PSLG")
+        return None
+
+    boxes = tree.boxes()
+    bary = lattice_barycentric(6)
+    alpha = float(tree.alpha)
+    n_passes = 0
+    n_size = n_fid = 0
+    n_var_evaluated = n_var_cached = 0
+    while True:
+        tv = np.asarray(res["vertices"], dtype=np.float64)
+        tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
+        if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
+            log.debug("triangulate: delaunay run rejected: Triangle changed or dropped input vertices")
+            return None
+        inside = att > 0
+        c = tv[tt].mean(axis=1)
+        e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
+        ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        idx = np.flatnonzero(inside)
+        qi, pj = pst.query(shapely.points(c[idx]), predicate="intersects")
+        leaf = np.full(len(tt), -1, dtype=np.int64)
+        leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
+        # every element must lie in a piece of its own region (else the caller falls back)
+        same = np.zeros(len(tt), bool)
+        same[idx[qi[preg[pj] == att[idx[qi]] - 1]]] = True
+        if np.any(inside & ~same & (ar > area_tol)):
+            log.debug("triangulate: delaunay run rejected: an element lies outside its region's pieces")
+            return None
+        if n_passes >= max_passes:
+            break
+        has = leaf >= 0
+        s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
+        too_big = inside & has & (ar > zone_area * s * s)
+        # elements not inside the leaf holding their centroid: sample their variation
+        bx = boxes[np.maximum(leaf, 0)]
+        slack = (1e-9 * np.where(has, s, 0.0))[:, None]
+        X, Y = tv[tt][:, :, 0], tv[tt][:, :, 1]
+        inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
+                              & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
+        span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
+        bad_fid = np.zeros(len(tt), bool)
+        fid_shrink = np.ones(len(tt))
+        if len(span) and alpha > 0:
+            cache = {} if var_cache is None else var_cache
+            ekeys = np.column_stack([tv[tt[span]].reshape(-1, 6), (att[span] - 1).astype(np.float64)])
+            ekeys = [k.tobytes() for k in ekeys]
+            var = np.array([cache.get(k, np.nan) for k in ekeys], dtype=np.float64)
+            todo = np.flatnonzero(np.isnan(var))
+            n_var_cached += len(span) - len(todo)
+            if len(todo):
+                pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span[todo]]])
+                p = pts.shape[1]
+                comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p)))
+                comp = comp.reshape(len(todo), p, -1)
+                sq = np.einsum("mpk,mpk->mp", comp, comp)
+                d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
+                var[todo] = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
+                if var_cache is not None:
+                    for j in todo.tolist():
+                        var_cache[ekeys[j]] = float(var[j])
+                n_var_evaluated += len(todo)
+            lf = leaf[span]
+            # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
+            thr = np.where(tree.above_alpha[lf], np.maximum(alpha, tree.dmax[lf]), alpha)
+            bad = var > thr
+            bad_fid[span[bad]] = True
+            if n_passes < DELAUNAY_GENTLE_PASSES:
+                f, lo, hi = DELAUNAY_TARGET, DELAUNAY_SHRINK[0], DELAUNAY_SHRINK[1]
+            else:
+                f, lo, hi = 0.8, 0.05, 0.5
+            fid_shrink[span[bad]] = np.clip((f * thr[bad] / var[bad]) ** 2, lo, hi)
+        if not (too_big.any() or bad_fid.any()):
+            break
+        n_size += int(too_big.sum())
+        n_fid += int(bad_fid.sum())
+        lim = np.full(len(tt), -1.0)
+        lim[too_big] = 0.9 * zone_area * s[too_big] ** 2
+        lim[bad_fid] = fid_shrink[bad_fid] * ar[bad_fid]
+        res = dict(res)
+        res["triangle_max_area"] = lim
+        res.pop("regions", None)
+        try:
+            res = _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
+        except Exception:  # pragma: no cover
+            log.debug("triangulate: delaunay run rejected: Triangle refused a refinement pass")
+            return None
+        n_passes += 1
+    tt, att = tt[inside], att[inside] - 1
+    ar = ar[inside]
+    got = np.bincount(att, weights=ar, minlength=model.n_regions)
+    want = np.bincount(preg, weights=shapely.area(polys), minlength=model.n_regions)
+    if not np.all(np.abs(got - want) <= np.maximum(area_tol * n_p, 1e-9 * want)):
+        log.debug("triangulate: delaunay run rejected: the result does not tile the pieces (area per region)")
+        return None
+    used = np.zeros(len(tv), bool)
+    used[tt.ravel()] = True
+    used[:n_in] = True
+    newpos = np.cumsum(used) - 1
+    n_new = int(used[n_in:].sum())
+    g = np.concatenate([uid.astype(np.int64), len(Pt.xy) + np.arange(n_new, dtype=np.int64)])
+    info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
+            "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
+            "n_variation_cached": n_var_cached, "plain_cdt_holes": bool(plain_cdt)}
+    return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
