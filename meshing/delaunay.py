@@ -37,7 +37,8 @@ from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
 from meshing.variation import variation_values
 
-__all__ = ["refine_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES", "DELAUNAY_PASSES"]
+__all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
+           "DELAUNAY_PASSES", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_BELOW"]
 
 log = logging.getLogger("hetcad")
 
@@ -55,6 +56,10 @@ area), which shrinks every element left above alpha at least by half."""
 
 DELAUNAY_PASSES = 24
 """Refinement passes at most (the elements still above alpha after them stay so; none measured)."""
+
+DELAUNAY_PASS_CACHE = True
+"""An element that a refinement pass leaves unchanged keeps its leaf, region check and sampled variation
+(the same result as evaluating every pass afresh, which ``False`` does)."""
 
 
 def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64], sides: NDArray[np.float64],
@@ -159,13 +164,14 @@ def refine_delaunay(
     model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
     pleaf: NDArray[np.int64], Pt: Any, tol: float, min_angle: float, area_tol: float,
     protected: NDArray[np.bool_], region_polys: list[Any], zone_area: float = float("inf"),
-    var_cache: dict[bytes, float] | None = None, max_passes: int = DELAUNAY_PASSES,
+    max_passes: int = DELAUNAY_PASSES,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any], NDArray[np.float64]] | None:
     """One quality Triangle run over all ``polys`` (pieces: shapely polygons whose vertices are points of
     ``Pt``; ``preg`` / ``pleaf`` (p,) their region and leaf), refined until every element meets alpha (see
     the module docstring) and, for a finite ``zone_area``, is not larger than ``zone_area`` x the square of
     the side of the leaf holding its centroid. ``region_polys``: the model's region polygons (for the hole
-    points). ``var_cache``: as in ``_refine_zone`` (element bytes -> sampled variation; ``None``: no cache).
+    points). An element that a refinement pass leaves as it was (the same three vertex numbers: Triangle
+    keeps the numbers of its vertices) keeps its leaf, region check and sampled variation.
 
     Returns (triangles (t, 3) ids (Steiner points numbered from ``len(Pt.xy)``), regions (t,), info, new
     points (n, 2)) or ``None`` when Triangle's result does not tile the pieces (the caller then uses the
@@ -212,6 +218,12 @@ def refine_delaunay(
     n_passes = 0
     n_size = n_fid = 0
     n_var_evaluated = n_var_cached = 0
+    # per element of the previous pass (keyed by its sorted vertex numbers: Triangle keeps the numbers of
+    # the vertices it had): its leaf, whether it lies in a piece of its region, its sampled variation
+    prev_key = np.zeros(0, np.int64)
+    prev_leaf = np.zeros(0, np.int64)
+    prev_same = np.zeros(0, bool)
+    prev_var = np.zeros(0)
     while True:
         tv = np.asarray(res["vertices"], dtype=np.float64)
         tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
@@ -220,19 +232,35 @@ def refine_delaunay(
             log.debug("triangulate: delaunay run rejected: Triangle changed or dropped input vertices")
             return None
         inside = att > 0
-        c = tv[tt].mean(axis=1)
         e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
         ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-        idx = np.flatnonzero(inside)
-        qi, pj = pst.query(shapely.points(c[idx]), predicate="intersects")
+        st = np.sort(tt, axis=1)
+        key = (st[:, 0] * 2**21 + st[:, 1]) * 2**21 + st[:, 2] if (DELAUNAY_PASS_CACHE and len(tv) < 2**21) else None
+        if key is not None and len(prev_key):
+            pos = np.minimum(np.searchsorted(prev_key, key), len(prev_key) - 1)
+            known = prev_key[pos] == key
+        else:
+            pos = np.zeros(len(tt), np.int64)
+            known = np.zeros(len(tt), bool)
         leaf = np.full(len(tt), -1, dtype=np.int64)
-        leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
-        # every element must lie in a piece of its own region (else the caller falls back)
         same = np.zeros(len(tt), bool)
+        leaf[known] = prev_leaf[pos[known]]
+        same[known] = prev_same[pos[known]]
+        idx = np.flatnonzero(inside & ~known)
+        c = tv[tt[idx]].mean(axis=1)
+        qi, pj = pst.query(shapely.points(c), predicate="intersects")
+        leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
+        # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
+        # tangency, can let a region's attribute flood the wrong side): else the caller falls back
         same[idx[qi[preg[pj] == att[idx[qi]] - 1]]] = True
         if np.any(inside & ~same & (ar > area_tol)):
             log.debug("triangulate: delaunay run rejected: an element lies outside its region's pieces")
             return None
+        var_all = np.full(len(tt), np.nan)
+        var_all[known] = prev_var[pos[known]]
+        if key is not None:
+            o = np.argsort(key)
+            prev_key, prev_leaf, prev_same = key[o], leaf[o], same[o]
         if n_passes >= max_passes:
             break
         has = leaf >= 0
@@ -248,10 +276,7 @@ def refine_delaunay(
         bad_fid = np.zeros(len(tt), bool)
         fid_shrink = np.ones(len(tt))
         if len(span) and alpha > 0:
-            cache = {} if var_cache is None else var_cache
-            ekeys = np.column_stack([tv[tt[span]].reshape(-1, 6), (att[span] - 1).astype(np.float64)])
-            ekeys = [k.tobytes() for k in ekeys]
-            var = np.array([cache.get(k, np.nan) for k in ekeys], dtype=np.float64)
+            var = var_all[span]
             todo = np.flatnonzero(np.isnan(var))
             n_var_cached += len(span) - len(todo)
             if len(todo):
@@ -262,9 +287,7 @@ def refine_delaunay(
                 sq = np.einsum("mpk,mpk->mp", comp, comp)
                 d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
                 var[todo] = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
-                if var_cache is not None:
-                    for j in todo.tolist():
-                        var_cache[ekeys[j]] = float(var[j])
+                var_all[span[todo]] = var[todo]
                 n_var_evaluated += len(todo)
             lf = leaf[span]
             # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
@@ -276,6 +299,8 @@ def refine_delaunay(
             else:
                 f, lo, hi = 0.8, 0.05, 0.5
             fid_shrink[span[bad]] = np.clip((f * thr[bad] / var[bad]) ** 2, lo, hi)
+        if key is not None:
+            prev_var = var_all[o]
         if not (too_big.any() or bad_fid.any()):
             break
         n_size += int(too_big.sum())
@@ -309,3 +334,89 @@ def refine_delaunay(
             "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
             "n_variation_cached": n_var_cached, "plain_cdt_holes": bool(plain_cdt)}
     return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
+
+
+DELAUNAY_SMOOTH_BELOW = 30.0
+"""``triangulation="delaunay"`` smooths only the nodes of elements whose smallest angle is below this
+(degrees): Triangle's elements are Delaunay with angles >= the quality bound already, and most of the
+smoothing's gain comes from the poorest ones (measured below, with :data:`DELAUNAY_SMOOTH_BELOW` and all
+nodes); ``0`` smooths every node."""
+
+
+def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[np.int64],
+                       reg: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``(t,)`` d_max of triangles ``T`` on the 28-point lattice (what the guarantee is measured on)."""
+    from meshing.verify import lattice_barycentric
+
+    if len(T) == 0:
+        return np.zeros(0)
+    bary = lattice_barycentric(6)
+    pts = np.einsum("pc,mcd->mpd", bary, P[T])
+    p = pts.shape[1]
+    comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(reg, p))).reshape(len(T), p, -1)
+    sq = np.einsum("mpk,mpk->mp", comp, comp)
+    d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
+    return np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
+
+
+def smooth_delaunay(
+    model: MeshableModel, points: NDArray[np.float64], triangles: NDArray[np.int64],
+    tri_region: NDArray[np.int64], curve_nodes: list[NDArray[np.int64]], fixed: NDArray[np.bool_], *,
+    alpha: float, chord_tolerance: float, iterations: int = 2, below: float | None = None,
+) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """Smoothing of a ``triangulation="delaunay"`` mesh: :func:`meshing.smooth.smooth` on the nodes of the
+    elements whose smallest angle is below ``below`` (default :data:`DELAUNAY_SMOOTH_BELOW`) and their
+    incident elements, no edge flips (the mesh is Delaunay), then a check on the 28-point lattice (the
+    smoothing's own fidelity test samples 10 points per triangle, and the refinement leaves elements close
+    to alpha): a changed element that is inverted, varies more than ``max(alpha, its variation before)``
+    or lost smallest angle below ``min(its angle before, 26 degrees)`` gets its nodes back, repeated until
+    none does (all nodes back is the unsmoothed mesh). Returns the new points ``(n, 2)`` and statistics
+    (``smooth``'s, plus ``active_elements``, ``reverted_nodes``)."""
+    from meshing.smooth import smooth as _smooth
+    from meshing.triangulate import _tri_min_angle
+
+    below = DELAUNAY_SMOOTH_BELOW if below is None else float(below)
+    P0 = np.asarray(points, dtype=np.float64)
+    T = np.asarray(triangles, dtype=np.int64)
+    ang0 = _tri_min_angle(P0, T)
+    mov = np.zeros(len(P0), bool)
+    mov[T[ang0 < below].ravel() if below > 0 else T.ravel()] = True
+    mov &= ~fixed
+    act = mov[T].any(axis=1)
+    if not act.any() or iterations <= 0:
+        return P0.copy(), {"active_elements": 0, "reverted_nodes": 0}
+    Ta, ra = T[act], tri_region[act]
+    P, stats = _smooth(model, P0, Ta, ra, curve_nodes, fixed | ~mov, alpha=alpha,
+                       chord_tolerance=chord_tolerance, iterations=iterations)
+    stats.pop("variation", None)
+    a0 = ang0[act]
+    v_old: dict[int, float] = {}
+    n_rev = 0
+    for _ in range(len(P0) + 1):  # each round puts at least one node back: it terminates
+        moved = np.any(P != P0, axis=1)
+        chk = np.flatnonzero(moved[Ta].any(axis=1))
+        if len(chk) == 0:
+            break
+        Tc = Ta[chk]
+        e1, e2 = P[Tc[:, 1]] - P[Tc[:, 0]], P[Tc[:, 2]] - P[Tc[:, 0]]
+        area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        e1o, e2o = P0[Tc[:, 1]] - P0[Tc[:, 0]], P0[Tc[:, 2]] - P0[Tc[:, 0]]
+        area0 = e1o[:, 0] * e2o[:, 1] - e1o[:, 1] * e2o[:, 0]
+        bad = np.sign(area) != np.sign(area0)
+        bad |= _tri_min_angle(P, Tc) < np.minimum(a0[chk], 26.0) - 1e-9
+        v = _lattice_variation(model, P, Tc, ra[chk])
+        over = np.flatnonzero(~bad & (v > alpha))
+        if len(over):
+            need = [int(chk[j]) for j in over if int(chk[j]) not in v_old]
+            if need:
+                vo = _lattice_variation(model, P0, Ta[need], ra[need])
+                v_old.update(zip(need, vo.tolist()))
+            bad[over] = v[over] > np.array([max(alpha, v_old[int(chk[j])]) for j in over]) + 1e-12
+        if not bad.any():
+            break
+        back = np.unique(Tc[bad].ravel())
+        back = back[moved[back]]
+        P[back] = P0[back]
+        n_rev += len(back)
+    stats.update(active_elements=int(act.sum()), reverted_nodes=int(n_rev))
+    return P, stats

@@ -145,7 +145,17 @@ def generate_mesh(
     ctol = tri.info["chord_tolerance"]
     P = tri.points
     smooth_stats: dict[str, Any] = {}
-    if smooth and smoothing_iterations > 0:
+    if smooth and smoothing_iterations > 0 and triangulation == "delaunay":
+        # the poorest elements' nodes only, no flips, checked on the 28-point lattice afterwards
+        from meshing.delaunay import smooth_delaunay
+
+        report("smooth", 0.4)
+        t1 = time.perf_counter()
+        P, smooth_stats = smooth_delaunay(model, P, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed,
+                                          alpha=float(tree.alpha), chord_tolerance=ctol,
+                                          iterations=smoothing_iterations)
+        timings["smooth"] = time.perf_counter() - t1
+    elif smooth and smoothing_iterations > 0:
         report("smooth", 0.4)
         t1 = time.perf_counter()
         cons = np.vstack([np.column_stack([cn[:-1], cn[1:]]) for cn in tri.curve_nodes if len(cn) >= 2]

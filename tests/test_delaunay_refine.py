@@ -1,0 +1,161 @@
+"""meshing/delaunay.py: the refinement run and the smoothing of triangulation="delaunay".
+
+- the hole points taken from the region polygons give the same mesh as the plain CDT they replace;
+- carrying unchanged elements over between refinement passes gives the same mesh as evaluating every
+  pass afresh;
+- the area requests aimed above the bound need fewer elements than the templates for the same guarantee
+  (VM305, resolution 5, alpha 0.05: measured 3954 against 4724; before them the delaunay mode needed 5930);
+- the smoothing's check on the 28-point lattice puts back the nodes of elements a move broke.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import hetcad as hc
+from meshing import delaunay as dl
+from meshing.balance import balanced
+from meshing.quadtree import build_quadtree
+from meshing.quality import quality_summary
+from meshing.triangulate import _tri_min_angle, triangulate
+from meshing.verify import element_variation
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import meshcheck  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+_EX: dict[str, object] = {}
+
+
+def _example(name: str):
+    if name not in _EX:
+        spec = importlib.util.spec_from_file_location(f"hetcad_dlr_{name}", ROOT / "examples" / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        _EX[name] = mod
+    return _EX[name]
+
+
+def _tree(name: str, res: int, alpha: float):
+    model = _example(name).model
+    return model, balanced(build_quadtree(model, res, alpha), model)
+
+
+def _delaunay(model, tree):
+    return triangulate(model, tree, ring_layers=None, zone_area=math.inf)
+
+
+def test_hole_points_from_the_geometry_match_the_plain_cdt(monkeypatch: pytest.MonkeyPatch) -> None:
+    model, tree = _tree("plate_holes_build123d", 5, 0.1)
+    geo = _delaunay(model, tree)
+    assert geo.info["zone"]["plain_cdt_holes"] is False
+    monkeypatch.setattr(dl, "_hole_points", lambda region_polys, pst: None)
+    cdt = _delaunay(model, tree)
+    assert cdt.info["zone"]["plain_cdt_holes"] is True
+    assert len(geo.triangles) == len(cdt.triangles) > 0
+    assert np.array_equal(geo.points, cdt.points)
+    # the same elements (Triangle may list them in another order: its holes are other points)
+    assert np.array_equal(_canonical(geo), _canonical(cdt))
+
+
+def _canonical(tri) -> np.ndarray:
+    rows = np.column_stack([np.sort(tri.triangles, axis=1), tri.tri_region])
+    return rows[np.lexsort(rows.T[::-1])]
+
+
+def test_hole_points_lie_in_the_two_holes_of_the_plate() -> None:
+    import shapely
+
+    model = _example("plate_holes_build123d").model
+    polys = [shapely.Polygon(rr[0], list(rr[1:])) for rr in model.discretise(0.01, 1.0).region_rings if len(rr)]
+    pst = shapely.STRtree(np.asarray(polys, dtype=object))
+    pts = dl._hole_points(polys, pst)
+    assert pts.shape == (2, 2)
+    ex = _example("plate_holes_build123d")
+    centres = np.array([ex.PIN_CENTRE, ex.BOLT_CENTRE])
+    radii = np.array([ex.PIN_RADIUS, ex.BOLT_RADIUS])
+    d = np.hypot(*(pts[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))  # (2 points, 2 holes)
+    inside = d < radii[None, :]
+    assert inside.sum(axis=1).tolist() == [1, 1] and inside.sum(axis=0).tolist() == [1, 1]
+    # a hole point inside a piece is not trusted (the caller then takes the plain CDT)
+    assert dl._hole_points(polys, shapely.STRtree(np.asarray([shapely.box(-100, -100, 100, 100)]))) is None
+
+
+def test_pass_cache_gives_the_same_mesh(monkeypatch: pytest.MonkeyPatch) -> None:
+    model, tree = _tree("paper_h2", 6, 0.1)
+    cached = _delaunay(model, tree)
+    monkeypatch.setattr(dl, "DELAUNAY_PASS_CACHE", False)
+    fresh = _delaunay(model, tree)
+    zc, zf = cached.info["zone"], fresh.info["zone"]
+    assert zc["passes"] == zf["passes"] >= 2
+    assert zf["n_variation_cached"] == 0 < zc["n_variation_cached"]
+    assert zc["n_variation_evaluated"] < zf["n_variation_evaluated"]
+    assert np.array_equal(cached.points, fresh.points)
+    assert np.array_equal(cached.triangles, fresh.triangles)
+
+
+def test_vm305_needs_fewer_elements_than_the_templates_for_the_same_guarantee() -> None:
+    ex = _example("vm305_plate")
+    tpl = hc.mesh_model(ex.model, 5, 0.05)
+    r = hc.mesh_model(ex.model, 5, 0.05, triangulation="delaunay")
+    m = r.mesh
+    assert m.n_elements < 0.9 * tpl.mesh.n_elements, (m.n_elements, tpl.mesh.n_elements)
+    assert meshcheck.check_conforming(m) == []
+    assert meshcheck.check_area(m, ex.model, rel=1e-9) == []
+    var = element_variation(m, ex.model)
+    assert var.max() <= 0.05 + 1e-12
+    # the elements sit close to the bound (what saves them): half of them above 0.6 alpha
+    assert np.median(var) > 0.6 * 0.05
+    assert quality_summary(m)["min_angle"]["min"] >= 26.0
+    # boundary edges no longer than the leaf side at the boundary (1/32)
+    assert meshcheck.check_boundary(m, ex.model, 1.01 * m.info["chord_tolerance"] + 1e-12) == []
+
+
+def test_smoothing_check_puts_back_what_a_move_broke(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A mover that pushes every movable node far (inverting elements and raising variations) is undone
+    by the 28-point check: the result is within alpha and not inverted, and the nodes it kept moved are
+    the ones whose elements stayed good."""
+    import meshing.smooth as sm
+
+    model, tree = _tree("paper_h2", 5, 0.1)
+    tri = _delaunay(model, tree)
+    P0, T = tri.points, tri.triangles
+    alpha = float(tree.alpha)
+    v0 = element_variation_of(model, P0, T, tri.tri_region)
+
+    def wild(model_, P, T_, reg, curves, fixed, **kw):
+        Q = np.array(P, copy=True)
+        free = ~fixed
+        Q[free] += np.array([0.37, -0.21]) * np.ptp(P, axis=0).max() / 40
+        return Q, {"accepted": [int(free.sum())]}
+
+    monkeypatch.setattr(sm, "smooth", wild)
+    P, st = dl.smooth_delaunay(model, P0, T, tri.tri_region, tri.curve_nodes, tri.fixed, alpha=alpha,
+                               chord_tolerance=tri.info["chord_tolerance"], below=0.0)
+    assert st["reverted_nodes"] > 0
+    e1, e2 = P[T[:, 1]] - P[T[:, 0]], P[T[:, 2]] - P[T[:, 0]]
+    assert np.all(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] > 0)
+    v = element_variation_of(model, P, T, tri.tri_region)
+    assert np.all(v <= np.maximum(alpha, v0) + 1e-12)
+    assert np.all(_tri_min_angle(P, T) >= np.minimum(_tri_min_angle(P0, T), 26.0) - 1e-9)
+
+
+def element_variation_of(model, P, T, reg):
+    return dl._lattice_variation(model, P, T, reg)
+
+
+def test_delaunay_smoothing_touches_only_the_poorest_elements_and_keeps_the_guarantee() -> None:
+    ex = _example("paper_h2")
+    r = hc.mesh_model(ex.model, 6, 0.1, triangulation="delaunay")
+    st = r.mesh.info["smoothing"]
+    assert 0 < st["active_elements"] < r.mesh.n_elements
+    assert sum(st["accepted"]) > 0
+    var = element_variation(r.mesh, ex.model)
+    assert var.max() <= 0.1 + 1e-12
+    assert quality_summary(r.mesh)["min_angle"]["min"] >= 26.0
