@@ -10,6 +10,8 @@ removed); what differs:
   checked to lie in no piece) instead of a plain CDT of the PSLG; Triangle eats the concavities from the
   convex hull itself. A hole point that falls inside a piece (a hole narrower than the chord tolerance)
   makes the run use the plain CDT after all;
+- one region seed per set of pieces joined by dropped sides (an area of Triangle's between segments), not
+  one per piece (Triangle spreads every seed over its whole area);
 - refinement by alpha asks for the area that would bring an element to ``DELAUNAY_TARGET`` x its bound
   (variation ~ element size, so area ~ (bound / variation)^2 x area), clipped to
   ``DELAUNAY_SHRINK`` of its area: Triangle splits an element above the area it is given into pieces
@@ -18,6 +20,11 @@ removed); what differs:
   bound; the elements still above it are caught by the next pass. After ``DELAUNAY_GENTLE_PASSES``
   passes the zone's conservative request (0.8 x bound, at most half the area) takes over, so that the
   passes end.
+
+An element a pass leaves unchanged keeps its sampled variation (by its vertex numbers), and the 28-point
+variations are reduced in chunks that stay in the cache.
+
+:func:`smooth_delaunay` is the smoothing of this mode (see there).
 
 Measured (resolution / alpha of the benchmark, elements before -> after): paper example H2 (7, 0.1)
 2266 -> 1898, VM305 (5, 0.05) 5930 -> 3954, plate with holes (6, 0.1) 2075 -> 1821, same guarantee
@@ -63,9 +70,9 @@ DELAUNAY_PASS_CACHE = True
 
 
 def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64], sides: NDArray[np.float64],
-          Pt: Any, tol: float, protected: NDArray[np.bool_]) -> tuple[NDArray[np.int64], dict[str, int]] | None:
-    """The zone's PSLG (as ``_refine_zone`` builds it): ``(segments (s, 2) ids of Pt, counts)`` or ``None``
-    when a piece vertex is not a global point."""
+          Pt: Any, tol: float, protected: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, int]] | None:
+    """The zone's PSLG (as ``_refine_zone`` builds it): ``(segments (s, 2) ids of Pt, component (p,) of each
+    piece (pieces joined by dropped sides), counts)`` or ``None`` when a piece vertex is not a global point."""
     rings, ring_piece = shapely.get_rings(polys, return_index=True)
     coords, cidx = shapely.get_coordinates(rings, return_index=True)
     last = np.r_[cidx[1:] != cidx[:-1], True]
@@ -94,6 +101,18 @@ def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64]
     np.maximum.at(rmax, inv, ereg)
     drop = (cnt == 2) & (rmin == rmax)
     S = uk[~drop]
+    # pieces joined by a dropped side lie in one area of Triangle's (bounded by segments): one region seed
+    # per such component is enough (Triangle spreads every seed over its whole area: thousands of seeds,
+    # one per piece, cost 6-7 ms of the 8 of the first run on the paper example)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ep = epiece[order]
+    de = np.flatnonzero(drop[inv])
+    de = de[np.argsort(inv[de], kind="stable")].reshape(-1, 2)  # the two pieces of each dropped side
+    n_p = len(polys)
+    graph = coo_matrix((np.ones(len(de)), (ep[de[:, 0]], ep[de[:, 1]])), shape=(n_p, n_p))
+    _, label = connected_components(graph, directed=False)
     # points that only served the dropped sides go (the two chord halves become one chord again when it
     # is not longer than the local leaf side)
     eside = np.full(len(uk), np.inf)
@@ -133,7 +152,7 @@ def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64]
         S = np.vstack([S[~rm], np.sort(np.column_stack([A[ok], C[ok]]), axis=1)])
         S_side = np.concatenate([S_side[~rm], sl[ok]])
         n_removed += int(ok.sum())
-    return S, {"n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed}
+    return S, label, {"n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed}
 
 
 def _hole_points(region_polys: list[Any], pst: Any) -> NDArray[np.float64] | None:
@@ -179,20 +198,20 @@ def refine_delaunay(
     """
     import triangle as _triangle  # Shewchuk's Triangle (see meshing.triangulate for its licence)
 
-    from meshing.verify import lattice_barycentric
-
     n_p = len(polys)
     sides = tree.sides()
     built = _pslg(polys, preg, pleaf, sides, Pt, tol, protected)
     if built is None:
         log.debug("triangulate: delaunay run rejected: a piece vertex is not a global point")
         return None
-    S, pinfo = built
+    S, label, pinfo = built
     uid, Sl = np.unique(S, return_inverse=True)
     Sl = Sl.reshape(-1, 2)
     Vx = Pt.xy[uid]
     n_in = len(Vx)
-    seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys)), preg + 1.0, np.zeros(n_p)])
+    _, first = np.unique(label, return_index=True)
+    seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys[first])), preg[first] + 1.0,
+                             np.zeros(len(first))])
     inp: dict[str, Any] = {"vertices": Vx, "segments": Sl.astype(np.int32), "regions": seeds}
     pst = shapely.STRtree(polys)
     holes = _hole_points(region_polys, pst)
@@ -213,7 +232,6 @@ def refine_delaunay(
         return None
 
     boxes = tree.boxes()
-    bary = lattice_barycentric(6)
     alpha = float(tree.alpha)
     n_passes = 0
     n_size = n_fid = 0
@@ -280,13 +298,7 @@ def refine_delaunay(
             todo = np.flatnonzero(np.isnan(var))
             n_var_cached += len(span) - len(todo)
             if len(todo):
-                pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span[todo]]])
-                p = pts.shape[1]
-                comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p)))
-                comp = comp.reshape(len(todo), p, -1)
-                sq = np.einsum("mpk,mpk->mp", comp, comp)
-                d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
-                var[todo] = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
+                var[todo] = _lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1)
                 var_all[span[todo]] = var[todo]
                 n_var_evaluated += len(todo)
             lf = leaf[span]
@@ -332,7 +344,8 @@ def refine_delaunay(
     g = np.concatenate([uid.astype(np.int64), len(Pt.xy) + np.arange(n_new, dtype=np.int64)])
     info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
             "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
-            "n_variation_cached": n_var_cached, "plain_cdt_holes": bool(plain_cdt)}
+            "n_variation_cached": n_var_cached, "plain_cdt_holes": bool(plain_cdt),
+            "n_region_seeds": int(len(seeds))}
     return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
 
 
@@ -354,9 +367,18 @@ def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[
     pts = np.einsum("pc,mcd->mpd", bary, P[T])
     p = pts.shape[1]
     comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(reg, p))).reshape(len(T), p, -1)
-    sq = np.einsum("mpk,mpk->mp", comp, comp)
-    d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
-    return np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
+    # the largest squared distance of two of the p values, in chunks (the (chunk, p, p) temporaries stay in
+    # the cache: measured 13 ms for 5000 elements against 25-270 ms in one block)
+    out = np.empty(len(T))
+    for lo in range(0, len(T), _CHUNK):
+        c = comp[lo:lo + _CHUNK]
+        sq = np.einsum("mpk,mpk->mp", c, c)
+        d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(c, c.transpose(0, 2, 1))
+        out[lo:lo + _CHUNK] = d2.max(axis=(1, 2))
+    return np.sqrt(np.maximum(out, 0.0))
+
+
+_CHUNK = 256
 
 
 def smooth_delaunay(

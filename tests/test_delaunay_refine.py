@@ -87,6 +87,24 @@ def test_hole_points_lie_in_the_two_holes_of_the_plate() -> None:
     assert dl._hole_points(polys, shapely.STRtree(np.asarray([shapely.box(-100, -100, 100, 100)]))) is None
 
 
+@pytest.mark.parametrize("name, res, n_seeds", [("vm305_plate", 4, 1), ("plate_holes_build123d", 4, 1),
+                                                ("twin_part", 4, None)])
+def test_one_region_seed_per_area(name: str, res: int, n_seeds: int | None) -> None:
+    """One Triangle region seed per set of pieces joined by dropped leaf sides (not one per piece): a
+    one-region model has one, a model with n regions at least n; the elements get their regions right."""
+    model, tree = _tree(name, res, 0.2)
+    tri = _delaunay(model, tree)
+    z = tri.info["zone"]
+    assert z["rounds"] == 1 and tri.info["n_template_leaves"] == 0
+    if n_seeds is not None:
+        assert z["n_region_seeds"] == n_seeds
+    else:
+        assert model.n_regions <= z["n_region_seeds"] < tree.n_leaves // 4
+    c = tri.points[tri.triangles].mean(axis=1)
+    assert np.array_equal(model.regions_of(c), tri.tri_region)
+    assert set(np.unique(tri.tri_region).tolist()) == set(range(model.n_regions))
+
+
 def test_pass_cache_gives_the_same_mesh(monkeypatch: pytest.MonkeyPatch) -> None:
     model, tree = _tree("paper_h2", 6, 0.1)
     cached = _delaunay(model, tree)
