@@ -6,12 +6,9 @@ the regions, the others whole) and calls :func:`refine_delaunay` instead of the 
 of one region dropped, boundary and interface chords kept; crossings that only served dropped sides
 removed); what differs:
 
-- hole points come from the geometry (a point inside each hole of the union of the region polygons,
-  checked to lie in no piece) instead of a plain CDT of the PSLG; Triangle eats the concavities from the
-  convex hull itself. A hole point that falls inside a piece (a hole narrower than the chord tolerance)
-  makes the run use the plain CDT after all;
 - one region seed per set of pieces joined by dropped sides (an area of Triangle's between segments), not
-  one per piece (Triangle spreads every seed over its whole area);
+  one per piece (Triangle spreads every seed over its whole area: the plain CDT that finds the hole
+  points and the first quality run took 7-8 ms with thousands of seeds on the paper example, 1 ms now);
 - refinement by alpha asks for the area that would bring an element to ``DELAUNAY_TARGET`` x its bound
   (variation ~ element size, so area ~ (bound / variation)^2 x area), clipped to
   ``DELAUNAY_SHRINK`` of its area: Triangle splits an element above the area it is given into pieces
@@ -155,41 +152,16 @@ def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64]
     return S, label, {"n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed}
 
 
-def _hole_points(region_polys: list[Any], pst: Any) -> NDArray[np.float64] | None:
-    """``(h, 2)`` one point inside each hole of the union of ``region_polys`` (the object), or ``None``
-    when one of them lies in a piece (``pst``: STRtree of the pieces), i.e. it cannot be trusted."""
-    parts = [p for p in region_polys if not p.is_empty]
-    if not parts:
-        return np.zeros((0, 2))
-    obj = shapely.union_all(parts) if len(parts) > 1 else parts[0]
-    holes = []
-    for g in shapely.get_parts(obj):
-        if shapely.get_type_id(g) != 3:
-            continue
-        for r in g.interiors:
-            void = shapely.difference(shapely.Polygon(r), obj)
-            for v in shapely.get_parts(void):
-                if shapely.get_type_id(v) == 3 and not v.is_empty:
-                    holes.append(v)
-    if not holes:
-        return np.zeros((0, 2))
-    pts = shapely.point_on_surface(np.asarray(holes, dtype=object))
-    if len(pst.query(pts, predicate="intersects")[0]):
-        return None
-    return shapely.get_coordinates(pts)
-
-
 def refine_delaunay(
     model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
     pleaf: NDArray[np.int64], Pt: Any, tol: float, min_angle: float, area_tol: float,
-    protected: NDArray[np.bool_], region_polys: list[Any], zone_area: float = float("inf"),
+    protected: NDArray[np.bool_], zone_area: float = float("inf"),
     max_passes: int = DELAUNAY_PASSES,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any], NDArray[np.float64]] | None:
     """One quality Triangle run over all ``polys`` (pieces: shapely polygons whose vertices are points of
     ``Pt``; ``preg`` / ``pleaf`` (p,) their region and leaf), refined until every element meets alpha (see
     the module docstring) and, for a finite ``zone_area``, is not larger than ``zone_area`` x the square of
-    the side of the leaf holding its centroid. ``region_polys``: the model's region polygons (for the hole
-    points). An element that a refinement pass leaves as it was (the same three vertex numbers: Triangle
+    the side of the leaf holding its centroid. An element that a refinement pass leaves as it was (the same three vertex numbers: Triangle
     keeps the numbers of its vertices) keeps its leaf, region check and sampled variation.
 
     Returns (triangles (t, 3) ids (Steiner points numbered from ``len(Pt.xy)``), regions (t,), info, new
@@ -214,16 +186,24 @@ def refine_delaunay(
                              np.zeros(len(first))])
     inp: dict[str, Any] = {"vertices": Vx, "segments": Sl.astype(np.int32), "regions": seeds}
     pst = shapely.STRtree(polys)
-    holes = _hole_points(region_polys, pst)
-    plain_cdt = holes is None
     try:
-        if holes is None:
-            # a plain CDT: its triangles outside every piece give the hole points
+        # a plain CDT first: its triangles outside every piece give the hole points (the object's holes,
+        # and the gaps the pieces leave where a sliver was dropped: a gap without a hole point would be
+        # refined for quality, without end at its small angles; with a few region seeds this run costs
+        # 0.2-0.8 ms on the benchmark models, holes from the region polygons 0.1-0.7 ms)
+        for _attempt in range(2):
             res0 = _triangle.triangulate(inp, "pYYAQ")
             t0_ = np.asarray(res0.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
             a0 = np.asarray(res0.get("triangle_attributes", np.zeros((len(t0_), 1)))).reshape(-1).round()
             v0 = np.asarray(res0["vertices"], dtype=np.float64)
             holes = v0[t0_[a0 == 0]].mean(axis=1) if (a0 == 0).any() else np.zeros((0, 2))
+            # a hole point inside a piece: an area between segments that no seed reached (a component the
+            # segments split): seed every piece, as the zone does
+            if _attempt or not len(holes) or not len(pst.query(shapely.points(holes), predicate="within")[0]):
+                break
+            seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys)), preg + 1.0,
+                                     np.zeros(n_p)])
+            inp["regions"] = seeds
         if len(holes):
             inp["holes"] = holes
         res = _triangle.triangulate(inp, f"pq{min_angle:.6g}AQ")
@@ -344,7 +324,7 @@ def refine_delaunay(
     g = np.concatenate([uid.astype(np.int64), len(Pt.xy) + np.arange(n_new, dtype=np.int64)])
     info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
             "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
-            "n_variation_cached": n_var_cached, "plain_cdt_holes": bool(plain_cdt),
+            "n_variation_cached": n_var_cached, "n_holes": int(len(holes)),
             "n_region_seeds": int(len(seeds))}
     return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
 

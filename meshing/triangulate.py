@@ -1203,7 +1203,7 @@ def triangulate(
                     from meshing.delaunay import refine_delaunay
 
                     zres = refine_delaunay(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                           model.tolerances.area, protected, region_polys, zone_area=z_area)
+                                           model.tolerances.area, protected, zone_area=z_area)
                 else:
                     zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
                                         model.tolerances.area, protected, zone_area=z_area, var_cache=var_cache)

@@ -1,6 +1,7 @@
 """meshing/delaunay.py: the refinement run and the smoothing of triangulation="delaunay".
 
-- the hole points taken from the region polygons give the same mesh as the plain CDT they replace;
+- the gaps the pieces leave where slivers were dropped get hole points (from a plain CDT);
+- one region seed per area between segments gives every element its region;
 - carrying unchanged elements over between refinement passes gives the same mesh as evaluating every
   pass afresh;
 - the area requests aimed above the bound need fewer elements than the templates for the same guarantee
@@ -51,40 +52,43 @@ def _delaunay(model, tree):
     return triangulate(model, tree, ring_layers=None, zone_area=math.inf)
 
 
-def test_hole_points_from_the_geometry_match_the_plain_cdt(monkeypatch: pytest.MonkeyPatch) -> None:
-    model, tree = _tree("plate_holes_build123d", 5, 0.1)
-    geo = _delaunay(model, tree)
-    assert geo.info["zone"]["plain_cdt_holes"] is False
-    monkeypatch.setattr(dl, "_hole_points", lambda region_polys, pst: None)
-    cdt = _delaunay(model, tree)
-    assert cdt.info["zone"]["plain_cdt_holes"] is True
-    assert len(geo.triangles) == len(cdt.triangles) > 0
-    assert np.array_equal(geo.points, cdt.points)
-    # the same elements (Triangle may list them in another order: its holes are other points)
-    assert np.array_equal(_canonical(geo), _canonical(cdt))
+def test_the_gaps_between_pieces_get_hole_points(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where a sliver was dropped the pieces leave gaps inside the object (measured on the turbine blade:
+    40 triangles of the plain CDT at resolution 3, max_level 4, besides its 4 cooling holes): each gets
+    a hole point from the plain CDT, so Triangle does not refine them (a version that took the holes of
+    the region polygons only made 478000 triangles, 449000 of them degenerate, at resolution 4)."""
+    import shapely
+    import triangle
+
+    model = _example("turbine_blade").model
+    tree = balanced(build_quadtree(model, 3, 0.5, max_level=4), model)
+    plain = []
+    real = triangle.triangulate
+
+    def spy(inp, opts):
+        out = real(inp, opts)
+        if opts == "pYYAQ":
+            plain.append(out)
+        return out
+
+    monkeypatch.setattr(triangle, "triangulate", spy)
+    tri = _delaunay(model, tree)
+    att = np.asarray(plain[-1]["triangle_attributes"]).ravel().round()
+    void_c = plain[-1]["vertices"][plain[-1]["triangles"][att == 0]].mean(axis=1)
+    obj = shapely.union_all([shapely.Polygon(rr[0], list(rr[1:]))
+                             for rr in model.discretise(0.01, 1.0).region_rings if len(rr)])
+    gaps = shapely.contains_xy(obj, void_c[:, 0], void_c[:, 1])
+    assert gaps.sum() >= 10
+    z = tri.info["zone"]
+    assert z["n_holes"] == len(void_c)
+    assert tri.info["n_degenerate_dropped"] == 0
+    # no more elements than the templates mode's for the same tree (measured 1718 against 1737)
+    assert len(tri.triangles) < len(triangulate(model, tree).triangles)
 
 
 def _canonical(tri) -> np.ndarray:
     rows = np.column_stack([np.sort(tri.triangles, axis=1), tri.tri_region])
     return rows[np.lexsort(rows.T[::-1])]
-
-
-def test_hole_points_lie_in_the_two_holes_of_the_plate() -> None:
-    import shapely
-
-    model = _example("plate_holes_build123d").model
-    polys = [shapely.Polygon(rr[0], list(rr[1:])) for rr in model.discretise(0.01, 1.0).region_rings if len(rr)]
-    pst = shapely.STRtree(np.asarray(polys, dtype=object))
-    pts = dl._hole_points(polys, pst)
-    assert pts.shape == (2, 2)
-    ex = _example("plate_holes_build123d")
-    centres = np.array([ex.PIN_CENTRE, ex.BOLT_CENTRE])
-    radii = np.array([ex.PIN_RADIUS, ex.BOLT_RADIUS])
-    d = np.hypot(*(pts[:, None, :] - centres[None, :, :]).transpose(2, 0, 1))  # (2 points, 2 holes)
-    inside = d < radii[None, :]
-    assert inside.sum(axis=1).tolist() == [1, 1] and inside.sum(axis=0).tolist() == [1, 1]
-    # a hole point inside a piece is not trusted (the caller then takes the plain CDT)
-    assert dl._hole_points(polys, shapely.STRtree(np.asarray([shapely.box(-100, -100, 100, 100)]))) is None
 
 
 @pytest.mark.parametrize("name, res, n_seeds", [("vm305_plate", 4, 1), ("plate_holes_build123d", 4, 1),
