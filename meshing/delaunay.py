@@ -42,7 +42,7 @@ from meshing.tree import MaterialQuadtree
 from meshing.variation import variation_values
 
 __all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
-           "DELAUNAY_PASSES", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_BELOW"]
+           "DELAUNAY_PASSES", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
 
 log = logging.getLogger("hetcad")
 
@@ -215,7 +215,8 @@ def refine_delaunay(
     alpha = float(tree.alpha)
     n_passes = 0
     n_size = n_fid = 0
-    n_var_evaluated = n_var_cached = 0
+    n_var_evaluated = n_var_cached = n_var_certified = 0
+    lips = _lipschitz(model)
     # per element of the previous pass (keyed by its sorted vertex numbers: Triangle keeps the numbers of
     # the vertices it had): its leaf, whether it lies in a piece of its region, its sampled variation
     prev_key = np.zeros(0, np.int64)
@@ -275,15 +276,22 @@ def refine_delaunay(
         fid_shrink = np.ones(len(tt))
         if len(span) and alpha > 0:
             var = var_all[span]
-            todo = np.flatnonzero(np.isnan(var))
-            n_var_cached += len(span) - len(todo)
-            if len(todo):
-                var[todo] = _lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1)
-                var_all[span[todo]] = var[todo]
-                n_var_evaluated += len(todo)
             lf = leaf[span]
             # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
             thr = np.where(tree.above_alpha[lf], np.maximum(alpha, tree.dmax[lf]), alpha)
+            todo = np.flatnonzero(np.isnan(var))
+            n_var_cached += len(span) - len(todo)
+            if len(todo):
+                # certified by the region's Lipschitz bound: L x diameter <= bound (kept as the variation:
+                # an upper bound, below the bound)
+                cert = _certified(lips, tv, tt[span[todo]], att[span[todo]] - 1, thr[todo])
+                var[todo[cert[0]]] = cert[1]
+                todo = todo[~cert[0]]
+                n_var_certified += int(cert[0].sum())
+            if len(todo):
+                var[todo] = _lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1)
+                n_var_evaluated += len(todo)
+            var_all[span] = var
             bad = var > thr
             bad_fid[span[bad]] = True
             if n_passes < DELAUNAY_GENTLE_PASSES:
@@ -324,16 +332,40 @@ def refine_delaunay(
     g = np.concatenate([uid.astype(np.int64), len(Pt.xy) + np.arange(n_new, dtype=np.int64)])
     info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
             "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
-            "n_variation_cached": n_var_cached, "n_holes": int(len(holes)),
+            "n_variation_cached": n_var_cached,
+            "n_variation_certified": n_var_certified, "n_holes": int(len(holes)),
             "n_region_seeds": int(len(seeds))}
     return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
 
 
-DELAUNAY_SMOOTH_BELOW = 30.0
-"""``triangulation="delaunay"`` smooths only the nodes of elements whose smallest angle is below this
-(degrees): Triangle's elements are Delaunay with angles >= the quality bound already, and most of the
-smoothing's gain comes from the poorest ones (measured below, with :data:`DELAUNAY_SMOOTH_BELOW` and all
-nodes); ``0`` smooths every node."""
+DELAUNAY_SMOOTH_MARGIN = 1.0
+"""``triangulation="delaunay"`` smooths only the nodes of the elements whose smallest angle is below the
+quality bound + this (degrees; with the default bound of 26: 27) and the elements around them: Triangle's
+elements are Delaunay with angles >= the bound already. Measured (paper example (7, 0.1) / plate with
+holes (6, 0.1); smallest angle, 1st percentile of the elements' smallest angles, smoothing seconds):
+no smoothing 26.1 / 26.0, 26.8 / 26.2; margin 1: 26.2 / 26.1, 27.3 / 26.7, 0.018 / 0.026; margin 4:
+26.6 / 26.1, 28.5 / 27.0, 0.057 / 0.059; every node (margin inf): 26.6 / 26.1, 28.4 / 27.3, 0.084 / 0.11."""
+
+
+def _lipschitz(model: MeshableModel) -> NDArray[np.float64]:
+    """``(r,)`` each region's Lipschitz bound of the variation (``inf`` where the model knows none)."""
+    f = getattr(model, "lipschitz", None)
+    out = []
+    for r in range(model.n_regions):
+        v = None if f is None else f(r)
+        out.append(np.inf if v is None else float(v))
+    return np.asarray(out, dtype=np.float64)
+
+
+def _certified(lips: NDArray[np.float64], P: NDArray[np.float64], T: NDArray[np.int64], reg: NDArray[np.int64],
+               bound: NDArray[np.float64] | float) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """Triangles ``T`` whose variation the Lipschitz bound certifies (``L x longest edge <= bound``: the
+    longest edge is the diameter of a triangle), and that upper bound for them."""
+    X = P[T]
+    diam = np.sqrt(np.max([((X[:, i] - X[:, j]) ** 2).sum(1) for i, j in ((0, 1), (1, 2), (2, 0))], axis=0))
+    ub = lips[reg] * diam
+    ok = ub <= bound
+    return ok, ub[ok]
 
 
 def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[np.int64],
@@ -364,20 +396,21 @@ _CHUNK = 256
 def smooth_delaunay(
     model: MeshableModel, points: NDArray[np.float64], triangles: NDArray[np.int64],
     tri_region: NDArray[np.int64], curve_nodes: list[NDArray[np.int64]], fixed: NDArray[np.bool_], *,
-    alpha: float, chord_tolerance: float, iterations: int = 2, below: float | None = None,
+    alpha: float, chord_tolerance: float, iterations: int = 2, below: float = 26.0 + DELAUNAY_SMOOTH_MARGIN,
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """Smoothing of a ``triangulation="delaunay"`` mesh: :func:`meshing.smooth.smooth` on the nodes of the
-    elements whose smallest angle is below ``below`` (default :data:`DELAUNAY_SMOOTH_BELOW`) and their
-    incident elements, no edge flips (the mesh is Delaunay), then a check on the 28-point lattice (the
-    smoothing's own fidelity test samples 10 points per triangle, and the refinement leaves elements close
-    to alpha): a changed element that is inverted, varies more than ``max(alpha, its variation before)``
+    elements whose smallest angle is below ``below`` degrees (the caller: the quality bound +
+    :data:`DELAUNAY_SMOOTH_MARGIN`; 0: every node) and their incident elements, no edge flips (the mesh
+    is Delaunay), then a check on the 28-point lattice (the smoothing's own fidelity test samples 10
+    points per triangle, and the refinement leaves elements close to alpha; elements that the region's
+    Lipschitz bound certifies are not sampled): a changed element that is inverted, varies more than ``max(alpha, its variation before)``
     or lost smallest angle below ``min(its angle before, 26 degrees)`` gets its nodes back, repeated until
     none does (all nodes back is the unsmoothed mesh). Returns the new points ``(n, 2)`` and statistics
     (``smooth``'s, plus ``active_elements``, ``reverted_nodes``)."""
     from meshing.smooth import smooth as _smooth
     from meshing.triangulate import _tri_min_angle
 
-    below = DELAUNAY_SMOOTH_BELOW if below is None else float(below)
+    below = float(below)
     P0 = np.asarray(points, dtype=np.float64)
     T = np.asarray(triangles, dtype=np.int64)
     ang0 = _tri_min_angle(P0, T)
@@ -392,6 +425,7 @@ def smooth_delaunay(
                        chord_tolerance=chord_tolerance, iterations=iterations)
     stats.pop("variation", None)
     a0 = ang0[act]
+    lips = _lipschitz(model)
     v_old: dict[int, float] = {}
     n_rev = 0
     for _ in range(len(P0) + 1):  # each round puts at least one node back: it terminates
@@ -406,7 +440,10 @@ def smooth_delaunay(
         area0 = e1o[:, 0] * e2o[:, 1] - e1o[:, 1] * e2o[:, 0]
         bad = np.sign(area) != np.sign(area0)
         bad |= _tri_min_angle(P, Tc) < np.minimum(a0[chk], 26.0) - 1e-9
-        v = _lattice_variation(model, P, Tc, ra[chk])
+        v = np.zeros(len(chk))
+        cert, ub = _certified(lips, P, Tc, ra[chk], alpha)
+        v[cert] = ub
+        v[~cert] = _lattice_variation(model, P, Tc[~cert], ra[chk][~cert])
         over = np.flatnonzero(~bad & (v > alpha))
         if len(over):
             need = [int(chk[j]) for j in over if int(chk[j]) not in v_old]

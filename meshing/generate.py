@@ -147,13 +147,15 @@ def generate_mesh(
     smooth_stats: dict[str, Any] = {}
     if smooth and smoothing_iterations > 0 and triangulation == "delaunay":
         # the poorest elements' nodes only, no flips, checked on the 28-point lattice afterwards
-        from meshing.delaunay import smooth_delaunay
+        from meshing.delaunay import DELAUNAY_SMOOTH_MARGIN, smooth_delaunay
+        from meshing.triangulate import ZONE_MAX_ANGLE
 
         report("smooth", 0.4)
         t1 = time.perf_counter()
         P, smooth_stats = smooth_delaunay(model, P, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed,
                                           alpha=float(tree.alpha), chord_tolerance=ctol,
-                                          iterations=smoothing_iterations)
+                                          iterations=smoothing_iterations,
+                                          below=min(float(min_angle), ZONE_MAX_ANGLE) + DELAUNAY_SMOOTH_MARGIN)
         timings["smooth"] = time.perf_counter() - t1
     elif smooth and smoothing_iterations > 0:
         report("smooth", 0.4)

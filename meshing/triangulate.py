@@ -1211,7 +1211,7 @@ def triangulate(
                     break
                 new_xy = zres[3]
                 grow = np.zeros(len(tl_), bool)
-                if len(new_xy):
+                if len(new_xy) and not all_zone:  # with every leaf in the zone none can join
                     _, hit = tst.query(shapely.points(new_xy), predicate="dwithin", distance=tol)
                     grow[hit] = True
                     grow &= ~in_ring

@@ -181,3 +181,22 @@ def test_delaunay_smoothing_touches_only_the_poorest_elements_and_keeps_the_guar
     var = element_variation(r.mesh, ex.model)
     assert var.max() <= 0.1 + 1e-12
     assert quality_summary(r.mesh)["min_angle"]["min"] >= 26.0
+
+
+def test_lipschitz_certified_elements_are_within_the_bound() -> None:
+    """Elements that ``L x longest edge <= alpha`` certifies are not sampled; on the plate with holes
+    (L = 0.0775 per mm) some are, and every one of them is within alpha on the 28-point lattice."""
+    model, tree = _tree("plate_holes_build123d", 5, 0.1)
+    tri = _delaunay(model, tree)
+    assert tri.info["zone"]["n_variation_certified"] > 0
+    lips = dl._lipschitz(model)
+    assert lips.shape == (model.n_regions,) and np.all(np.isfinite(lips))
+    ok, ub = dl._certified(lips, tri.points, tri.triangles, tri.tri_region, 0.1)
+    assert 0 < ok.sum() < len(ok)
+    v = dl._lattice_variation(model, tri.points, tri.triangles[ok], tri.tri_region[ok])
+    assert np.all(v <= ub + 1e-12) and np.all(ub <= 0.1)
+    # the chunked 28-point variation is the independent verify.element_variation's
+    m = hc.mesh_model(model, 5, 0.1, triangulation="delaunay", smooth=False).mesh
+    ref = element_variation(m, model)
+    mine = dl._lattice_variation(model, m.points, m.blocks[0].nodes, m.element_region)
+    assert np.allclose(mine, ref, rtol=0, atol=1e-12)
