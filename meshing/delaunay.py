@@ -289,7 +289,7 @@ def refine_delaunay(
                 todo = todo[~cert[0]]
                 n_var_certified += int(cert[0].sum())
             if len(todo):
-                var[todo] = _lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1)
+                var[todo] = _lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1, thr[todo])
                 n_var_evaluated += len(todo)
             var_all[span] = var
             bad = var > thr
@@ -369,8 +369,13 @@ def _certified(lips: NDArray[np.float64], P: NDArray[np.float64], T: NDArray[np.
 
 
 def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[np.int64],
-                       reg: NDArray[np.int64]) -> NDArray[np.float64]:
-    """``(t,)`` d_max of triangles ``T`` on the 28-point lattice (what the guarantee is measured on)."""
+                       reg: NDArray[np.int64], bound: NDArray[np.float64] | float | None = None) -> NDArray[np.float64]:
+    """``(t,)`` d_max of triangles ``T`` on the 28-point lattice (what the guarantee is measured on).
+
+    With ``bound`` (scalar or ``(t,)``), an element whose values' ranges already give
+    ``sqrt(sum_k range_k^2) <= bound`` (an upper bound of every distance between two of its values) gets
+    that upper bound instead of its d_max, without the pairwise distances: for two materials
+    (compositions summing to 1) the two are equal; the caller compares with ``bound`` only."""
     from meshing.verify import lattice_barycentric
 
     if len(T) == 0:
@@ -379,14 +384,22 @@ def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[
     pts = np.einsum("pc,mcd->mpd", bary, P[T])
     p = pts.shape[1]
     comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(reg, p))).reshape(len(T), p, -1)
+    out = np.full(len(T), np.nan)
+    todo = np.arange(len(T))
+    if bound is not None:
+        rng = comp.max(axis=1) - comp.min(axis=1)
+        ub = np.einsum("mk,mk->m", rng, rng)
+        ok = ub <= np.broadcast_to(np.asarray(bound, dtype=np.float64), (len(T),)) ** 2
+        out[ok] = ub[ok]
+        todo = np.flatnonzero(~ok)
     # the largest squared distance of two of the p values, in chunks (the (chunk, p, p) temporaries stay in
     # the cache: measured 13 ms for 5000 elements against 25-270 ms in one block)
-    out = np.empty(len(T))
-    for lo in range(0, len(T), _CHUNK):
-        c = comp[lo:lo + _CHUNK]
+    for lo in range(0, len(todo), _CHUNK):
+        sel = todo[lo:lo + _CHUNK]
+        c = comp[sel]
         sq = np.einsum("mpk,mpk->mp", c, c)
         d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(c, c.transpose(0, 2, 1))
-        out[lo:lo + _CHUNK] = d2.max(axis=(1, 2))
+        out[sel] = d2.max(axis=(1, 2))
     return np.sqrt(np.maximum(out, 0.0))
 
 
@@ -443,7 +456,7 @@ def smooth_delaunay(
         v = np.zeros(len(chk))
         cert, ub = _certified(lips, P, Tc, ra[chk], alpha)
         v[cert] = ub
-        v[~cert] = _lattice_variation(model, P, Tc[~cert], ra[chk][~cert])
+        v[~cert] = _lattice_variation(model, P, Tc[~cert], ra[chk][~cert], alpha)
         over = np.flatnonzero(~bad & (v > alpha))
         if len(over):
             need = [int(chk[j]) for j in over if int(chk[j]) not in v_old]

@@ -200,3 +200,21 @@ def test_lipschitz_certified_elements_are_within_the_bound() -> None:
     ref = element_variation(m, model)
     mine = dl._lattice_variation(model, m.points, m.blocks[0].nodes, m.element_region)
     assert np.allclose(mine, ref, rtol=0, atol=1e-12)
+
+
+def test_range_bound_is_an_upper_bound_that_decides_like_the_pairwise_distances() -> None:
+    """``_lattice_variation(..., bound)``: where the ranges certify an element it reports their bound (>=
+    its d_max, <= bound); elsewhere its d_max; so ``value > bound`` exactly when ``d_max > bound``. Paper
+    example (three materials, the bound is not tight there) and VM305 (two: tight)."""
+    for name, res, alpha in (("paper_h2", 5, 0.1), ("vm305_plate", 4, 0.05)):
+        model, tree = _tree(name, res, alpha)
+        tri = _delaunay(model, tree)
+        exact = dl._lattice_variation(model, tri.points, tri.triangles, tri.tri_region)
+        for b in (0.5 * alpha, alpha):
+            fast = dl._lattice_variation(model, tri.points, tri.triangles, tri.tri_region, b)
+            assert np.all(fast >= exact - 1e-12)
+            assert np.array_equal(fast > b, exact > b)
+            assert np.all((fast == exact) | (fast <= b))
+        if name == "vm305_plate":
+            assert np.allclose(dl._lattice_variation(model, tri.points, tri.triangles, tri.tri_region, 1.0), exact,
+                               rtol=1e-9, atol=1e-12)
