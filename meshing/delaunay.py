@@ -12,9 +12,11 @@ removed); what differs:
 - refinement by alpha asks for the area that would bring an element to ``DELAUNAY_TARGET`` x its bound
   (variation ~ element size, so area ~ (bound / variation)^2 x area), clipped to
   ``DELAUNAY_SHRINK`` of its area: Triangle splits an element above the area it is given into pieces
-  well below it (measured: an area request of exactly the bound leaves the elements at a median 0.6 of
-  alpha, the zone's 0.8 x bound with at most half the area at 0.37-0.61), so the request aims above the
-  bound; the elements still above it are caught by the next pass. After ``DELAUNAY_GENTLE_PASSES``
+  well below it, so the request aims above the bound; the elements still above it are caught by the next
+  pass (measured, median / 90th percentile of the elements' variation over alpha: VM305 0.61 / 0.77 with
+  the zone's request (0.8 x bound, at most half the area), 0.71 / 0.92 with this one; the paper example
+  and the plate, where the boundary sets most sizes, 0.37 / 0.68 and 0.37 / 0.67 before, 0.23 / 0.82
+  and 0.31 / 0.74 after). After ``DELAUNAY_GENTLE_PASSES``
   passes the zone's conservative request (0.8 x bound, at most half the area) takes over, so that the
   passes end.
 
@@ -48,8 +50,10 @@ log = logging.getLogger("hetcad")
 
 DELAUNAY_TARGET = 1.3
 """Refinement by alpha asks Triangle for ``(DELAUNAY_TARGET * bound / variation)^2`` x the element's area
-(measured on the paper example, VM305 and the plate with holes: 0.8, the zone's factor, 2266 / 5930 / 2075
-elements; 1.0: 1998 / 4606 / 1891; 1.3: 1898 / 3954 / 1821; 1.5 and 2.0 no fewer, more passes)."""
+(measured on the paper example (7, 0.1), VM305 (5, 0.05) and the plate with holes (6, 0.1), elements:
+the zone's 0.8 with the area clipped to 0.05-0.5: 2266 / 5930 / 2075; 1.0 and 0.05-0.8: 1998 / 4606 /
+1891; 1.3 and 0.05-0.9: 1898 / 3954 / 1821 in 3-4 passes; 1.5 and 2.0: 1896-1908 / 3874-3928 / 1807-1817,
+no better; every one of them within alpha and 26 degrees)."""
 
 DELAUNAY_SHRINK = (0.05, 0.9)
 """The area request as a fraction of the element's present area is clipped to this range."""

@@ -4,7 +4,7 @@ The same invariants as the default (templates) mesh: conforming, every element i
 object tiled, boundary chords within the chord tolerance, every element's composition variation within
 alpha (28-point lattice, :func:`meshing.verify.element_variation`) outside leaves the depth limit kept
 above alpha, smallest angle >= 20 degrees; and what the option is for: fewer elements than the templates
-for the same guarantee on the paper's example (measured: 2266 against 3054 at resolution 7, alpha 0.1).
+for the same guarantee on the paper's example (measured: 1898 against 3054 at resolution 7, alpha 0.1).
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def test_delaunay_needs_fewer_elements_than_templates_for_the_same_guarantee() -
     tpl = hc.mesh_model(ex.model, 7, 0.1)
     dl = hc.mesh_model(ex.model, 7, 0.1, triangulation="delaunay")
     _check(dl, ex.model, 0.1)
-    assert dl.mesh.n_elements < 0.85 * tpl.mesh.n_elements, (dl.mesh.n_elements, tpl.mesh.n_elements)
+    assert dl.mesh.n_elements < 0.7 * tpl.mesh.n_elements, (dl.mesh.n_elements, tpl.mesh.n_elements)
     # deterministic: the same input gives the same mesh
     again = hc.mesh_model(ex.model, 7, 0.1, triangulation="delaunay").mesh
     assert np.array_equal(again.points, dl.mesh.points)
