@@ -1199,13 +1199,19 @@ def triangulate(
                 zpolys = np.concatenate([polys, rpoly])
                 zreg = np.concatenate([preg, tree.region[ring].astype(np.int64)])
                 zleaf = np.concatenate([pleaf, ring.astype(np.int64)])
-                zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                    model.tolerances.area, protected, zone_area=z_area, var_cache=var_cache)
+                if all_zone:
+                    from meshing.delaunay import refine_delaunay
+
+                    zres = refine_delaunay(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
+                                           model.tolerances.area, protected, zone_area=z_area)
+                else:
+                    zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
+                                        model.tolerances.area, protected, zone_area=z_area, var_cache=var_cache)
                 if zres is None:
                     break
                 new_xy = zres[3]
                 grow = np.zeros(len(tl_), bool)
-                if len(new_xy):
+                if len(new_xy) and not all_zone:  # with every leaf in the zone none can join
                     _, hit = tst.query(shapely.points(new_xy), predicate="dwithin", distance=tol)
                     grow[hit] = True
                     grow &= ~in_ring

@@ -1,0 +1,478 @@
+"""The whole-object quality Delaunay run of ``triangulation="delaunay"`` (``triangulate(ring_layers=None)``).
+
+:func:`meshing.triangulate.triangulate` gathers the pieces (every kept leaf: the cut leaves clipped with
+the regions, the others whole) and calls :func:`refine_delaunay` instead of the zone run
+(``_refine_zone``) when every leaf is in the zone. The PSLG is the zone's (leaf sides between two pieces
+of one region dropped, boundary and interface chords kept; crossings that only served dropped sides
+removed); what differs:
+
+- one region seed per set of pieces joined by dropped sides (an area of Triangle's between segments), not
+  one per piece (Triangle spreads every seed over its whole area: the plain CDT that finds the hole
+  points and the first quality run took 7-8 ms with thousands of seeds on the paper example, 1 ms now);
+- refinement by alpha asks for the area that would bring an element to ``DELAUNAY_TARGET`` x its bound
+  (variation ~ element size, so area ~ (bound / variation)^2 x area), clipped to
+  ``DELAUNAY_SHRINK`` of its area: Triangle splits an element above the area it is given into pieces
+  well below it, so the request aims above the bound; the elements still above it are caught by the next
+  pass (measured, median / 90th percentile of the elements' variation over alpha: VM305 0.61 / 0.77 with
+  the zone's request (0.8 x bound, at most half the area), 0.71 / 0.92 with this one; the paper example
+  and the plate, where the boundary sets most sizes, 0.37 / 0.68 and 0.37 / 0.67 before, 0.23 / 0.82
+  and 0.31 / 0.74 after). After ``DELAUNAY_GENTLE_PASSES``
+  passes the zone's conservative request (0.8 x bound, at most half the area) takes over, so that the
+  passes end.
+
+An element a pass leaves unchanged keeps its sampled variation (by its vertex numbers), and the 28-point
+variations are reduced in chunks that stay in the cache.
+
+:func:`smooth_delaunay` is the smoothing of this mode (see there).
+
+Measured (resolution / alpha of the benchmark, elements before -> after): paper example H2 (7, 0.1)
+2266 -> 1898, VM305 (5, 0.05) 5930 -> 3954, plate with holes (6, 0.1) 2075 -> 1821, same guarantee
+(every element's variation on the 28-point lattice within alpha, smallest angle >= 26 degrees).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+import shapely
+from numpy.typing import NDArray
+
+from meshing.protocol import MeshableModel
+from meshing.tree import MaterialQuadtree
+from meshing.variation import variation_values
+
+__all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
+           "DELAUNAY_PASSES", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
+
+log = logging.getLogger("hetcad")
+
+DELAUNAY_TARGET = 1.3
+"""Refinement by alpha asks Triangle for ``(DELAUNAY_TARGET * bound / variation)^2`` x the element's area
+(measured on the paper example (7, 0.1), VM305 (5, 0.05) and the plate with holes (6, 0.1), elements:
+the zone's 0.8 with the area clipped to 0.05-0.5: 2266 / 5930 / 2075; 1.0 and 0.05-0.8: 1998 / 4606 /
+1891; 1.3 and 0.05-0.9: 1898 / 3954 / 1821 in 3-4 passes; 1.5 and 2.0: 1896-1908 / 3874-3928 / 1807-1817,
+no better; every one of them within alpha and 26 degrees)."""
+
+DELAUNAY_SHRINK = (0.05, 0.9)
+"""The area request as a fraction of the element's present area is clipped to this range."""
+
+DELAUNAY_GENTLE_PASSES = 10
+"""Passes with the request above; later passes use the zone's (0.8 x bound, between 0.05 and 0.5 of the
+area), which shrinks every element left above alpha at least by half."""
+
+DELAUNAY_PASSES = 24
+"""Refinement passes at most (the elements still above alpha after them stay so; none measured)."""
+
+DELAUNAY_PASS_CACHE = True
+"""An element that a refinement pass leaves unchanged keeps its leaf, region check and sampled variation
+(the same result as evaluating every pass afresh, which ``False`` does)."""
+
+
+def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64], sides: NDArray[np.float64],
+          Pt: Any, tol: float, protected: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, int]] | None:
+    """The zone's PSLG (as ``_refine_zone`` builds it): ``(segments (s, 2) ids of Pt, component (p,) of each
+    piece (pieces joined by dropped sides), counts)`` or ``None`` when a piece vertex is not a global point."""
+    rings, ring_piece = shapely.get_rings(polys, return_index=True)
+    coords, cidx = shapely.get_coordinates(rings, return_index=True)
+    last = np.r_[cidx[1:] != cidx[:-1], True]
+    coords, cidx = coords[~last], cidx[~last]
+    d, gid = Pt.tree.query(coords, distance_upper_bound=tol)
+    if not np.all(np.isfinite(d)):
+        return None
+    gid = gid.astype(np.int64)
+    nxt = np.arange(len(gid)) + 1
+    ends = np.r_[cidx[1:] != cidx[:-1], True]
+    starts = np.flatnonzero(np.r_[True, cidx[1:] != cidx[:-1]])
+    nxt[ends] = starts
+    a, b = gid, gid[nxt]
+    epiece = ring_piece[cidx]
+    ok = a != b
+    a, b, epiece = a[ok], b[ok], epiece[ok]
+    key = np.sort(np.column_stack([a, b]), axis=1)
+    ereg = preg[epiece]
+    order = np.lexsort((ereg, key[:, 1], key[:, 0]))
+    key, ereg = key[order], ereg[order]
+    uk, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    rmin = np.full(len(uk), np.iinfo(np.int64).max)
+    rmax = np.full(len(uk), -1)
+    np.minimum.at(rmin, inv, ereg)
+    np.maximum.at(rmax, inv, ereg)
+    drop = (cnt == 2) & (rmin == rmax)
+    S = uk[~drop]
+    # pieces joined by a dropped side lie in one area of Triangle's (bounded by segments): one region seed
+    # per such component is enough (Triangle spreads every seed over its whole area: thousands of seeds,
+    # one per piece, cost 6-7 ms of the 8 of the first run on the paper example)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    ep = epiece[order]
+    de = np.flatnonzero(drop[inv])
+    de = de[np.argsort(inv[de], kind="stable")].reshape(-1, 2)  # the two pieces of each dropped side
+    n_p = len(polys)
+    graph = coo_matrix((np.ones(len(de)), (ep[de[:, 0]], ep[de[:, 1]])), shape=(n_p, n_p))
+    _, label = connected_components(graph, directed=False)
+    # points that only served the dropped sides go (the two chord halves become one chord again when it
+    # is not longer than the local leaf side)
+    eside = np.full(len(uk), np.inf)
+    np.minimum.at(eside, inv, sides[pleaf[epiece[order]]])
+    S_side = eside[~drop]
+    prot = protected if len(protected) >= len(Pt.xy) else np.pad(protected, (0, len(Pt.xy) - len(protected)))
+    n_removed = 0
+    for _ in range(16):
+        if len(S) == 0:
+            break
+        deg = np.bincount(S.ravel(), minlength=len(Pt.xy))
+        cand = (deg == 2) & ~prot[: len(deg)]
+        ends_ = np.column_stack([S.ravel(), np.repeat(np.arange(len(S)), 2)])  # (vertex, segment)
+        ends_ = ends_[cand[ends_[:, 0]]]
+        if len(ends_) == 0:
+            break
+        o = np.argsort(ends_[:, 0], kind="stable")
+        ends_ = ends_[o]
+        B = ends_[0::2, 0]
+        s1, s2 = ends_[0::2, 1], ends_[1::2, 1]
+        A = np.where(S[s1, 0] == B, S[s1, 1], S[s1, 0])
+        C = np.where(S[s2, 0] == B, S[s2, 1], S[s2, 0])
+        AC = Pt.xy[C] - Pt.xy[A]
+        L = np.hypot(AC[:, 0], AC[:, 1])
+        AB = Pt.xy[B] - Pt.xy[A]
+        off = np.abs(AC[:, 0] * AB[:, 1] - AC[:, 1] * AB[:, 0]) / np.maximum(L, 1e-300)
+        sl = np.minimum(S_side[s1], S_side[s2])
+        ok = (A != C) & (L <= sl) & (off <= 4 * tol)
+        okv = np.zeros(len(Pt.xy), bool)
+        okv[B[ok]] = True
+        ok &= ~(okv[A] & (A < B)) & ~(okv[C] & (C < B))
+        if not ok.any():
+            break
+        rm = np.zeros(len(S), bool)
+        rm[s1[ok]] = True
+        rm[s2[ok]] = True
+        S = np.vstack([S[~rm], np.sort(np.column_stack([A[ok], C[ok]]), axis=1)])
+        S_side = np.concatenate([S_side[~rm], sl[ok]])
+        n_removed += int(ok.sum())
+    return S, label, {"n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed}
+
+
+def refine_delaunay(
+    model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
+    pleaf: NDArray[np.int64], Pt: Any, tol: float, min_angle: float, area_tol: float,
+    protected: NDArray[np.bool_], zone_area: float = float("inf"),
+    max_passes: int = DELAUNAY_PASSES,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any], NDArray[np.float64]] | None:
+    """One quality Triangle run over all ``polys`` (pieces: shapely polygons whose vertices are points of
+    ``Pt``; ``preg`` / ``pleaf`` (p,) their region and leaf), refined until every element meets alpha (see
+    the module docstring) and, for a finite ``zone_area``, is not larger than ``zone_area`` x the square of
+    the side of the leaf holding its centroid. An element that a refinement pass leaves as it was (the same three vertex numbers: Triangle
+    keeps the numbers of its vertices) keeps its leaf, region check and sampled variation.
+
+    Returns (triangles (t, 3) ids (Steiner points numbered from ``len(Pt.xy)``), regions (t,), info, new
+    points (n, 2)) or ``None`` when Triangle's result does not tile the pieces (the caller then uses the
+    per-leaf refinement).
+    """
+    import triangle as _triangle  # Shewchuk's Triangle (see meshing.triangulate for its licence)
+
+    n_p = len(polys)
+    sides = tree.sides()
+    built = _pslg(polys, preg, pleaf, sides, Pt, tol, protected)
+    if built is None:
+        log.debug("triangulate: delaunay run rejected: a piece vertex is not a global point")
+        return None
+    S, label, pinfo = built
+    uid, Sl = np.unique(S, return_inverse=True)
+    Sl = Sl.reshape(-1, 2)
+    Vx = Pt.xy[uid]
+    n_in = len(Vx)
+    _, first = np.unique(label, return_index=True)
+    seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys[first])), preg[first] + 1.0,
+                             np.zeros(len(first))])
+    inp: dict[str, Any] = {"vertices": Vx, "segments": Sl.astype(np.int32), "regions": seeds}
+    pst = shapely.STRtree(polys)
+    try:
+        # a plain CDT first: its triangles outside every piece give the hole points (the object's holes,
+        # and the gaps the pieces leave where a sliver was dropped: a gap without a hole point would be
+        # refined for quality, without end at its small angles; with a few region seeds this run costs
+        # 0.2-0.8 ms on the benchmark models, holes from the region polygons 0.1-0.7 ms)
+        for _attempt in range(2):
+            res0 = _triangle.triangulate(inp, "pYYAQ")
+            t0_ = np.asarray(res0.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+            a0 = np.asarray(res0.get("triangle_attributes", np.zeros((len(t0_), 1)))).reshape(-1).round()
+            v0 = np.asarray(res0["vertices"], dtype=np.float64)
+            holes = v0[t0_[a0 == 0]].mean(axis=1) if (a0 == 0).any() else np.zeros((0, 2))
+            # a hole point inside a piece: an area between segments that no seed reached (a component the
+            # segments split): seed every piece, as the zone does
+            if _attempt or not len(holes) or not len(pst.query(shapely.points(holes), predicate="within")[0]):
+                break
+            seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys)), preg + 1.0,
+                                     np.zeros(n_p)])
+            inp["regions"] = seeds
+        if len(holes):
+            inp["holes"] = holes
+        res = _triangle.triangulate(inp, f"pq{min_angle:.6g}AQ")
+    except Exception:  # pragma: no cover - Triangle refused the input
+        log.debug("triangulate: delaunay run rejected: Triangle refused the PSLG")
+        return None
+
+    boxes = tree.boxes()
+    alpha = float(tree.alpha)
+    n_passes = 0
+    n_size = n_fid = 0
+    n_var_evaluated = n_var_cached = n_var_certified = 0
+    lips = _lipschitz(model)
+    # per element of the previous pass (keyed by its sorted vertex numbers: Triangle keeps the numbers of
+    # the vertices it had): its leaf, whether it lies in a piece of its region, its sampled variation
+    prev_key = np.zeros(0, np.int64)
+    prev_leaf = np.zeros(0, np.int64)
+    prev_same = np.zeros(0, bool)
+    prev_var = np.zeros(0)
+    while True:
+        tv = np.asarray(res["vertices"], dtype=np.float64)
+        tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+        att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
+        if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
+            log.debug("triangulate: delaunay run rejected: Triangle changed or dropped input vertices")
+            return None
+        inside = att > 0
+        e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
+        ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        st = np.sort(tt, axis=1)
+        key = (st[:, 0] * 2**21 + st[:, 1]) * 2**21 + st[:, 2] if (DELAUNAY_PASS_CACHE and len(tv) < 2**21) else None
+        if key is not None and len(prev_key):
+            pos = np.minimum(np.searchsorted(prev_key, key), len(prev_key) - 1)
+            known = prev_key[pos] == key
+        else:
+            pos = np.zeros(len(tt), np.int64)
+            known = np.zeros(len(tt), bool)
+        leaf = np.full(len(tt), -1, dtype=np.int64)
+        same = np.zeros(len(tt), bool)
+        leaf[known] = prev_leaf[pos[known]]
+        same[known] = prev_same[pos[known]]
+        idx = np.flatnonzero(inside & ~known)
+        c = tv[tt[idx]].mean(axis=1)
+        qi, pj = pst.query(shapely.points(c), predicate="intersects")
+        leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
+        # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
+        # tangency, can let a region's attribute flood the wrong side): else the caller falls back
+        same[idx[qi[preg[pj] == att[idx[qi]] - 1]]] = True
+        if np.any(inside & ~same & (ar > area_tol)):
+            log.debug("triangulate: delaunay run rejected: an element lies outside its region's pieces")
+            return None
+        var_all = np.full(len(tt), np.nan)
+        var_all[known] = prev_var[pos[known]]
+        if key is not None:
+            o = np.argsort(key)
+            prev_key, prev_leaf, prev_same = key[o], leaf[o], same[o]
+        if n_passes >= max_passes:
+            break
+        has = leaf >= 0
+        s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
+        too_big = inside & has & (ar > zone_area * s * s)
+        # elements not inside the leaf holding their centroid: sample their variation
+        bx = boxes[np.maximum(leaf, 0)]
+        slack = (1e-9 * np.where(has, s, 0.0))[:, None]
+        X, Y = tv[tt][:, :, 0], tv[tt][:, :, 1]
+        inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
+                              & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
+        span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
+        bad_fid = np.zeros(len(tt), bool)
+        fid_shrink = np.ones(len(tt))
+        if len(span) and alpha > 0:
+            var = var_all[span]
+            lf = leaf[span]
+            # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
+            thr = np.where(tree.above_alpha[lf], np.maximum(alpha, tree.dmax[lf]), alpha)
+            todo = np.flatnonzero(np.isnan(var))
+            n_var_cached += len(span) - len(todo)
+            if len(todo):
+                # certified by the region's Lipschitz bound: L x diameter <= bound (kept as the variation:
+                # an upper bound, below the bound)
+                cert = _certified(lips, tv, tt[span[todo]], att[span[todo]] - 1, thr[todo])
+                var[todo[cert[0]]] = cert[1]
+                todo = todo[~cert[0]]
+                n_var_certified += int(cert[0].sum())
+            if len(todo):
+                var[todo] = _lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1, thr[todo])
+                n_var_evaluated += len(todo)
+            var_all[span] = var
+            bad = var > thr
+            bad_fid[span[bad]] = True
+            if n_passes < DELAUNAY_GENTLE_PASSES:
+                f, lo, hi = DELAUNAY_TARGET, DELAUNAY_SHRINK[0], DELAUNAY_SHRINK[1]
+            else:
+                f, lo, hi = 0.8, 0.05, 0.5
+            fid_shrink[span[bad]] = np.clip((f * thr[bad] / var[bad]) ** 2, lo, hi)
+        if key is not None:
+            prev_var = var_all[o]
+        if not (too_big.any() or bad_fid.any()):
+            break
+        n_size += int(too_big.sum())
+        n_fid += int(bad_fid.sum())
+        lim = np.full(len(tt), -1.0)
+        lim[too_big] = 0.9 * zone_area * s[too_big] ** 2
+        lim[bad_fid] = fid_shrink[bad_fid] * ar[bad_fid]
+        res = dict(res)
+        res["triangle_max_area"] = lim
+        res.pop("regions", None)
+        try:
+            res = _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
+        except Exception:  # pragma: no cover
+            log.debug("triangulate: delaunay run rejected: Triangle refused a refinement pass")
+            return None
+        n_passes += 1
+    tt, att = tt[inside], att[inside] - 1
+    ar = ar[inside]
+    got = np.bincount(att, weights=ar, minlength=model.n_regions)
+    want = np.bincount(preg, weights=shapely.area(polys), minlength=model.n_regions)
+    if not np.all(np.abs(got - want) <= np.maximum(area_tol * n_p, 1e-9 * want)):
+        log.debug("triangulate: delaunay run rejected: the result does not tile the pieces (area per region)")
+        return None
+    used = np.zeros(len(tv), bool)
+    used[tt.ravel()] = True
+    used[:n_in] = True
+    newpos = np.cumsum(used) - 1
+    n_new = int(used[n_in:].sum())
+    g = np.concatenate([uid.astype(np.int64), len(Pt.xy) + np.arange(n_new, dtype=np.int64)])
+    info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
+            "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
+            "n_variation_cached": n_var_cached,
+            "n_variation_certified": n_var_certified, "n_holes": int(len(holes)),
+            "n_region_seeds": int(len(seeds))}
+    return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
+
+
+DELAUNAY_SMOOTH_MARGIN = 1.0
+"""``triangulation="delaunay"`` smooths only the nodes of the elements whose smallest angle is below the
+quality bound + this (degrees; with the default bound of 26: 27) and the elements around them: Triangle's
+elements are Delaunay with angles >= the bound already. Measured (paper example (7, 0.1) / plate with
+holes (6, 0.1); smallest angle, 1st percentile of the elements' smallest angles, smoothing seconds):
+no smoothing 26.1 / 26.0, 26.8 / 26.2; margin 1: 26.2 / 26.1, 27.3 / 26.7, 0.018 / 0.026; margin 4:
+26.6 / 26.1, 28.5 / 27.0, 0.057 / 0.059; every node (margin inf): 26.6 / 26.1, 28.4 / 27.3, 0.084 / 0.11."""
+
+
+def _lipschitz(model: MeshableModel) -> NDArray[np.float64]:
+    """``(r,)`` each region's Lipschitz bound of the variation (``inf`` where the model knows none)."""
+    f = getattr(model, "lipschitz", None)
+    out = []
+    for r in range(model.n_regions):
+        v = None if f is None else f(r)
+        out.append(np.inf if v is None else float(v))
+    return np.asarray(out, dtype=np.float64)
+
+
+def _certified(lips: NDArray[np.float64], P: NDArray[np.float64], T: NDArray[np.int64], reg: NDArray[np.int64],
+               bound: NDArray[np.float64] | float) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
+    """Triangles ``T`` whose variation the Lipschitz bound certifies (``L x longest edge <= bound``: the
+    longest edge is the diameter of a triangle), and that upper bound for them."""
+    X = P[T]
+    diam = np.sqrt(np.max([((X[:, i] - X[:, j]) ** 2).sum(1) for i, j in ((0, 1), (1, 2), (2, 0))], axis=0))
+    ub = lips[reg] * diam
+    ok = ub <= bound
+    return ok, ub[ok]
+
+
+def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[np.int64],
+                       reg: NDArray[np.int64], bound: NDArray[np.float64] | float | None = None) -> NDArray[np.float64]:
+    """``(t,)`` d_max of triangles ``T`` on the 28-point lattice (what the guarantee is measured on).
+
+    With ``bound`` (scalar or ``(t,)``), an element whose values' ranges already give
+    ``sqrt(sum_k range_k^2) <= bound`` (an upper bound of every distance between two of its values) gets
+    that upper bound instead of its d_max, without the pairwise distances: for two materials
+    (compositions summing to 1) the two are equal; the caller compares with ``bound`` only."""
+    from meshing.verify import lattice_barycentric
+
+    if len(T) == 0:
+        return np.zeros(0)
+    bary = lattice_barycentric(6)
+    pts = np.einsum("pc,mcd->mpd", bary, P[T])
+    p = pts.shape[1]
+    comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(reg, p))).reshape(len(T), p, -1)
+    out = np.full(len(T), np.nan)
+    todo = np.arange(len(T))
+    if bound is not None:
+        rng = comp.max(axis=1) - comp.min(axis=1)
+        ub = np.einsum("mk,mk->m", rng, rng)
+        ok = ub <= np.broadcast_to(np.asarray(bound, dtype=np.float64), (len(T),)) ** 2
+        out[ok] = ub[ok]
+        todo = np.flatnonzero(~ok)
+    # the largest squared distance of two of the p values, in chunks (the (chunk, p, p) temporaries stay in
+    # the cache: measured 13 ms for 5000 elements against 25-270 ms in one block)
+    for lo in range(0, len(todo), _CHUNK):
+        sel = todo[lo:lo + _CHUNK]
+        c = comp[sel]
+        sq = np.einsum("mpk,mpk->mp", c, c)
+        d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(c, c.transpose(0, 2, 1))
+        out[sel] = d2.max(axis=(1, 2))
+    return np.sqrt(np.maximum(out, 0.0))
+
+
+_CHUNK = 256
+
+
+def smooth_delaunay(
+    model: MeshableModel, points: NDArray[np.float64], triangles: NDArray[np.int64],
+    tri_region: NDArray[np.int64], curve_nodes: list[NDArray[np.int64]], fixed: NDArray[np.bool_], *,
+    alpha: float, chord_tolerance: float, iterations: int = 2, below: float = 26.0 + DELAUNAY_SMOOTH_MARGIN,
+) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """Smoothing of a ``triangulation="delaunay"`` mesh: :func:`meshing.smooth.smooth` on the nodes of the
+    elements whose smallest angle is below ``below`` degrees (the caller: the quality bound +
+    :data:`DELAUNAY_SMOOTH_MARGIN`; 0: every node) and their incident elements, no edge flips (the mesh
+    is Delaunay), then a check on the 28-point lattice (the smoothing's own fidelity test samples 10
+    points per triangle, and the refinement leaves elements close to alpha; elements that the region's
+    Lipschitz bound certifies are not sampled): a changed element that is inverted, varies more than ``max(alpha, its variation before)``
+    or lost smallest angle below ``min(its angle before, 26 degrees)`` gets its nodes back, repeated until
+    none does (all nodes back is the unsmoothed mesh). Returns the new points ``(n, 2)`` and statistics
+    (``smooth``'s, plus ``active_elements``, ``reverted_nodes``)."""
+    from meshing.smooth import smooth as _smooth
+    from meshing.triangulate import _tri_min_angle
+
+    below = float(below)
+    P0 = np.asarray(points, dtype=np.float64)
+    T = np.asarray(triangles, dtype=np.int64)
+    ang0 = _tri_min_angle(P0, T)
+    mov = np.zeros(len(P0), bool)
+    mov[T[ang0 < below].ravel() if below > 0 else T.ravel()] = True
+    mov &= ~fixed
+    act = mov[T].any(axis=1)
+    if not act.any() or iterations <= 0:
+        return P0.copy(), {"active_elements": 0, "reverted_nodes": 0}
+    Ta, ra = T[act], tri_region[act]
+    P, stats = _smooth(model, P0, Ta, ra, curve_nodes, fixed | ~mov, alpha=alpha,
+                       chord_tolerance=chord_tolerance, iterations=iterations)
+    stats.pop("variation", None)
+    a0 = ang0[act]
+    lips = _lipschitz(model)
+    v_old: dict[int, float] = {}
+    n_rev = 0
+    for _ in range(len(P0) + 1):  # each round puts at least one node back: it terminates
+        moved = np.any(P != P0, axis=1)
+        chk = np.flatnonzero(moved[Ta].any(axis=1))
+        if len(chk) == 0:
+            break
+        Tc = Ta[chk]
+        e1, e2 = P[Tc[:, 1]] - P[Tc[:, 0]], P[Tc[:, 2]] - P[Tc[:, 0]]
+        area = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        e1o, e2o = P0[Tc[:, 1]] - P0[Tc[:, 0]], P0[Tc[:, 2]] - P0[Tc[:, 0]]
+        area0 = e1o[:, 0] * e2o[:, 1] - e1o[:, 1] * e2o[:, 0]
+        bad = np.sign(area) != np.sign(area0)
+        bad |= _tri_min_angle(P, Tc) < np.minimum(a0[chk], 26.0) - 1e-9
+        v = np.zeros(len(chk))
+        cert, ub = _certified(lips, P, Tc, ra[chk], alpha)
+        v[cert] = ub
+        v[~cert] = _lattice_variation(model, P, Tc[~cert], ra[chk][~cert], alpha)
+        over = np.flatnonzero(~bad & (v > alpha))
+        if len(over):
+            need = [int(chk[j]) for j in over if int(chk[j]) not in v_old]
+            if need:
+                vo = _lattice_variation(model, P0, Ta[need], ra[need])
+                v_old.update(zip(need, vo.tolist()))
+            bad[over] = v[over] > np.array([max(alpha, v_old[int(chk[j])]) for j in over]) + 1e-12
+        if not bad.any():
+            break
+        back = np.unique(Tc[bad].ravel())
+        back = back[moved[back]]
+        P[back] = P0[back]
+        n_rev += len(back)
+    stats.update(active_elements=int(act.sum()), reverted_nodes=int(n_rev))
+    return P, stats
