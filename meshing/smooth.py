@@ -31,8 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hetcad.errors import MeshingError
+from meshing.pointmemo import point_values
 from meshing.protocol import MeshableModel
-from meshing.variation import variation_values
 
 __all__ = ["smooth", "flip_edges", "independent_sets"]
 
@@ -83,7 +83,8 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     W = _BARY if E.shape[1] == 3 else _BIL
     pts = np.einsum("pc,mcd->mpd", W, P[E])
     p = W.shape[0]
-    comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(reg, p))).reshape(len(E), p, -1)
+    # neighbours share sample points (vertices, side midpoints): each distinct point is evaluated once
+    comp = point_values(model, pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, -1)
     best = np.zeros(len(E))
     for i in range(p - 1):
         d = comp[:, i + 1:, :] - comp[:, i:i + 1, :]

@@ -62,6 +62,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from hetcad.errors import MeshingError
+from meshing.pointmemo import RowMemo, point_values
 from meshing.protocol import Discretisation, MeshableModel
 from meshing.tree import MaterialQuadtree, QuadrantType
 from meshing.variation import variation_values
@@ -155,8 +156,11 @@ so a higher bound would make Triangle split every template side next to the zone
 """Template triangles (local node numbers, CCW) for each of the 16 hanging-midpoint configurations."""
 
 ZONE_VARIATION_CACHE = True
-"""Keep the sampled variation of every zone element across refinement passes and rounds (keyed by its
-vertices and region; same mesh, far fewer composition evaluations). False: evaluate every pass afresh."""
+"""Keep the sampled variation of every zone element across refinement passes and rounds and, within a
+round, the piece holding every element's centroid (both keyed by the element's vertices and region), and
+evaluate each distinct lattice point of a pass once (neighbours share the points of their common sides);
+same mesh, far fewer composition evaluations and point-in-piece queries. False: evaluate every pass
+afresh (the reference of the tests)."""
 
 
 @dataclass
@@ -516,7 +520,7 @@ def _refine_zone(
     model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
     pleaf: NDArray[np.int64], Pt: _Points, tol: float, min_angle: float, area_tol: float,
     protected: NDArray[np.bool_], max_passes: int = 6, zone_area: float = ZONE_AREA,
-    var_cache: dict[bytes, float] | None = None,
+    var_cache: RowMemo | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any]] | None:
     """Quality triangulation of the whole cut zone (all CDT pieces) in ONE Triangle run.
 
@@ -536,10 +540,12 @@ def _refine_zone(
     (void, templates) is found by a plain CDT first: its triangles' centroids are Triangle's holes.
 
     ``var_cache`` (kept by the caller across the zone's rounds) maps an element (its three vertices in
-    Triangle's order and its region, as bytes) to its sampled variation: refinement passes and later
-    rounds re-create most elements unchanged, and their compositions are not evaluated again (the
-    variation is a function of those bytes only, so the result is the same as without the cache);
-    ``None``: every pass evaluates all its elements.
+    Triangle's order and its region, by their bits; a :class:`meshing.pointmemo.RowMemo` of width 7) to
+    its sampled variation: refinement passes and later rounds re-create most elements unchanged, and their
+    compositions are not evaluated again (the variation is a function of those bits only, so the result is
+    the same as without the cache). With it, each distinct lattice point of a pass is evaluated once
+    (:func:`meshing.pointmemo.point_values`) and the piece holding each element's centroid is remembered
+    across the passes of this call. ``None``: every pass evaluates all its elements and points.
 
     Returns (triangles, regions, info, new points) or ``None`` when Triangle's result does not tile the pieces (the
     caller then falls back to the per-leaf refinement).
@@ -647,6 +653,7 @@ def _refine_zone(
     n_passes = 0
     n_size = n_fid = 0
     n_var_evaluated = n_var_cached = 0
+    loc_memo = RowMemo(7) if var_cache is not None else None  # element -> (leaf, in a piece of its region)
     while True:
         tv = np.asarray(res["vertices"], dtype=np.float64)
         tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
@@ -655,17 +662,30 @@ def _refine_zone(
             log.debug("triangulate: zone run rejected: Triangle changed or dropped input vertices")
             return None
         inside = att > 0
-        c = tv[tt].mean(axis=1)
         e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
         ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
         idx = np.flatnonzero(inside)
-        qi, pj = pst.query(shapely.points(c[idx]), predicate="intersects")
+        # element key rows (vertices in Triangle's order, region), by position in idx
+        ekey = np.column_stack([tv[tt[idx]].reshape(-1, 6), (att[idx] - 1).astype(np.float64)])
+        kpos = np.full(len(tt), -1, dtype=np.int64)
+        kpos[idx] = np.arange(len(idx))
         leaf = np.full(len(tt), -1, dtype=np.int64)
-        leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
+        same = np.zeros(len(tt), bool)
+        lslot = loc_memo.lookup(ekey) if loc_memo is not None else np.full(len(idx), -1, np.int64)
+        known = lslot >= 0
+        if known.any():
+            lv = loc_memo.values(lslot[known])  # type: ignore[union-attr]
+            leaf[idx[known]] = lv[:, 0].astype(np.int64)
+            same[idx[known]] = lv[:, 1] > 0
+        nidx = idx[~known]
+        c = tv[tt[nidx]].mean(axis=1)
+        qi, pj = pst.query(shapely.points(c), predicate="intersects")
+        leaf[nidx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
         # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
         # tangency, can let a region's attribute flood the wrong side): else the caller falls back
-        same = np.zeros(len(tt), bool)
-        same[idx[qi[preg[pj] == att[idx[qi]] - 1]]] = True
+        same[nidx[qi[preg[pj] == att[nidx[qi]] - 1]]] = True
+        if loc_memo is not None and len(nidx):
+            loc_memo.add(ekey[~known], np.column_stack([leaf[nidx], same[nidx]]).astype(np.float64))
         if np.any(inside & ~same & (ar > area_tol)):
             log.debug("triangulate: zone run rejected: an element lies outside its region's pieces")
             return None
@@ -684,23 +704,27 @@ def _refine_zone(
         bad_fid = np.zeros(len(tt), bool)
         fid_shrink = np.ones(len(tt))
         if len(span) and alpha > 0:
-            cache = {} if var_cache is None else var_cache  # None: no cache (the reference of the tests)
-            ekeys = np.column_stack([tv[tt[span]].reshape(-1, 6), (att[span] - 1).astype(np.float64)])
-            ekeys = [k.tobytes() for k in ekeys]
-            var = np.array([cache.get(k, np.nan) for k in ekeys], dtype=np.float64)
+            ekeys = ekey[kpos[span]]
+            var = np.full(len(span), np.nan)
+            if var_cache is not None:  # None: no cache (the reference of the tests)
+                vslot = var_cache.lookup(ekeys)
+                hit = vslot >= 0
+                var[hit] = var_cache.values(vslot[hit])[:, 0]
             todo = np.flatnonzero(np.isnan(var))
             n_var_cached += len(span) - len(todo)
             if len(todo):
                 pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span[todo]]])
                 p = pts.shape[1]
-                comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p)))
+                if var_cache is not None:
+                    comp = point_values(model, pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p))
+                else:
+                    comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p)))
                 comp = comp.reshape(len(todo), p, -1)
                 sq = np.einsum("mpk,mpk->mp", comp, comp)
                 d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
                 var[todo] = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
                 if var_cache is not None:
-                    for j in todo.tolist():
-                        var_cache[ekeys[j]] = float(var[j])
+                    var_cache.add(ekeys[todo], var[todo])
                 n_var_evaluated += len(todo)
             lf = leaf[span]
             # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
@@ -1191,7 +1215,7 @@ def triangulate(
 
             for _ in range(0 if all_zone else ring_layers - 1):  # type: ignore[operator]
                 in_ring |= _neighbours(in_ring)
-            var_cache: dict[bytes, float] | None = {} if ZONE_VARIATION_CACHE else None  # shared by the rounds
+            var_cache = RowMemo(7) if ZONE_VARIATION_CACHE else None  # shared by the rounds
             for _round in range(ZONE_ROUNDS):
                 ring = tl_[in_ring]
                 flat, off = _gather(leaf_ids, leaf_off, ring)

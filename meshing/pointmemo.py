@@ -1,0 +1,148 @@
+"""Exact memos and deduplication keyed by rows of numbers (element vertices, sample points).
+
+The zone refinement and the smoothing sample the composition at lattice points of elements. Neighbouring
+elements share the points on their common sides and vertices (:func:`point_values` evaluates each
+distinct point of a call once), and a refinement pass re-creates most elements of the previous one
+unchanged (a :class:`RowMemo` remembers a value by the exact bits of its key row: an element's vertex
+coordinates and region). A value is reused only for a bit-identical key, so the results are the same as
+without them (the model's compositions are a function of each point and its region alone).
+
+Measured on the turbine blade (4, 0.5): within one call the zone's 480k lattice points are 356k distinct,
+the smoothing's 266k are 191k; across calls a dict of points would save 70k and 43k evaluations more, but
+its lookups and inserts (about 0.3 us per point here) cost as much as those evaluations, so points are
+deduplicated per call only.
+
+Keys are hashed with numpy (a 64-bit multiply-xor fold of the rows' bits and a final mix), looked up in
+a dict of those hashes, and every hit is verified against the stored key row (a hash collision is a
+miss, never a wrong value).
+"""
+
+from __future__ import annotations
+
+import itertools
+import numpy as np
+from numpy.typing import NDArray
+
+from meshing.protocol import MeshableModel
+from meshing.variation import variation_values
+
+__all__ = ["RowMemo", "row_hashes", "unique_rows", "point_values"]
+
+_M1 = np.uint64(0x9E3779B97F4A7C15)
+_M2 = np.uint64(0xBF58476D1CE4E5B9)
+_M3 = np.uint64(0x94D049BB133111EB)
+
+
+def _bits(rows: NDArray) -> NDArray[np.uint64]:
+    """``(n, w)`` -> ``(n, w)`` uint64 view of the rows' bits (float64 / int64 rows)."""
+    a = np.ascontiguousarray(rows)
+    if a.dtype not in (np.float64, np.int64):
+        a = a.astype(np.int64)
+    return np.ascontiguousarray(a).view(np.uint64).reshape(a.shape)
+
+
+def row_hashes(rows: NDArray) -> NDArray[np.uint64]:
+    """``(n,)`` 64-bit hashes of the ``(n, w)`` rows (float64 or int64) by their bits."""
+    b = _bits(rows)
+    h = np.full(len(b), np.uint64(0x243F6A8885A308D3), dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        for j in range(b.shape[1]):
+            h = (h ^ b[:, j]) * _M1
+            h ^= h >> np.uint64(31)
+        h = (h ^ (h >> np.uint64(30))) * _M2
+        h = (h ^ (h >> np.uint64(27))) * _M3
+        h ^= h >> np.uint64(31)
+    return h
+
+
+def unique_rows(rows: NDArray) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Exact deduplication of the ``(n, w)`` rows by their bits: ``(first, inverse)`` with
+    ``rows[first[inverse]]`` bit-equal to ``rows`` (``first`` the index of the first occurrence of each
+    distinct row, increasing). O(n) passes around one sort of the 64-bit hashes."""
+    n = len(rows)
+    if n == 0:
+        z = np.zeros(0, np.int64)
+        return z, z
+    b = _bits(rows)
+    _, inv = np.unique(row_hashes(rows), return_inverse=True)
+    inv = inv.ravel()
+    rep = np.empty(int(inv.max()) + 1, np.int64)
+    rep[inv[::-1]] = np.arange(n - 1, -1, -1)  # the first occurrence wins (the last write)
+    rep_of = rep[inv]
+    bad = np.flatnonzero(np.any(b[rep_of] != b, axis=1))
+    if len(bad):  # hash collisions (practically never): those rows become their own entries
+        rep_of = rep_of.copy()
+        rep_of[bad] = bad
+    is_first = np.zeros(n, bool)
+    is_first[rep_of] = True
+    rank = np.cumsum(is_first) - 1
+    return np.flatnonzero(is_first), rank[rep_of]
+
+
+class RowMemo:
+    """Values ``(q,)`` remembered by exact key rows ``(w,)`` (float64 or int64 bits)."""
+
+    def __init__(self, width: int, n_values: int | None = None) -> None:
+        self.width = int(width)
+        self.n_values = n_values
+        self._index: dict[int, int] = {}
+        self._keys = np.zeros((0, self.width), np.uint64)
+        self._vals: NDArray[np.float64] | None = None
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def lookup(self, rows: NDArray) -> NDArray[np.int64]:
+        """``(n,)`` the memo slot of each key row, ``-1`` where it is not known."""
+        if len(rows) == 0 or self._n == 0:
+            return np.full(len(rows), -1, np.int64)
+        h = row_hashes(rows).tolist()
+        slot = np.fromiter(map(self._index.get, h, itertools.repeat(-1)), dtype=np.int64, count=len(h))
+        hit = np.flatnonzero(slot >= 0)
+        if len(hit):
+            same = np.all(self._keys[slot[hit]] == _bits(rows[hit]), axis=1)
+            slot[hit[~same]] = -1
+        return slot
+
+    def values(self, slot: NDArray[np.int64]) -> NDArray[np.float64]:
+        """``(n, q)`` the stored values of known slots."""
+        if self._vals is None:
+            return np.zeros((len(slot), self.n_values or 1))
+        return self._vals[slot]
+
+    def add(self, rows: NDArray, values: NDArray[np.float64]) -> None:
+        """Remember ``values`` ``(n, q)`` for the distinct key rows ``(n, w)`` that :meth:`lookup` did not
+        know."""
+        if len(rows) == 0:
+            return
+        values = np.asarray(values, dtype=np.float64).reshape(len(rows), -1)
+        b = _bits(rows)
+        n_new = len(rows)
+        # a key whose hash another key holds (practically never) takes the slot over: a later lookup of
+        # the other key then fails the verification and is a miss
+        self._index.update(zip(row_hashes(rows).tolist(), range(self._n, self._n + n_new)))
+        need = self._n + n_new
+        if self._vals is None:
+            self._vals = np.zeros((max(need, 1024), values.shape[1]))
+            self._keys = np.zeros((max(need, 1024), self.width), np.uint64)
+        elif need > len(self._vals):
+            cap = max(need, 2 * len(self._vals))
+            self._vals = np.concatenate([self._vals, np.zeros((cap - len(self._vals), values.shape[1]))])
+            self._keys = np.concatenate([self._keys, np.zeros((cap - len(self._keys), self.width), np.uint64)])
+        self._vals[self._n:need] = values
+        self._keys[self._n:need] = b
+        self._n = need
+
+
+def point_values(model: MeshableModel, points: NDArray[np.float64], regions: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``(n, q)`` what d_max is measured on (:func:`meshing.variation.variation_values` of the model's
+    compositions) at ``points`` ``(n, 2)`` with ``regions`` ``(n,)``, each distinct ``(x, y, region)``
+    of the call evaluated once (lattice points on sides shared by neighbouring elements)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    reg = np.asarray(regions, dtype=np.int64).reshape(-1)
+    first, inv = unique_rows(np.column_stack([pts, reg.astype(np.float64)]))
+    if len(first) == len(pts):
+        return np.asarray(variation_values(model, model.compositions(pts, reg)), dtype=np.float64)
+    v = np.asarray(variation_values(model, model.compositions(pts[first], reg[first])), dtype=np.float64)
+    return v.reshape(len(first), -1)[inv]
