@@ -29,8 +29,10 @@ Steps (all vectorised with numpy / scipy / shapely):
    sides inside the zone are dropped (a boundary crossing a leaf side at a shallow angle no longer forces
    a sliver) and so are the crossing points that only served them; the boundary and interface chords,
    and the zone's outline against the remaining templates, are the segments. Triangle may split
-   segments; a template leaf that gets a Steiner point on a side joins the zone (with its neighbours)
-   and the run is repeated, so the remaining templates conform exactly. Split boundary chords stay
+   segments; a template leaf that gets a Steiner point on a side is re-triangulated on its own with
+   those points (Triangle, quality bound, no Steiner points on its sides), so the remaining templates
+   conform exactly (with ``ZONE_ROUNDS`` > 1 such leaves first join the zone, with their neighbours, and
+   the zone run is repeated). Split boundary chords stay
    within the chord tolerance (a point on a chord), and the smoothing slides them onto the true curve.
    Because elements may now span leaves, refinement passes (Triangle's ``r``) bound every element's area
    by ``ZONE_AREA`` x the square of its leaf side and its composition variation (28-point lattice) by alpha (or by
@@ -146,9 +148,20 @@ ZONE_AREA = 1.0
 """Largest zone element area, in units of the square of the side of the leaf holding its centroid (a
 template leaf is two triangles of 0.5; 1.0 measured 14 % fewer elements than 0.55 on paper_h2, same fidelity)."""
 
-ZONE_ROUNDS = 4
-"""Zone runs at most (each adds the template leaves Triangle put a side point on, with their neighbours);
-after the last one the leaves still getting side points are triangulated as plain CDT pieces."""
+ZONE_ROUNDS = 1
+"""Zone runs at most (each later one adds the template leaves Triangle put a side point on, with their
+neighbours, and re-runs the whole zone); after the last one the leaves still getting side points are
+fixed up leaf by leaf (:data:`ZONE_FIXUP_QUALITY`). One run: measured on the turbine blade, (4, 0.5):
+triangulation 1.32 -> 0.81 s CPU (the 4-round zone ran 3 times for 36 then 1 joining leaves),
+10602 -> 10614 elements, smallest angle after smoothing 26.07 -> 26.03 deg, mean 44.84 -> 44.80;
+(5, 0.2): 9.9 -> 3.6 s, 34991 -> 33300 elements, 26.02 -> 26.00 deg; every example that needs no second
+round is unchanged, and all stay conforming and within alpha outside the depth-limited leaves."""
+
+ZONE_FIXUP_QUALITY = True
+"""After the last zone round, the template leaves that still got a Steiner point on a side are CDT pieces of
+their ring; True: those whose CDT has an angle below the zone's bound are re-triangulated one by one with
+Triangle (quality bound, no Steiner points on their sides, ``_refine_pieces``: the zone and the templates
+around conform). False: plain CDT (turbine blade (4, 0.5) with one round: smallest angle 18.97 deg)."""
 
 ZONE_MAX_ANGLE = 26.5
 """The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
@@ -1262,11 +1275,20 @@ def triangulate(
                     if not np.all(np.isfinite(dd)):
                         raise MeshingError("triangulate: a fix-up CDT vertex is not a global point (internal error)")
                     template[fix] = False
-                    zres = (np.vstack([zres[0], jj.reshape(-1, 3).astype(np.int64)]),
-                            np.concatenate([zres[1], tree.region[fix][fidx].astype(np.int64)]), info_z)
+                    f_tri, f_reg = jj.reshape(-1, 3).astype(np.int64), tree.region[fix][fidx].astype(np.int64)
+                    if ZONE_FIXUP_QUALITY:
+                        # the leaves whose CDT has an angle below the bound: one Triangle run each, no
+                        # Steiner point on their sides (YY: the zone and the templates around conform)
+                        f_tri, f_reg, n_fq, n_fs = _refine_pieces(
+                            fpoly, tree.region[fix].astype(np.int64), fix.astype(np.int64), leaf_poly, f_tri, fidx,
+                            Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE), model.tolerances.area)
+                        info_z["n_fixup_refined"] = int(n_fq)
+                        info_z["n_steiner"] += int(n_fs)
+                    zres = (np.vstack([zres[0], f_tri]), np.concatenate([zres[1], f_reg]), info_z)
                     info_z["n_fixup_leaves"] = int(len(fix))
-                    log.debug("triangulate: zone still growing after %d rounds; %d template leaves as CDT pieces",
-                              ZONE_ROUNDS, len(fix))
+                    log.debug("triangulate: zone still growing after %d rounds; %d template leaves fixed up on their "
+                              "own (%s)", ZONE_ROUNDS, len(fix),
+                              f"{info_z['n_fixup_refined']} by Triangle" if ZONE_FIXUP_QUALITY else "CDT")
                 else:
                     zres = zres[:3]
         if zres is not None:
