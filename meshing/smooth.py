@@ -253,9 +253,11 @@ def smooth(
                     if not tried.any():
                         break
                 cand = P[S] + step * (lap - P[S])
-                if sl.any():
-                    Ss = S[sl]
-                    cand[sl] = model.project(cand[sl], curve_of[Ss])
+                # project only the sliding nodes still trying (the others' candidates are never used:
+                # ``better`` needs ``tried``, and no other node of S shares an element with them)
+                pj = sl & tried
+                if pj.any():
+                    cand[pj] = model.project(cand[pj], curve_of[S[pj]])
                 Pn = P.copy()
                 Pn[S] = cand
                 q_new = np.full(len(S), np.inf)
