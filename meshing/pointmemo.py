@@ -10,7 +10,7 @@ without them (the model's compositions are a function of each point and its regi
 Measured on the turbine blade (4, 0.5): within one call the zone's 480k lattice points are 356k distinct,
 the smoothing's 266k are 191k; across calls a dict of points would save 70k and 43k evaluations more, but
 its lookups and inserts (about 0.3 us per point here) cost as much as those evaluations, so points are
-deduplicated per call only.
+deduplicated per call only, and only for models slow enough for it to pay (:class:`PointEvaluator`).
 
 Keys are hashed with numpy (a 64-bit multiply-xor fold of the rows' bits and a final mix), looked up in
 a dict of those hashes, and every hit is verified against the stored key row (a hash collision is a
@@ -20,13 +20,14 @@ miss, never a wrong value).
 from __future__ import annotations
 
 import itertools
+import time
 import numpy as np
 from numpy.typing import NDArray
 
 from meshing.protocol import MeshableModel
 from meshing.variation import variation_values
 
-__all__ = ["RowMemo", "row_hashes", "unique_rows", "point_values"]
+__all__ = ["RowMemo", "row_hashes", "unique_rows", "point_values", "PointEvaluator", "DEDUP_MIN_COST"]
 
 _M1 = np.uint64(0x9E3779B97F4A7C15)
 _M2 = np.uint64(0xBF58476D1CE4E5B9)
@@ -146,3 +147,43 @@ def point_values(model: MeshableModel, points: NDArray[np.float64], regions: NDA
         return np.asarray(variation_values(model, model.compositions(pts, reg)), dtype=np.float64)
     v = np.asarray(variation_values(model, model.compositions(pts[first], reg[first])), dtype=np.float64)
     return v.reshape(len(first), -1)[inv]
+
+
+DEDUP_MIN_COST = 3e-7
+"""Seconds per point of a model's compositions above which :class:`PointEvaluator` deduplicates: the
+hashing and sorting cost about 0.1-0.15 us per point here and a call's points are 20-30 % duplicates, so
+it pays for the turbine blade's B-spline distances (0.7-1 us per point: smoothing 1.02 -> 0.92 s CPU)
+and not for paper_h2's graded functions (0.05 us per point: 0.056 -> 0.063 s)."""
+
+
+class PointEvaluator:
+    """:func:`point_values` for a model whose cost per point is measured on the first ``probe`` points of
+    the first call that has that many (evaluated directly): from then on calls deduplicate when that cost
+    is at least :data:`DEDUP_MIN_COST`. Both ways give the same bits (the deduplication is exact), so the
+    measured time changes only the speed."""
+
+    def __init__(self, model: MeshableModel, probe: int = 2000) -> None:
+        self.model = model
+        self.probe = int(probe)
+        self.cost: float | None = None
+
+    def _direct(self, pts: NDArray[np.float64], reg: NDArray[np.int64]) -> NDArray[np.float64]:
+        return np.asarray(variation_values(self.model, self.model.compositions(pts, reg)), dtype=np.float64)
+
+    def __call__(self, points: NDArray[np.float64], regions: NDArray[np.int64]) -> NDArray[np.float64]:
+        """``(n, q)`` values at ``points`` ``(n, 2)`` with ``regions`` ``(n,)``."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        reg = np.asarray(regions, dtype=np.int64).reshape(-1)
+        if self.cost is None:
+            if len(pts) < self.probe:
+                return self._direct(pts, reg)
+            k = self.probe
+            t = time.perf_counter()
+            head = self._direct(pts[:k], reg[:k])
+            self.cost = (time.perf_counter() - t) / k
+            if len(pts) == k:
+                return head
+            return np.concatenate([head, self(pts[k:], reg[k:]).reshape(len(pts) - k, -1)])
+        if self.cost >= DEDUP_MIN_COST:
+            return point_values(self.model, pts, reg)
+        return self._direct(pts, reg)

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hetcad.errors import MeshingError
-from meshing.pointmemo import point_values
+from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
 
 __all__ = ["smooth", "flip_edges", "independent_sets"]
@@ -76,15 +76,19 @@ _U, _V = [a.ravel() for a in np.meshgrid(_s, _s)]
 _BIL = np.column_stack([(1 - _U) * (1 - _V), _U * (1 - _V), _U * _V, (1 - _U) * _V])
 
 
-def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64], reg: NDArray[np.int64]) -> NDArray[np.float64]:
-    """d_max of elements ``E`` (m, 3) or (m, 4) sampled on 10 (16) points with their regions."""
+def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64], reg: NDArray[np.int64],
+               ev: PointEvaluator | None = None) -> NDArray[np.float64]:
+    """d_max of elements ``E`` (m, 3) or (m, 4) sampled on 10 (16) points with their regions (``ev``:
+    the evaluator of the values, default a fresh :class:`~meshing.pointmemo.PointEvaluator`)."""
     if len(E) == 0:
         return np.zeros(0)
     W = _BARY if E.shape[1] == 3 else _BIL
     pts = np.einsum("pc,mcd->mpd", W, P[E])
     p = W.shape[0]
     # neighbours share sample points (vertices, side midpoints): each distinct point is evaluated once
-    comp = point_values(model, pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, -1)
+    # when the model is slow enough for that to pay
+    ev = PointEvaluator(model) if ev is None else ev
+    comp = ev(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, -1)
     best = np.zeros(len(E))
     for i in range(p - 1):
         d = comp[:, i + 1:, :] - comp[:, i:i + 1, :]
@@ -97,10 +101,11 @@ def element_variations(model: MeshableModel, points: NDArray[np.float64], triang
                        quad_region: NDArray[np.int64] | None = None, chunk: int = 20000) -> NDArray[np.float64]:
     """``(t + q,)`` the sampled variation (10 points per triangle, 16 per quad) of every element,
     triangles first, as used by :func:`smooth` and :func:`flip_edges`."""
-    out = [_variation(model, points, triangles[i:i + chunk], tri_region[i:i + chunk])
+    ev = PointEvaluator(model)
+    out = [_variation(model, points, triangles[i:i + chunk], tri_region[i:i + chunk], ev)
            for i in range(0, len(triangles), chunk)]
     if quads is not None and len(quads):
-        out += [_variation(model, points, quads[i:i + chunk], quad_region[i:i + chunk])  # type: ignore[index]
+        out += [_variation(model, points, quads[i:i + chunk], quad_region[i:i + chunk], ev)  # type: ignore[index]
                 for i in range(0, len(quads), chunk)]
     return np.concatenate(out) if out else np.zeros(0)
 
@@ -204,6 +209,7 @@ def smooth(
     if variation is None:
         variation = element_variations(model, P, T, tri_region, Q, qreg)
     V = np.array(variation, dtype=np.float64, copy=True)
+    ev = PointEvaluator(model)
     # element node table (triangles padded with the dummy node n)
     EN_all = np.vstack([np.pad(T, ((0, 0), (0, 1)), constant_values=n), Q])
 
@@ -309,11 +315,11 @@ def smooth(
                             continue
                         ENd, rd = EN[doubt], reg[doubt]
                         gidx = ids[doubt] + (len(T) if kind else 0)
-                        v_new = _variation(model, Pn2, ENd, rd)
+                        v_new = _variation(model, Pn2, ENd, rd, ev)
                         v_old = V[gidx]
                         stale = np.isnan(v_old)
                         if stale.any():
-                            v_old[stale] = _variation(model, P, ENd[stale], rd[stale])
+                            v_old[stale] = _variation(model, P, ENd[stale], rd[stale], ev)
                         badel = v_new > np.maximum(alpha, v_old) + 1e-12
                         upd_e.append(gidx)
                         upd_v.append(v_new)

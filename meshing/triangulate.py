@@ -64,7 +64,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from hetcad.errors import MeshingError
-from meshing.pointmemo import RowMemo, point_values
+from meshing.pointmemo import PointEvaluator, RowMemo
 from meshing.protocol import Discretisation, MeshableModel
 from meshing.tree import MaterialQuadtree, QuadrantType
 from meshing.variation import variation_values
@@ -557,7 +557,7 @@ def _refine_zone(
     its sampled variation: refinement passes and later rounds re-create most elements unchanged, and their
     compositions are not evaluated again (the variation is a function of those bits only, so the result is
     the same as without the cache). With it, each distinct lattice point of a pass is evaluated once
-    (:func:`meshing.pointmemo.point_values`) and the piece holding each element's centroid is remembered
+    (:class:`meshing.pointmemo.PointEvaluator`: when the model is slow enough for that to pay) and the piece holding each element's centroid is remembered
     across the passes of this call. ``None``: every pass evaluates all its elements and points.
 
     Returns (triangles, regions, info, new points) or ``None`` when Triangle's result does not tile the pieces (the
@@ -667,6 +667,7 @@ def _refine_zone(
     n_size = n_fid = 0
     n_var_evaluated = n_var_cached = 0
     loc_memo = RowMemo(7) if var_cache is not None else None  # element -> (leaf, in a piece of its region)
+    pev = PointEvaluator(model) if var_cache is not None else None
     while True:
         tv = np.asarray(res["vertices"], dtype=np.float64)
         tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
@@ -728,8 +729,8 @@ def _refine_zone(
             if len(todo):
                 pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span[todo]]])
                 p = pts.shape[1]
-                if var_cache is not None:
-                    comp = point_values(model, pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p))
+                if pev is not None:
+                    comp = pev(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p))
                 else:
                     comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p)))
                 comp = comp.reshape(len(todo), p, -1)

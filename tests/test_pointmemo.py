@@ -112,3 +112,30 @@ def test_point_values_equal_model_values_with_fewer_evaluations():
     want = variation_values(model, model.compositions(pts, reg))
     assert np.array_equal(got, want, equal_nan=True)
     assert m.points == len(np.unique(np.column_stack([pts, reg]), axis=0)) < len(pts)
+
+
+@pytest.mark.parametrize("min_cost,deduplicates", [(0.0, True), (float("inf"), False)])
+def test_point_evaluator_probes_then_chooses(monkeypatch, min_cost, deduplicates):
+    """The first call of >= probe points is evaluated directly and timed; later calls deduplicate only when
+    the model's cost per point reaches DEDUP_MIN_COST. The values are the model's in every case."""
+    monkeypatch.setattr(pm, "DEDUP_MIN_COST", min_cost)
+    model = ALL_FACTORIES["disk_in_square"]()
+    rng = np.random.default_rng(5)
+    pts = rng.random((300, 2))
+    pts = pts[rng.integers(0, 300, 900)]
+    reg = np.maximum(model.regions_of(pts), 0)
+    want = variation_values(model, model.compositions(pts, reg))
+    m = _Counting(model)
+    ev = pm.PointEvaluator(m, probe=100)
+    small = ev(pts[:50], reg[:50])  # below the probe: direct, not timed
+    assert ev.cost is None and m.points == 50
+    first = ev(pts, reg)  # probe: the first 100 points directly, the rest by the chosen way
+    assert ev.cost is not None and ev.cost > 0
+    n_first = m.points - 50
+    rest = pts[100:], reg[100:]
+    n_rest_unique = len(np.unique(np.column_stack([rest[0], rest[1]]), axis=0))
+    assert n_first == 100 + (n_rest_unique if deduplicates else 800)
+    again = ev(pts, reg)
+    assert m.points - 50 - n_first == (len(np.unique(np.column_stack([pts, reg]), axis=0)) if deduplicates else 900)
+    for got, w in ((small, want[:50]), (first, want), (again, want)):
+        assert np.array_equal(got, w, equal_nan=True)
