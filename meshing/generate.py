@@ -72,6 +72,11 @@ def _element_composition(model: MeshableModel, P: NDArray[np.float64], E: NDArra
     return np.einsum("mp,mpk->mk", wts, comp)
 
 
+SNAP_CHECKED = 0.2
+"""Snap values below this (the default) are not covered by the fuzz suite: their meshes are checked for
+conformity (:func:`meshing.verify.conformity_problems`) before they are returned."""
+
+
 def generate_mesh(
     model: MeshableModel,
     tree: MaterialQuadtree,
@@ -96,6 +101,8 @@ def generate_mesh(
         (``h`` the finest Het-Bound leaf side, see :data:`meshing.triangulate.CHORD_REL`). The largest
         chord is ``tree.finest_size``.
     snap : grid points closer than ``snap`` x local leaf side to the boundary move onto it (0 disables).
+        Below the default 0.2 the mesh is checked for conformity and a :class:`MeshingError` raised if it
+        has hanging nodes (a known bug of small snaps on some models, see :data:`SNAP_CHECKED`).
     min_angle : quality bound (degrees, 0..34, 0 disables) of the Triangle run over the cut leaves
         and the template leaves around them (:func:`meshing.triangulate.triangulate`, step 4).
     smooth / smoothing_iterations : quality-driven relocation (:func:`meshing.smooth.smooth`) with the
@@ -312,8 +319,7 @@ def generate_mesh(
         "smoothing": {k: (v if not isinstance(v, (np.integer, np.floating)) else v.item())
                       for k, v in smooth_stats.items()},
     }
-    report("done", 1.0)
-    return Mesh(
+    mesh = Mesh(
         points=P,
         blocks=tuple(blocks),
         element_region=reg,
@@ -325,3 +331,17 @@ def generate_mesh(
         edge_sets=edge_sets_f,
         info=info,
     )
+    if snap < SNAP_CHECKED:
+        # below the default the snapping does not clear every near-boundary grid point, and some models
+        # then get hanging nodes (a known bug: e.g. a union of a circle and a triangle at snap 0); the
+        # fuzz suite covers the default only, so such meshes are checked here instead of returned broken
+        from meshing.verify import conformity_problems
+
+        problems = conformity_problems(mesh, limit=3)
+        if problems:
+            raise MeshingError(
+                f"generate_mesh: snap={snap!r} (below the default {SNAP_CHECKED}) gave a non-conforming mesh: "
+                f"{problems[0]}; use snap >= {SNAP_CHECKED}"
+            )
+    report("done", 1.0)
+    return mesh
