@@ -13,6 +13,7 @@ Density (what the builder samples, ``n = samples_per_side``):
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Sequence
 
@@ -31,10 +32,20 @@ __all__ = [
 
 
 def grid_unit(n: int) -> NDArray[np.float64]:
-    """``(n * n, 2)`` the sample grid of the unit square, x fastest, corners and sides included."""
+    """``(n * n, 2)`` the sample grid of the unit square, x fastest, corners and sides included.
+
+    Read-only and shared: built once per ``n`` (every cell of the quadtree asks for it; building it took
+    10 ms of the paper example's 114 ms quadtree)."""
+    return _grid_unit(int(n))
+
+
+@functools.lru_cache(maxsize=32)
+def _grid_unit(n: int) -> NDArray[np.float64]:
     t = np.linspace(0.0, 1.0, n)
     gx, gy = np.meshgrid(t, t, indexing="xy")
-    return np.stack([gx.ravel(), gy.ravel()], axis=1)
+    out = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    out.setflags(write=False)
+    return out
 
 
 def quadrant_samples(lo: NDArray[np.float64], side: NDArray[np.float64], n: int) -> NDArray[np.float64]:

@@ -105,3 +105,12 @@ def test_chunked_compositions_equal_one_call_per_region() -> None:
     one = np.zeros(n, dtype=np.int64)
     assert np.array_equal(model.compositions(pts, one),
                           model.region_functions[0].compositions(pts, scale=size))
+
+
+def test_grid_unit_is_shared_and_read_only():
+    """grid_unit(n) is built once per n and cannot be changed through the returned array."""
+    a, b = grid_unit(5), grid_unit(5)
+    assert a is b and a.shape == (25, 2) and not a.flags.writeable
+    assert a[0].tolist() == [0.0, 0.0] and a[4].tolist() == [1.0, 0.0] and a[-1].tolist() == [1.0, 1.0]
+    with pytest.raises(ValueError):
+        a[0, 0] = 1.0
