@@ -53,7 +53,8 @@ PEERLESS: dict[str, str] = {}
 # more hetcad rows per model: (mesher label, options). The turbine blade's default depth limit
 # (resolution + 4) stops leaves of its thin coating above alpha; one level more meets alpha.
 EXTRA_HETCAD: dict[str, list[tuple[str, dict[str, Any]]]] = {
-    "turbine_blade": [("hetcad (max_level 9)", {"max_level": 9})],
+    "turbine_blade": [("hetcad (max_level 9)", {"max_level": 9}),
+                      ("hetcad (delaunay, max_level 9)", {"max_level": 9, "triangulation": "delaunay"})],
 }
 MODELS = [
     ("vm305_plate", "VM305 plate", {"resolution": 5, "alpha": 0.05}),
@@ -488,7 +489,7 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
     for model, d in by_model.items():
         for hk in ["hetcad", "hetcad (delaunay)", "hetcad (chord tolerance = Gmsh's deviation)",
                    "hetcad (delaunay, chord tolerance = Gmsh's deviation)"] + [
-                       k for k in d if k.startswith("hetcad (max_level")]:
+                       k for k in d if k.startswith(("hetcad (max_level", "hetcad (delaunay, max_level"))]:
             h = d.get(hk)
             for key in ("gmsh (size field)", "gmsh (size field, h_b = hetcad's)"):
                 gm = d.get(key)
