@@ -22,7 +22,9 @@ Steps (all vectorised with numpy / scipy / shapely):
    ``disc.region_rings``) are clipped with the (possibly deformed) leaf polygon (``shapely.clip_by_rect``,
    then ``shapely.intersection`` when deformed); each piece gathers the global points on its boundary and
    is triangulated with ``shapely.constrained_delaunay_triangles`` (no Steiner points); the triangles get
-   the piece's region.
+   the piece's region. A template leaf whose side gets a crossing point of a cut neighbour's piece (the
+   boundary grazes its corner or side, below the quadtree's resolution, and no grid point was snapped
+   onto it: small ``snap``) is clipped too (``n_grazed_leaves``), until no template side gets one.
 4. Quality (``min_angle``, default 26 degrees; the zone uses at most 26.5, the smallest template
    angle being 26.57): the cut pieces and the template leaves around them (two layers, the *zone*) are
    re-triangulated in ONE run of Shewchuk's Triangle (PyPI ``triangle``, switches ``pq<angle>A``). Leaf
@@ -1102,8 +1104,13 @@ def triangulate(
         piece_reg.append(tree.region[to_cdt_homo].astype(np.int64))
         piece_leaf.append(to_cdt_homo.astype(np.int64))
     # (b) the others: clip with every region whose bbox meets the leaf
-    if len(clip):
-        rb = np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf) for p in region_polys])
+    rb = np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf) for p in region_polys])
+
+    def _clip_pieces(clip: NDArray[np.int64]) -> None:
+        """Append to piece_geoms/piece_reg/piece_leaf the region polygons clipped with the leaves ``clip``
+        (their moved ring when deformed, else their box)."""
+        if len(clip) == 0:
+            return
         deformed = g_moved_leaf[clip]
         # bounding boxes of deformed leaves (of their moved ring)
         bx = boxes[clip].copy()
@@ -1133,7 +1140,11 @@ def triangulate(
             piece_geoms.append(g)
             piece_reg.append(np.full(len(sel), r, dtype=np.int64))
             piece_leaf.append(clip[sel].astype(np.int64))
-    if piece_geoms:
+
+    def _pieces() -> tuple[NDArray[Any], NDArray[np.int64], NDArray[np.int64]]:
+        """The polygon parts of the pieces so far (parts, region, leaf), slivers dropped."""
+        if not piece_geoms:
+            return np.zeros(0, dtype=object), np.zeros(0, np.int64), np.zeros(0, np.int64)
         geoms = np.concatenate(piece_geoms)
         regs = np.concatenate(piece_reg)
         leafs = np.concatenate(piece_leaf)
@@ -1145,9 +1156,33 @@ def triangulate(
         # curves cut off by a leaf side) and is kept, else the mesh would have a hole there
         pa = shapely.area(parts)
         big = (pa > model.tolerances.area) | (pa > 0.5 * model.tolerances.geometry * shapely.length(parts))
-        parts, preg, pleaf = parts[big], preg[big], pleaf[big]
-    else:
-        parts, preg, pleaf = np.zeros(0, dtype=object), np.zeros(0, np.int64), np.zeros(0, np.int64)
+        return parts[big], preg[big], pleaf[big]
+
+    _clip_pieces(clip)
+    parts, preg, pleaf = _pieces()
+    # a Homo leaf whose corner or side the boundary only grazes (material below the quadtree's resolution
+    # on the other side) was taken as a template above, but its cut neighbours' pieces have the crossing
+    # points on the shared sides: such leaves are clipped too (else the crossings are hanging nodes on
+    # their template sides; without snapping nothing moves a grid point onto such a boundary). Clipping
+    # them can put crossings on further template sides: repeat until none gets one.
+    n_grazed = 0
+    for _ in range(n_leaves):
+        tl_g = np.flatnonzero(template)
+        if len(tl_g) == 0 or len(parts) == 0:
+            break
+        pxy = shapely.get_coordinates(shapely.get_rings(parts))
+        tflat, toff = _gather(leaf_ids, leaf_off, tl_g)
+        tnxt = np.arange(len(tflat)) + 1
+        tnxt[toff[1:] - 1] = toff[:-1]
+        seg_g, _, _ = _segments_points(Pt.xy[tflat], Pt.xy[tflat[tnxt]], pxy, cKDTree(pxy), tol)
+        if len(seg_g) == 0:
+            break
+        owner_g = np.repeat(np.arange(len(tl_g)), np.diff(toff))
+        grazed = tl_g[np.unique(owner_g[seg_g])]
+        template[grazed] = False
+        n_grazed += len(grazed)
+        _clip_pieces(grazed)
+        parts, preg, pleaf = _pieces()
     timings["clip"] = time.perf_counter() - t0
 
     # ---- gather global points on every piece ring, then CDT ------------------------------------------
@@ -1389,6 +1424,7 @@ def triangulate(
         "n_snapped": n_snapped,
         "n_decimated": n_decimated,
         "n_template_leaves": int(template.sum()),
+        "n_grazed_leaves": int(n_grazed),
         "n_cdt_pieces": int(len(polys)),
         "n_refined_pieces": int(n_refined),
         "n_steiner": int(n_steiner),

@@ -1,19 +1,20 @@
-"""Snap values below the default are checked for conformity (meshing.generate.SNAP_CHECKED): a model on
-which a small snap leaves hanging nodes raises a clear MeshingError instead of returning a broken mesh.
-
-The model is a fuzz union (circle and triangle far from the origin) found by helper-18; at the default
-snap it meshes conforming, at snap 0 both triangulations got hanging nodes on a grid line.
+"""Snap values below the default (meshing.generate.SNAP_CHECKED) on a model where they used to leave hanging
+nodes: a fuzz union (circle and triangle far from the origin) found by helper-18. At snap 0 the boundary
+grazes the corner of a Homo leaf (below the quadtree's resolution), which was triangulated by a template
+while its cut neighbours' pieces had the crossing points on the shared sides: hanging nodes on a grid line
+in both triangulations. Such leaves are now clipped too (``n_grazed_leaves``); generate_mesh still checks
+meshes below the default snap and raises MeshingError on a non-conforming one.
 """
 
 from __future__ import annotations
 
 import pytest
 
-from hetcad.errors import MeshingError
-from meshcheck import check_conforming
+from meshcheck import check_area, check_boundary, check_conforming, check_regions, triangulation_problems
 from meshing.balance import balanced
 from meshing.generate import SNAP_CHECKED, generate_mesh
 from meshing.quadtree import build_quadtree
+from meshing.triangulate import triangulate
 from strategies import build
 
 SPEC = {
@@ -53,10 +54,28 @@ def test_default_snap_is_conforming(case, triangulation):
 
 
 @pytest.mark.parametrize("triangulation", ["templates", "delaunay"])
-def test_small_snap_with_hanging_nodes_raises(case, triangulation):
+@pytest.mark.parametrize("snap", [0.0, 1e-3, 0.05])
+def test_small_snap_is_conforming(case, triangulation, snap):
     model, tree = case
-    with pytest.raises(MeshingError, match=r"snap=0\.0 .*non-conforming.*hanging node.*snap >= 0\.2"):
-        generate_mesh(model, tree, triangulation=triangulation, snap=0.0, smooth=False)
+    mesh = generate_mesh(model, tree, triangulation=triangulation, snap=snap, smooth=False)
+    assert mesh.info["snap"] == snap
+    assert check_conforming(mesh) == []
+    size = model.tolerances.size
+    btol = 1.01 * mesh.info["chord_tolerance"] + 1e-7 * size
+    assert check_boundary(mesh, model, btol) == []
+    assert check_regions(mesh, model, margin=btol) == []
+    assert check_area(mesh, model, 1e-3) == []
+
+
+@pytest.mark.parametrize("ring_layers", [2, None])
+def test_grazed_homo_leaves_are_clipped(case, ring_layers):
+    """At snap 0 the circle grazes template leaves: they are clipped (their sides get the crossings)."""
+    model, tree = case
+    tri = triangulate(model, tree, snap=0.0, ring_layers=ring_layers)
+    assert tri.info["n_snapped"] == 0 and tri.info["n_grazed_leaves"] > 0
+    assert triangulation_problems(model, tri, 1e-3) == []
+    # at the default snap the grid points near the boundary are snapped onto it: nothing to clip there
+    assert triangulate(model, tree, ring_layers=ring_layers).info["n_grazed_leaves"] == 0
 
 
 def test_small_snap_on_a_model_it_suits_returns_the_mesh():
