@@ -73,8 +73,9 @@ def _element_composition(model: MeshableModel, P: NDArray[np.float64], E: NDArra
 
 
 SNAP_CHECKED = 0.2
-"""Snap values below this (the default) are not covered by the fuzz suite: their meshes are checked for
-conformity (:func:`meshing.verify.conformity_problems`) before they are returned."""
+"""Snap values below this (the default) are covered by a small fuzz run only (tests/test_snap_small.py;
+tests/test_fuzz.py runs the default): their meshes are checked for conformity
+(:func:`meshing.verify.conformity_problems`) before they are returned."""
 
 
 def generate_mesh(
@@ -102,7 +103,8 @@ def generate_mesh(
         chord is ``tree.finest_size``.
     snap : grid points closer than ``snap`` x local leaf side to the boundary move onto it (0 disables).
         Below the default 0.2 the mesh is checked for conformity and a :class:`MeshingError` raised if it
-        has hanging nodes (a known bug of small snaps on some models, see :data:`SNAP_CHECKED`).
+        has hanging nodes (a safety net, see :data:`SNAP_CHECKED`; the known cause, template leaves grazed
+        by the boundary, is fixed in :func:`meshing.triangulate.triangulate`).
     min_angle : quality bound (degrees, 0..34, 0 disables) of the Triangle run over the cut leaves
         and the template leaves around them (:func:`meshing.triangulate.triangulate`, step 4).
     smooth / smoothing_iterations : quality-driven relocation (:func:`meshing.smooth.smooth`) with the
@@ -332,9 +334,10 @@ def generate_mesh(
         info=info,
     )
     if snap < SNAP_CHECKED:
-        # below the default the snapping does not clear every near-boundary grid point, and some models
-        # then get hanging nodes (a known bug: e.g. a union of a circle and a triangle at snap 0); the
-        # fuzz suite covers the default only, so such meshes are checked here instead of returned broken
+        # below the default the snapping does not clear every near-boundary grid point; the template leaves
+        # that the boundary grazes there (hanging nodes on their sides, e.g. a union of a circle and a
+        # triangle at snap 0) are clipped by triangulate now, but the main fuzz suite covers the default
+        # only, so such meshes are still checked here instead of returned broken
         from meshing.verify import conformity_problems
 
         problems = conformity_problems(mesh, limit=3)
