@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
+from meshing.triangulate import _finish_run, _piece_edges, _refine_pass, _remove_crossings, _size_and_span
 from meshing.variation import variation_values
 
 __all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
@@ -74,33 +75,10 @@ def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64]
           Pt: Any, tol: float, protected: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, int]] | None:
     """The zone's PSLG (as ``_refine_zone`` builds it): ``(segments (s, 2) ids of Pt, component (p,) of each
     piece (pieces joined by dropped sides), counts)`` or ``None`` when a piece vertex is not a global point."""
-    rings, ring_piece = shapely.get_rings(polys, return_index=True)
-    coords, cidx = shapely.get_coordinates(rings, return_index=True)
-    last = np.r_[cidx[1:] != cidx[:-1], True]
-    coords, cidx = coords[~last], cidx[~last]
-    d, gid = Pt.tree.query(coords, distance_upper_bound=tol)
-    if not np.all(np.isfinite(d)):
+    pe = _piece_edges(polys, preg, Pt, tol)
+    if pe is None:
         return None
-    gid = gid.astype(np.int64)
-    nxt = np.arange(len(gid)) + 1
-    ends = np.r_[cidx[1:] != cidx[:-1], True]
-    starts = np.flatnonzero(np.r_[True, cidx[1:] != cidx[:-1]])
-    nxt[ends] = starts
-    a, b = gid, gid[nxt]
-    epiece = ring_piece[cidx]
-    ok = a != b
-    a, b, epiece = a[ok], b[ok], epiece[ok]
-    key = np.sort(np.column_stack([a, b]), axis=1)
-    ereg = preg[epiece]
-    order = np.lexsort((ereg, key[:, 1], key[:, 0]))
-    key, ereg = key[order], ereg[order]
-    uk, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    rmin = np.full(len(uk), np.iinfo(np.int64).max)
-    rmax = np.full(len(uk), -1)
-    np.minimum.at(rmin, inv, ereg)
-    np.maximum.at(rmax, inv, ereg)
-    drop = (cnt == 2) & (rmin == rmax)
+    uk, inv, drop, epiece, order = pe
     S = uk[~drop]
     # pieces joined by a dropped side lie in one area of Triangle's (bounded by segments): one region seed
     # per such component is enough (Triangle spreads every seed over its whole area: thousands of seeds,
@@ -119,40 +97,7 @@ def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64]
     eside = np.full(len(uk), np.inf)
     np.minimum.at(eside, inv, sides[pleaf[epiece[order]]])
     S_side = eside[~drop]
-    prot = protected if len(protected) >= len(Pt.xy) else np.pad(protected, (0, len(Pt.xy) - len(protected)))
-    n_removed = 0
-    for _ in range(16):
-        if len(S) == 0:
-            break
-        deg = np.bincount(S.ravel(), minlength=len(Pt.xy))
-        cand = (deg == 2) & ~prot[: len(deg)]
-        ends_ = np.column_stack([S.ravel(), np.repeat(np.arange(len(S)), 2)])  # (vertex, segment)
-        ends_ = ends_[cand[ends_[:, 0]]]
-        if len(ends_) == 0:
-            break
-        o = np.argsort(ends_[:, 0], kind="stable")
-        ends_ = ends_[o]
-        B = ends_[0::2, 0]
-        s1, s2 = ends_[0::2, 1], ends_[1::2, 1]
-        A = np.where(S[s1, 0] == B, S[s1, 1], S[s1, 0])
-        C = np.where(S[s2, 0] == B, S[s2, 1], S[s2, 0])
-        AC = Pt.xy[C] - Pt.xy[A]
-        L = np.hypot(AC[:, 0], AC[:, 1])
-        AB = Pt.xy[B] - Pt.xy[A]
-        off = np.abs(AC[:, 0] * AB[:, 1] - AC[:, 1] * AB[:, 0]) / np.maximum(L, 1e-300)
-        sl = np.minimum(S_side[s1], S_side[s2])
-        ok = (A != C) & (L <= sl) & (off <= 4 * tol)
-        okv = np.zeros(len(Pt.xy), bool)
-        okv[B[ok]] = True
-        ok &= ~(okv[A] & (A < B)) & ~(okv[C] & (C < B))
-        if not ok.any():
-            break
-        rm = np.zeros(len(S), bool)
-        rm[s1[ok]] = True
-        rm[s2[ok]] = True
-        S = np.vstack([S[~rm], np.sort(np.column_stack([A[ok], C[ok]]), axis=1)])
-        S_side = np.concatenate([S_side[~rm], sl[ok]])
-        n_removed += int(ok.sum())
+    S, S_side, n_removed = _remove_crossings(S, S_side, protected, Pt.xy, tol)
     return S, label, {"n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed}
 
 
@@ -266,16 +211,7 @@ def refine_delaunay(
             prev_key, prev_leaf, prev_same = key[o], leaf[o], same[o]
         if n_passes >= max_passes:
             break
-        has = leaf >= 0
-        s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
-        too_big = inside & has & (ar > zone_area * s * s)
-        # elements not inside the leaf holding their centroid: sample their variation
-        bx = boxes[np.maximum(leaf, 0)]
-        slack = (1e-9 * np.where(has, s, 0.0))[:, None]
-        X, Y = tv[tt][:, :, 0], tv[tt][:, :, 1]
-        inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
-                              & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
-        span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
+        s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area)
         bad_fid = np.zeros(len(tt), bool)
         fid_shrink = np.ones(len(tt))
         if len(span) and alpha > 0:
@@ -309,31 +245,15 @@ def refine_delaunay(
             break
         n_size += int(too_big.sum())
         n_fid += int(bad_fid.sum())
-        lim = np.full(len(tt), -1.0)
-        lim[too_big] = 0.9 * zone_area * s[too_big] ** 2
-        lim[bad_fid] = fid_shrink[bad_fid] * ar[bad_fid]
-        res = dict(res)
-        res["triangle_max_area"] = lim
-        res.pop("regions", None)
-        try:
-            res = _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
-        except Exception:  # pragma: no cover
-            log.debug("triangulate: delaunay run rejected: Triangle refused a refinement pass")
+        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "delaunay")
+        if res is None:
             return None
         n_passes += 1
-    tt, att = tt[inside], att[inside] - 1
-    ar = ar[inside]
-    got = np.bincount(att, weights=ar, minlength=model.n_regions)
-    want = np.bincount(preg, weights=shapely.area(polys), minlength=model.n_regions)
-    if not np.all(np.abs(got - want) <= np.maximum(area_tol * n_p, 1e-9 * want)):
-        log.debug("triangulate: delaunay run rejected: the result does not tile the pieces (area per region)")
+    fin = _finish_run(tv, tt[inside], att[inside] - 1, ar[inside], preg, polys, model.n_regions,
+                      area_tol * n_p, n_in, uid, len(Pt.xy), "delaunay")
+    if fin is None:
         return None
-    used = np.zeros(len(tv), bool)
-    used[tt.ravel()] = True
-    used[:n_in] = True
-    newpos = np.cumsum(used) - 1
-    n_new = int(used[n_in:].sum())
-    g = np.concatenate([uid.astype(np.int64), len(Pt.xy) + np.arange(n_new, dtype=np.int64)])
+    tt, att, newpos, used, n_new, g = fin
     info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
             "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
             "n_variation_cached": n_var_cached,

@@ -531,6 +531,157 @@ def _refine_pieces(
     return np.vstack(out_t), np.concatenate(out_r), n_done, n_steiner
 
 
+def _piece_edges(
+    polys: NDArray[Any], preg: NDArray[np.int64], Pt: Any, tol: float,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]] | None:
+    """The edges of the pieces ``polys`` (regions ``preg``) as global point ids of ``Pt`` (shared by the
+    zone and ``triangulation="delaunay"``): the unique sorted edges ``uk``, the unique edge of every ring
+    edge (``inv``, in ``order``), which unique edges are dropped (two pieces of one region share them:
+    leaf sides inside a region), the piece of every ring edge ``epiece`` and the sort ``order``.
+    ``None`` when a piece vertex is not a global point (within ``tol``)."""
+    rings, ring_piece = shapely.get_rings(polys, return_index=True)
+    coords, cidx = shapely.get_coordinates(rings, return_index=True)
+    last = np.r_[cidx[1:] != cidx[:-1], True]
+    coords, cidx = coords[~last], cidx[~last]
+    d, gid = Pt.tree.query(coords, distance_upper_bound=tol)
+    if not np.all(np.isfinite(d)):
+        return None
+    gid = gid.astype(np.int64)
+    nxt = np.arange(len(gid)) + 1
+    ends = np.r_[cidx[1:] != cidx[:-1], True]
+    starts = np.flatnonzero(np.r_[True, cidx[1:] != cidx[:-1]])
+    nxt[ends] = starts
+    a, b = gid, gid[nxt]
+    epiece = ring_piece[cidx]
+    ok = a != b
+    a, b, epiece = a[ok], b[ok], epiece[ok]
+    key = np.sort(np.column_stack([a, b]), axis=1)
+    ereg = preg[epiece]
+    order = np.lexsort((ereg, key[:, 1], key[:, 0]))
+    key, ereg = key[order], ereg[order]
+    uk, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    rmin = np.full(len(uk), np.iinfo(np.int64).max)
+    rmax = np.full(len(uk), -1)
+    np.minimum.at(rmin, inv, ereg)
+    np.maximum.at(rmax, inv, ereg)
+    drop = (cnt == 2) & (rmin == rmax)
+    return uk, inv, drop, epiece, order
+
+
+def _remove_crossings(
+    S: NDArray[np.int64], S_side: NDArray[np.float64], protected: NDArray[np.bool_], xy: NDArray[np.float64],
+    tol: float,
+) -> tuple[NDArray[np.int64], NDArray[np.float64], int]:
+    """Drop the crossing points that only served dropped leaf sides (shared by the zone and
+    ``triangulation="delaunay"``): a vertex of exactly two segments ``S`` (vertex ids into ``xy``), not
+    ``protected``, whose neighbours' chord is no longer than the local leaf side (``S_side`` per segment)
+    and within ``4 tol`` of it, is removed and its two segments merged; an independent set per round, at
+    most 16 rounds. Returns the segments, their sides and the number of points removed."""
+    prot = protected if len(protected) >= len(xy) else np.pad(protected, (0, len(xy) - len(protected)))
+    n_removed = 0
+    for _ in range(16):
+        if len(S) == 0:
+            break
+        deg = np.bincount(S.ravel(), minlength=len(xy))
+        cand = (deg == 2) & ~prot[: len(deg)]
+        ends_ = np.column_stack([S.ravel(), np.repeat(np.arange(len(S)), 2)])  # (vertex, segment)
+        ends_ = ends_[cand[ends_[:, 0]]]
+        if len(ends_) == 0:
+            break
+        o = np.argsort(ends_[:, 0], kind="stable")
+        ends_ = ends_[o]
+        B = ends_[0::2, 0]
+        s1, s2 = ends_[0::2, 1], ends_[1::2, 1]
+        A = np.where(S[s1, 0] == B, S[s1, 1], S[s1, 0])
+        C = np.where(S[s2, 0] == B, S[s2, 1], S[s2, 0])
+        AC = xy[C] - xy[A]
+        L = np.hypot(AC[:, 0], AC[:, 1])
+        AB = xy[B] - xy[A]
+        off = np.abs(AC[:, 0] * AB[:, 1] - AC[:, 1] * AB[:, 0]) / np.maximum(L, 1e-300)
+        sl = np.minimum(S_side[s1], S_side[s2])
+        ok = (A != C) & (L <= sl) & (off <= 4 * tol)
+        # an independent set: no two removed points share a segment
+        okv = np.zeros(len(xy), bool)
+        okv[B[ok]] = True
+        ok &= ~(okv[A] & (A < B)) & ~(okv[C] & (C < B))
+        if not ok.any():
+            break
+        rm = np.zeros(len(S), bool)
+        rm[s1[ok]] = True
+        rm[s2[ok]] = True
+        S = np.vstack([S[~rm], np.sort(np.column_stack([A[ok], C[ok]]), axis=1)])
+        S_side = np.concatenate([S_side[~rm], sl[ok]])
+        n_removed += int(ok.sum())
+    return S, S_side, n_removed
+
+
+def _size_and_span(
+    tv: NDArray[np.float64], tt: NDArray[np.int64], inside: NDArray[np.bool_], leaf: NDArray[np.int64],
+    ar: NDArray[np.float64], sides: NDArray[np.float64], boxes: NDArray[np.float64], zone_area: float,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.int64]]:
+    """One refinement pass's size test (shared by the zone and ``triangulation="delaunay"``): the side
+    ``s`` of each element's leaf (inf without one), the elements larger than ``zone_area * s**2``, and the
+    elements to sample for their variation (``span``: inside, not too big, not of negligible area, and
+    not inside the leaf holding their centroid, whose d_max bounds them otherwise)."""
+    has = leaf >= 0
+    s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
+    too_big = inside & has & (ar > zone_area * s * s)
+    bx = boxes[np.maximum(leaf, 0)]
+    slack = (1e-9 * np.where(has, s, 0.0))[:, None]
+    X, Y = tv[tt][:, :, 0], tv[tt][:, :, 1]
+    inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
+                          & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
+    span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
+    return s, too_big, span
+
+
+def _refine_pass(
+    res: dict[str, Any], too_big: NDArray[np.bool_], bad_fid: NDArray[np.bool_], fid_shrink: NDArray[np.float64],
+    ar: NDArray[np.float64], s: NDArray[np.float64], zone_area: float, min_angle: float, what: str,
+) -> dict[str, Any] | None:
+    """One Triangle refinement pass (``r``) of the run ``res``: element area limits 0.9 ``zone_area s**2``
+    for the too big ones and ``fid_shrink`` x their area for the ones above their variation bound. ``None``
+    (logged) when Triangle refuses."""
+    import triangle as _triangle  # Shewchuk's Triangle (see the module docstring for its licence)
+
+    lim = np.full(len(ar), -1.0)
+    lim[too_big] = 0.9 * zone_area * s[too_big] ** 2
+    lim[bad_fid] = fid_shrink[bad_fid] * ar[bad_fid]
+    res = dict(res)
+    res["triangle_max_area"] = lim
+    res.pop("regions", None)
+    try:
+        return _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
+    except Exception:  # pragma: no cover
+        log.debug("triangulate: %s run rejected: Triangle refused a refinement pass", what)
+        return None
+
+
+def _finish_run(
+    tv: NDArray[np.float64], tt: NDArray[np.int64], att: NDArray[np.int64], ar: NDArray[np.float64],
+    preg: NDArray[np.int64], polys: NDArray[Any], n_regions: int, area_tol: float, n_in: int,
+    uid: NDArray[np.int64], n_points: int, what: str,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], int, NDArray[np.int64]] | None:
+    """The end of a Triangle run over pieces ``polys`` (regions ``preg``): its inside elements ``tt``
+    (regions ``att``, areas ``ar``) must tile the pieces region by region (within ``area_tol``, or 1e-9
+    relative), else ``None`` (logged). Returns the elements, their regions, the new position of every
+    vertex of ``tv`` that is kept (``newpos``, ``used``), the number of new vertices, and the global ids
+    ``g`` of the kept vertices (the ``n_in`` input ones are ``uid``, new ones follow ``n_points``)."""
+    got = np.bincount(att, weights=ar, minlength=n_regions)
+    want = np.bincount(preg, weights=shapely.area(polys), minlength=n_regions)
+    if not np.all(np.abs(got - want) <= np.maximum(area_tol, 1e-9 * want)):
+        log.debug("triangulate: %s run rejected: the result does not tile the pieces (area per region)", what)
+        return None
+    used = np.zeros(len(tv), bool)
+    used[tt.ravel()] = True
+    used[:n_in] = True
+    newpos = np.cumsum(used) - 1
+    n_new = int(used[n_in:].sum())
+    g = np.concatenate([uid.astype(np.int64), n_points + np.arange(n_new, dtype=np.int64)])
+    return tt, att, newpos, used, n_new, g
+
+
 def _refine_zone(
     model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
     pleaf: NDArray[np.int64], Pt: _Points, tol: float, min_angle: float, area_tol: float,
@@ -570,34 +721,11 @@ def _refine_zone(
     from meshing.verify import lattice_barycentric
 
     n_p = len(polys)
-    rings, ring_piece = shapely.get_rings(polys, return_index=True)
-    coords, cidx = shapely.get_coordinates(rings, return_index=True)
-    last = np.r_[cidx[1:] != cidx[:-1], True]
-    coords, cidx = coords[~last], cidx[~last]
-    d, gid = Pt.tree.query(coords, distance_upper_bound=tol)
-    if not np.all(np.isfinite(d)):
+    pe = _piece_edges(polys, preg, Pt, tol)
+    if pe is None:
         log.debug("triangulate: zone run rejected: a piece vertex is not a global point")
         return None
-    gid = gid.astype(np.int64)
-    nxt = np.arange(len(gid)) + 1
-    ends = np.r_[cidx[1:] != cidx[:-1], True]
-    starts = np.flatnonzero(np.r_[True, cidx[1:] != cidx[:-1]])
-    nxt[ends] = starts
-    a, b = gid, gid[nxt]
-    epiece = ring_piece[cidx]
-    ok = a != b
-    a, b, epiece = a[ok], b[ok], epiece[ok]
-    key = np.sort(np.column_stack([a, b]), axis=1)
-    ereg = preg[epiece]
-    order = np.lexsort((ereg, key[:, 1], key[:, 0]))
-    key, ereg = key[order], ereg[order]
-    uk, first, inv, cnt = np.unique(key, axis=0, return_index=True, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    rmin = np.full(len(uk), np.iinfo(np.int64).max)
-    rmax = np.full(len(uk), -1)
-    np.minimum.at(rmin, inv, ereg)
-    np.maximum.at(rmax, inv, ereg)
-    drop = (cnt == 2) & (rmin == rmax)
+    uk, inv, drop, epiece, order = pe
     S = uk[~drop]
     # points that only served the dropped sides (crossings of a chord with a leaf side inside the zone)
     # go: the two chord halves become the original chord again, when it is not longer than the local
@@ -605,40 +733,7 @@ def _refine_zone(
     eside = np.full(len(uk), np.inf)
     np.minimum.at(eside, inv, tree.sides()[pleaf[epiece[order]]])
     S_side = eside[~drop]
-    n_removed = 0
-    for _ in range(16):
-        if len(S) == 0:
-            break
-        deg = np.bincount(S.ravel(), minlength=len(Pt.xy))
-        cand = (deg == 2) & ~protected[: len(deg)] if len(protected) >= len(deg) else (deg == 2) & ~np.pad(protected, (0, len(deg) - len(protected)))
-        ends_ = np.column_stack([S.ravel(), np.repeat(np.arange(len(S)), 2)])  # (vertex, segment)
-        ends_ = ends_[cand[ends_[:, 0]]]
-        if len(ends_) == 0:
-            break
-        o = np.argsort(ends_[:, 0], kind="stable")
-        ends_ = ends_[o]
-        B = ends_[0::2, 0]
-        s1, s2 = ends_[0::2, 1], ends_[1::2, 1]
-        A = np.where(S[s1, 0] == B, S[s1, 1], S[s1, 0])
-        C = np.where(S[s2, 0] == B, S[s2, 1], S[s2, 0])
-        AC = Pt.xy[C] - Pt.xy[A]
-        L = np.hypot(AC[:, 0], AC[:, 1])
-        AB = Pt.xy[B] - Pt.xy[A]
-        off = np.abs(AC[:, 0] * AB[:, 1] - AC[:, 1] * AB[:, 0]) / np.maximum(L, 1e-300)
-        sl = np.minimum(S_side[s1], S_side[s2])
-        ok = (A != C) & (L <= sl) & (off <= 4 * tol)
-        # an independent set: no two removed points share a segment
-        okv = np.zeros(len(Pt.xy), bool)
-        okv[B[ok]] = True
-        ok &= ~(okv[A] & (A < B)) & ~(okv[C] & (C < B))
-        if not ok.any():
-            break
-        rm = np.zeros(len(S), bool)
-        rm[s1[ok]] = True
-        rm[s2[ok]] = True
-        S = np.vstack([S[~rm], np.sort(np.column_stack([A[ok], C[ok]]), axis=1)])
-        S_side = np.concatenate([S_side[~rm], sl[ok]])
-        n_removed += int(ok.sum())
+    S, S_side, n_removed = _remove_crossings(S, S_side, protected, Pt.xy, tol)
     uid, Sl = np.unique(S, return_inverse=True)
     Sl = Sl.reshape(-1, 2)
     Vx = Pt.xy[uid]
@@ -707,16 +802,7 @@ def _refine_zone(
             return None
         if n_passes >= max_passes:
             break
-        has = leaf >= 0
-        s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
-        too_big = inside & has & (ar > zone_area * s * s)
-        # elements not inside the leaf holding their centroid: sample their variation
-        bx = boxes[np.maximum(leaf, 0)]
-        slack = (1e-9 * np.where(has, s, 0.0))[:, None]
-        X, Y = tv[tt][:, :, 0], tv[tt][:, :, 1]
-        inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
-                              & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
-        span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
+        s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area)
         bad_fid = np.zeros(len(tt), bool)
         fid_shrink = np.ones(len(tt))
         if len(span) and alpha > 0:
@@ -754,31 +840,15 @@ def _refine_zone(
             break
         n_size += int(too_big.sum())
         n_fid += int(bad_fid.sum())
-        lim = np.full(len(tt), -1.0)
-        lim[too_big] = 0.9 * zone_area * s[too_big] ** 2
-        lim[bad_fid] = fid_shrink[bad_fid] * ar[bad_fid]
-        res = dict(res)
-        res["triangle_max_area"] = lim
-        res.pop("regions", None)
-        try:
-            res = _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
-        except Exception:  # pragma: no cover
-            log.debug("triangulate: zone run rejected: Triangle refused a refinement pass")
+        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "zone")
+        if res is None:
             return None
         n_passes += 1
-    tt, att = tt[inside], att[inside] - 1
-    ar = ar[inside]
-    got = np.bincount(att, weights=ar, minlength=model.n_regions)
-    want = np.bincount(preg, weights=shapely.area(polys), minlength=model.n_regions)
-    if not np.all(np.abs(got - want) <= np.maximum(area_tol * n_p, 1e-9 * want)):
-        log.debug("triangulate: zone run rejected: the result does not tile the pieces (area per region)")
+    fin = _finish_run(tv, tt[inside], att[inside] - 1, ar[inside], preg, polys, model.n_regions,
+                      area_tol * n_p, n_in, uid, len(Pt.xy), "zone")
+    if fin is None:
         return None
-    used = np.zeros(len(tv), bool)
-    used[tt.ravel()] = True
-    used[:n_in] = True
-    newpos = np.cumsum(used) - 1
-    n_new = int(used[n_in:].sum())
-    g = np.concatenate([uid.astype(np.int64), len(Pt.xy) + np.arange(n_new, dtype=np.int64)])
+    tt, att, newpos, used, n_new, g = fin
     info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
             "n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed,
             "n_variation_evaluated": n_var_evaluated, "n_variation_cached": n_var_cached}
