@@ -253,13 +253,13 @@ def refine_delaunay(
                       area_tol * n_p, n_in, uid, len(Pt.xy), "delaunay")
     if fin is None:
         return None
-    tt, att, newpos, used, n_new, g = fin
-    info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
+    elements, att, new_xy = fin
+    info = {"n_steiner": len(new_xy), "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
             "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
             "n_variation_cached": n_var_cached,
             "n_variation_certified": n_var_certified, "n_holes": int(len(holes)),
             "n_region_seeds": int(len(seeds))}
-    return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
+    return elements, att, info, new_xy
 
 
 DELAUNAY_SMOOTH_MARGIN = 1.0

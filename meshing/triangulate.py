@@ -662,12 +662,12 @@ def _finish_run(
     tv: NDArray[np.float64], tt: NDArray[np.int64], att: NDArray[np.int64], ar: NDArray[np.float64],
     preg: NDArray[np.int64], polys: NDArray[Any], n_regions: int, area_tol: float, n_in: int,
     uid: NDArray[np.int64], n_points: int, what: str,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], int, NDArray[np.int64]] | None:
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]] | None:
     """The end of a Triangle run over pieces ``polys`` (regions ``preg``): its inside elements ``tt``
     (regions ``att``, areas ``ar``) must tile the pieces region by region (within ``area_tol``, or 1e-9
-    relative), else ``None`` (logged). Returns the elements, their regions, the new position of every
-    vertex of ``tv`` that is kept (``newpos``, ``used``), the number of new vertices, and the global ids
-    ``g`` of the kept vertices (the ``n_in`` input ones are ``uid``, new ones follow ``n_points``)."""
+    relative), else ``None`` (logged). Returns the elements as global point ids (the ``n_in`` input
+    vertices are ``uid``, the new ones used by an element are numbered from ``n_points`` on), their
+    regions, and the new vertices' coordinates."""
     got = np.bincount(att, weights=ar, minlength=n_regions)
     want = np.bincount(preg, weights=shapely.area(polys), minlength=n_regions)
     if not np.all(np.abs(got - want) <= np.maximum(area_tol, 1e-9 * want)):
@@ -679,7 +679,7 @@ def _finish_run(
     newpos = np.cumsum(used) - 1
     n_new = int(used[n_in:].sum())
     g = np.concatenate([uid.astype(np.int64), n_points + np.arange(n_new, dtype=np.int64)])
-    return tt, att, newpos, used, n_new, g
+    return g[newpos[tt]], att, tv[n_in:][used[n_in:]]
 
 
 def _refine_zone(
@@ -848,11 +848,11 @@ def _refine_zone(
                       area_tol * n_p, n_in, uid, len(Pt.xy), "zone")
     if fin is None:
         return None
-    tt, att, newpos, used, n_new, g = fin
-    info = {"n_steiner": n_new, "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
+    elements, att, new_xy = fin
+    info = {"n_steiner": len(new_xy), "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
             "n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed,
             "n_variation_evaluated": n_var_evaluated, "n_variation_cached": n_var_cached}
-    return g[newpos[tt]], att, info, tv[n_in:][used[n_in:]]
+    return elements, att, info, new_xy
 
 
 # ---------------------------------------------------------------------------------------------------
