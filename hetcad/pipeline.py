@@ -160,7 +160,9 @@ def mesh_model(
     model : a heterogeneous object (``features.HetObject`` or any :class:`MeshableModel`)
     resolution : quadtree resolution (1..16): material boundaries are refined to this level
     alpha : material composition variation threshold (> 0): no element varies by more
-    max_level : depth limit for refinement by alpha past the resolution (default resolution + 4)
+    max_level : depth limit for refinement by alpha past the resolution (default resolution + 4); with
+        ``triangulation="delaunay"`` the elements in leaves it left above alpha are refined by alpha
+        further, down to two levels past it (``meshing.delaunay.DELAUNAY_PAST_DEPTH``)
     element : ``"triangle"`` (3-node), ``"triangle6"`` (6-node, mid-side nodes on the true curves) or
         ``"quad"`` (quad-dominant: Homo quadrants without hanging nodes as one 4-node quad)
     smooth : relocate vertices to improve quality (refusing moves that break alpha)
@@ -175,7 +177,8 @@ def mesh_model(
         quadrant side) to the resolution (default; ``False`` is the paper's rule)
     triangulation : ``"templates"`` (default, the paper's: template triangles in the Homo quadrants and a
         quality Delaunay zone around the cut ones) or ``"delaunay"`` (beyond the paper: one quality
-        Delaunay triangulation of the whole object, refined until every element meets alpha, with sizes
+        Delaunay triangulation of the whole object, refined until every element meets alpha (also past
+        the depth limit, see ``max_level``), with sizes
         that grade continuously instead of by powers of 2: fewer elements for the same guarantee, no
         structured regions; see :func:`meshing.generate.generate_mesh`)
     variation : what alpha bounds (:func:`resolve_variation`): ``None`` / ``"composition"`` the

@@ -18,7 +18,10 @@ removed); what differs:
   and the plate, where the boundary sets most sizes, 0.37 / 0.68 and 0.37 / 0.67 before, 0.23 / 0.82
   and 0.31 / 0.74 after). After ``DELAUNAY_GENTLE_PASSES``
   passes the zone's conservative request (0.8 x bound, at most half the area) takes over, so that the
-  passes end.
+  passes end;
+- in a leaf the depth limit left above alpha, elements are refined by alpha too (the templates cannot
+  do better than the leaf there), down to an area floor two levels past the limit
+  (``DELAUNAY_PAST_DEPTH``): the turbine blade (4, 0.5) meets alpha at its default depth limit.
 
 An element a pass leaves unchanged keeps its sampled variation (by its vertex numbers), and the 28-point
 variations are reduced in chunks that stay in the cache.
@@ -45,7 +48,7 @@ from meshing.triangulate import _finish_run, _piece_edges, _refine_pass, _remove
 from meshing.variation import variation_values
 
 __all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
-           "DELAUNAY_PASSES", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
+           "DELAUNAY_PASSES", "DELAUNAY_PAST_DEPTH", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
 
 log = logging.getLogger("hetcad")
 
@@ -65,6 +68,16 @@ area), which shrinks every element left above alpha at least by half."""
 
 DELAUNAY_PASSES = 24
 """Refinement passes at most (the elements still above alpha after them stay so; none measured)."""
+
+DELAUNAY_PAST_DEPTH = 2
+"""In a leaf that the depth limit (``max_level``) left above alpha, elements are still refined by alpha,
+down to the area of half a square of side ``2**-DELAUNAY_PAST_DEPTH`` x the finest quadrant's (a
+composition that jumps inside a region would otherwise be refined without end); an element at that floor
+and still above alpha keeps the leaf's own d_max as its bound, as the templates do, and counts in the
+report's ``n_elements_above_alpha``. The quadtree itself stops at ``max_level``: unlike a template, an
+element does not need a quadrant of its size. Measured on the turbine blade (4, 0.5): 0 (the leaf's d_max
+as the bound everywhere in those leaves): 8481 elements, 859 above alpha, largest variation 0.79; 2:
+10018 elements, none above alpha, in about the same time (4.3 s), where ``max_level=9`` needs twice it."""
 
 DELAUNAY_PASS_CACHE = True
 """An element that a refinement pass leaves unchanged keeps its leaf, region check and sampled variation
@@ -162,6 +175,8 @@ def refine_delaunay(
 
     boxes = tree.boxes()
     alpha = float(tree.alpha)
+    # refinement by alpha past the depth limit stops at this area (DELAUNAY_PAST_DEPTH)
+    floor_area = 0.5 * (tree.finest_size / 2.0**DELAUNAY_PAST_DEPTH) ** 2
     n_passes = 0
     n_size = n_fid = 0
     n_var_evaluated = n_var_cached = n_var_certified = 0
@@ -211,14 +226,16 @@ def refine_delaunay(
             prev_key, prev_leaf, prev_same = key[o], leaf[o], same[o]
         if n_passes >= max_passes:
             break
-        s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area)
+        s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area, tree.above_alpha)
         bad_fid = np.zeros(len(tt), bool)
         fid_shrink = np.ones(len(tt))
         if len(span) and alpha > 0:
             var = var_all[span]
             lf = leaf[span]
-            # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
-            thr = np.where(tree.above_alpha[lf], np.maximum(alpha, tree.dmax[lf]), alpha)
+            # in a leaf the depth limit left above alpha, an element at the area floor cannot do better:
+            # the leaf's own d_max is its bound (DELAUNAY_PAST_DEPTH)
+            stop = tree.above_alpha[lf] & (ar[span] <= floor_area)
+            thr = np.where(stop, np.maximum(alpha, tree.dmax[lf]), alpha)
             todo = np.flatnonzero(np.isnan(var))
             n_var_cached += len(span) - len(todo)
             if len(todo):
@@ -239,6 +256,10 @@ def refine_delaunay(
             else:
                 f, lo, hi = 0.8, 0.05, 0.5
             fid_shrink[span[bad]] = np.clip((f * thr[bad] / var[bad]) ** 2, lo, hi)
+            past = bad & tree.above_alpha[lf]
+            if past.any():  # not below the floor (at most ``hi`` of the area: the element still shrinks)
+                fid_shrink[span[past]] = np.maximum(fid_shrink[span[past]],
+                                                    np.minimum(floor_area / ar[span[past]], hi))
         if key is not None:
             prev_var = var_all[o]
         if not (too_big.any() or bad_fid.any()):

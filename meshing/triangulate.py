@@ -619,11 +619,13 @@ def _remove_crossings(
 def _size_and_span(
     tv: NDArray[np.float64], tt: NDArray[np.int64], inside: NDArray[np.bool_], leaf: NDArray[np.int64],
     ar: NDArray[np.float64], sides: NDArray[np.float64], boxes: NDArray[np.float64], zone_area: float,
+    unbounded: NDArray[np.bool_] | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.int64]]:
     """One refinement pass's size test (shared by the zone and ``triangulation="delaunay"``): the side
     ``s`` of each element's leaf (inf without one), the elements larger than ``zone_area * s**2``, and the
     elements to sample for their variation (``span``: inside, not too big, not of negligible area, and
-    not inside the leaf holding their centroid, whose d_max bounds them otherwise)."""
+    not inside the leaf holding their centroid, whose d_max bounds them otherwise, unless that leaf is
+    flagged in ``unbounded`` (per leaf))."""
     has = leaf >= 0
     s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
     too_big = inside & has & (ar > zone_area * s * s)
@@ -632,6 +634,8 @@ def _size_and_span(
     X, Y = tv[tt][:, :, 0], tv[tt][:, :, 1]
     inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
                           & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
+    if unbounded is not None:
+        inleaf &= ~unbounded[np.maximum(leaf, 0)]
     span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
     return s, too_big, span
 

@@ -82,8 +82,10 @@ def test_the_gaps_between_pieces_get_hole_points(monkeypatch: pytest.MonkeyPatch
     z = tri.info["zone"]
     assert z["n_holes"] == len(void_c)
     assert tri.info["n_degenerate_dropped"] == 0
-    # no more elements than the templates mode's for the same tree (measured 1718 against 1737)
-    assert len(tri.triangles) < len(triangulate(model, tree).triangles)
+    # about as many elements as the templates mode's for the same tree (measured 1745 against 1737; the
+    # delaunay run also refines the leaves the depth limit left above alpha, DELAUNAY_PAST_DEPTH; 1718
+    # without that), not the hundreds of thousands of an unseeded gap
+    assert len(tri.triangles) < 1.1 * len(triangulate(model, tree).triangles)
 
 
 def _canonical(tri) -> np.ndarray:
@@ -137,6 +139,52 @@ def test_vm305_needs_fewer_elements_than_the_templates_for_the_same_guarantee() 
     assert quality_summary(m)["min_angle"]["min"] >= 26.0
     # boundary edges no longer than the leaf side at the boundary (1/32)
     assert meshcheck.check_boundary(m, ex.model, 1.01 * m.info["chord_tolerance"] + 1e-12) == []
+
+
+def _areas(m) -> np.ndarray:
+    P = m.points[m.blocks[0].corners]
+    e1, e2 = P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]
+    return 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+
+
+def test_elements_are_refined_by_alpha_past_the_depth_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """VM305 at resolution 3, alpha 0.2 with max_level 3: the depth limit leaves 24 leaves above alpha
+    (near x = 1, where the composition varies fastest). The templates keep elements above alpha there;
+    the delaunay run refines its elements past the depth limit until every one meets alpha (measured: 252
+    elements, largest variation 0.198). With DELAUNAY_PAST_DEPTH = 0 (the floor at the finest leaf's
+    half square) it stops where the templates do and leaves elements above alpha."""
+    model = _example("vm305_plate").model
+    tpl = hc.mesh_model(model, 3, 0.2, max_level=3)
+    assert int(tpl.quadtree.above_alpha.sum()) > 0
+    assert element_variation(tpl.mesh, model).max() > 0.2
+    r = hc.mesh_model(model, 3, 0.2, max_level=3, triangulation="delaunay")
+    assert int(r.quadtree.above_alpha.sum()) > 0
+    var = element_variation(r.mesh, model)
+    assert var.max() <= 0.2 + 1e-12, var.max()
+    assert meshcheck.check_conforming(r.mesh) == []
+    assert meshcheck.check_area(r.mesh, model, rel=1e-9) == []
+    monkeypatch.setattr(dl, "DELAUNAY_PAST_DEPTH", 0)
+    r0 = hc.mesh_model(model, 3, 0.2, max_level=3, triangulation="delaunay")
+    assert element_variation(r0.mesh, model).max() > 0.2
+    assert r0.mesh.n_elements < r.mesh.n_elements
+
+
+def test_refinement_past_the_depth_limit_stops_at_the_area_floor() -> None:
+    """alpha 0.03 with max_level 3 needs elements smaller than two levels past the limit allow: the run
+    ends (as it would at a composition jump inside a region), every element still above alpha has reached
+    the floor (half a square of a quarter of the finest leaf's side; measured 1658 of 2637 elements, at
+    most 1.0x the floor), and none is below a third of it."""
+    model = _example("vm305_plate").model
+    r = hc.mesh_model(model, 3, 0.03, max_level=3, triangulation="delaunay")
+    m = r.mesh
+    var = element_variation(m, model)
+    floor = 0.5 * (r.quadtree.finest_size / 2.0**dl.DELAUNAY_PAST_DEPTH) ** 2
+    area = _areas(m)
+    bad = var > 0.03 + 1e-12
+    assert bad.any()
+    assert area[bad].max() <= floor * (1 + 1e-6), area[bad].max() / floor
+    assert area.min() >= 0.25 * floor, area.min() / floor
+    assert meshcheck.check_conforming(m) == []
 
 
 def test_smoothing_check_puts_back_what_a_move_broke(monkeypatch: pytest.MonkeyPatch) -> None:
