@@ -14,8 +14,13 @@ each with four rules for the conductivity of an element:
   exact homogenisation of a layered medium, exact for 1D flux through the element.
 
 If the averaging error made the graded mesh lose, the harmonic or laminate rows would close the gap. The
-last column, the largest error of the linear interpolant of the exact T at the element centroids, is what
-the mesh itself can represent, independent of any solver.
+interpolation error, the largest error of the linear interpolant of the exact T inside the elements, is
+what the mesh itself can represent, independent of any solver.
+
+The last two columns relate the errors to the largest elements: T'' = -beta T', so an element of
+x-extent dx has a relative error scale (beta dx)^2 wherever it lies, and the nodal error follows the
+largest elements' scale on both meshes (the laminate rule, exact for 1D flux through a layered element,
+does not remove it: it is the mesh's, not the conductivity's).
 """
 
 from __future__ import annotations
@@ -111,6 +116,27 @@ def interpolation_error(mesh) -> float:
     return float(np.max(np.abs(lin - heat_exact(x)))) / (HEAT_TW - HEAT_T0)
 
 
+I_INTERP = 4 + len(RULES)  # row columns after the errors: interpolation, largest x-extent, its model error
+I_DX = I_INTERP + 1
+I_MODEL = I_INTERP + 2
+I_XC = I_INTERP + 3
+
+
+def x_extent(mesh) -> tuple[float, float]:
+    """The largest x-extent (max x - min x) of an element of ``mesh``, and the smallest centroid x among
+    the elements that have it (within 1e-9)."""
+    X = mesh.points[mesh.blocks[0].nodes[:, :3], 0]
+    ext = X.max(axis=1) - X.min(axis=1)
+    dx = float(ext.max())
+    return dx, float(X[ext >= dx - 1e-9].mean(axis=1).min())
+
+
+def model_error(dx: float) -> float:
+    """(beta dx)^2: the relative error scale of an element of x-extent ``dx`` on the heat plate
+    (T'' = -beta T')."""
+    return (BETA * dx) ** 2
+
+
 def run(work: Path, log=print) -> list[list]:
     from hetcad.pipeline import mesh_model
 
@@ -122,7 +148,9 @@ def run(work: Path, log=print) -> list[list]:
         um = constant_for_count(model, brep, hm.n_elements).mesh
         for label, mesh in (("hetcad", hm), ("uniform (same count)", um)):
             errs = [heat_error(mesh, mats, r, work / f"{res}_{alpha}_{label[:3]}") for r in RULES]
-            rows.append([res, alpha, label, mesh.n_elements, *errs, interpolation_error(mesh)])
+            dx, xc = x_extent(mesh)
+            rows.append([res, alpha, label, mesh.n_elements, *errs, interpolation_error(mesh), dx,
+                         model_error(dx), xc])
             log(f"  res {res} alpha {alpha} {label}: {mesh.n_elements} el, errors "
                 + ", ".join(f"{r} {e:.2e}" for r, e in zip(RULES, errs)), flush=True)
     return rows
@@ -134,21 +162,30 @@ def reading(rows: list[list]) -> str:
     hets = rows[0::2]
     change = max(abs(min(h[4 + i] for i in range(1, len(RULES))) / h[4] - 1.0) for h in hets)
     lost = [h[4] / u[4] for h, u in zip(rows[0::2], rows[1::2])]
-    interp = [h[-1] / u[-1] for h, u in zip(rows[0::2], rows[1::2])]
+    interp = [h[I_INTERP] / u[I_INTERP] for h, u in zip(rows[0::2], rows[1::2])]
+    fit = [r[4] / r[I_MODEL] for r in rows]
+    fit_h, fit_u = fit[0::2], fit[1::2]
     return (f"Reading: the best of the other rules changes hetcad's error by at most {100 * change:.0f} % "
             f"while hetcad's mesh is {min(lost):.1f}-{max(lost):.1f}x less accurate than the uniform one, so "
             "the element property averaging is not why the graded mesh loses. The interpolation error of "
             f"hetcad's mesh is {min(interp):.1f}-{max(interp):.1f}x the uniform mesh's: the mesh itself "
             "represents T worse (the composition, and so the mesh, is finest where k is large, at x = 1, "
-            "while T curves most where k is small, at x = 0).")
+            "while T curves most where k is small, at x = 0). The deck errors follow the largest elements: "
+            f"{min(fit_h):.3f}-{max(fit_h):.3f}x (beta dx_max)^2 on hetcad's meshes, "
+            f"{min(fit_u):.3f}-{max(fit_u):.3f}x on the uniform ones. hetcad's largest elements (x-extent "
+            f"{max(r[I_DX] for r in hets):.3g}) lie at x = {min(r[I_XC] for r in hets):.3g}-"
+            f"{max(r[I_XC] for r in hets):.3g} (centroids), where the composition hardly varies: alpha on "
+            "the composition does not bound beta dx there; alpha on ln k (variation=\"log-properties\") "
+            "bounds it by alpha.")
 
 
 def report(rows: list[list], command: str, seconds: float) -> str:
-    head = ["res", "alpha", "mesh", "elements"] + [f"error, {r}" for r in RULES] + ["interpolation error"]
+    head = (["res", "alpha", "mesh", "elements"] + [f"error, {r}" for r in RULES]
+            + ["interpolation error", "largest x-extent dx", "(beta dx)^2", "its centroid x"])
     ratios = []
     for h, u in zip(rows[0::2], rows[1::2]):
         ratios.append([h[0], h[1], h[3], u[3]] + [h[4 + i] / u[4 + i] for i in range(len(RULES))]
-                      + [h[-1] / u[-1]])
+                      + [h[I_INTERP] / u[I_INTERP]])
     return "\n\n".join([
         machine_markdown(),
         f"Reproduce: `{command}` (this run: {seconds:.0f} s). The heat plate of bench_vs_gmsh.py (k = "
@@ -156,7 +193,9 @@ def report(rows: list[list], command: str, seconds: float) -> str:
         "each with four rules for an element's conductivity:",
         "\n".join(f"- {r}: {RULE_TEXT[r]}" for r in RULES),
         "Errors: largest nodal |T - T_exact| / 100; interpolation error: largest |I_h T - T| / 100 over a "
-        "231-point lattice per element (I_h: linear interpolant of the exact T at the nodes).",
+        "231-point lattice per element (I_h: linear interpolant of the exact T at the nodes); largest "
+        "x-extent: max over the elements of (max x - min x); (beta dx)^2: its relative error scale "
+        "(T'' = -beta T'); its centroid x: the smallest centroid x of the elements with that extent.",
         table(head, rows),
         "Ratios hetcad / uniform (same count):",
         table(["res", "alpha", "hetcad elements", "uniform elements"] + [f"{r}" for r in RULES]

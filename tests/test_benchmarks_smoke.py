@@ -197,7 +197,12 @@ def test_heat_averaging_rules(plate, brep, tmp_path):
     k = H._conductivities(mesh.points, mesh.blocks[0].nodes, "laminate")
     assert k.shape == (mesh.n_elements, 2) and np.all(k[:, 0] <= k[:, 1] * (1 + 1e-12))
     assert 0.0 < H.interpolation_error(mesh) < 0.05
-    rows = [[5, 0.1, "hetcad", 10, 2e-3, 2e-3, 1.9e-3, 1.9e-3, 6e-3],
-            [5, 0.1, "uniform (same count)", 10, 2e-4, 2e-4, 2e-4, 2e-4, 1e-3]]
+    dx, xc = H.x_extent(mesh)
+    assert 0.05 < dx < 0.3 and 0.0 < xc < 1.0
+    assert H.model_error(0.125) == pytest.approx((math.log(8.0) * 0.125) ** 2)
+    rows = [[5, 0.1, "hetcad", 10, 2e-3, 2e-3, 1.9e-3, 1.9e-3, 6e-3, 0.125, 2.5e-3, 0.04],
+            [5, 0.1, "uniform (same count)", 10, 2e-4, 2e-4, 2e-4, 2e-4, 1e-3, 0.05, 4e-4, 0.5]]
     text = H.reading(rows)
     assert "at most 5 %" in text and "10.0-10.0x" in text and "6.0-6.0x" in text
+    assert "0.800-0.800x (beta dx_max)^2 on hetcad's" in text and "0.500-0.500x on the uniform" in text
+    assert "x-extent 0.125) lie at x = 0.04-0.04" in text
