@@ -26,7 +26,6 @@ does not remove it: it is the mesh's, not the conductivity's).
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import tempfile
 import time

@@ -14,7 +14,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence, TextIO
+from typing import Any, Sequence, TextIO
 
 from hetcad.errors import HetcadError, LoadError
 
@@ -179,7 +179,6 @@ def _check_variation(value: str) -> str:
 
 
 def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
-    import hetcad
     from hetcad import io as hio
     from hetcad.pipeline import DEFAULT_ALPHA, DEFAULT_RESOLUTION, mesh_model
     from hetcad.report import build_report

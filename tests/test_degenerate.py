@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import shapely
 
 bd = pytest.importorskip("build123d")
 

@@ -60,7 +60,7 @@ from typing import IO, Any, Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from hetcad.analysis import MECHANICAL, Analysis, Fixed, Flux, Pressure, Temperature, Traction
+from hetcad.analysis import Analysis, Fixed, Flux, Pressure, Temperature, Traction
 from hetcad.errors import ExportError, MeshingError
 from hetcad.io import register
 from hetcad.io._atomic import atomic_open
