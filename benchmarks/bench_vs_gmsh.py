@@ -51,10 +51,10 @@ from benchmarks.gmsh_peer import (  # noqa: E402
 # meshed by hetcad only (e.g. a composition that jumps inside a region: no mesh can meet alpha there).
 PEERLESS: dict[str, str] = {}
 # more hetcad rows per model: (mesher label, options). The turbine blade's default depth limit
-# (resolution + 4) stops leaves of its thin coating above alpha; one level more meets alpha.
+# (resolution + 4) stops leaves of its thin coating above alpha; the templates need one level more to meet
+# alpha (the delaunay run refines its elements past the depth limit and meets it at the default).
 EXTRA_HETCAD: dict[str, list[tuple[str, dict[str, Any]]]] = {
-    "turbine_blade": [("hetcad (max_level 9)", {"max_level": 9}),
-                      ("hetcad (delaunay, max_level 9)", {"max_level": 9, "triangulation": "delaunay"})],
+    "turbine_blade": [("hetcad (max_level 9)", {"max_level": 9})],
 }
 MODELS = [
     ("vm305_plate", "VM305 plate", {"resolution": 5, "alpha": 0.05}),
