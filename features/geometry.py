@@ -102,6 +102,44 @@ def curve_image(edge: TopoDS_Edge, images: dict[int, tuple[Any, SplineImage | No
     return img
 
 
+def edge_green(e: TopoDS_Edge, c: BRepAdaptor_Curve, kind: int, u0: float, u1: float, ax: float, ay: float,
+               bx: float, by: float, ox: float, oy: float,
+               images: dict[int, tuple[Any, SplineImage | None]] | None, splines: bool = True) -> float | None:
+    """The integral of (x - ox) dy - (y - oy) dx along edge ``e`` in its curve's parameter direction
+    (``c`` its adaptor, ``kind`` the int value of ``c.GetType()``, ``u0``, ``u1`` its parameter range,
+    ``(ax, ay)``, ``(bx, by)`` its points there): lines and circular arcs in closed form, B-spline /
+    Bezier curves (with ``splines``) by :meth:`features.splines.SplineImage.green`; ``None`` for other
+    curves or a spline that cannot be imaged. The caller negates it for a REVERSED edge."""
+    if kind == _LINE:
+        return _cross(ax - ox, ay - oy, bx - ox, by - oy)
+    if kind == _CIRCLE:
+        circ = c.Circle()
+        ctr, r = circ.Location(), circ.Radius()
+        X, Y = circ.XAxis().Direction(), circ.YAxis().Direction()
+        cx, cy = ctr.X() - ox, ctr.Y() - oy
+        return (r * ((math.cos(u1) - math.cos(u0)) * _cross(cx, cy, X.X(), X.Y())
+                     + (math.sin(u1) - math.sin(u0)) * _cross(cx, cy, Y.X(), Y.Y()))
+                + r * r * _cross(X.X(), X.Y(), Y.X(), Y.Y()) * (u1 - u0))
+    if splines and kind in _SPLINES:
+        img = curve_image(e, images)
+        if img is None:
+            return None
+        return img.green(u0, u1, ox, oy)
+    return None
+
+
+def loops_close(sx: list[float], sy: list[float], ex: list[float], ey: list[float]) -> bool:
+    """Whether the edges with starts ``(sx, sy)`` and ends ``(ex, ey)`` (as the face orients them) form
+    closed loops: every edge's end is another's start, within 1e-9 of the points' extent. A Boolean may
+    leave gaps within the vertex tolerance (an interface closer to a box side than OCCT's tolerance);
+    Green's theorem needs closed loops (the callers integrate such faces with GProp instead).
+    (Plain Python: a cell has a few edges, where numpy's per-call cost dominated.)"""
+    lim = 1e-9 * max(max(max(sx) - min(sx), max(sy) - min(sy)), 1e-300)
+    n = len(sx)
+    gap = [[max(abs(sx[i] - ex[j]), abs(sy[i] - ey[j])) for j in range(n)] for i in range(n)]
+    return not (max(min(row) for row in gap) > lim or max(min(gap[i][j] for i in range(n)) for j in range(n)) > lim)
+
+
 def _line_arc_area(face: TopoDS_Face, images: dict[int, tuple[Any, SplineImage | None]] | None = None,
                    splines: bool = True) -> float | None:
     """The area of a planar face bounded by lines, circular arcs and (with ``splines``) B-spline / Bezier
@@ -109,7 +147,8 @@ def _line_arc_area(face: TopoDS_Face, images: dict[int, tuple[Any, SplineImage |
     the orientation the face gives it; lines and arcs in closed form, B-splines by Gauss-Legendre
     quadrature per knot span (exact for polynomial ones, :mod:`features.splines`; ``images`` caches the
     curves, see :func:`curve_image`). ``None`` when an edge is of another kind or its curve cannot be
-    imaged, or the edges do not close up (the caller integrates with GProp)."""
+    imaged, or the edges do not close up (the caller integrates with GProp). :func:`edge_green` and
+    :func:`loops_close` are its steps (``features.model`` gathers them while it walks a cell's wires)."""
     total = 0.0
     ox = oy = None  # the sum is taken about the first edge's start: no cancellation for small far faces
     sx: list[float] = []  # start and end points of the edges, as the face orients them
@@ -127,22 +166,8 @@ def _line_arc_area(face: TopoDS_Face, images: dict[int, tuple[Any, SplineImage |
         ax, ay, bx, by = pa.X(), pa.Y(), pb.X(), pb.Y()
         if ox is None:
             ox, oy = ax, ay
-        if kind == _LINE:
-            v = _cross(ax - ox, ay - oy, bx - ox, by - oy)
-        elif kind == _CIRCLE:
-            circ = c.Circle()
-            ctr, r = circ.Location(), circ.Radius()
-            X, Y = circ.XAxis().Direction(), circ.YAxis().Direction()
-            cx, cy = ctr.X() - ox, ctr.Y() - oy
-            v = (r * ((math.cos(u1) - math.cos(u0)) * _cross(cx, cy, X.X(), X.Y())
-                      + (math.sin(u1) - math.sin(u0)) * _cross(cx, cy, Y.X(), Y.Y()))
-                 + r * r * _cross(X.X(), X.Y(), Y.X(), Y.Y()) * (u1 - u0))
-        elif splines and kind in _SPLINES:
-            img = curve_image(e, images)
-            if img is None:
-                return None
-            v = img.green(u0, u1, ox, oy)
-        else:
+        v = edge_green(e, c, kind, u0, u1, ax, ay, bx, by, ox, oy, images, splines)
+        if v is None:
             return None
         if e.Orientation() == TopAbs_REVERSED:
             ax, ay, bx, by, v = bx, by, ax, ay, -v
@@ -151,15 +176,7 @@ def _line_arc_area(face: TopoDS_Face, images: dict[int, tuple[Any, SplineImage |
         ex.append(bx)
         ey.append(by)
         total += v
-    if not sx:
-        return None
-    # the formula needs closed loops: every edge's end is another's start. A Boolean may leave gaps within
-    # the vertex tolerance (an interface closer to a box side than OCCT's tolerance): GProp integrates those.
-    # (Plain Python: a cell has a few edges, where numpy's per-call cost dominated.)
-    lim = 1e-9 * max(max(max(sx) - min(sx), max(sy) - min(sy)), 1e-300)
-    n = len(sx)
-    gap = [[max(abs(sx[i] - ex[j]), abs(sy[i] - ey[j])) for j in range(n)] for i in range(n)]
-    if max(min(row) for row in gap) > lim or max(min(gap[i][j] for i in range(n)) for j in range(n)) > lim:
+    if not sx or not loops_close(sx, sy, ex, ey):
         return None
     return abs(0.5 * total)
 

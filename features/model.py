@@ -39,7 +39,7 @@ from OCP.TopAbs import TopAbs_EDGE, TopAbs_FACE, TopAbs_FORWARD, TopAbs_IN, TopA
 from OCP.TopExp import TopExp, TopExp_Explorer
 from OCP.TopoDS import TopoDS_Edge, TopoDS_Face
 
-from features.geometry import face_area, face_wires, shape_bounds, to_edge, to_face, to_vertex
+from features.geometry import edge_green, face_area, face_wires, loops_close, shape_bounds, to_edge, to_face, to_vertex
 from features.hft import edge_lies_on
 from features.occ import IndexedMapOfShape, _compound, list_of_shapes, shapes_of
 from hetcad.errors import ModelError
@@ -654,44 +654,92 @@ class HetObject:
                   far.size, int(sure.sum()), flat.size, occt.size)
         return state, region
 
-    def _face_rings(self, face: TopoDS_Face, deflection: float) -> tuple[NDArray[np.float64], ...]:
+    def _face_cell(self, face: TopoDS_Face, deflection: float) -> tuple[float, tuple[NDArray[np.float64], ...]]:
+        """The exact area and the rings of a cell face from one walk of its wires (the outer wire first,
+        each in connection order, ``BRepTools_WireExplorer``), one curve adaptor per edge for both.
+
+        Rings: each edge's points as the face orients it (a line's start only: its end is the next
+        edge's start; a curved edge discretised with ``deflection``, :func:`_curve_params`), consecutive
+        points closer than ``tolerances.merge`` merged, exterior CCW, holes CW, ``(p, 2)`` each.
+        Area: Green's theorem (:func:`features.geometry.edge_green`, the closed forms and spline quadrature
+        of :func:`features.geometry.face_area`) summed over the same walk about its first edge's start,
+        when every edge is a line, an arc or an imageable spline, the walk met every edge of every wire
+        and the edges close up (:func:`features.geometry.loops_close`); else
+        :func:`features.geometry.face_area` (GProp for other curves and gaps). Measured on the paper
+        example's 210 level-7 cells: 0.09 ms per face for what took 0.11 ms in two walks."""
         outer = BRepTools.OuterWire_s(face)
-        rings = []
         wires = [outer] + [w for w in face_wires(face) if not w.IsSame(outer)]
         merge = self._tol.merge
+        images = self._curve_images
+        rings = []
+        total = 0.0
+        ox = oy = 0.0
+        sx: list[float] = []  # start and end points of the edges, as the face orients them
+        sy: list[float] = []
+        ex: list[float] = []
+        ey: list[float] = []
+        green = True  # Green's theorem applies so far
         for wi, w in enumerate(wires):
-            pts = []
+            pts: list[tuple[float, float]] = []
+            n_walked = 0
             we = BRepTools_WireExplorer(w, face)
             while we.More():
                 e = we.Current()
                 we.Next()
+                n_walked += 1
                 c = BRepAdaptor_Curve(e)
+                kind = c.GetType().value  # an int: comparing OCP's enums costs ~1 us each
                 u0, u1 = c.FirstParameter(), c.LastParameter()
-                if c.GetType().value == _LINE:  # the start only: the end is the next edge's start
-                    a = c.Value(u1 if e.Orientation() == TopAbs_REVERSED else u0)
-                    pts.append(np.array([[a.X(), a.Y()]]))
+                pa, pb = c.Value(u0), c.Value(u1)
+                ax, ay, bx, by = pa.X(), pa.Y(), pb.X(), pb.Y()
+                rev = e.Orientation() == TopAbs_REVERSED
+                if green:
+                    if not sx:
+                        ox, oy = ax, ay  # no cancellation for small far faces
+                    v = edge_green(e, c, kind, u0, u1, ax, ay, bx, by, ox, oy, images)
+                    if v is None:
+                        green = False
+                    elif rev:
+                        sx.append(bx)
+                        sy.append(by)
+                        ex.append(ax)
+                        ey.append(ay)
+                        total -= v
+                    else:
+                        sx.append(ax)
+                        sy.append(ay)
+                        ex.append(bx)
+                        ey.append(by)
+                        total += v
+                if kind == _LINE:  # the start only: the end is the next edge's start
+                    pts.append((bx, by) if rev else (ax, ay))
                     continue
-                closed = BRep_Tool.IsClosed_s(e)
-                p = _eval(c, _curve_params(c, u0, u1, deflection, closed))
-                if e.Orientation() == TopAbs_REVERSED:
-                    p = p[::-1]
-                pts.append(p[:-1])
+                us = _curve_params(c, u0, u1, deflection, BRep_Tool.IsClosed_s(e))
+                q = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
+                if rev:
+                    q.reverse()
+                q.pop()
+                pts.extend(q)
+            if n_walked != w.NbChildren():  # the explorer skipped edges: Green's sum would miss them
+                green = False
             if not pts:
                 continue
-            ring = np.concatenate(pts, axis=0)
-            # drop consecutive duplicates
-            keep = np.ones(len(ring), dtype=bool)
-            keep[1:] = np.any(np.abs(ring[1:] - ring[:-1]) > merge, axis=1)
-            ring = ring[keep]
-            if len(ring) > 1 and np.all(np.abs(ring[-1] - ring[0]) <= merge):
-                ring = ring[:-1]
+            # drop each point that repeats its predecessor, and a last point that repeats the first
+            kept = [pts[0]] + [p for o, p in zip(pts, pts[1:]) if abs(p[0] - o[0]) > merge or abs(p[1] - o[1]) > merge]
+            if len(kept) > 1 and abs(kept[-1][0] - kept[0][0]) <= merge and abs(kept[-1][1] - kept[0][1]) <= merge:
+                kept.pop()
+            ring = np.array(kept, dtype=float)
             # orientation from the sign of the shoelace sum (slices, not np.roll: a cell has few points)
             x, y = ring[:, 0], ring[:, 1]
             sa = float(x[:-1] @ y[1:] - x[1:] @ y[:-1]) + float(x[-1] * y[0] - x[0] * y[-1])
             if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
                 ring = ring[::-1].copy()
-            rings.append(np.ascontiguousarray(ring))
-        return tuple(rings)
+            rings.append(ring)
+        if green and sx and loops_close(sx, sy, ex, ey):
+            area = abs(0.5 * total)
+        else:
+            area = face_area(face, images)
+        return area, tuple(rings)
 
     def box_cells(self, box: NDArray[np.float64]) -> list[Cell]:
         """Cells of box ``[x0, y0, x1, y1]``: OCCT Common of the box face with each candidate region.
@@ -949,10 +997,10 @@ class HetObject:
         defl = max(1e-3 * side, self._tol.geometry)
         got = []
         for f in faces:
-            a = face_area(f, self._curve_images)
+            a, rings = self._face_cell(f, defl)
             if a < self._tol.area:
                 continue
-            got.append(Cell(region=r, area=a, rings=self._face_rings(f, defl)))
+            got.append(Cell(region=r, area=a, rings=rings))
         expected = shapely.clip_by_rect(self._check_piece(r, bx), *bx)
         bound = 4.0 * self._check_chord * (expected.length + 4.0 * side) + self._tol.area
         if abs(sum(c.area for c in got) - expected.area) > bound:
