@@ -114,3 +114,24 @@ def test_grid_unit_is_shared_and_read_only():
     assert a[0].tolist() == [0.0, 0.0] and a[4].tolist() == [1.0, 0.0] and a[-1].tolist() == [1.0, 1.0]
     with pytest.raises(ValueError):
         a[0, 0] = 1.0
+
+
+def test_dmax_pairs_only_of_the_reaching_points(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Smooth 3-material compositions on quadrant grids (the quadtree's case): the groups that go pair by
+    pair do so on the few points whose reach (distance bound to the bounding box's far corner) attains the
+    extreme pair's value, and give every pair's maximum bit for bit; plateaus (ties) too."""
+    import meshing.sampling as sampling
+
+    widths: list[int] = []
+    real = sampling._dmax_sq_pairs
+    monkeypatch.setattr(sampling, "_dmax_sq_pairs", lambda v: (widths.append(v.shape[1]), real(v))[1])
+    rng = np.random.default_rng(3)
+    lo = rng.random((2000, 2)) * 10.0
+    p = quadrant_samples(lo, rng.random(2000) * 0.5 + 0.01, 5)  # (2000, 25, 2)
+    a = 0.5 + 0.4 * np.sin(p[..., 0]) * np.cos(0.7 * p[..., 1])
+    b = (1.0 - a) * (0.5 + 0.5 * np.tanh(p[..., 0] - p[..., 1]))
+    v = np.stack([a, b, 1.0 - a - b], axis=2)
+    assert np.array_equal(sampling._dmax_block(v), _all_pairs(v))
+    assert widths and max(widths) < 25 and min(widths) == 2
+    flat = np.round(v, 2)  # plateaus: many points share the extreme values
+    assert np.array_equal(sampling._dmax_block(flat), _all_pairs(flat))
