@@ -479,10 +479,23 @@ class HetObject:
         settled exactly by OCCT (``IntTools_FClass2d``, a few microseconds each).
         """
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        out = self._polygon_regions(pts)
+        if pts.shape[0] == 0:
+            return out
+        delta, _polys, tree, _straight = self._fine_data()
+        band = 2.0 * delta + 10 * self._tol.geometry
+        near = tree.query(shapely.points(pts), predicate="dwithin", distance=band)
+        for i in np.unique(near[0]):
+            out[i] = self._exact_region(float(pts[i, 0]), float(pts[i, 1]))
+        return out
+
+    def _polygon_regions(self, pts: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Region ``(n,)`` of each point ``(n, 2)`` by the fine polygons alone (:meth:`regions_of` without
+        its exact band: right for the points farther than the band from every boundary segment)."""
         out = np.full(pts.shape[0], -1, dtype=np.int64)
         if pts.shape[0] == 0:
             return out
-        delta, polys, tree, _straight = self._fine_data()
+        _delta, polys, _tree, _straight = self._fine_data()
         x, y = pts[:, 0], pts[:, 1]
         for r, poly in enumerate(polys):
             free = out < 0
@@ -491,10 +504,6 @@ class HetObject:
             hit = np.zeros_like(free)
             hit[free] = shapely.contains_xy(poly, x[free], y[free])
             out[hit] = r
-        band = 2.0 * delta + 10 * self._tol.geometry
-        near = tree.query(shapely.points(pts), predicate="dwithin", distance=band)
-        for i in np.unique(near[0]):
-            out[i] = self._exact_region(float(x[i]), float(y[i]))
         return out
 
     # ------------------------------------------------------------------------------------------------
@@ -620,8 +629,11 @@ class HetObject:
         near[near_pairs[0]] = True
         far = np.nonzero(~near)[0]
         if far.size:
+            # a far box is farther than margin (regions_of's band) from every segment, and so is its
+            # centre: no centre is in the band, the polygons alone settle them (skipping the band query
+            # of regions_of, whose shapely points cost ~10 ms of the paper example's ~90 ms quadtree)
             centres = 0.5 * (b[far, :2] + b[far, 2:])
-            rc = self.regions_of(centres)
+            rc = self._polygon_regions(centres)
             state[far] = np.where(rc >= 0, INSIDE, OUTSIDE)
             region[far] = rc
         cand = np.nonzero(near)[0]
