@@ -51,6 +51,7 @@ from meshing.sampling import (
     _dmax_block,
     cell_cover_radius,
     cell_samples,
+    cells_samples,
     quadrant_cover_radius,
     quadrant_samples,
     segment_dmax,
@@ -208,10 +209,10 @@ def _evaluate(
     qpts = quadrant_samples(boxes[inside, :2], np.full(inside.size, side), n).reshape(-1, 2)
     qreg = np.repeat(region[inside], n * n)
     cpts, creg, csizes = [], [], []
-    for i in cells:
-        for c in cells[i]:
-            p = cell_samples(c.rings, boxes[i], n, crossings=opts.certified)
-            cpts.append(p)
+    flat = [(i, c) for i in cells for c in cells[i]]
+    if flat:
+        cpts = cells_samples([c.rings for _, c in flat], boxes[[i for i, _ in flat]], n, crossings=opts.certified)
+        for (_, c), p in zip(flat, cpts):
             creg.append(np.full(p.shape[0], c.region, dtype=np.int64))
             csizes.append(p.shape[0])
     pts = np.vstack([qpts] + cpts) if cpts else qpts

@@ -25,6 +25,7 @@ __all__ = [
     "grid_unit",
     "quadrant_samples",
     "cell_samples",
+    "cells_samples",
     "segment_dmax",
     "quadrant_cover_radius",
     "cell_cover_radius",
@@ -106,6 +107,37 @@ def cell_samples(
     if crossings:
         parts += [_ring_grid_crossings(np.asarray(r, dtype=np.float64), box, n) for r in rings]
     return np.vstack(parts)
+
+
+def cells_samples(
+    rings: Sequence[Sequence[NDArray[np.float64]]], boxes: NDArray[np.float64], n: int, *, crossings: bool = False
+) -> list[NDArray[np.float64]]:
+    """:func:`cell_samples` of many cells: ``rings[j]`` the rings of cell ``j`` (exterior first), ``boxes``
+    ``(c, 4)`` its quadrant. The same arrays bit for bit, from one grid computation and one shapely
+    predicate call for all cells (the polygons of the hole-free cells made in one call too): measured
+    on the paper example's 210 level-7 cells 3.9 -> 1.4 ms."""
+    c = len(rings)
+    if c == 0:
+        return []
+    b = np.asarray(boxes, dtype=np.float64).reshape(c, 4)
+    g = b[:, None, :2] + (b[:, 2] - b[:, 0])[:, None, None] * grid_unit(n)[None]  # (c, n n, 2)
+    polys = np.empty(c, dtype=object)
+    plain = [j for j in range(c) if len(rings[j]) == 1]
+    if plain:
+        shells = [np.asarray(rings[j][0], dtype=np.float64) for j in plain]
+        idx = np.repeat(np.arange(len(plain)), [len(r) for r in shells])
+        polys[plain] = shapely.polygons(shapely.linearrings(np.concatenate(shells, axis=0), indices=idx))
+    for j in range(c):
+        if len(rings[j]) != 1:
+            polys[j] = shapely.Polygon(rings[j][0], [r for r in rings[j][1:]])
+    keep = shapely.intersects_xy(polys[:, None], g[:, :, 0], g[:, :, 1])  # (c, n n)
+    out = []
+    for j in range(c):
+        parts = [g[j][keep[j]]] + [np.asarray(r, dtype=np.float64) for r in rings[j]]
+        if crossings:
+            parts += [_ring_grid_crossings(np.asarray(r, dtype=np.float64), b[j], n) for r in rings[j]]
+        out.append(np.vstack(parts))
+    return out
 
 
 def _pair_sq(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:

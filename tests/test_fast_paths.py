@@ -135,3 +135,35 @@ def test_dmax_pairs_only_of_the_reaching_points(monkeypatch: pytest.MonkeyPatch)
     assert widths and max(widths) < 25 and min(widths) == 2
     flat = np.round(v, 2)  # plateaus: many points share the extreme values
     assert np.array_equal(sampling._dmax_block(flat), _all_pairs(flat))
+
+
+@pytest.mark.parametrize("crossings", [False, True])
+def test_cells_samples_equal_cell_samples(crossings: bool) -> None:
+    """Many cells at once (hole-free polygons made in one shapely call, cells with holes one by one)
+    give cell_samples' arrays bit for bit: random convex cells in random boxes, grid points on their
+    sides included, and cells with a square hole."""
+    from meshing.sampling import cell_samples, cells_samples
+
+    rng = np.random.default_rng(7)
+    rings, boxes = [], []
+    for k in range(300):
+        lo = rng.random(2) * 100.0
+        s = rng.random() * 3.0 + 0.1
+        box = np.array([lo[0], lo[1], lo[0] + s, lo[1] + s])
+        if k % 3 == 0:  # the box minus a corner triangle: grid points on the cut and on the sides
+            r = (np.array([[0, 0], [1, 0], [1, 0.5], [0.5, 1], [0, 1]]) * s + lo,)
+        elif k % 3 == 1:  # a random convex polygon
+            a = np.sort(rng.random(rng.integers(3, 9)) * 2 * np.pi)
+            r = ((0.5 + 0.45 * np.column_stack([np.cos(a), np.sin(a)])) * s + lo,)
+        else:  # the box with a hole
+            outer = np.array([[0, 0], [1, 0], [1, 1], [0, 1]]) * s + lo
+            hole = np.array([[0.25, 0.25], [0.25, 0.75], [0.75, 0.75], [0.75, 0.25]]) * s + lo
+            r = (outer, hole)
+        rings.append(r)
+        boxes.append(box)
+    got = cells_samples(rings, np.array(boxes), 5, crossings=crossings)
+    assert len(got) == 300
+    for r, b, g in zip(rings, boxes, got):
+        want = cell_samples(r, b, 5, crossings=crossings)
+        assert g.shape == want.shape and g.tobytes() == want.tobytes()
+    assert cells_samples([], np.zeros((0, 4)), 5) == []
