@@ -128,14 +128,24 @@ def edge_green(e: TopoDS_Edge, c: BRepAdaptor_Curve, kind: int, u0: float, u1: f
     return None
 
 
-def loops_close(sx: list[float], sy: list[float], ex: list[float], ey: list[float]) -> bool:
+def loops_close(sx: list[float], sy: list[float], ex: list[float], ey: list[float],
+                chains: list[int] | None = None) -> bool:
     """Whether the edges with starts ``(sx, sy)`` and ends ``(ex, ey)`` (as the face orients them) form
-    closed loops: every edge's end is another's start, within 1e-9 of the points' extent. A Boolean may
-    leave gaps within the vertex tolerance (an interface closer to a box side than OCCT's tolerance);
-    Green's theorem needs closed loops (the callers integrate such faces with GProp instead).
-    (Plain Python: a cell has a few edges, where numpy's per-call cost dominated.)"""
+    closed loops: every edge's start is some edge's end and every end some start, within 1e-9 of the
+    points' extent. A Boolean may leave gaps within the vertex tolerance (an interface closer to a box
+    side than OCCT's tolerance); Green's theorem needs closed loops (the callers integrate such faces
+    with GProp instead). ``chains``: the indices where the edges of each wire begin when the edges come
+    in connection order (``BRepTools_WireExplorer``): then each edge's end is first compared with the
+    next edge's start only (the last edge of a wire with its first), which settles the common case in
+    O(n) with the same answer (a match for every start and every end); the all-pairs comparison decides
+    the rest. (Plain Python: a cell has a few edges, where numpy's per-call cost dominated.)"""
     lim = 1e-9 * max(max(max(sx) - min(sx), max(sy) - min(sy)), 1e-300)
     n = len(sx)
+    if chains is not None:
+        ends = chains[1:] + [n]
+        if all(max(abs(sx[i + 1 if i + 1 < b else a] - ex[i]), abs(sy[i + 1 if i + 1 < b else a] - ey[i])) <= lim
+               for a, b in zip(chains, ends) for i in range(a, b)):
+            return True
     gap = [[max(abs(sx[i] - ex[j]), abs(sy[i] - ey[j])) for j in range(n)] for i in range(n)]
     return not (max(min(row) for row in gap) > lim or max(min(gap[i][j] for i in range(n)) for j in range(n)) > lim)
 

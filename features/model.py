@@ -53,6 +53,7 @@ log = logging.getLogger("hetcad")
 OUTSIDE, INSIDE, CUT = 0, 1, 2
 
 _LINE = GeomAbs_Line.value  # OCP enums compare slowly (~1 us): their int values
+_REVERSED = TopAbs_REVERSED.value
 
 _COMPOSITION_CHUNK = 1 << 15
 """Points per material-function call in :meth:`HetObject.compositions` (cache-sized chunks)."""
@@ -680,10 +681,11 @@ class HetObject:
         :func:`features.geometry.face_area` (GProp for other curves and gaps). Measured on the paper
         example's 210 level-7 cells: 0.09 ms per face for what took 0.11 ms in two walks."""
         outer = BRepTools.OuterWire_s(face)
-        wires = [outer] + [w for w in face_wires(face) if not w.IsSame(outer)]
+        wires = [outer] if face.NbChildren() == 1 else [outer] + [w for w in face_wires(face) if not w.IsSame(outer)]
         merge = self._tol.merge
         images = self._curve_images
         rings = []
+        chains: list[int] = []  # where each wire's edges begin in sx, ...
         total = 0.0
         ox = oy = 0.0
         sx: list[float] = []  # start and end points of the edges, as the face orients them
@@ -694,6 +696,7 @@ class HetObject:
         for wi, w in enumerate(wires):
             pts: list[tuple[float, float]] = []
             n_walked = 0
+            chains.append(len(sx))
             we = BRepTools_WireExplorer(w, face)
             while we.More():
                 e = we.Current()
@@ -704,7 +707,7 @@ class HetObject:
                 u0, u1 = c.FirstParameter(), c.LastParameter()
                 pa, pb = c.Value(u0), c.Value(u1)
                 ax, ay, bx, by = pa.X(), pa.Y(), pb.X(), pb.Y()
-                rev = e.Orientation() == TopAbs_REVERSED
+                rev = e.Orientation().value == _REVERSED  # ints: comparing OCP's enums costs ~0.5 us more
                 if green:
                     if not sx:
                         ox, oy = ax, ay  # no cancellation for small far faces
@@ -747,7 +750,7 @@ class HetObject:
             if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
                 ring = ring[::-1].copy()
             rings.append(ring)
-        if green and sx and loops_close(sx, sy, ex, ey):
+        if green and sx and loops_close(sx, sy, ex, ey, chains):
             area = abs(0.5 * total)
         else:
             area = face_area(face, images)

@@ -139,3 +139,38 @@ def test_gprop_fallback_and_spline_quadrature() -> None:
     sa = [0.5 * float(np.dot(r[:, 0], np.roll(r[:, 1], -1)) - np.dot(np.roll(r[:, 0], -1), r[:, 1])) for r in rings]
     assert sa[0] > 0 > sa[1]
     assert _check(model, face, 1e-4) == pytest.approx(_gprop(face), rel=1e-10)
+
+
+def test_loops_close_chained_fast_path_agrees() -> None:
+    """loops_close with the wires' chain starts (the O(n) check of consecutive edges first) answers as
+    the all-pairs comparison: closed chains, chains with gaps at or above the limit, edges out of
+    connection order (the fast check fails, all pairs decide) and two wires."""
+    from features.geometry import loops_close
+
+    rng = np.random.default_rng(5)
+    n_true = n_false = 0
+    for k in range(400):
+        sizes = [int(rng.integers(1, 7)) for _ in range(1 + k % 2)]
+        sx, sy, ex, ey, chains = [], [], [], [], []
+        for n in sizes:
+            chains.append(len(sx))
+            p = rng.random((n, 2)) * 10.0
+            q = np.roll(p, -1, axis=0)
+            for a, b in zip(p, q):
+                sx.append(float(a[0]))
+                sy.append(float(a[1]))
+                ex.append(float(b[0]))
+                ey.append(float(b[1]))
+        lim = 1e-9 * max(max(sx) - min(sx), max(sy) - min(sy))
+        j = int(rng.integers(0, len(ex)))
+        if k % 4 == 1:
+            ex[j] += lim * rng.choice([0.5, 1.0, 2.0, 1e3])
+        if k % 4 == 2:  # out of connection order: the pairs still close, the chain check does not
+            o = rng.permutation(len(sx))
+            sx, sy = [sx[i] for i in o], [sy[i] for i in o]
+            ex, ey = [ex[i] for i in o], [ey[i] for i in o]
+        want = loops_close(sx, sy, ex, ey)
+        assert loops_close(sx, sy, ex, ey, chains) == want
+        n_true += want
+        n_false += not want
+    assert n_true > 100 and n_false > 20
