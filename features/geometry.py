@@ -75,6 +75,7 @@ blade's coating: 12.017 instead of 55.066 mm^2; pinned by tests/test_geometry.py
 
 
 _LINE, _CIRCLE = GeomAbs_Line.value, GeomAbs_Circle.value
+_REVERSED = TopAbs_REVERSED.value
 _SPLINES = (GeomAbs_BSplineCurve.value, GeomAbs_BezierCurve.value)
 
 
@@ -179,13 +180,14 @@ def _line_arc_area(face: TopoDS_Face, images: dict[int, tuple[Any, SplineImage |
         v = edge_green(e, c, kind, u0, u1, ax, ay, bx, by, ox, oy, images, splines)
         if v is None:
             return None
-        if e.Orientation() == TopAbs_REVERSED:
+        if e.Orientation().value == _REVERSED:  # ints: comparing OCP's enums costs ~0.5 us more
             ax, ay, bx, by, v = bx, by, ax, ay, -v
         sx.append(ax)
         sy.append(ay)
         ex.append(bx)
         ey.append(by)
         total += v
+    # (no chains: the explorer's order is not the connection order; measured on the Splitter's cells)
     if not sx or not loops_close(sx, sy, ex, ey):
         return None
     return abs(0.5 * total)

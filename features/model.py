@@ -223,6 +223,7 @@ class HetObject:
         self._curve_images: dict[int, Any] = {}
         """numpy images of the B-spline curves of the cell faces (features.geometry.curve_image)."""
         self._region_areas = tuple(face_area(f, self._curve_images) for f in self._regions)
+        self._area: float | None = None  # area(), computed on first use
 
         # unique edges of the compound: curve id = map index - 1
         emap = IndexedMapOfShape()
@@ -361,8 +362,11 @@ class HetObject:
         return self._edge_regions
 
     def area(self) -> float:
-        """Exact (GProp) area of the whole object."""
-        return face_area(self._compound)
+        """Exact (GProp) area of the whole object (computed once: the regions never change; GProp costs
+        ~9 ms on the turbine blade, and every build_quadtree asks)."""
+        if self._area is None:
+            self._area = face_area(self._compound)
+        return self._area
 
     def edge_curves_for_name(self, name: str) -> tuple[int, ...]:
         """Curve ids of the edges named ``name``; unknown name -> ModelError listing the known ones."""
