@@ -715,7 +715,10 @@ class HetObject:
                 if green:
                     if not sx:
                         ox, oy = ax, ay  # no cancellation for small far faces
-                    v = edge_green(e, c, kind, u0, u1, ax, ay, bx, by, ox, oy, images)
+                    if kind == _LINE:  # edge_green's closed form, inline (the common case)
+                        v = (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+                    else:
+                        v = edge_green(e, c, kind, u0, u1, ax, ay, bx, by, ox, oy, images)
                     if v is None:
                         green = False
                     elif rev:
