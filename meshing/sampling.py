@@ -25,6 +25,7 @@ __all__ = [
     "grid_unit",
     "quadrant_samples",
     "cell_samples",
+    "cells_samples",
     "segment_dmax",
     "quadrant_cover_radius",
     "cell_cover_radius",
@@ -108,6 +109,37 @@ def cell_samples(
     return np.vstack(parts)
 
 
+def cells_samples(
+    rings: Sequence[Sequence[NDArray[np.float64]]], boxes: NDArray[np.float64], n: int, *, crossings: bool = False
+) -> list[NDArray[np.float64]]:
+    """:func:`cell_samples` of many cells: ``rings[j]`` the rings of cell ``j`` (exterior first), ``boxes``
+    ``(c, 4)`` its quadrant. The same arrays bit for bit, from one grid computation and one shapely
+    predicate call for all cells (the polygons of the hole-free cells made in one call too): measured
+    on the paper example's 210 level-7 cells 3.9 -> 1.4 ms."""
+    c = len(rings)
+    if c == 0:
+        return []
+    b = np.asarray(boxes, dtype=np.float64).reshape(c, 4)
+    g = b[:, None, :2] + (b[:, 2] - b[:, 0])[:, None, None] * grid_unit(n)[None]  # (c, n n, 2)
+    polys = np.empty(c, dtype=object)
+    plain = [j for j in range(c) if len(rings[j]) == 1]
+    if plain:
+        shells = [np.asarray(rings[j][0], dtype=np.float64) for j in plain]
+        idx = np.repeat(np.arange(len(plain)), [len(r) for r in shells])
+        polys[plain] = shapely.polygons(shapely.linearrings(np.concatenate(shells, axis=0), indices=idx))
+    for j in range(c):
+        if len(rings[j]) != 1:
+            polys[j] = shapely.Polygon(rings[j][0], [r for r in rings[j][1:]])
+    keep = shapely.intersects_xy(polys[:, None], g[:, :, 0], g[:, :, 1])  # (c, n n)
+    out = []
+    for j in range(c):
+        parts = [g[j][keep[j]]] + [np.asarray(r, dtype=np.float64) for r in rings[j]]
+        if crossings:
+            parts += [_ring_grid_crossings(np.asarray(r, dtype=np.float64), b[j], n) for r in rings[j]]
+        out.append(np.vstack(parts))
+    return out
+
+
 def _pair_sq(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
     """``a``, ``b`` ``(g, p, k)`` -> ``(g, p)`` squared distances ``sum_k (a - b)**2``, always through the
     same einsum (one summation order for every caller, so the values compare bit for bit)."""
@@ -152,8 +184,43 @@ def _dmax_block(v: NDArray[np.float64]) -> NDArray[np.float64]:
     out = _pair_sq(b[:, None, :], a[:, None, :])[:, 0]
     rest = np.flatnonzero(~(out == upper))  # also NaN rows
     if rest.size:
-        out[rest] = _dmax_sq_pairs(v[rest])
+        out[rest] = _dmax_sq_reaching(v[rest], lo[rest], hi[rest], out[rest])
     return np.sqrt(out)
+
+
+def _dmax_sq_reaching(v: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64],
+                      low: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_dmax_sq_pairs` of ``v`` ``(g, s, k)`` (the same value, bit for bit) from the pairs of the
+    points that may attain it: ``lo``, ``hi`` ``(g, k)`` are the groups' coordinate bounds and ``low``
+    ``(g,)`` a computed pair value of each group. No pair value of point ``i`` exceeds its reach
+    ``sum_k max(v_ik - lo_k, hi_k - v_ik)**2`` (rounding is monotone), so a point whose reach is below
+    ``low`` (with a margin of 1e-9 for the summation order) is in no pair that attains the maximum; the
+    pairs of the others are computed as :func:`_dmax_sq_pairs` computes them. Groups with a NaN go pair
+    by pair. On the paper example's quadrants (25 samples, 3 materials) 3.4 points of 25 reach on average."""
+    g, s, _ = v.shape
+    far = np.maximum(v - lo[:, None, :], hi[:, None, :] - v)
+    reach = np.einsum("gpk,gpk->gp", far, far)
+    keep = reach >= low[:, None] * (1.0 - 1e-9)
+    count = keep.sum(axis=1)
+    ok = np.isfinite(reach).all(axis=1) & np.isfinite(low) & (count >= 2)  # (two reach always: low's pair)
+    out = np.empty(g)
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        out[bad] = _dmax_sq_pairs(v[bad])
+    # the reaching points first (in their order), then copies of the first one (pairs already counted,
+    # or zero), in buckets of up to 4, 8, 16, ... points
+    order = np.argsort(~keep, axis=1, kind="stable")
+    top = 2
+    while True:
+        grp = np.flatnonzero(ok & (count <= top) & (count > top // 2 if top > 2 else True))
+        if grp.size:
+            idx = order[grp, :top] if top <= s else order[grp]
+            idx = np.where(np.arange(idx.shape[1])[None, :] < count[grp, None], idx, idx[:, :1])
+            out[grp] = _dmax_sq_pairs(v[grp[:, None], idx])
+        if top >= s:
+            break
+        top *= 2
+    return out
 
 
 def segment_dmax(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDArray[np.float64]:
