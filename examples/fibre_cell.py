@@ -92,7 +92,8 @@ def build_model():
 
 model = build_model()
 # max_level caps the refinement by alpha (default resolution + 4): the 0.02 mm rings stay at 1/64 of the
-# cell, about 7800 triangles in about 10 s
+# cell (measured: 8110 triangles in 1.3 s, 89 of them above alpha; with triangulation="delaunay", which
+# refines past the cap, 7704 in 1.1 s, none above)
 mesh_options = {"resolution": 5, "alpha": 0.5, "max_level": 6}
 
 analysis = hc.Analysis(

@@ -158,8 +158,10 @@ OUTER_PROFILE, INNER_PROFILE = build_wires()
 COOLING_AREA = sum(math.pi * r * r for _, r in COOLING)
 
 model = build_model()
-# max_level caps the refinement by alpha (default resolution + 4) at quadrants of 0.8 mm: about 2000
-# triangles; the OCCT Booleans of quadrants with the B-spline faces dominate the time (about 30 s)
+# max_level caps the refinement by alpha (default resolution + 4) at quadrants of 0.8 mm, for a quick
+# run (measured: 4027 triangles in 1.2 s, 1028 of them above alpha in the 0.5 mm coating; with
+# triangulation="delaunay" 6681 in 1.2 s, refined two levels past the cap, 1284 above). The default depth
+# limit (max_level 8) meets alpha with the delaunay run: 10016 triangles in about 4 s.
 mesh_options = {"resolution": 4, "alpha": 0.5, "max_level": 6}
 
 analysis = hc.Analysis(
