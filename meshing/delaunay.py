@@ -300,18 +300,20 @@ def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[
     ``sqrt(sum_k range_k^2) <= bound`` (an upper bound of every distance between two of its values) gets
     that upper bound instead of its d_max, without the pairwise distances: for two materials
     (compositions summing to 1) the two are equal; the caller compares with ``bound`` only."""
-    from meshing.verify import lattice_barycentric
+    from meshing.verify import lattice_barycentric, weighted_points
 
     if len(T) == 0:
         return np.zeros(0)
     bary = lattice_barycentric(6)
-    pts = np.einsum("pc,mcd->mpd", bary, P[T])
+    pts = weighted_points(bary, P[T])
     p = pts.shape[1]
     comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(reg, p))).reshape(len(T), p, -1)
     out = np.full(len(T), np.nan)
     todo = np.arange(len(T))
     if bound is not None:
-        rng = comp.max(axis=1) - comp.min(axis=1)
+        # the ranges over the p values, reduced along contiguous rows (3x faster than along axis 1)
+        ct = np.ascontiguousarray(comp.transpose(0, 2, 1))
+        rng = ct.max(axis=2) - ct.min(axis=2)
         ub = np.einsum("mk,mk->m", rng, rng)
         ok = ub <= np.broadcast_to(np.asarray(bound, dtype=np.float64), (len(T),)) ** 2
         out[ok] = ub[ok]

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from hetcad.errors import MeshingError
 from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
+from meshing.verify import weighted_points
 
 __all__ = ["smooth", "flip_edges", "independent_sets"]
 
@@ -83,7 +84,7 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     if len(E) == 0:
         return np.zeros(0)
     W = _BARY if E.shape[1] == 3 else _BIL
-    pts = np.einsum("pc,mcd->mpd", W, P[E])
+    pts = weighted_points(W, P[E])
     p = W.shape[0]
     # neighbours share sample points (vertices, side midpoints): each distinct point is evaluated once
     # when the model is slow enough for that to pay

@@ -718,7 +718,7 @@ def _refine_zone(
     """
     import triangle as _triangle  # Shewchuk's Triangle (see the module docstring for its licence)
 
-    from meshing.verify import lattice_barycentric
+    from meshing.verify import lattice_barycentric, weighted_points
 
     n_p = len(polys)
     pe = _piece_edges(polys, preg, Pt, tol)
@@ -815,7 +815,7 @@ def _refine_zone(
             todo = np.flatnonzero(np.isnan(var))
             n_var_cached += len(span) - len(todo)
             if len(todo):
-                pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span[todo]]])
+                pts = weighted_points(bary, tv[tt[span[todo]]])
                 p = pts.shape[1]
                 if pev is not None:
                     comp = pev(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p))

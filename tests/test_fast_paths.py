@@ -114,3 +114,22 @@ def test_grid_unit_is_shared_and_read_only():
     assert a[0].tolist() == [0.0, 0.0] and a[4].tolist() == [1.0, 0.0] and a[-1].tolist() == [1.0, 1.0]
     with pytest.raises(ValueError):
         a[0, 0] = 1.0
+
+
+def test_weighted_points_equal_einsum() -> None:
+    """meshing.verify.weighted_points is np.einsum("pc,mcd->mpd") bit for bit for every weight table
+    the mesher samples with (28-point lattice, smoothing's 10 points and bilinear 16, Dunavant 7)."""
+    from meshing.generate import DUNAVANT7
+    from meshing.smooth import _BARY, _BIL
+    from meshing.verify import lattice_barycentric, weighted_points
+
+    rng = np.random.default_rng(7)
+    for W in (lattice_barycentric(6), lattice_barycentric(3), _BARY, _BIL, DUNAVANT7[0]):
+        for m in (0, 1, 5, 1200):
+            X = (rng.random((m, W.shape[1], 2)) - 0.3) * 10.0 ** rng.uniform(-4, 4)
+            X[::7, 0] = -0.0
+            want = np.einsum("pc,mcd->mpd", W, X)
+            got = weighted_points(W, X)
+            assert got.shape == want.shape == (m, len(W), 2)
+            assert got.tobytes() == want.tobytes()
+            assert got.flags.c_contiguous
