@@ -90,11 +90,16 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     # when the model is slow enough for that to pay
     ev = PointEvaluator(model) if ev is None else ev
     comp = ev(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, -1)
+    # every pair j > i at once: the same differences comp[j] - comp[i] and sums over k as pair by pair
+    iu, ju = _PAIRS[p]
     best = np.zeros(len(E))
-    for i in range(p - 1):
-        d = comp[:, i + 1:, :] - comp[:, i:i + 1, :]
-        best = np.maximum(best, (d * d).sum(-1).max(axis=1))
+    for lo in range(0, len(E), 512):  # (512, pairs, k) temporaries stay in the cache
+        d = comp[lo:lo + 512, ju, :] - comp[lo:lo + 512, iu, :]
+        best[lo:lo + 512] = np.maximum(0.0, (d * d).sum(-1).max(axis=1))
     return np.sqrt(best)
+
+
+_PAIRS = {p: np.triu_indices(p, 1) for p in (len(_BARY), len(_BIL))}
 
 
 def element_variations(model: MeshableModel, points: NDArray[np.float64], triangles: NDArray[np.int64],

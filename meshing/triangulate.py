@@ -555,17 +555,25 @@ def _piece_edges(
     epiece = ring_piece[cidx]
     ok = a != b
     a, b, epiece = a[ok], b[ok], epiece[ok]
-    key = np.sort(np.column_stack([a, b]), axis=1)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
     ereg = preg[epiece]
-    order = np.lexsort((ereg, key[:, 1], key[:, 0]))
-    key, ereg = key[order], ereg[order]
-    uk, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    rmin = np.full(len(uk), np.iinfo(np.int64).max)
-    rmax = np.full(len(uk), -1)
-    np.minimum.at(rmin, inv, ereg)
-    np.maximum.at(rmax, inv, ereg)
-    drop = (cnt == 2) & (rmin == rmax)
+    # sorted by (lo, hi, region), stable: one integer key when it fits (the same order as the lexsort)
+    n_pt = int(max(len(Pt.xy), 1))
+    n_rg = int(ereg.max()) + 1 if len(ereg) else 1
+    if len(ereg) and int(ereg.min()) >= 0 and n_pt * n_pt * n_rg < 2**62:
+        order = np.argsort((lo * n_pt + hi) * n_rg + ereg, kind="stable")
+    else:
+        order = np.lexsort((ereg, hi, lo))
+    lo, hi, ereg = lo[order], hi[order], ereg[order]
+    # unique edges of the sorted rows: the runs of equal (lo, hi); the region range of a run is its first
+    # and last region (sorted within the run)
+    new = np.r_[True, (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])] if len(lo) else np.zeros(0, bool)
+    run0 = np.flatnonzero(new)
+    uk = np.column_stack([lo[run0], hi[run0]])
+    inv = np.cumsum(new) - 1
+    cnt = np.diff(np.r_[run0, len(lo)])
+    run1 = np.r_[run0[1:], len(lo)] - 1
+    drop = (cnt == 2) & (ereg[run0] == ereg[run1])
     return uk, inv, drop, epiece, order
 
 
@@ -1288,14 +1296,24 @@ def triangulate(
     okp = np.array([p is not None for p in polys], dtype=bool)
     polys, preg, pleaf = polys[okp], preg[okp], pleaf[okp]
     timings["gather"] = time.perf_counter() - t0
-    tri_coll = shapely.constrained_delaunay_triangles(polys)
-    tris, tidx = shapely.get_parts(tri_coll, return_index=True)
-    tc = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3]
-    d, j = Pt.tree.query(tc.reshape(-1, 2), distance_upper_bound=tol)
-    if not np.all(np.isfinite(d)):
-        raise MeshingError("triangulate: a CDT triangle vertex is not a global point (internal error)")
-    cdt_tri = j.reshape(-1, 3).astype(np.int64)
-    cdt_reg = preg[tidx]
+
+    def _cdt() -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+        """The plain CDT of every piece: (triangles (t, 3) global ids, regions (t,), piece of each)."""
+        tri_coll = shapely.constrained_delaunay_triangles(polys)
+        tris, tidx_ = shapely.get_parts(tri_coll, return_index=True)
+        tc = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3]
+        d, j = Pt.tree.query(tc.reshape(-1, 2), distance_upper_bound=tol)
+        if not np.all(np.isfinite(d)):
+            raise MeshingError("triangulate: a CDT triangle vertex is not a global point (internal error)")
+        return j.reshape(-1, 3).astype(np.int64), preg[tidx_], tidx_
+
+    # with every leaf in the zone (triangulation="delaunay") the CDT is only the fallback of a rejected
+    # zone run: made then
+    lazy_cdt = all_zone and zone and min_angle > 0
+    if lazy_cdt:
+        cdt_tri = cdt_reg = tidx = np.zeros(0, np.int64)
+    else:
+        cdt_tri, cdt_reg, tidx = _cdt()
     timings["cdt"] = time.perf_counter() - t0
     n_refined, n_steiner = 0, 0
 
@@ -1410,6 +1428,8 @@ def triangulate(
             if zone:
                 log.warning("triangulate: the zone triangulation was rejected (see the debug log); per-leaf "
                             "refinement used")
+            if lazy_cdt:
+                cdt_tri, cdt_reg, tidx = _cdt()
             cdt_tri, cdt_reg, n_refined, n_steiner = _refine_pieces(polys, preg, pleaf, leaf_poly, cdt_tri, tidx, Pt,
                                                                     tol, float(min_angle), model.tolerances.area)
     timings["refine"] = time.perf_counter() - t0

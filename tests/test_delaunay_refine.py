@@ -218,3 +218,17 @@ def test_range_bound_is_an_upper_bound_that_decides_like_the_pairwise_distances(
         if name == "vm305_plate":
             assert np.allclose(dl._lattice_variation(model, tri.points, tri.triangles, tri.tri_region, 1.0), exact,
                                rtol=1e-9, atol=1e-12)
+
+
+def test_a_rejected_delaunay_run_falls_back_to_the_per_leaf_refinement(monkeypatch: pytest.MonkeyPatch) -> None:
+    """triangulation="delaunay" makes the pieces' plain CDT only when its Triangle run is rejected (the
+    fallback refines that CDT leaf by leaf): the result then still tiles the object and conforms, and
+    is the triangulation without a zone run (``zone=False``)."""
+    model, tree = _tree("paper_h2", 4, 0.1)
+    monkeypatch.setattr(dl, "refine_delaunay", lambda *a, **k: None)
+    tri = _delaunay(model, tree)
+    assert tri.info["zone"] == {} and tri.info["n_refined_pieces"] > 0
+    assert tri.info["n_template_leaves"] > 0  # the leaves that are no piece keep their templates
+    assert meshcheck.triangulation_problems(model, tri, 1e-4) == []  # chords of the curves: 1e-5
+    ref = triangulate(model, tree, ring_layers=None, zone_area=math.inf, zone=False)
+    assert np.array_equal(_canonical(tri), _canonical(ref))
