@@ -62,6 +62,20 @@ def independent_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray
     return colour
 
 
+def _unique_edges(pairs: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """``np.unique(np.sort(pairs, axis=1), axis=0, return_inverse=True, return_counts=True)`` for node
+    pairs ``(e, 2)`` in ``0..n-1`` (the same rows, inverse and counts) through one integer key per row
+    (``np.unique(axis=0)`` sorts structured rows, several times slower)."""
+    lo = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    W = max(int(n), 1)
+    if len(lo) and (int(lo.min()) < 0 or int(hi.max()) >= W or W * W >= 2**62):
+        uk, inv, cnt = np.unique(np.column_stack([lo, hi]), axis=0, return_inverse=True, return_counts=True)
+        return uk, inv.ravel(), cnt
+    k, inv, cnt = np.unique(lo * W + hi, return_inverse=True, return_counts=True)
+    return np.column_stack([k // W, k % W]), inv.ravel(), cnt
+
+
 def _mean_ratio(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
     p0, p1, p2 = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
     u, v, w = p1 - p0, p2 - p1, p0 - p2
@@ -156,10 +170,10 @@ def smooth(
     # edges (triangle edges, quad edges and quad diagonals)
     E = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]],
                    Q[:, [3, 0]], Q[:, [0, 2]], Q[:, [1, 3]]])
-    E = np.unique(np.sort(E, axis=1), axis=0)
+    E = _unique_edges(E, n)[0]
     # Laplacian neighbours: real edges only (no quad diagonals)
     LE = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]])
-    LE = np.unique(np.sort(LE, axis=1), axis=0)
+    LE = _unique_edges(LE, n)[0]
     deg = np.maximum(np.bincount(LE.ravel(), minlength=n).astype(np.float64), 1.0)
     from scipy.sparse import csr_matrix
 
@@ -181,8 +195,7 @@ def smooth(
     # nodes on the mesh boundary that no curve claims are fixed too
     key = np.sort(np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]]), axis=1)
     ereg = np.concatenate([np.tile(tri_region, 3), np.tile(qreg, 4)]).astype(np.int64)
-    uk, einv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    einv = einv.ravel()
+    uk, einv, cnt = _unique_edges(key, n)
     rlo = np.full(len(uk), np.iinfo(np.int64).max)
     rhi = np.full(len(uk), -1)
     np.minimum.at(rlo, einv, ereg)
@@ -224,6 +237,7 @@ def smooth(
 
     sets = [np.flatnonzero(movable & (colour == c)) for c in range(n_col)]
     adj_rows: dict[int, Any] = {}
+    inc_rows: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = {}
     for it in range(iterations):
         acc_it = 0
         for c in range(n_col):
@@ -244,15 +258,16 @@ def smooth(
                 Ss = S[sl]
                 mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
                 lap[sl] = mid
-            # incident check triangles of S
-            cnts = starts[S + 1] - starts[S]
-            rows = np.repeat(starts[S], cnts) + (np.arange(cnts.sum()) - np.repeat(np.cumsum(cnts) - cnts, cnts))
-            owner = np.repeat(np.arange(len(S)), cnts)
-            cts = inc_ct[rows]
+            # incident check triangles of S (the same every iteration)
+            if c not in inc_rows:
+                cnts = starts[S + 1] - starts[S]
+                rows = np.repeat(starts[S], cnts) + (np.arange(cnts.sum()) - np.repeat(np.cumsum(cnts) - cnts, cnts))
+                inc_rows[c] = (np.repeat(np.arange(len(S)), cnts), inc_ct[rows], CT[inc_ct[rows]])
+            owner, cts, CTc = inc_rows[c]
             q_old = np.full(len(S), np.inf)
-            np.minimum.at(q_old, owner, _mean_ratio(P, CT[cts]))
+            np.minimum.at(q_old, owner, _mean_ratio(P, CTc))
             a_old = np.full(len(S), np.inf)
-            np.minimum.at(a_old, owner, _min_angle(P, CT[cts]))
+            np.minimum.at(a_old, owner, _min_angle(P, CTc))
             a_floor = np.minimum(a_old, _ANGLE_KEEP)
             best_q = q_old.copy()
             best_pos = P[S].copy()
@@ -273,9 +288,9 @@ def smooth(
                 Pn = P.copy()
                 Pn[S] = cand
                 q_new = np.full(len(S), np.inf)
-                np.minimum.at(q_new, owner, _mean_ratio(Pn, CT[cts]))
+                np.minimum.at(q_new, owner, _mean_ratio(Pn, CTc))
                 a_new = np.full(len(S), np.inf)
-                np.minimum.at(a_new, owner, _min_angle(Pn, CT[cts]))
+                np.minimum.at(a_new, owner, _min_angle(Pn, CTc))
                 # the smallest incident angle may not drop (below 30 degrees) for a better mean ratio
                 better = (q_new > best_q + 1e-12) & tried & (a_new >= a_floor - 1e-12)
                 if sl.any() and better[sl].any():
