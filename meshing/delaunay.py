@@ -182,8 +182,11 @@ def refine_delaunay(
         inside = att > 0
         e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
         ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-        st = np.sort(tt, axis=1)
-        key = (st[:, 0] * 2**21 + st[:, 1]) * 2**21 + st[:, 2] if (DELAUNAY_PASS_CACHE and len(tv) < 2**21) else None
+        # the sorted vertex numbers by min / max / rest (np.sort along rows of three is several times slower)
+        lo3 = np.minimum(np.minimum(tt[:, 0], tt[:, 1]), tt[:, 2])
+        hi3 = np.maximum(np.maximum(tt[:, 0], tt[:, 1]), tt[:, 2])
+        mi3 = tt[:, 0] + tt[:, 1] + tt[:, 2] - lo3 - hi3
+        key = (lo3 * 2**21 + mi3) * 2**21 + hi3 if (DELAUNAY_PASS_CACHE and len(tv) < 2**21) else None
         if key is not None and len(prev_key):
             pos = np.minimum(np.searchsorted(prev_key, key), len(prev_key) - 1)
             known = prev_key[pos] == key

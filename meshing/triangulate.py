@@ -646,7 +646,8 @@ def _size_and_span(
     too_big = inside & has & (ar > zone_area * s * s)
     bx = boxes[np.maximum(leaf, 0)]
     slack = (1e-9 * np.where(has, s, 0.0))[:, None]
-    X, Y = tv[tt][:, :, 0], tv[tt][:, :, 1]
+    XY = tv[tt]
+    X, Y = XY[:, :, 0], XY[:, :, 1]
     inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
                           & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
     span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
@@ -1040,8 +1041,11 @@ def triangulate(
                 b_list.append(nb[ok])
                 l_list.append(np.flatnonzero(ok))
             sa, sb, sl = np.concatenate(a_list), np.concatenate(b_list), np.concatenate(l_list)
-            skey = np.sort(np.column_stack([sa, sb]), axis=1)
-            uk, first, cnt = np.unique(skey, axis=0, return_index=True, return_counts=True)
+            # unique sides by one integer key (np.unique(axis=0) of the sorted pairs, several times faster)
+            Wg = np.int64(max(len(gkeys), 1))
+            sk, first, cnt = np.unique(np.minimum(sa, sb) * Wg + np.maximum(sa, sb), return_index=True,
+                                       return_counts=True)
+            uk = np.column_stack([sk // Wg, sk % Wg])
             one = cnt == 1
             bs, bs_leaf = uk[one], sl[first[one]]
             cand_b = (cov < 4) & (has | alt)
