@@ -42,7 +42,6 @@ from numpy.typing import NDArray
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
 from meshing.triangulate import _finish_run, _piece_edges, _refine_pass, _remove_crossings, _size_and_span
-from meshing.variation import variation_values
 
 __all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
            "DELAUNAY_PASSES", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
@@ -297,42 +296,11 @@ def _certified(lips: NDArray[np.float64], P: NDArray[np.float64], T: NDArray[np.
 
 def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[np.int64],
                        reg: NDArray[np.int64], bound: NDArray[np.float64] | float | None = None) -> NDArray[np.float64]:
-    """``(t,)`` d_max of triangles ``T`` on the 28-point lattice (what the guarantee is measured on).
+    """``(t,)`` d_max of triangles ``T`` on the 28-point lattice (what the guarantee is measured on):
+    :func:`meshing.verify.lattice_variation` (see there for ``bound``: the caller compares with it only)."""
+    from meshing.verify import lattice_variation
 
-    With ``bound`` (scalar or ``(t,)``), an element whose values' ranges already give
-    ``sqrt(sum_k range_k^2) <= bound`` (an upper bound of every distance between two of its values) gets
-    that upper bound instead of its d_max, without the pairwise distances: for two materials
-    (compositions summing to 1) the two are equal; the caller compares with ``bound`` only."""
-    from meshing.verify import lattice_barycentric, weighted_points
-
-    if len(T) == 0:
-        return np.zeros(0)
-    bary = lattice_barycentric(6)
-    pts = weighted_points(bary, P[T])
-    p = pts.shape[1]
-    comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(reg, p))).reshape(len(T), p, -1)
-    out = np.full(len(T), np.nan)
-    todo = np.arange(len(T))
-    if bound is not None:
-        # the ranges over the p values, reduced along contiguous rows (3x faster than along axis 1)
-        ct = np.ascontiguousarray(comp.transpose(0, 2, 1))
-        rng = ct.max(axis=2) - ct.min(axis=2)
-        ub = np.einsum("mk,mk->m", rng, rng)
-        ok = ub <= np.broadcast_to(np.asarray(bound, dtype=np.float64), (len(T),)) ** 2
-        out[ok] = ub[ok]
-        todo = np.flatnonzero(~ok)
-    # the largest squared distance of two of the p values, in chunks (the (chunk, p, p) temporaries stay in
-    # the cache: measured 13 ms for 5000 elements against 25-270 ms in one block)
-    for lo in range(0, len(todo), _CHUNK):
-        sel = todo[lo:lo + _CHUNK]
-        c = comp[sel]
-        sq = np.einsum("mpk,mpk->mp", c, c)
-        d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(c, c.transpose(0, 2, 1))
-        out[sel] = d2.max(axis=(1, 2))
-    return np.sqrt(np.maximum(out, 0.0))
-
-
-_CHUNK = 256
+    return lattice_variation(model, P, T, reg, bound=bound)
 
 
 def smooth_delaunay(

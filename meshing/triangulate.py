@@ -68,7 +68,6 @@ from hetcad.errors import MeshingError
 from meshing.pointmemo import PointEvaluator, RowMemo
 from meshing.protocol import Discretisation, MeshableModel
 from meshing.tree import MaterialQuadtree, QuadrantType
-from meshing.variation import variation_values
 
 __all__ = ["Triangulation", "triangulate", "TEMPLATES", "ZONE_MAX_ANGLE"]
 
@@ -736,7 +735,7 @@ def _refine_zone(
     """
     import triangle as _triangle  # Shewchuk's Triangle (see the module docstring for its licence)
 
-    from meshing.verify import lattice_barycentric, weighted_points
+    from meshing.verify import lattice_variation
 
     n_p = len(polys)
     pe = _piece_edges(polys, preg, Pt, tol)
@@ -776,7 +775,6 @@ def _refine_zone(
     boxes = tree.boxes()
     sides = tree.sides()
     pst = shapely.STRtree(polys)
-    bary = lattice_barycentric(6)
     alpha = float(tree.alpha)
     n_passes = 0
     n_size = n_fid = 0
@@ -833,16 +831,7 @@ def _refine_zone(
             todo = np.flatnonzero(np.isnan(var))
             n_var_cached += len(span) - len(todo)
             if len(todo):
-                pts = weighted_points(bary, tv[tt[span[todo]]])
-                p = pts.shape[1]
-                if pev is not None:
-                    comp = pev(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p))
-                else:
-                    comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p)))
-                comp = comp.reshape(len(todo), p, -1)
-                sq = np.einsum("mpk,mpk->mp", comp, comp)
-                d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
-                var[todo] = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
+                var[todo] = lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1, values=pev)
                 if var_cache is not None:
                     var_cache.add(ekeys[todo], var[todo])
                 n_var_evaluated += len(todo)

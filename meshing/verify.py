@@ -7,6 +7,8 @@ sampled far more densely than the quadtree builder did.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
@@ -15,7 +17,8 @@ from meshing.mesh import Mesh
 from meshing.protocol import MeshableModel
 from meshing.variation import variation_values
 
-__all__ = ["conformity_problems", "element_edges", "element_variation", "lattice_barycentric", "weighted_points"]
+__all__ = ["conformity_problems", "element_edges", "element_variation", "lattice_barycentric", "lattice_variation",
+           "lattice_weights", "weighted_points", "LATTICE_CHUNK", "LATTICE_POINTS_CHUNK"]
 
 
 def element_edges(
@@ -136,37 +139,98 @@ def weighted_points(weights: NDArray[np.float64], corners: NDArray[np.float64]) 
     return np.ascontiguousarray(acc.transpose(2, 0, 1))
 
 
-def _max_pairwise(c: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``c`` ``(m, p, k)`` -> ``(m,)`` the largest distance between two of the p rows of each element."""
-    diff = c[:, :, None, :] - c[:, None, :, :]
-    return np.sqrt(np.max(np.einsum("mijk,mijk->mij", diff, diff), axis=(1, 2)))
+def lattice_weights(n_corners: int, order: int = 6) -> NDArray[np.float64]:
+    """``(p, n_corners)`` the sample weights of an element: the triangular lattice of ``order``
+    (:func:`lattice_barycentric`, 28 points for 6) for 3 corners, the ``(order + 1)^2`` bilinear grid for 4."""
+    if n_corners == 3:
+        return lattice_barycentric(order)
+    if n_corners != 4:
+        raise ValueError(f"lattice_weights: elements of 3 or 4 corners, got {n_corners}")
+    s = np.linspace(0.0, 1.0, order + 1)
+    u, v = [a.ravel() for a in np.meshgrid(s, s)]
+    return np.column_stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v])
+
+
+LATTICE_CHUNK = 256
+"""Elements per block of the pairwise distances in :func:`lattice_variation` (the (block, p, p)
+temporaries stay in the cache: measured 13 ms for 5000 triangles against 25-270 ms in one block)."""
+
+LATTICE_POINTS_CHUNK = 4096
+"""Elements per call of the values in :func:`lattice_variation` (bounds the memory of large meshes; the
+values of a point do not depend on the other points of the call)."""
+
+
+def lattice_variation(
+    model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64], reg: NDArray[np.int64], *,
+    order: int = 6, bound: NDArray[np.float64] | float | None = None,
+    values: Callable[[NDArray[np.float64], NDArray[np.int64]], NDArray[np.float64]] | None = None,
+    points_chunk: int = LATTICE_POINTS_CHUNK,
+) -> NDArray[np.float64]:
+    """``(m,)`` d_max of the elements ``E`` ``(m, 3)`` or ``(m, 4)`` (node ids into ``P`` ``(n, 2)``,
+    regions ``reg`` ``(m,)``) on the lattice of ``order`` (:func:`lattice_weights`: 28 points on a
+    triangle, 49 on a quad), each point evaluated with its element's region: the measure of the
+    guarantee, used by the mesher's refinement (zone and ``triangulation="delaunay"``), the delaunay
+    smoothing's check and :func:`element_variation`, so all of them agree bit for bit.
+
+    ``values(points (n, 2), regions (n,)) -> (n, q)``: what d_max is measured on (default
+    :func:`meshing.variation.variation_values` of the model's compositions; the zone passes its
+    deduplicating :class:`meshing.pointmemo.PointEvaluator`).
+
+    d_max is the largest ``|a|^2 + |b|^2 - 2 a.b`` over pairs of an element's values (clipped at 0,
+    square root), in blocks of :data:`LATTICE_CHUNK` elements (the values in calls of ``points_chunk``
+    elements). With ``bound`` (scalar or ``(m,)``), an
+    element whose values' ranges give ``sum_k range_k^2 <= bound^2`` (an upper bound of every distance
+    between two of its values) gets ``sqrt`` of that instead of its d_max, without the pairwise
+    distances (for two materials, compositions summing to 1, the two are equal): for callers that
+    compare with ``bound`` only.
+    """
+    E = np.asarray(E, dtype=np.int64)
+    m = len(E)
+    if m == 0:
+        return np.zeros(0)
+    W = lattice_weights(E.shape[1], order)
+    p = len(W)
+    reg = np.asarray(reg, dtype=np.int64).reshape(-1)
+    if values is None:
+        def values(pts: NDArray[np.float64], rg: NDArray[np.int64]) -> NDArray[np.float64]:
+            return np.asarray(variation_values(model, model.compositions(pts, rg)), dtype=np.float64)
+    bnd2 = None if bound is None else np.broadcast_to(np.asarray(bound, dtype=np.float64), (m,)) ** 2
+    out = np.full(m, np.nan)
+    step = max(int(points_chunk), 1)
+    for b0 in range(0, m, step):
+        b1 = min(b0 + step, m)
+        pts = weighted_points(W, P[E[b0:b1]])
+        comp = values(pts.reshape(-1, 2), np.repeat(reg[b0:b1], p)).reshape(b1 - b0, p, -1)
+        todo = np.arange(b1 - b0)
+        if bnd2 is not None:
+            # the ranges over the p values, reduced along contiguous rows (3x faster than along axis 1)
+            ct = np.ascontiguousarray(comp.transpose(0, 2, 1))
+            rng = ct.max(axis=2) - ct.min(axis=2)
+            ub = np.einsum("mk,mk->m", rng, rng)
+            ok = ub <= bnd2[b0:b1]
+            out[b0:b1][ok] = ub[ok]
+            todo = np.flatnonzero(~ok)
+        for lo in range(0, len(todo), LATTICE_CHUNK):
+            sel = todo[lo:lo + LATTICE_CHUNK]
+            c = comp[sel]
+            sq = np.einsum("mpk,mpk->mp", c, c)
+            d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(c, c.transpose(0, 2, 1))
+            out[b0 + sel] = d2.max(axis=(1, 2))
+    return np.sqrt(np.maximum(out, 0.0))
 
 
 def element_variation(mesh: Mesh, model: MeshableModel, order: int = 6,
-                      chunk: int = 2000) -> NDArray[np.float64]:
+                      chunk: int = LATTICE_POINTS_CHUNK) -> NDArray[np.float64]:
     """``(m,)`` the composition variation d_max of every element (eq. 2-3 of the paper), measured on
     a dense lattice inside the element (``order`` 6: 28 points on a triangle, 49 on a quad), each point
-    evaluated with the element's own region (compositions may jump across interfaces). For a model
-    wrapped by :func:`meshing.variation.with_variation` the variation is measured on the metric's values
-    (what alpha bounds there)."""
+    evaluated with the element's own region (compositions may jump across interfaces): the mesher's own
+    measure, :func:`lattice_variation`. For a model wrapped by
+    :func:`meshing.variation.with_variation` the variation is measured on the metric's values (what
+    alpha bounds there)."""
     out = np.zeros(mesh.n_elements)
     offs = mesh.block_offsets
     for bi, blk in enumerate(mesh.blocks):
-        corners = mesh.points[blk.corners]  # (m, nc, 2)
-        if blk.corners.shape[1] == 3:
-            bary = lattice_barycentric(order)
-            samples = weighted_points(bary, corners)
-        else:
-            s = np.linspace(0.0, 1.0, order + 1)
-            u, v = [a.ravel() for a in np.meshgrid(s, s)]
-            w = np.column_stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v])
-            samples = weighted_points(w, corners)
-        regions = mesh.element_region[offs[bi]: offs[bi + 1]]
-        p = samples.shape[1]
-        for lo in range(0, blk.n_elements, chunk):
-            hi = min(lo + chunk, blk.n_elements)
-            pts = samples[lo:hi].reshape(-1, 2)
-            reg = np.repeat(regions[lo:hi], p)
-            comp = variation_values(model, model.compositions(pts, reg)).reshape(hi - lo, p, -1)
-            out[offs[bi] + lo: offs[bi] + hi] = _max_pairwise(comp)
+        out[offs[bi]: offs[bi + 1]] = lattice_variation(
+            model, mesh.points, blk.corners, mesh.element_region[offs[bi]: offs[bi + 1]], order=order,
+            points_chunk=chunk)
     return out

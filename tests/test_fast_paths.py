@@ -133,3 +133,72 @@ def test_weighted_points_equal_einsum() -> None:
             assert got.shape == want.shape == (m, len(W), 2)
             assert got.tobytes() == want.tobytes()
             assert got.flags.c_contiguous
+
+
+class _Graded:
+    """Three materials graded nonlinearly in x and y, region 1 shifted (a jump across the interface)."""
+
+    n_materials = 3
+
+    def compositions(self, points: np.ndarray, regions: np.ndarray) -> np.ndarray:
+        x, y = points[:, 0], points[:, 1]
+        a = 0.5 + 0.4 * np.sin(3.0 * x + 0.3 * regions) * np.cos(2.0 * y)
+        b = (1.0 - a) * (0.5 + 0.5 * np.tanh(4.0 * (y - 0.5)))
+        return np.stack([a, b, 1.0 - a - b], axis=1)
+
+
+def _elements(rng: np.random.Generator, m: int, nc: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    P = rng.random((3 * m + 4, 2))
+    E = np.stack([rng.choice(len(P), nc, replace=False) for _ in range(m)]) if m else np.zeros((0, nc), np.int64)
+    return P, E.astype(np.int64), rng.integers(0, 2, m)
+
+
+def _pairs_reference(model, P, E, reg) -> np.ndarray:
+    """Every pair's explicit difference (the former verify._max_pairwise)."""
+    from meshing.verify import lattice_weights, weighted_points
+
+    W = lattice_weights(E.shape[1])
+    pts = weighted_points(W, P[E])
+    c = model.compositions(pts.reshape(-1, 2), np.repeat(reg, len(W))).reshape(len(E), len(W), -1)
+    diff = c[:, :, None, :] - c[:, None, :, :]
+    return np.sqrt(np.max(np.einsum("mijk,mijk->mij", diff, diff), axis=(1, 2)))
+
+
+@pytest.mark.parametrize("nc", [3, 4])
+def test_lattice_variation_is_the_pairwise_d_max(nc: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """meshing.verify.lattice_variation (the zone's, the delaunay run's and element_variation's one
+    measure): the pairwise d_max within rounding of the explicit differences; the same bits in any
+    blocking, with the zone's deduplicating evaluator, and per element of element_variation; with a
+    bound it reports more than the bound exactly when d_max does."""
+    import meshing.pointmemo as pm
+    import meshing.verify as vf
+    from meshing.mesh import ElementBlock, Mesh
+
+    rng = np.random.default_rng(nc)
+    model = _Graded()
+    P, E, reg = _elements(rng, 700, nc)
+    got = vf.lattice_variation(model, P, E, reg)
+    assert got.shape == (700,) and np.all(got > 0)
+    np.testing.assert_allclose(got, _pairs_reference(model, P, E, reg), rtol=0, atol=1e-10)
+    assert vf.lattice_variation(model, P, E[:0], reg[:0]).shape == (0,)
+    # blocking of the values and of the pairs
+    monkeypatch.setattr(vf, "LATTICE_CHUNK", 7)
+    assert vf.lattice_variation(model, P, E, reg, points_chunk=33).tobytes() == got.tobytes()
+    monkeypatch.undo()
+    # the deduplicating evaluator (neighbours share lattice points: here the shared corners)
+    monkeypatch.setattr(pm, "DEDUP_MIN_COST", 0.0)
+    ev = pm.PointEvaluator(model, probe=10)
+    assert vf.lattice_variation(model, P, E, reg, values=ev).tobytes() == got.tobytes()
+    assert ev.cost is not None
+    monkeypatch.undo()
+    # the bound: above it exactly where d_max is, the range bound (>= d_max) below it otherwise
+    for b in (np.median(got), np.full(700, 0.5 * np.median(got))):
+        fast = vf.lattice_variation(model, P, E, reg, bound=b)
+        assert np.array_equal(fast > b, got > b)
+        assert np.all(fast >= got - 1e-12)
+        assert np.array_equal(fast[got > b], got[got > b])
+    # element_variation is this measure per block
+    kind = "triangle" if nc == 3 else "quad"
+    mesh = Mesh(P, (ElementBlock(kind, E),), reg, np.zeros((len(P), 3)), np.zeros((len(E), 3)),
+                ("a", "b"), ("m0", "m1", "m2"))
+    assert vf.element_variation(mesh, model).tobytes() == got.tobytes()
