@@ -41,7 +41,8 @@ from numpy.typing import NDArray
 
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
-from meshing.triangulate import _finish_run, _piece_edges, _refine_pass, _remove_crossings, _size_and_span
+from meshing.triangulate import (_finish_run, _Passes, _piece_edges, _read_run, _refine_pass, _remove_crossings,
+                                 _size_and_span)
 
 __all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
            "DELAUNAY_PASSES", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
@@ -161,8 +162,7 @@ def refine_delaunay(
 
     boxes = tree.boxes()
     alpha = float(tree.alpha)
-    n_passes = 0
-    n_size = n_fid = 0
+    counts = _Passes()
     n_var_evaluated = n_var_cached = n_var_certified = 0
     lips = _lipschitz(model)
     # per element of the previous pass (keyed by its sorted vertex numbers: Triangle keeps the numbers of
@@ -172,15 +172,10 @@ def refine_delaunay(
     prev_same = np.zeros(0, bool)
     prev_var = np.zeros(0)
     while True:
-        tv = np.asarray(res["vertices"], dtype=np.float64)
-        tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
-        att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
-        if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
-            log.debug("triangulate: delaunay run rejected: Triangle changed or dropped input vertices")
+        run = _read_run(res, Vx, "delaunay")
+        if run is None:
             return None
-        inside = att > 0
-        e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
-        ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        tv, tt, att, inside, ar = run
         # the sorted vertex numbers by min / max / rest (np.sort along rows of three is several times slower)
         lo3 = np.minimum(np.minimum(tt[:, 0], tt[:, 1]), tt[:, 2])
         hi3 = np.maximum(np.maximum(tt[:, 0], tt[:, 1]), tt[:, 2])
@@ -211,7 +206,7 @@ def refine_delaunay(
         if key is not None:
             o = np.argsort(key)
             prev_key, prev_leaf, prev_same = key[o], leaf[o], same[o]
-        if n_passes >= max_passes:
+        if counts.done >= max_passes:
             break
         s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area)
         bad_fid = np.zeros(len(tt), bool)
@@ -236,7 +231,7 @@ def refine_delaunay(
             var_all[span] = var
             bad = var > thr
             bad_fid[span[bad]] = True
-            if n_passes < DELAUNAY_GENTLE_PASSES:
+            if counts.done < DELAUNAY_GENTLE_PASSES:
                 f, lo, hi = DELAUNAY_TARGET, DELAUNAY_SHRINK[0], DELAUNAY_SHRINK[1]
             else:
                 f, lo, hi = 0.8, 0.05, 0.5
@@ -245,22 +240,17 @@ def refine_delaunay(
             prev_var = var_all[o]
         if not (too_big.any() or bad_fid.any()):
             break
-        n_size += int(too_big.sum())
-        n_fid += int(bad_fid.sum())
-        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "delaunay")
+        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "delaunay", counts)
         if res is None:
             return None
-        n_passes += 1
     fin = _finish_run(tv, tt[inside], att[inside] - 1, ar[inside], preg, polys, model.n_regions,
-                      area_tol * n_p, n_in, uid, len(Pt.xy), "delaunay")
+                      area_tol * n_p, n_in, uid, len(Pt.xy), "delaunay", counts)
     if fin is None:
         return None
-    elements, att, new_xy = fin
-    info = {"n_steiner": len(new_xy), "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
-            "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
-            "n_variation_cached": n_var_cached,
-            "n_variation_certified": n_var_certified, "n_holes": int(len(holes)),
-            "n_region_seeds": int(len(seeds))}
+    elements, att, new_xy, info = fin
+    info.update({"n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
+                 "n_variation_cached": n_var_cached, "n_variation_certified": n_var_certified,
+                 "n_holes": int(len(holes)), "n_region_seeds": int(len(seeds))})
     return elements, att, info, new_xy
 
 

@@ -653,15 +653,51 @@ def _size_and_span(
     return s, too_big, span
 
 
+def _read_run(
+    res: dict[str, Any], Vx: NDArray[np.float64], what: str,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
+    """The arrays of a Triangle run ``res`` over the input vertices ``Vx`` (shared by the zone and
+    ``triangulation="delaunay"``): vertices ``(v, 2)``, triangles ``(t, 3)``, region attributes ``(t,)``
+    (0 outside every piece), which are inside, areas ``(t,)``. ``None`` (logged) when Triangle made no
+    triangle or changed or dropped an input vertex."""
+    tv = np.asarray(res["vertices"], dtype=np.float64)
+    tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
+    n_in = len(Vx)
+    if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
+        log.debug("triangulate: %s run rejected: Triangle changed or dropped input vertices", what)
+        return None
+    e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
+    ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    return tv, tt, att, att > 0, ar
+
+
+@dataclass
+class _Passes:
+    """The counts of one refinement run (the zone's or the delaunay run's): passes made, elements refined
+    for their size and for their variation (shared by both runs: :func:`_refine_pass` counts,
+    :func:`_finish_run` reports)."""
+
+    done: int = 0
+    n_size: int = 0
+    n_fid: int = 0
+
+    def info(self) -> dict[str, int]:
+        return {"passes": self.done, "n_size_refined": self.n_size, "n_fidelity_refined": self.n_fid}
+
+
 def _refine_pass(
     res: dict[str, Any], too_big: NDArray[np.bool_], bad_fid: NDArray[np.bool_], fid_shrink: NDArray[np.float64],
     ar: NDArray[np.float64], s: NDArray[np.float64], zone_area: float, min_angle: float, what: str,
+    counts: _Passes,
 ) -> dict[str, Any] | None:
     """One Triangle refinement pass (``r``) of the run ``res``: element area limits 0.9 ``zone_area s**2``
-    for the too big ones and ``fid_shrink`` x their area for the ones above their variation bound. ``None``
-    (logged) when Triangle refuses."""
+    for the too big ones and ``fid_shrink`` x their area for the ones above their variation bound, counted
+    in ``counts``. ``None`` (logged) when Triangle refuses."""
     import triangle as _triangle  # Shewchuk's Triangle (see the module docstring for its licence)
 
+    counts.n_size += int(too_big.sum())
+    counts.n_fid += int(bad_fid.sum())
     lim = np.full(len(ar), -1.0)
     lim[too_big] = 0.9 * zone_area * s[too_big] ** 2
     lim[bad_fid] = fid_shrink[bad_fid] * ar[bad_fid]
@@ -669,22 +705,25 @@ def _refine_pass(
     res["triangle_max_area"] = lim
     res.pop("regions", None)
     try:
-        return _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
+        out = _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
     except Exception:  # pragma: no cover
         log.debug("triangulate: %s run rejected: Triangle refused a refinement pass", what)
         return None
+    counts.done += 1
+    return out
 
 
 def _finish_run(
     tv: NDArray[np.float64], tt: NDArray[np.int64], att: NDArray[np.int64], ar: NDArray[np.float64],
     preg: NDArray[np.int64], polys: NDArray[Any], n_regions: int, area_tol: float, n_in: int,
-    uid: NDArray[np.int64], n_points: int, what: str,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]] | None:
+    uid: NDArray[np.int64], n_points: int, what: str, counts: _Passes,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], dict[str, Any]] | None:
     """The end of a Triangle run over pieces ``polys`` (regions ``preg``): its inside elements ``tt``
     (regions ``att``, areas ``ar``) must tile the pieces region by region (within ``area_tol``, or 1e-9
     relative), else ``None`` (logged). Returns the elements as global point ids (the ``n_in`` input
     vertices are ``uid``, the new ones used by an element are numbered from ``n_points`` on), their
-    regions, and the new vertices' coordinates."""
+    regions, the new vertices' coordinates, and the run's info so far (``n_steiner`` and the pass
+    ``counts``)."""
     got = np.bincount(att, weights=ar, minlength=n_regions)
     want = np.bincount(preg, weights=shapely.area(polys), minlength=n_regions)
     if not np.all(np.abs(got - want) <= np.maximum(area_tol, 1e-9 * want)):
@@ -696,7 +735,7 @@ def _finish_run(
     newpos = np.cumsum(used) - 1
     n_new = int(used[n_in:].sum())
     g = np.concatenate([uid.astype(np.int64), n_points + np.arange(n_new, dtype=np.int64)])
-    return g[newpos[tt]], att, tv[n_in:][used[n_in:]]
+    return g[newpos[tt]], att, tv[n_in:][used[n_in:]], {"n_steiner": n_new, **counts.info()}
 
 
 def _refine_zone(
@@ -776,21 +815,15 @@ def _refine_zone(
     sides = tree.sides()
     pst = shapely.STRtree(polys)
     alpha = float(tree.alpha)
-    n_passes = 0
-    n_size = n_fid = 0
+    counts = _Passes()
     n_var_evaluated = n_var_cached = 0
     loc_memo = RowMemo(7) if var_cache is not None else None  # element -> (leaf, in a piece of its region)
     pev = PointEvaluator(model) if var_cache is not None else None
     while True:
-        tv = np.asarray(res["vertices"], dtype=np.float64)
-        tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
-        att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
-        if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
-            log.debug("triangulate: zone run rejected: Triangle changed or dropped input vertices")
+        run = _read_run(res, Vx, "zone")
+        if run is None:
             return None
-        inside = att > 0
-        e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
-        ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        tv, tt, att, inside, ar = run
         idx = np.flatnonzero(inside)
         # element key rows (vertices in Triangle's order, region), by position in idx
         ekey = np.column_stack([tv[tt[idx]].reshape(-1, 6), (att[idx] - 1).astype(np.float64)])
@@ -816,7 +849,7 @@ def _refine_zone(
         if np.any(inside & ~same & (ar > area_tol)):
             log.debug("triangulate: zone run rejected: an element lies outside its region's pieces")
             return None
-        if n_passes >= max_passes:
+        if counts.done >= max_passes:
             break
         s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area)
         bad_fid = np.zeros(len(tt), bool)
@@ -845,20 +878,16 @@ def _refine_zone(
             fid_shrink[span[bad]] = np.clip((0.8 * thr[bad] / var[bad]) ** 2, 0.05, 0.5)
         if not (too_big.any() or bad_fid.any()):
             break
-        n_size += int(too_big.sum())
-        n_fid += int(bad_fid.sum())
-        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "zone")
+        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "zone", counts)
         if res is None:
             return None
-        n_passes += 1
     fin = _finish_run(tv, tt[inside], att[inside] - 1, ar[inside], preg, polys, model.n_regions,
-                      area_tol * n_p, n_in, uid, len(Pt.xy), "zone")
+                      area_tol * n_p, n_in, uid, len(Pt.xy), "zone", counts)
     if fin is None:
         return None
-    elements, att, new_xy = fin
-    info = {"n_steiner": len(new_xy), "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
-            "n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed,
-            "n_variation_evaluated": n_var_evaluated, "n_variation_cached": n_var_cached}
+    elements, att, new_xy, info = fin
+    info.update({"n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed,
+                 "n_variation_evaluated": n_var_evaluated, "n_variation_cached": n_var_cached})
     return elements, att, info, new_xy
 
 
