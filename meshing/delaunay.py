@@ -277,6 +277,8 @@ def _certified(lips: NDArray[np.float64], P: NDArray[np.float64], T: NDArray[np.
                bound: NDArray[np.float64] | float) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
     """Triangles ``T`` whose variation the Lipschitz bound certifies (``L x longest edge <= bound``: the
     longest edge is the diameter of a triangle), and that upper bound for them."""
+    if np.isposinf(lips[reg]).all():  # no bound known: none (inf x diameter > bound)
+        return np.zeros(len(T), bool), np.zeros(0)
     X = P[T]
     diam = np.sqrt(np.max([((X[:, i] - X[:, j]) ** 2).sum(1) for i, j in ((0, 1), (1, 2), (2, 0))], axis=0))
     ub = lips[reg] * diam
@@ -321,11 +323,11 @@ def smooth_delaunay(
     if not act.any() or iterations <= 0:
         return P0.copy(), {"active_elements": 0, "reverted_nodes": 0}
     Ta, ra = T[act], tri_region[act]
+    lips = _lipschitz(model)
     P, stats = _smooth(model, P0, Ta, ra, curve_nodes, fixed | ~mov, alpha=alpha,
-                       chord_tolerance=chord_tolerance, iterations=iterations)
+                       chord_tolerance=chord_tolerance, iterations=iterations, lipschitz=lips)
     stats.pop("variation", None)
     a0 = ang0[act]
-    lips = _lipschitz(model)
     v_old: dict[int, float] = {}
     n_rev = 0
     for _ in range(len(P0) + 1):  # each round puts at least one node back: it terminates

@@ -144,10 +144,13 @@ def smooth(
     quad_region: NDArray[np.int64] | None = None,
     iterations: int = 4,
     variation: NDArray[np.float64] | None = None,
+    lipschitz: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """Relocate nodes to improve quality (see module docstring). Returns new points ``(n, 2)`` and
     statistics (moves accepted per iteration, refusals for fidelity, time; ``stats["variation"]`` is the
-    updated per-element variation cache, computed here when ``variation`` is not given)."""
+    updated per-element variation cache, computed here when ``variation`` is not given). ``lipschitz``:
+    the regions' bounds ``(r,)`` (``inf`` where none is known) when the caller has them, else
+    ``model.lipschitz`` is asked."""
     t0 = time.perf_counter()
     if iterations < 0:
         raise MeshingError(f"smooth: iterations must be >= 0, got {iterations}")
@@ -218,8 +221,11 @@ def smooth(
     movable = sliding | interior
     colour = independent_sets(n, E)
     n_col = int(colour.max()) + 1 if n else 0
-    lips = [model.lipschitz(r) for r in range(model.n_regions)]
-    L = np.array([np.inf if l is None else float(l) for l in lips])
+    if lipschitz is None:
+        lips = [model.lipschitz(r) for r in range(model.n_regions)]
+        L = np.array([np.inf if l is None else float(l) for l in lips])
+    else:
+        L = np.asarray(lipschitz, dtype=np.float64).reshape(model.n_regions)
     stats: dict[str, Any] = {"accepted": [], "refused_fidelity": 0, "refused_chord": 0,
                              "n_movable": int(movable.sum()), "n_sliding": int(sliding.sum()), "n_colours": n_col,
                              "n_fixed_off_curve": int(off.sum())}
@@ -325,9 +331,13 @@ def smooth(
                             continue
                         EN = all_E[kind][ids]
                         reg = elem_reg[ids + (len(T) if kind else 0)]
-                        X = Pn2[EN]
-                        diam = np.max(np.hypot(*(X[:, :, None, :] - X[:, None, :, :]).transpose(3, 0, 1, 2)).reshape(len(ids), -1), axis=1)
-                        doubt = ~(L[reg] * diam <= alpha)
+                        Lr = L[reg]
+                        if np.isposinf(Lr).all():  # no bound known: nothing is certified (inf x diam > alpha)
+                            doubt = np.ones(len(ids), bool)
+                        else:
+                            X = Pn2[EN]
+                            diam = np.max(np.hypot(*(X[:, :, None, :] - X[:, None, :, :]).transpose(3, 0, 1, 2)).reshape(len(ids), -1), axis=1)
+                            doubt = ~(Lr * diam <= alpha)
                         # certified elements: the cache entry becomes stale (NaN, recomputed on demand)
                         cert = ids[~doubt] + (len(T) if kind else 0)
                         upd_e.append(cert)
