@@ -244,6 +244,31 @@ class _Points:
             self._tree = cKDTree(self.xy)
         return self._tree
 
+    def ids_of(self, xy: NDArray[np.float64], tol: float) -> NDArray[np.int64] | None:
+        """Ids of the points ``xy`` ``(n, 2)``, each the nearest point within ``tol`` (``self.tree.query``
+        with ``distance_upper_bound=tol``), or ``None`` when one has none. A point equal to a row of the
+        table (the usual case: pieces are made of the table's coordinates) is that row, found by a sort
+        (2x faster than the tree for 9000 points); the others go to the tree. Only when the table has no
+        two equal rows (else the tree decides which one)."""
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        ids = np.full(len(xy), -1, dtype=np.int64)
+        if len(self.xy) and len(xy):
+            ck = np.ascontiguousarray(self.xy).view(np.complex128).ravel()
+            o = np.argsort(ck, kind="stable")
+            cs = ck[o]
+            if not np.any(cs[1:] == cs[:-1]):
+                cq = xy.view(np.complex128).ravel()
+                pos = np.minimum(np.searchsorted(cs, cq), len(cs) - 1)
+                hit = cs[pos] == cq
+                ids[hit] = o[pos[hit]]
+        rest = np.flatnonzero(ids < 0)
+        if len(rest):
+            d, j = self.tree.query(xy[rest], distance_upper_bound=tol)
+            if not np.all(np.isfinite(d)):
+                return None
+            ids[rest] = j
+        return ids
+
 
 def _segments_points(
     a: NDArray[np.float64], b: NDArray[np.float64], P: NDArray[np.float64], tree: cKDTree, tol: float,
@@ -551,10 +576,9 @@ def _piece_edges(
     coords, cidx = shapely.get_coordinates(rings, return_index=True)
     last = np.r_[cidx[1:] != cidx[:-1], True]
     coords, cidx = coords[~last], cidx[~last]
-    d, gid = Pt.tree.query(coords, distance_upper_bound=tol)
-    if not np.all(np.isfinite(d)):
+    gid = Pt.ids_of(coords, tol)
+    if gid is None:
         return None
-    gid = gid.astype(np.int64)
     nxt = np.arange(len(gid)) + 1
     ends = np.r_[cidx[1:] != cidx[:-1], True]
     starts = np.flatnonzero(np.r_[True, cidx[1:] != cidx[:-1]])
@@ -1333,10 +1357,10 @@ def triangulate(
         tri_coll = shapely.constrained_delaunay_triangles(polys)
         tris, tidx_ = shapely.get_parts(tri_coll, return_index=True)
         tc = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3]
-        d, j = Pt.tree.query(tc.reshape(-1, 2), distance_upper_bound=tol)
-        if not np.all(np.isfinite(d)):
+        j = Pt.ids_of(tc.reshape(-1, 2), tol)
+        if j is None:
             raise MeshingError("triangulate: a CDT triangle vertex is not a global point (internal error)")
-        return j.reshape(-1, 3).astype(np.int64), preg[tidx_], tidx_
+        return j.reshape(-1, 3), preg[tidx_], tidx_
 
     # with every leaf in the zone (triangulation="delaunay") the CDT is only the fallback of a rejected
     # zone run: made then

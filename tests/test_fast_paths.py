@@ -202,3 +202,27 @@ def test_lattice_variation_is_the_pairwise_d_max(nc: int, monkeypatch: pytest.Mo
     mesh = Mesh(P, (ElementBlock(kind, E),), reg, np.zeros((len(P), 3)), np.zeros((len(E), 3)),
                 ("a", "b"), ("m0", "m1", "m2"))
     assert vf.element_variation(mesh, model).tobytes() == got.tobytes()
+
+
+def test_point_ids_by_sort_equal_the_tree_query() -> None:
+    """triangulate._Points.ids_of (exact rows by a sort, the rest by the tree) gives the tree's nearest
+    point within tol for table rows, -0.0 variants, near and far points; with equal rows in the table the
+    tree decides alone."""
+    from meshing.triangulate import _Points
+
+    rng = np.random.default_rng(3)
+    tol = 1e-6
+    Pt = _Points(tol)
+    Pt.add(rng.random((3000, 2)) * 100.0 - 50.0)
+    Pt.add(np.array([[0.0, 1.0], [2.0, 0.0]]))
+    q = np.vstack([Pt.xy[rng.integers(0, len(Pt.xy), 5000)], [[-0.0, 1.0], [2.0, -0.0]],
+                   Pt.xy[:50] + 0.3 * tol, Pt.xy[50:60] + [0.0, 0.9 * tol]])
+    d, want = Pt.tree.query(q, distance_upper_bound=tol)
+    assert np.all(np.isfinite(d))
+    got = Pt.ids_of(q, tol)
+    assert got is not None and got.dtype == np.int64 and np.array_equal(got, want)
+    assert Pt.ids_of(np.vstack([q, [[1e3, 1e3]]]), tol) is None
+    dup = _Points(tol)
+    dup.xy = np.vstack([Pt.xy, Pt.xy[:3]])
+    d2, want2 = dup.tree.query(q, distance_upper_bound=tol)
+    assert np.array_equal(dup.ids_of(q, tol), want2)
