@@ -151,9 +151,11 @@ def lattice_weights(n_corners: int, order: int = 6) -> NDArray[np.float64]:
     return np.column_stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v])
 
 
-LATTICE_CHUNK = 256
+LATTICE_CHUNK = 64
 """Elements per block of the pairwise distances in :func:`lattice_variation` (the (block, p, p)
-temporaries stay in the cache: measured 13 ms for 5000 triangles against 25-270 ms in one block)."""
+temporaries stay in the cache: measured 13 ms for 5000 triangles against 25-270 ms in one block; 1500
+triangles of 28 points: 6.5 ms in blocks of 256, 3.2 ms in blocks of 64 with the products doubled and
+subtracted in place, 3.4-3.7 ms in blocks of 32 or 16)."""
 
 LATTICE_POINTS_CHUNK = 4096
 """Elements per call of the values in :func:`lattice_variation` (bounds the memory of large meshes; the
@@ -214,8 +216,11 @@ def lattice_variation(
             sel = todo[lo:lo + LATTICE_CHUNK]
             c = comp[sel]
             sq = np.einsum("mpk,mpk->mp", c, c)
-            d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(c, c.transpose(0, 2, 1))
-            out[b0 + sel] = d2.max(axis=(1, 2))
+            g = np.matmul(c, c.transpose(0, 2, 1))
+            g *= 2.0  # exact: the same bits as 2.0 * g
+            d2 = sq[:, :, None] + sq[:, None, :]
+            d2 -= g  # (sq_i + sq_j) - 2 g_ij, as written out in one expression
+            out[b0 + sel] = d2.reshape(len(sel), -1).max(axis=1)
     return np.sqrt(np.maximum(out, 0.0))
 
 
