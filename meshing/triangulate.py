@@ -347,6 +347,21 @@ def _densify(
     return new_ids, np.concatenate([[0], np.cumsum(new_lens)]).astype(np.int64), len(pid)
 
 
+def _boxes_near(boxes: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64], pad: float) -> NDArray[np.bool_]:
+    """``(n,)`` which ``boxes`` ``(n, 4)`` [x0, y0, x1, y1], grown by ``pad``, meet one of the query boxes
+    ``lo``, ``hi`` ``(q, 2)`` (points when equal): a superset of the leaves whose sides can hold a point
+    within ``pad / 2`` of them (an STRtree of the queries; the leaf sides are then tested exactly)."""
+    out = np.zeros(len(boxes), bool)
+    if len(boxes) == 0 or len(lo) == 0:
+        return out
+    q = shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1])
+    q = np.where(np.all(lo == hi, axis=1), shapely.points(lo), q)
+    grown = shapely.box(boxes[:, 0] - pad, boxes[:, 1] - pad, boxes[:, 2] + pad, boxes[:, 3] + pad)
+    bi, _ = shapely.STRtree(q).query(grown)
+    out[bi] = True
+    return out
+
+
 def _gather(flat: NDArray[np.int64], off: NDArray[np.int64], sel: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Concatenate the rings ``sel`` of (flat, off). Returns flat ids and new offsets."""
     lens = np.diff(off)[sel]
@@ -1204,17 +1219,18 @@ def triangulate(
     is_homo = tree.type == int(QuadrantType.HOMO)
     # which Homo, undeformed leaves have extra global points on their sides?
     cand = np.flatnonzero(is_homo & ~g_moved_leaf)
-    sub_ids, sub_off = _gather(leaf_ids, leaf_off, cand)
     # only points that are not unmoved grid points can be extra: on a side of a balanced leaf the only
     # grid points are its corners and its hanging midpoint, both already in its ring
     maybe = np.ones(len(Pt.xy), bool)
     maybe[gid[~moved]] = False
     maybe_ids = np.flatnonzero(maybe)
+    extra = np.zeros(len(cand), bool)
     if len(maybe_ids):
+        # only the leaves near such a point can get one (an undeformed leaf's ring is its box, within tol)
+        near = np.flatnonzero(_boxes_near(tree.boxes()[cand], Pt.xy[maybe_ids], Pt.xy[maybe_ids], 4 * tol))
+        sub_ids, sub_off = _gather(leaf_ids, leaf_off, cand[near])
         _, new_off, _ = _densify(sub_ids, sub_off, True, Pt.xy, cKDTree(Pt.xy[maybe_ids]), tol, maybe_ids)
-    else:
-        new_off = sub_off
-    extra = np.diff(new_off) > np.diff(sub_off)
+        extra[near] = np.diff(new_off) > np.diff(sub_off)
     template = np.zeros(n_leaves, bool)
     template[cand[~extra]] = True
     to_cdt_homo = cand[extra]
@@ -1302,6 +1318,11 @@ def triangulate(
     for _ in range(n_leaves):
         tl_g = np.flatnonzero(template)
         if len(tl_g) == 0 or len(parts) == 0:
+            break
+        # only the template leaves near a piece can have one of its points on a side
+        pb = shapely.bounds(parts)
+        tl_g = tl_g[_boxes_near(boxes[tl_g], pb[:, :2], pb[:, 2:], 4 * tol)]
+        if len(tl_g) == 0:
             break
         pxy = shapely.get_coordinates(shapely.get_rings(parts))
         tflat, toff = _gather(leaf_ids, leaf_off, tl_g)
