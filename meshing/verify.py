@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from hetcad.errors import MeshingError
 from meshing.mesh import Mesh
 from meshing.protocol import MeshableModel
 from meshing.variation import variation_values
@@ -145,7 +146,7 @@ def lattice_weights(n_corners: int, order: int = 6) -> NDArray[np.float64]:
     if n_corners == 3:
         return lattice_barycentric(order)
     if n_corners != 4:
-        raise ValueError(f"lattice_weights: elements of 3 or 4 corners, got {n_corners}")
+        raise MeshingError(f"lattice_weights: elements have 3 or 4 corners, got {n_corners}")
     s = np.linspace(0.0, 1.0, order + 1)
     u, v = [a.ravel() for a in np.meshgrid(s, s)]
     return np.column_stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v])
