@@ -41,8 +41,8 @@ from numpy.typing import NDArray
 
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
-from meshing.triangulate import (_finish_run, _Passes, _piece_edges, _read_run, _refine_pass, _remove_crossings,
-                                 _size_and_span)
+from meshing.triangulate import (_centroids, _finish_run, _Passes, _piece_edges, _read_run, _refine_pass,
+                                 _remove_crossings, _size_and_span)
 
 __all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
            "DELAUNAY_PASSES", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
@@ -192,7 +192,7 @@ def refine_delaunay(
         leaf[known] = prev_leaf[pos[known]]
         same[known] = prev_same[pos[known]]
         idx = np.flatnonzero(inside & ~known)
-        c = tv[tt[idx]].mean(axis=1)
+        c = _centroids(tv, tt[idx])
         qi, pj = pst.query(shapely.points(c), predicate="intersects")
         leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
         # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a

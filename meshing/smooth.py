@@ -107,6 +107,19 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     # every pair j > i at once: the same differences comp[j] - comp[i] and sums over k as pair by pair
     iu, ju = _PAIRS[p]
     best = np.zeros(len(E))
+    k = comp.shape[2]
+    if k < 8:
+        # the k squares added one by one, as numpy's sum over a last axis shorter than 8 does, on
+        # contiguous (pairs) rows per value (2.5-3.5x faster than (d * d).sum(-1) for 2-4 values)
+        ct = np.ascontiguousarray(comp.transpose(2, 0, 1))  # (k, m, p)
+        for lo in range(0, len(E), 512):
+            d = ct[:, lo:lo + 512, ju] - ct[:, lo:lo + 512, iu]
+            d *= d
+            s = d[0] + 0.0
+            for j in range(1, k):
+                s += d[j]
+            best[lo:lo + 512] = np.maximum(0.0, s.max(axis=1))
+        return np.sqrt(best)
     for lo in range(0, len(E), 512):  # (512, pairs, k) temporaries stay in the cache
         d = comp[lo:lo + 512, ju, :] - comp[lo:lo + 512, iu, :]
         best[lo:lo + 512] = np.maximum(0.0, (d * d).sum(-1).max(axis=1))

@@ -692,6 +692,12 @@ def _size_and_span(
     return s, too_big, span
 
 
+def _centroids(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``(t, 2)`` centroids of triangles ``T`` ``(t, 3)``: ``P[T].mean(axis=1)`` bit for bit (the same sum
+    in the same order, divided by 3), 2.5x faster."""
+    return (P[T[:, 0]] + P[T[:, 1]] + P[T[:, 2]]) / 3.0
+
+
 def _read_run(
     res: dict[str, Any], Vx: NDArray[np.float64], what: str,
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
@@ -877,7 +883,7 @@ def _refine_zone(
             leaf[idx[known]] = lv[:, 0].astype(np.int64)
             same[idx[known]] = lv[:, 1] > 0
         nidx = idx[~known]
-        c = tv[tt[nidx]].mean(axis=1)
+        c = _centroids(tv, tt[nidx])
         qi, pj = pst.query(shapely.points(c), predicate="intersects")
         leaf[nidx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
         # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
@@ -1408,10 +1414,11 @@ def triangulate(
             protected[curve_ids_flat] = True
             protected[vid] = True
             tl_ = np.flatnonzero(template)
-            tb_ = boxes[tl_]
-            tpl_boxes = shapely.box(tb_[:, 0], tb_[:, 1], tb_[:, 2], tb_[:, 3])
-            tst = shapely.STRtree(tpl_boxes)
             in_ring = np.zeros(len(tl_), bool)
+            if not all_zone:  # with every leaf in the zone the templates' boxes are not needed
+                tb_ = boxes[tl_]
+                tpl_boxes = shapely.box(tb_[:, 0], tb_[:, 1], tb_[:, 2], tb_[:, 3])
+                tst = shapely.STRtree(tpl_boxes)
             if all_zone:
                 in_ring[:] = True
             else:

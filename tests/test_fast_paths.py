@@ -226,3 +226,28 @@ def test_point_ids_by_sort_equal_the_tree_query() -> None:
     dup.xy = np.vstack([Pt.xy, Pt.xy[:3]])
     d2, want2 = dup.tree.query(q, distance_upper_bound=tol)
     assert np.array_equal(dup.ids_of(q, tol), want2)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5, 7, 8, 11])
+def test_smoothing_variation_equals_the_pairwise_sums(k: int) -> None:
+    """smooth._variation (explicit sums of the k squares for k < 8, numpy's sum over the last axis
+    otherwise) equals max over pairs of ((v_j - v_i)**2).sum(-1) bit for bit, triangles and quads."""
+    import meshing.smooth as sm
+
+    rng = np.random.default_rng(k)
+    for nc, W in ((3, sm._BARY), (4, sm._BIL)):
+        P, E, reg = _elements(rng, 900, nc)
+        vals = rng.random((900 * len(W), k)) * rng.choice([1e-6, 1.0, 1e3])
+        vals[5] = np.nan
+
+        def ev(pts: np.ndarray, rg: np.ndarray) -> np.ndarray:
+            assert pts.shape == (900 * len(W), 2)
+            return vals
+
+        got = sm._variation(None, P, E, reg, ev)
+        c = vals.reshape(900, len(W), k)
+        iu, ju = np.triu_indices(len(W), 1)
+        d = c[:, ju] - c[:, iu]
+        want = np.sqrt(np.maximum(0.0, (d * d).sum(-1).max(axis=1)))
+        assert got.tobytes() == want.tobytes()
+        assert np.isnan(got[0]) and np.isfinite(got[1:]).all()
