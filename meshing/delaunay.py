@@ -44,8 +44,8 @@ from numpy.typing import NDArray
 
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
-from meshing.triangulate import _finish_run, _piece_edges, _refine_pass, _remove_crossings, _size_and_span
-from meshing.variation import variation_values
+from meshing.triangulate import (_centroids, _finish_run, _Passes, _piece_edges, _read_run, _refine_pass,
+                                 _remove_crossings, _size_and_span)
 
 __all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
            "DELAUNAY_PASSES", "DELAUNAY_PAST_DEPTH", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
@@ -177,8 +177,7 @@ def refine_delaunay(
     alpha = float(tree.alpha)
     # refinement by alpha past the depth limit stops at this area (DELAUNAY_PAST_DEPTH)
     floor_area = 0.5 * (tree.finest_size / 2.0**DELAUNAY_PAST_DEPTH) ** 2
-    n_passes = 0
-    n_size = n_fid = 0
+    counts = _Passes()
     n_var_evaluated = n_var_cached = n_var_certified = 0
     lips = _lipschitz(model)
     # per element of the previous pass (keyed by its sorted vertex numbers: Triangle keeps the numbers of
@@ -188,17 +187,15 @@ def refine_delaunay(
     prev_same = np.zeros(0, bool)
     prev_var = np.zeros(0)
     while True:
-        tv = np.asarray(res["vertices"], dtype=np.float64)
-        tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
-        att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
-        if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
-            log.debug("triangulate: delaunay run rejected: Triangle changed or dropped input vertices")
+        run = _read_run(res, Vx, "delaunay")
+        if run is None:
             return None
-        inside = att > 0
-        e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
-        ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
-        st = np.sort(tt, axis=1)
-        key = (st[:, 0] * 2**21 + st[:, 1]) * 2**21 + st[:, 2] if (DELAUNAY_PASS_CACHE and len(tv) < 2**21) else None
+        tv, tt, att, inside, ar = run
+        # the sorted vertex numbers by min / max / rest (np.sort along rows of three is several times slower)
+        lo3 = np.minimum(np.minimum(tt[:, 0], tt[:, 1]), tt[:, 2])
+        hi3 = np.maximum(np.maximum(tt[:, 0], tt[:, 1]), tt[:, 2])
+        mi3 = tt[:, 0] + tt[:, 1] + tt[:, 2] - lo3 - hi3
+        key = (lo3 * 2**21 + mi3) * 2**21 + hi3 if (DELAUNAY_PASS_CACHE and len(tv) < 2**21) else None
         if key is not None and len(prev_key):
             pos = np.minimum(np.searchsorted(prev_key, key), len(prev_key) - 1)
             known = prev_key[pos] == key
@@ -210,7 +207,7 @@ def refine_delaunay(
         leaf[known] = prev_leaf[pos[known]]
         same[known] = prev_same[pos[known]]
         idx = np.flatnonzero(inside & ~known)
-        c = tv[tt[idx]].mean(axis=1)
+        c = _centroids(tv, tt[idx])
         qi, pj = pst.query(shapely.points(c), predicate="intersects")
         leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
         # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
@@ -224,7 +221,7 @@ def refine_delaunay(
         if key is not None:
             o = np.argsort(key)
             prev_key, prev_leaf, prev_same = key[o], leaf[o], same[o]
-        if n_passes >= max_passes:
+        if counts.done >= max_passes:
             break
         s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area, tree.above_alpha)
         bad_fid = np.zeros(len(tt), bool)
@@ -251,7 +248,7 @@ def refine_delaunay(
             var_all[span] = var
             bad = var > thr
             bad_fid[span[bad]] = True
-            if n_passes < DELAUNAY_GENTLE_PASSES:
+            if counts.done < DELAUNAY_GENTLE_PASSES:
                 f, lo, hi = DELAUNAY_TARGET, DELAUNAY_SHRINK[0], DELAUNAY_SHRINK[1]
             else:
                 f, lo, hi = 0.8, 0.05, 0.5
@@ -264,22 +261,17 @@ def refine_delaunay(
             prev_var = var_all[o]
         if not (too_big.any() or bad_fid.any()):
             break
-        n_size += int(too_big.sum())
-        n_fid += int(bad_fid.sum())
-        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "delaunay")
+        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "delaunay", counts)
         if res is None:
             return None
-        n_passes += 1
     fin = _finish_run(tv, tt[inside], att[inside] - 1, ar[inside], preg, polys, model.n_regions,
-                      area_tol * n_p, n_in, uid, len(Pt.xy), "delaunay")
+                      area_tol * n_p, n_in, uid, len(Pt.xy), "delaunay", counts)
     if fin is None:
         return None
-    elements, att, new_xy = fin
-    info = {"n_steiner": len(new_xy), "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
-            "n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
-            "n_variation_cached": n_var_cached,
-            "n_variation_certified": n_var_certified, "n_holes": int(len(holes)),
-            "n_region_seeds": int(len(seeds))}
+    elements, att, new_xy, info = fin
+    info.update({"n_segments": int(len(S)), **pinfo, "n_variation_evaluated": n_var_evaluated,
+                 "n_variation_cached": n_var_cached, "n_variation_certified": n_var_certified,
+                 "n_holes": int(len(holes)), "n_region_seeds": int(len(seeds))})
     return elements, att, info, new_xy
 
 
@@ -306,6 +298,8 @@ def _certified(lips: NDArray[np.float64], P: NDArray[np.float64], T: NDArray[np.
                bound: NDArray[np.float64] | float) -> tuple[NDArray[np.bool_], NDArray[np.float64]]:
     """Triangles ``T`` whose variation the Lipschitz bound certifies (``L x longest edge <= bound``: the
     longest edge is the diameter of a triangle), and that upper bound for them."""
+    if np.isposinf(lips[reg]).all():  # no bound known: none (inf x diameter > bound)
+        return np.zeros(len(T), bool), np.zeros(0)
     X = P[T]
     diam = np.sqrt(np.max([((X[:, i] - X[:, j]) ** 2).sum(1) for i, j in ((0, 1), (1, 2), (2, 0))], axis=0))
     ub = lips[reg] * diam
@@ -315,40 +309,11 @@ def _certified(lips: NDArray[np.float64], P: NDArray[np.float64], T: NDArray[np.
 
 def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[np.int64],
                        reg: NDArray[np.int64], bound: NDArray[np.float64] | float | None = None) -> NDArray[np.float64]:
-    """``(t,)`` d_max of triangles ``T`` on the 28-point lattice (what the guarantee is measured on).
+    """``(t,)`` d_max of triangles ``T`` on the 28-point lattice (what the guarantee is measured on):
+    :func:`meshing.verify.lattice_variation` (see there for ``bound``: the caller compares with it only)."""
+    from meshing.verify import lattice_variation
 
-    With ``bound`` (scalar or ``(t,)``), an element whose values' ranges already give
-    ``sqrt(sum_k range_k^2) <= bound`` (an upper bound of every distance between two of its values) gets
-    that upper bound instead of its d_max, without the pairwise distances: for two materials
-    (compositions summing to 1) the two are equal; the caller compares with ``bound`` only."""
-    from meshing.verify import lattice_barycentric
-
-    if len(T) == 0:
-        return np.zeros(0)
-    bary = lattice_barycentric(6)
-    pts = np.einsum("pc,mcd->mpd", bary, P[T])
-    p = pts.shape[1]
-    comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(reg, p))).reshape(len(T), p, -1)
-    out = np.full(len(T), np.nan)
-    todo = np.arange(len(T))
-    if bound is not None:
-        rng = comp.max(axis=1) - comp.min(axis=1)
-        ub = np.einsum("mk,mk->m", rng, rng)
-        ok = ub <= np.broadcast_to(np.asarray(bound, dtype=np.float64), (len(T),)) ** 2
-        out[ok] = ub[ok]
-        todo = np.flatnonzero(~ok)
-    # the largest squared distance of two of the p values, in chunks (the (chunk, p, p) temporaries stay in
-    # the cache: measured 13 ms for 5000 elements against 25-270 ms in one block)
-    for lo in range(0, len(todo), _CHUNK):
-        sel = todo[lo:lo + _CHUNK]
-        c = comp[sel]
-        sq = np.einsum("mpk,mpk->mp", c, c)
-        d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(c, c.transpose(0, 2, 1))
-        out[sel] = d2.max(axis=(1, 2))
-    return np.sqrt(np.maximum(out, 0.0))
-
-
-_CHUNK = 256
+    return lattice_variation(model, P, T, reg, bound=bound)
 
 
 def smooth_delaunay(
@@ -379,11 +344,11 @@ def smooth_delaunay(
     if not act.any() or iterations <= 0:
         return P0.copy(), {"active_elements": 0, "reverted_nodes": 0}
     Ta, ra = T[act], tri_region[act]
+    lips = _lipschitz(model)
     P, stats = _smooth(model, P0, Ta, ra, curve_nodes, fixed | ~mov, alpha=alpha,
-                       chord_tolerance=chord_tolerance, iterations=iterations)
+                       chord_tolerance=chord_tolerance, iterations=iterations, lipschitz=lips)
     stats.pop("variation", None)
     a0 = ang0[act]
-    lips = _lipschitz(model)
     v_old: dict[int, float] = {}
     n_rev = 0
     for _ in range(len(P0) + 1):  # each round puts at least one node back: it terminates

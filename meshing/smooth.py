@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from hetcad.errors import MeshingError
 from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
+from meshing.verify import weighted_points
 
 __all__ = ["smooth", "flip_edges", "independent_sets"]
 
@@ -61,6 +62,20 @@ def independent_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray
     return colour
 
 
+def _unique_edges(pairs: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """``np.unique(np.sort(pairs, axis=1), axis=0, return_inverse=True, return_counts=True)`` for node
+    pairs ``(e, 2)`` in ``0..n-1`` (the same rows, inverse and counts) through one integer key per row
+    (``np.unique(axis=0)`` sorts structured rows, several times slower)."""
+    lo = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    hi = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    W = max(int(n), 1)
+    if len(lo) and (int(lo.min()) < 0 or int(hi.max()) >= W or W * W >= 2**62):
+        uk, inv, cnt = np.unique(np.column_stack([lo, hi]), axis=0, return_inverse=True, return_counts=True)
+        return uk, inv.ravel(), cnt
+    k, inv, cnt = np.unique(lo * W + hi, return_inverse=True, return_counts=True)
+    return np.column_stack([k // W, k % W]), inv.ravel(), cnt
+
+
 def _mean_ratio(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
     p0, p1, p2 = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
     u, v, w = p1 - p0, p2 - p1, p0 - p2
@@ -83,17 +98,35 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     if len(E) == 0:
         return np.zeros(0)
     W = _BARY if E.shape[1] == 3 else _BIL
-    pts = np.einsum("pc,mcd->mpd", W, P[E])
+    pts = weighted_points(W, P[E])
     p = W.shape[0]
     # neighbours share sample points (vertices, side midpoints): each distinct point is evaluated once
     # when the model is slow enough for that to pay
     ev = PointEvaluator(model) if ev is None else ev
     comp = ev(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, -1)
+    # every pair j > i at once: the same differences comp[j] - comp[i] and sums over k as pair by pair
+    iu, ju = _PAIRS[p]
     best = np.zeros(len(E))
-    for i in range(p - 1):
-        d = comp[:, i + 1:, :] - comp[:, i:i + 1, :]
-        best = np.maximum(best, (d * d).sum(-1).max(axis=1))
+    k = comp.shape[2]
+    if k < 8:
+        # the k squares added one by one, as numpy's sum over a last axis shorter than 8 does, on
+        # contiguous (pairs) rows per value (2.5-3.5x faster than (d * d).sum(-1) for 2-4 values)
+        ct = np.ascontiguousarray(comp.transpose(2, 0, 1))  # (k, m, p)
+        for lo in range(0, len(E), 512):
+            d = ct[:, lo:lo + 512, ju] - ct[:, lo:lo + 512, iu]
+            d *= d
+            s = d[0] + 0.0
+            for j in range(1, k):
+                s += d[j]
+            best[lo:lo + 512] = np.maximum(0.0, s.max(axis=1))
+        return np.sqrt(best)
+    for lo in range(0, len(E), 512):  # (512, pairs, k) temporaries stay in the cache
+        d = comp[lo:lo + 512, ju, :] - comp[lo:lo + 512, iu, :]
+        best[lo:lo + 512] = np.maximum(0.0, (d * d).sum(-1).max(axis=1))
     return np.sqrt(best)
+
+
+_PAIRS = {p: np.triu_indices(p, 1) for p in (len(_BARY), len(_BIL))}
 
 
 def element_variations(model: MeshableModel, points: NDArray[np.float64], triangles: NDArray[np.int64],
@@ -124,10 +157,13 @@ def smooth(
     quad_region: NDArray[np.int64] | None = None,
     iterations: int = 4,
     variation: NDArray[np.float64] | None = None,
+    lipschitz: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """Relocate nodes to improve quality (see module docstring). Returns new points ``(n, 2)`` and
     statistics (moves accepted per iteration, refusals for fidelity, time; ``stats["variation"]`` is the
-    updated per-element variation cache, computed here when ``variation`` is not given)."""
+    updated per-element variation cache, computed here when ``variation`` is not given). ``lipschitz``:
+    the regions' bounds ``(r,)`` (``inf`` where none is known) when the caller has them, else
+    ``model.lipschitz`` is asked."""
     t0 = time.perf_counter()
     if iterations < 0:
         raise MeshingError(f"smooth: iterations must be >= 0, got {iterations}")
@@ -150,10 +186,10 @@ def smooth(
     # edges (triangle edges, quad edges and quad diagonals)
     E = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]],
                    Q[:, [3, 0]], Q[:, [0, 2]], Q[:, [1, 3]]])
-    E = np.unique(np.sort(E, axis=1), axis=0)
+    E = _unique_edges(E, n)[0]
     # Laplacian neighbours: real edges only (no quad diagonals)
     LE = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]])
-    LE = np.unique(np.sort(LE, axis=1), axis=0)
+    LE = _unique_edges(LE, n)[0]
     deg = np.maximum(np.bincount(LE.ravel(), minlength=n).astype(np.float64), 1.0)
     from scipy.sparse import csr_matrix
 
@@ -175,8 +211,7 @@ def smooth(
     # nodes on the mesh boundary that no curve claims are fixed too
     key = np.sort(np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]]), axis=1)
     ereg = np.concatenate([np.tile(tri_region, 3), np.tile(qreg, 4)]).astype(np.int64)
-    uk, einv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    einv = einv.ravel()
+    uk, einv, cnt = _unique_edges(key, n)
     rlo = np.full(len(uk), np.iinfo(np.int64).max)
     rhi = np.full(len(uk), -1)
     np.minimum.at(rlo, einv, ereg)
@@ -199,8 +234,11 @@ def smooth(
     movable = sliding | interior
     colour = independent_sets(n, E)
     n_col = int(colour.max()) + 1 if n else 0
-    lips = [model.lipschitz(r) for r in range(model.n_regions)]
-    L = np.array([np.inf if l is None else float(l) for l in lips])
+    if lipschitz is None:
+        lips = [model.lipschitz(r) for r in range(model.n_regions)]
+        L = np.array([np.inf if l is None else float(l) for l in lips])
+    else:
+        L = np.asarray(lipschitz, dtype=np.float64).reshape(model.n_regions)
     stats: dict[str, Any] = {"accepted": [], "refused_fidelity": 0, "refused_chord": 0,
                              "n_movable": int(movable.sum()), "n_sliding": int(sliding.sum()), "n_colours": n_col,
                              "n_fixed_off_curve": int(off.sum())}
@@ -218,6 +256,7 @@ def smooth(
 
     sets = [np.flatnonzero(movable & (colour == c)) for c in range(n_col)]
     adj_rows: dict[int, Any] = {}
+    inc_rows: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = {}
     for it in range(iterations):
         acc_it = 0
         for c in range(n_col):
@@ -238,15 +277,16 @@ def smooth(
                 Ss = S[sl]
                 mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
                 lap[sl] = mid
-            # incident check triangles of S
-            cnts = starts[S + 1] - starts[S]
-            rows = np.repeat(starts[S], cnts) + (np.arange(cnts.sum()) - np.repeat(np.cumsum(cnts) - cnts, cnts))
-            owner = np.repeat(np.arange(len(S)), cnts)
-            cts = inc_ct[rows]
+            # incident check triangles of S (the same every iteration)
+            if c not in inc_rows:
+                cnts = starts[S + 1] - starts[S]
+                rows = np.repeat(starts[S], cnts) + (np.arange(cnts.sum()) - np.repeat(np.cumsum(cnts) - cnts, cnts))
+                inc_rows[c] = (np.repeat(np.arange(len(S)), cnts), inc_ct[rows], CT[inc_ct[rows]])
+            owner, cts, CTc = inc_rows[c]
             q_old = np.full(len(S), np.inf)
-            np.minimum.at(q_old, owner, _mean_ratio(P, CT[cts]))
+            np.minimum.at(q_old, owner, _mean_ratio(P, CTc))
             a_old = np.full(len(S), np.inf)
-            np.minimum.at(a_old, owner, _min_angle(P, CT[cts]))
+            np.minimum.at(a_old, owner, _min_angle(P, CTc))
             a_floor = np.minimum(a_old, _ANGLE_KEEP)
             best_q = q_old.copy()
             best_pos = P[S].copy()
@@ -267,9 +307,9 @@ def smooth(
                 Pn = P.copy()
                 Pn[S] = cand
                 q_new = np.full(len(S), np.inf)
-                np.minimum.at(q_new, owner, _mean_ratio(Pn, CT[cts]))
+                np.minimum.at(q_new, owner, _mean_ratio(Pn, CTc))
                 a_new = np.full(len(S), np.inf)
-                np.minimum.at(a_new, owner, _min_angle(Pn, CT[cts]))
+                np.minimum.at(a_new, owner, _min_angle(Pn, CTc))
                 # the smallest incident angle may not drop (below 30 degrees) for a better mean ratio
                 better = (q_new > best_q + 1e-12) & tried & (a_new >= a_floor - 1e-12)
                 if sl.any() and better[sl].any():
@@ -304,9 +344,13 @@ def smooth(
                             continue
                         EN = all_E[kind][ids]
                         reg = elem_reg[ids + (len(T) if kind else 0)]
-                        X = Pn2[EN]
-                        diam = np.max(np.hypot(*(X[:, :, None, :] - X[:, None, :, :]).transpose(3, 0, 1, 2)).reshape(len(ids), -1), axis=1)
-                        doubt = ~(L[reg] * diam <= alpha)
+                        Lr = L[reg]
+                        if np.isposinf(Lr).all():  # no bound known: nothing is certified (inf x diam > alpha)
+                            doubt = np.ones(len(ids), bool)
+                        else:
+                            X = Pn2[EN]
+                            diam = np.max(np.hypot(*(X[:, :, None, :] - X[:, None, :, :]).transpose(3, 0, 1, 2)).reshape(len(ids), -1), axis=1)
+                            doubt = ~(Lr * diam <= alpha)
                         # certified elements: the cache entry becomes stale (NaN, recomputed on demand)
                         cert = ids[~doubt] + (len(T) if kind else 0)
                         upd_e.append(cert)

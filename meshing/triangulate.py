@@ -54,7 +54,6 @@ defaults to ``min(1e-2 * h, 5e-5 * model size)`` (``h`` the finest Het-Bound lea
 
 from __future__ import annotations
 
-import itertools
 import logging
 import time
 from dataclasses import dataclass, field
@@ -69,7 +68,6 @@ from hetcad.errors import MeshingError
 from meshing.pointmemo import PointEvaluator, RowMemo
 from meshing.protocol import Discretisation, MeshableModel
 from meshing.tree import MaterialQuadtree, QuadrantType
-from meshing.variation import variation_values
 
 __all__ = ["Triangulation", "triangulate", "TEMPLATES", "ZONE_MAX_ANGLE"]
 
@@ -246,6 +244,31 @@ class _Points:
             self._tree = cKDTree(self.xy)
         return self._tree
 
+    def ids_of(self, xy: NDArray[np.float64], tol: float) -> NDArray[np.int64] | None:
+        """Ids of the points ``xy`` ``(n, 2)``, each the nearest point within ``tol`` (``self.tree.query``
+        with ``distance_upper_bound=tol``), or ``None`` when one has none. A point equal to a row of the
+        table (the usual case: pieces are made of the table's coordinates) is that row, found by a sort
+        (2x faster than the tree for 9000 points); the others go to the tree. Only when the table has no
+        two equal rows (else the tree decides which one)."""
+        xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        ids = np.full(len(xy), -1, dtype=np.int64)
+        if len(self.xy) and len(xy):
+            ck = np.ascontiguousarray(self.xy).view(np.complex128).ravel()
+            o = np.argsort(ck, kind="stable")
+            cs = ck[o]
+            if not np.any(cs[1:] == cs[:-1]):
+                cq = xy.view(np.complex128).ravel()
+                pos = np.minimum(np.searchsorted(cs, cq), len(cs) - 1)
+                hit = cs[pos] == cq
+                ids[hit] = o[pos[hit]]
+        rest = np.flatnonzero(ids < 0)
+        if len(rest):
+            d, j = self.tree.query(xy[rest], distance_upper_bound=tol)
+            if not np.all(np.isfinite(d)):
+                return None
+            ids[rest] = j
+        return ids
+
 
 def _segments_points(
     a: NDArray[np.float64], b: NDArray[np.float64], P: NDArray[np.float64], tree: cKDTree, tol: float,
@@ -261,22 +284,32 @@ def _segments_points(
         return z, z, np.zeros(0)
     d = b - a
     L = np.hypot(d[:, 0], d[:, 1])
-    res = tree.query_ball_point(0.5 * (a + b), 0.5 * L + tol)
-    cnt = np.fromiter((len(r) for r in res), dtype=np.int64, count=len(res))
-    if cnt.sum() == 0:
+    mid = 0.5 * (a + b)
+    rad = 0.5 * L + tol
+    # candidates: the points within rad of a segment's midpoint (a superset of the points inside it),
+    # found by one dual-tree query per group of segments whose radii are within a factor 2, returned as
+    # arrays (a ball query per segment returns a Python list each: thousands of them set off the
+    # garbage collector, measured 8.5 ms for 5000 leaf sides on paper_h2 against 1.2 ms)
+    grp = np.frexp(rad)[1]
+    segs, tids = [], []
+    for gv in np.unique(grp):
+        sel = np.flatnonzero(grp == gv)
+        m = cKDTree(mid[sel]).sparse_distance_matrix(tree, float(rad[sel].max()), output_type="ndarray")
+        if len(m):
+            segs.append(sel[m["i"]])
+            tids.append(m["j"].astype(np.int64))
+    if not segs:
         z = np.zeros(0, dtype=np.int64)
         return z, z, np.zeros(0)
-    seg = np.repeat(np.arange(len(a)), cnt)
-    pid = np.fromiter(itertools.chain.from_iterable(res), dtype=np.int64, count=int(cnt.sum()))
-    if cand is not None:
-        pid = cand[pid]
+    seg, tid = np.concatenate(segs), np.concatenate(tids)
+    pid = tid if cand is None else cand[tid]
     v = P[pid] - a[seg]
     Ls = np.maximum(L[seg], 1e-300)
     s = (v[:, 0] * d[seg, 0] + v[:, 1] * d[seg, 1]) / Ls  # distance along the segment
     dist = np.abs(v[:, 0] * d[seg, 1] - v[:, 1] * d[seg, 0]) / Ls
     keep = (s > tol) & (s < L[seg] - tol) & (dist <= tol)
-    seg, pid, s = seg[keep], pid[keep], s[keep] / Ls[keep]
-    order = np.lexsort((s, seg))
+    seg, pid, tid, s = seg[keep], pid[keep], tid[keep], s[keep] / Ls[keep]
+    order = np.lexsort((tid, s, seg))  # ties in t by tree index, as the sorted ball lists had them
     return seg[order], pid[order], s[order]
 
 
@@ -312,6 +345,21 @@ def _densify(
     new_ids = all_ids[order]
     new_lens = np.bincount(all_ring, minlength=n_r)
     return new_ids, np.concatenate([[0], np.cumsum(new_lens)]).astype(np.int64), len(pid)
+
+
+def _boxes_near(boxes: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64], pad: float) -> NDArray[np.bool_]:
+    """``(n,)`` which ``boxes`` ``(n, 4)`` [x0, y0, x1, y1], grown by ``pad``, meet one of the query boxes
+    ``lo``, ``hi`` ``(q, 2)`` (points when equal): a superset of the leaves whose sides can hold a point
+    within ``pad / 2`` of them (an STRtree of the queries; the leaf sides are then tested exactly)."""
+    out = np.zeros(len(boxes), bool)
+    if len(boxes) == 0 or len(lo) == 0:
+        return out
+    q = shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1])
+    q = np.where(np.all(lo == hi, axis=1), shapely.points(lo), q)
+    grown = shapely.box(boxes[:, 0] - pad, boxes[:, 1] - pad, boxes[:, 2] + pad, boxes[:, 3] + pad)
+    bi, _ = shapely.STRtree(q).query(grown)
+    out[bi] = True
+    return out
 
 
 def _gather(flat: NDArray[np.int64], off: NDArray[np.int64], sel: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -543,10 +591,9 @@ def _piece_edges(
     coords, cidx = shapely.get_coordinates(rings, return_index=True)
     last = np.r_[cidx[1:] != cidx[:-1], True]
     coords, cidx = coords[~last], cidx[~last]
-    d, gid = Pt.tree.query(coords, distance_upper_bound=tol)
-    if not np.all(np.isfinite(d)):
+    gid = Pt.ids_of(coords, tol)
+    if gid is None:
         return None
-    gid = gid.astype(np.int64)
     nxt = np.arange(len(gid)) + 1
     ends = np.r_[cidx[1:] != cidx[:-1], True]
     starts = np.flatnonzero(np.r_[True, cidx[1:] != cidx[:-1]])
@@ -555,17 +602,25 @@ def _piece_edges(
     epiece = ring_piece[cidx]
     ok = a != b
     a, b, epiece = a[ok], b[ok], epiece[ok]
-    key = np.sort(np.column_stack([a, b]), axis=1)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
     ereg = preg[epiece]
-    order = np.lexsort((ereg, key[:, 1], key[:, 0]))
-    key, ereg = key[order], ereg[order]
-    uk, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    rmin = np.full(len(uk), np.iinfo(np.int64).max)
-    rmax = np.full(len(uk), -1)
-    np.minimum.at(rmin, inv, ereg)
-    np.maximum.at(rmax, inv, ereg)
-    drop = (cnt == 2) & (rmin == rmax)
+    # sorted by (lo, hi, region), stable: one integer key when it fits (the same order as the lexsort)
+    n_pt = int(max(len(Pt.xy), 1))
+    n_rg = int(ereg.max()) + 1 if len(ereg) else 1
+    if len(ereg) and int(ereg.min()) >= 0 and n_pt * n_pt * n_rg < 2**62:
+        order = np.argsort((lo * n_pt + hi) * n_rg + ereg, kind="stable")
+    else:
+        order = np.lexsort((ereg, hi, lo))
+    lo, hi, ereg = lo[order], hi[order], ereg[order]
+    # unique edges of the sorted rows: the runs of equal (lo, hi); the region range of a run is its first
+    # and last region (sorted within the run)
+    new = np.r_[True, (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])] if len(lo) else np.zeros(0, bool)
+    run0 = np.flatnonzero(new)
+    uk = np.column_stack([lo[run0], hi[run0]])
+    inv = np.cumsum(new) - 1
+    cnt = np.diff(np.r_[run0, len(lo)])
+    run1 = np.r_[run0[1:], len(lo)] - 1
+    drop = (cnt == 2) & (ereg[run0] == ereg[run1])
     return uk, inv, drop, epiece, order
 
 
@@ -631,7 +686,8 @@ def _size_and_span(
     too_big = inside & has & (ar > zone_area * s * s)
     bx = boxes[np.maximum(leaf, 0)]
     slack = (1e-9 * np.where(has, s, 0.0))[:, None]
-    X, Y = tv[tt][:, :, 0], tv[tt][:, :, 1]
+    XY = tv[tt]
+    X, Y = XY[:, :, 0], XY[:, :, 1]
     inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
                           & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
     if unbounded is not None:
@@ -640,15 +696,57 @@ def _size_and_span(
     return s, too_big, span
 
 
+def _centroids(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``(t, 2)`` centroids of triangles ``T`` ``(t, 3)``: ``P[T].mean(axis=1)`` bit for bit (the same sum
+    in the same order, divided by 3), 2.5x faster."""
+    return (P[T[:, 0]] + P[T[:, 1]] + P[T[:, 2]]) / 3.0
+
+
+def _read_run(
+    res: dict[str, Any], Vx: NDArray[np.float64], what: str,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
+    """The arrays of a Triangle run ``res`` over the input vertices ``Vx`` (shared by the zone and
+    ``triangulation="delaunay"``): vertices ``(v, 2)``, triangles ``(t, 3)``, region attributes ``(t,)``
+    (0 outside every piece), which are inside, areas ``(t,)``. ``None`` (logged) when Triangle made no
+    triangle or changed or dropped an input vertex."""
+    tv = np.asarray(res["vertices"], dtype=np.float64)
+    tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
+    n_in = len(Vx)
+    if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
+        log.debug("triangulate: %s run rejected: Triangle changed or dropped input vertices", what)
+        return None
+    e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
+    ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    return tv, tt, att, att > 0, ar
+
+
+@dataclass
+class _Passes:
+    """The counts of one refinement run (the zone's or the delaunay run's): passes made, elements refined
+    for their size and for their variation (shared by both runs: :func:`_refine_pass` counts,
+    :func:`_finish_run` reports)."""
+
+    done: int = 0
+    n_size: int = 0
+    n_fid: int = 0
+
+    def info(self) -> dict[str, int]:
+        return {"passes": self.done, "n_size_refined": self.n_size, "n_fidelity_refined": self.n_fid}
+
+
 def _refine_pass(
     res: dict[str, Any], too_big: NDArray[np.bool_], bad_fid: NDArray[np.bool_], fid_shrink: NDArray[np.float64],
     ar: NDArray[np.float64], s: NDArray[np.float64], zone_area: float, min_angle: float, what: str,
+    counts: _Passes,
 ) -> dict[str, Any] | None:
     """One Triangle refinement pass (``r``) of the run ``res``: element area limits 0.9 ``zone_area s**2``
-    for the too big ones and ``fid_shrink`` x their area for the ones above their variation bound. ``None``
-    (logged) when Triangle refuses."""
+    for the too big ones and ``fid_shrink`` x their area for the ones above their variation bound, counted
+    in ``counts``. ``None`` (logged) when Triangle refuses."""
     import triangle as _triangle  # Shewchuk's Triangle (see the module docstring for its licence)
 
+    counts.n_size += int(too_big.sum())
+    counts.n_fid += int(bad_fid.sum())
     lim = np.full(len(ar), -1.0)
     lim[too_big] = 0.9 * zone_area * s[too_big] ** 2
     lim[bad_fid] = fid_shrink[bad_fid] * ar[bad_fid]
@@ -656,22 +754,25 @@ def _refine_pass(
     res["triangle_max_area"] = lim
     res.pop("regions", None)
     try:
-        return _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
+        out = _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
     except Exception:  # pragma: no cover
         log.debug("triangulate: %s run rejected: Triangle refused a refinement pass", what)
         return None
+    counts.done += 1
+    return out
 
 
 def _finish_run(
     tv: NDArray[np.float64], tt: NDArray[np.int64], att: NDArray[np.int64], ar: NDArray[np.float64],
     preg: NDArray[np.int64], polys: NDArray[Any], n_regions: int, area_tol: float, n_in: int,
-    uid: NDArray[np.int64], n_points: int, what: str,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]] | None:
+    uid: NDArray[np.int64], n_points: int, what: str, counts: _Passes,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], dict[str, Any]] | None:
     """The end of a Triangle run over pieces ``polys`` (regions ``preg``): its inside elements ``tt``
     (regions ``att``, areas ``ar``) must tile the pieces region by region (within ``area_tol``, or 1e-9
     relative), else ``None`` (logged). Returns the elements as global point ids (the ``n_in`` input
     vertices are ``uid``, the new ones used by an element are numbered from ``n_points`` on), their
-    regions, and the new vertices' coordinates."""
+    regions, the new vertices' coordinates, and the run's info so far (``n_steiner`` and the pass
+    ``counts``)."""
     got = np.bincount(att, weights=ar, minlength=n_regions)
     want = np.bincount(preg, weights=shapely.area(polys), minlength=n_regions)
     if not np.all(np.abs(got - want) <= np.maximum(area_tol, 1e-9 * want)):
@@ -683,7 +784,7 @@ def _finish_run(
     newpos = np.cumsum(used) - 1
     n_new = int(used[n_in:].sum())
     g = np.concatenate([uid.astype(np.int64), n_points + np.arange(n_new, dtype=np.int64)])
-    return g[newpos[tt]], att, tv[n_in:][used[n_in:]]
+    return g[newpos[tt]], att, tv[n_in:][used[n_in:]], {"n_steiner": n_new, **counts.info()}
 
 
 def _refine_zone(
@@ -722,7 +823,7 @@ def _refine_zone(
     """
     import triangle as _triangle  # Shewchuk's Triangle (see the module docstring for its licence)
 
-    from meshing.verify import lattice_barycentric
+    from meshing.verify import lattice_variation
 
     n_p = len(polys)
     pe = _piece_edges(polys, preg, Pt, tol)
@@ -762,23 +863,16 @@ def _refine_zone(
     boxes = tree.boxes()
     sides = tree.sides()
     pst = shapely.STRtree(polys)
-    bary = lattice_barycentric(6)
     alpha = float(tree.alpha)
-    n_passes = 0
-    n_size = n_fid = 0
+    counts = _Passes()
     n_var_evaluated = n_var_cached = 0
     loc_memo = RowMemo(7) if var_cache is not None else None  # element -> (leaf, in a piece of its region)
     pev = PointEvaluator(model) if var_cache is not None else None
     while True:
-        tv = np.asarray(res["vertices"], dtype=np.float64)
-        tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
-        att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
-        if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
-            log.debug("triangulate: zone run rejected: Triangle changed or dropped input vertices")
+        run = _read_run(res, Vx, "zone")
+        if run is None:
             return None
-        inside = att > 0
-        e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
-        ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        tv, tt, att, inside, ar = run
         idx = np.flatnonzero(inside)
         # element key rows (vertices in Triangle's order, region), by position in idx
         ekey = np.column_stack([tv[tt[idx]].reshape(-1, 6), (att[idx] - 1).astype(np.float64)])
@@ -793,7 +887,7 @@ def _refine_zone(
             leaf[idx[known]] = lv[:, 0].astype(np.int64)
             same[idx[known]] = lv[:, 1] > 0
         nidx = idx[~known]
-        c = tv[tt[nidx]].mean(axis=1)
+        c = _centroids(tv, tt[nidx])
         qi, pj = pst.query(shapely.points(c), predicate="intersects")
         leaf[nidx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
         # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
@@ -804,7 +898,7 @@ def _refine_zone(
         if np.any(inside & ~same & (ar > area_tol)):
             log.debug("triangulate: zone run rejected: an element lies outside its region's pieces")
             return None
-        if n_passes >= max_passes:
+        if counts.done >= max_passes:
             break
         s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area)
         bad_fid = np.zeros(len(tt), bool)
@@ -819,16 +913,7 @@ def _refine_zone(
             todo = np.flatnonzero(np.isnan(var))
             n_var_cached += len(span) - len(todo)
             if len(todo):
-                pts = np.einsum("pc,mcd->mpd", bary, tv[tt[span[todo]]])
-                p = pts.shape[1]
-                if pev is not None:
-                    comp = pev(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p))
-                else:
-                    comp = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(att[span[todo]] - 1, p)))
-                comp = comp.reshape(len(todo), p, -1)
-                sq = np.einsum("mpk,mpk->mp", comp, comp)
-                d2 = sq[:, :, None] + sq[:, None, :] - 2.0 * np.matmul(comp, comp.transpose(0, 2, 1))
-                var[todo] = np.sqrt(np.maximum(d2.max(axis=(1, 2)), 0.0))
+                var[todo] = lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1, values=pev)
                 if var_cache is not None:
                     var_cache.add(ekeys[todo], var[todo])
                 n_var_evaluated += len(todo)
@@ -842,20 +927,16 @@ def _refine_zone(
             fid_shrink[span[bad]] = np.clip((0.8 * thr[bad] / var[bad]) ** 2, 0.05, 0.5)
         if not (too_big.any() or bad_fid.any()):
             break
-        n_size += int(too_big.sum())
-        n_fid += int(bad_fid.sum())
-        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "zone")
+        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "zone", counts)
         if res is None:
             return None
-        n_passes += 1
     fin = _finish_run(tv, tt[inside], att[inside] - 1, ar[inside], preg, polys, model.n_regions,
-                      area_tol * n_p, n_in, uid, len(Pt.xy), "zone")
+                      area_tol * n_p, n_in, uid, len(Pt.xy), "zone", counts)
     if fin is None:
         return None
-    elements, att, new_xy = fin
-    info = {"n_steiner": len(new_xy), "passes": n_passes, "n_size_refined": n_size, "n_fidelity_refined": n_fid,
-            "n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed,
-            "n_variation_evaluated": n_var_evaluated, "n_variation_cached": n_var_cached}
+    elements, att, new_xy, info = fin
+    info.update({"n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed,
+                 "n_variation_evaluated": n_var_evaluated, "n_variation_cached": n_var_cached})
     return elements, att, info, new_xy
 
 
@@ -1027,8 +1108,11 @@ def triangulate(
                 b_list.append(nb[ok])
                 l_list.append(np.flatnonzero(ok))
             sa, sb, sl = np.concatenate(a_list), np.concatenate(b_list), np.concatenate(l_list)
-            skey = np.sort(np.column_stack([sa, sb]), axis=1)
-            uk, first, cnt = np.unique(skey, axis=0, return_index=True, return_counts=True)
+            # unique sides by one integer key (np.unique(axis=0) of the sorted pairs, several times faster)
+            Wg = np.int64(max(len(gkeys), 1))
+            sk, first, cnt = np.unique(np.minimum(sa, sb) * Wg + np.maximum(sa, sb), return_index=True,
+                                       return_counts=True)
+            uk = np.column_stack([sk // Wg, sk % Wg])
             one = cnt == 1
             bs, bs_leaf = uk[one], sl[first[one]]
             cand_b = (cov < 4) & (has | alt)
@@ -1145,17 +1229,18 @@ def triangulate(
     is_homo = tree.type == int(QuadrantType.HOMO)
     # which Homo, undeformed leaves have extra global points on their sides?
     cand = np.flatnonzero(is_homo & ~g_moved_leaf)
-    sub_ids, sub_off = _gather(leaf_ids, leaf_off, cand)
     # only points that are not unmoved grid points can be extra: on a side of a balanced leaf the only
     # grid points are its corners and its hanging midpoint, both already in its ring
     maybe = np.ones(len(Pt.xy), bool)
     maybe[gid[~moved]] = False
     maybe_ids = np.flatnonzero(maybe)
+    extra = np.zeros(len(cand), bool)
     if len(maybe_ids):
+        # only the leaves near such a point can get one (an undeformed leaf's ring is its box, within tol)
+        near = np.flatnonzero(_boxes_near(tree.boxes()[cand], Pt.xy[maybe_ids], Pt.xy[maybe_ids], 4 * tol))
+        sub_ids, sub_off = _gather(leaf_ids, leaf_off, cand[near])
         _, new_off, _ = _densify(sub_ids, sub_off, True, Pt.xy, cKDTree(Pt.xy[maybe_ids]), tol, maybe_ids)
-    else:
-        new_off = sub_off
-    extra = np.diff(new_off) > np.diff(sub_off)
+        extra[near] = np.diff(new_off) > np.diff(sub_off)
     template = np.zeros(n_leaves, bool)
     template[cand[~extra]] = True
     to_cdt_homo = cand[extra]
@@ -1244,6 +1329,11 @@ def triangulate(
         tl_g = np.flatnonzero(template)
         if len(tl_g) == 0 or len(parts) == 0:
             break
+        # only the template leaves near a piece can have one of its points on a side
+        pb = shapely.bounds(parts)
+        tl_g = tl_g[_boxes_near(boxes[tl_g], pb[:, :2], pb[:, 2:], 4 * tol)]
+        if len(tl_g) == 0:
+            break
         pxy = shapely.get_coordinates(shapely.get_rings(parts))
         tflat, toff = _gather(leaf_ids, leaf_off, tl_g)
         tnxt = np.arange(len(tflat)) + 1
@@ -1292,14 +1382,24 @@ def triangulate(
     okp = np.array([p is not None for p in polys], dtype=bool)
     polys, preg, pleaf = polys[okp], preg[okp], pleaf[okp]
     timings["gather"] = time.perf_counter() - t0
-    tri_coll = shapely.constrained_delaunay_triangles(polys)
-    tris, tidx = shapely.get_parts(tri_coll, return_index=True)
-    tc = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3]
-    d, j = Pt.tree.query(tc.reshape(-1, 2), distance_upper_bound=tol)
-    if not np.all(np.isfinite(d)):
-        raise MeshingError("triangulate: a CDT triangle vertex is not a global point (internal error)")
-    cdt_tri = j.reshape(-1, 3).astype(np.int64)
-    cdt_reg = preg[tidx]
+
+    def _cdt() -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+        """The plain CDT of every piece: (triangles (t, 3) global ids, regions (t,), piece of each)."""
+        tri_coll = shapely.constrained_delaunay_triangles(polys)
+        tris, tidx_ = shapely.get_parts(tri_coll, return_index=True)
+        tc = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3]
+        j = Pt.ids_of(tc.reshape(-1, 2), tol)
+        if j is None:
+            raise MeshingError("triangulate: a CDT triangle vertex is not a global point (internal error)")
+        return j.reshape(-1, 3), preg[tidx_], tidx_
+
+    # with every leaf in the zone (triangulation="delaunay") the CDT is only the fallback of a rejected
+    # zone run: made then
+    lazy_cdt = all_zone and zone and min_angle > 0
+    if lazy_cdt:
+        cdt_tri = cdt_reg = tidx = np.zeros(0, np.int64)
+    else:
+        cdt_tri, cdt_reg, tidx = _cdt()
     timings["cdt"] = time.perf_counter() - t0
     n_refined, n_steiner = 0, 0
 
@@ -1318,10 +1418,11 @@ def triangulate(
             protected[curve_ids_flat] = True
             protected[vid] = True
             tl_ = np.flatnonzero(template)
-            tb_ = boxes[tl_]
-            tpl_boxes = shapely.box(tb_[:, 0], tb_[:, 1], tb_[:, 2], tb_[:, 3])
-            tst = shapely.STRtree(tpl_boxes)
             in_ring = np.zeros(len(tl_), bool)
+            if not all_zone:  # with every leaf in the zone the templates' boxes are not needed
+                tb_ = boxes[tl_]
+                tpl_boxes = shapely.box(tb_[:, 0], tb_[:, 1], tb_[:, 2], tb_[:, 3])
+                tst = shapely.STRtree(tpl_boxes)
             if all_zone:
                 in_ring[:] = True
             else:
@@ -1414,6 +1515,8 @@ def triangulate(
             if zone:
                 log.warning("triangulate: the zone triangulation was rejected (see the debug log); per-leaf "
                             "refinement used")
+            if lazy_cdt:
+                cdt_tri, cdt_reg, tidx = _cdt()
             cdt_tri, cdt_reg, n_refined, n_steiner = _refine_pieces(polys, preg, pleaf, leaf_poly, cdt_tri, tidx, Pt,
                                                                     tol, float(min_angle), model.tolerances.area)
     timings["refine"] = time.perf_counter() - t0

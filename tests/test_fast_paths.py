@@ -167,3 +167,140 @@ def test_cells_samples_equal_cell_samples(crossings: bool) -> None:
         want = cell_samples(r, b, 5, crossings=crossings)
         assert g.shape == want.shape and g.tobytes() == want.tobytes()
     assert cells_samples([], np.zeros((0, 4)), 5) == []
+
+
+def test_weighted_points_equal_einsum() -> None:
+    """meshing.verify.weighted_points is np.einsum("pc,mcd->mpd") bit for bit for every weight table
+    the mesher samples with (28-point lattice, smoothing's 10 points and bilinear 16, Dunavant 7)."""
+    from meshing.generate import DUNAVANT7
+    from meshing.smooth import _BARY, _BIL
+    from meshing.verify import lattice_barycentric, weighted_points
+
+    rng = np.random.default_rng(7)
+    for W in (lattice_barycentric(6), lattice_barycentric(3), _BARY, _BIL, DUNAVANT7[0]):
+        for m in (0, 1, 5, 1200):
+            X = (rng.random((m, W.shape[1], 2)) - 0.3) * 10.0 ** rng.uniform(-4, 4)
+            X[::7, 0] = -0.0
+            want = np.einsum("pc,mcd->mpd", W, X)
+            got = weighted_points(W, X)
+            assert got.shape == want.shape == (m, len(W), 2)
+            assert got.tobytes() == want.tobytes()
+            assert got.flags.c_contiguous
+
+
+class _Graded:
+    """Three materials graded nonlinearly in x and y, region 1 shifted (a jump across the interface)."""
+
+    n_materials = 3
+
+    def compositions(self, points: np.ndarray, regions: np.ndarray) -> np.ndarray:
+        x, y = points[:, 0], points[:, 1]
+        a = 0.5 + 0.4 * np.sin(3.0 * x + 0.3 * regions) * np.cos(2.0 * y)
+        b = (1.0 - a) * (0.5 + 0.5 * np.tanh(4.0 * (y - 0.5)))
+        return np.stack([a, b, 1.0 - a - b], axis=1)
+
+
+def _elements(rng: np.random.Generator, m: int, nc: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    P = rng.random((3 * m + 4, 2))
+    E = np.stack([rng.choice(len(P), nc, replace=False) for _ in range(m)]) if m else np.zeros((0, nc), np.int64)
+    return P, E.astype(np.int64), rng.integers(0, 2, m)
+
+
+def _pairs_reference(model, P, E, reg) -> np.ndarray:
+    """Every pair's explicit difference (the former verify._max_pairwise)."""
+    from meshing.verify import lattice_weights, weighted_points
+
+    W = lattice_weights(E.shape[1])
+    pts = weighted_points(W, P[E])
+    c = model.compositions(pts.reshape(-1, 2), np.repeat(reg, len(W))).reshape(len(E), len(W), -1)
+    diff = c[:, :, None, :] - c[:, None, :, :]
+    return np.sqrt(np.max(np.einsum("mijk,mijk->mij", diff, diff), axis=(1, 2)))
+
+
+@pytest.mark.parametrize("nc", [3, 4])
+def test_lattice_variation_is_the_pairwise_d_max(nc: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """meshing.verify.lattice_variation (the zone's, the delaunay run's and element_variation's one
+    measure): the pairwise d_max within rounding of the explicit differences; the same bits in any
+    blocking, with the zone's deduplicating evaluator, and per element of element_variation; with a
+    bound it reports more than the bound exactly when d_max does."""
+    import meshing.pointmemo as pm
+    import meshing.verify as vf
+    from meshing.mesh import ElementBlock, Mesh
+
+    rng = np.random.default_rng(nc)
+    model = _Graded()
+    P, E, reg = _elements(rng, 700, nc)
+    got = vf.lattice_variation(model, P, E, reg)
+    assert got.shape == (700,) and np.all(got > 0)
+    np.testing.assert_allclose(got, _pairs_reference(model, P, E, reg), rtol=0, atol=1e-10)
+    assert vf.lattice_variation(model, P, E[:0], reg[:0]).shape == (0,)
+    # blocking of the values and of the pairs
+    monkeypatch.setattr(vf, "LATTICE_CHUNK", 7)
+    assert vf.lattice_variation(model, P, E, reg, points_chunk=33).tobytes() == got.tobytes()
+    monkeypatch.undo()
+    # the deduplicating evaluator (neighbours share lattice points: here the shared corners)
+    monkeypatch.setattr(pm, "DEDUP_MIN_COST", 0.0)
+    ev = pm.PointEvaluator(model, probe=10)
+    assert vf.lattice_variation(model, P, E, reg, values=ev).tobytes() == got.tobytes()
+    assert ev.cost is not None
+    monkeypatch.undo()
+    # the bound: above it exactly where d_max is, the range bound (>= d_max) below it otherwise
+    for b in (np.median(got), np.full(700, 0.5 * np.median(got))):
+        fast = vf.lattice_variation(model, P, E, reg, bound=b)
+        assert np.array_equal(fast > b, got > b)
+        assert np.all(fast >= got - 1e-12)
+        assert np.array_equal(fast[got > b], got[got > b])
+    # element_variation is this measure per block
+    kind = "triangle" if nc == 3 else "quad"
+    mesh = Mesh(P, (ElementBlock(kind, E),), reg, np.zeros((len(P), 3)), np.zeros((len(E), 3)),
+                ("a", "b"), ("m0", "m1", "m2"))
+    assert vf.element_variation(mesh, model).tobytes() == got.tobytes()
+
+
+def test_point_ids_by_sort_equal_the_tree_query() -> None:
+    """triangulate._Points.ids_of (exact rows by a sort, the rest by the tree) gives the tree's nearest
+    point within tol for table rows, -0.0 variants, near and far points; with equal rows in the table the
+    tree decides alone."""
+    from meshing.triangulate import _Points
+
+    rng = np.random.default_rng(3)
+    tol = 1e-6
+    Pt = _Points(tol)
+    Pt.add(rng.random((3000, 2)) * 100.0 - 50.0)
+    Pt.add(np.array([[0.0, 1.0], [2.0, 0.0]]))
+    q = np.vstack([Pt.xy[rng.integers(0, len(Pt.xy), 5000)], [[-0.0, 1.0], [2.0, -0.0]],
+                   Pt.xy[:50] + 0.3 * tol, Pt.xy[50:60] + [0.0, 0.9 * tol]])
+    d, want = Pt.tree.query(q, distance_upper_bound=tol)
+    assert np.all(np.isfinite(d))
+    got = Pt.ids_of(q, tol)
+    assert got is not None and got.dtype == np.int64 and np.array_equal(got, want)
+    assert Pt.ids_of(np.vstack([q, [[1e3, 1e3]]]), tol) is None
+    dup = _Points(tol)
+    dup.xy = np.vstack([Pt.xy, Pt.xy[:3]])
+    d2, want2 = dup.tree.query(q, distance_upper_bound=tol)
+    assert np.array_equal(dup.ids_of(q, tol), want2)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5, 7, 8, 11])
+def test_smoothing_variation_equals_the_pairwise_sums(k: int) -> None:
+    """smooth._variation (explicit sums of the k squares for k < 8, numpy's sum over the last axis
+    otherwise) equals max over pairs of ((v_j - v_i)**2).sum(-1) bit for bit, triangles and quads."""
+    import meshing.smooth as sm
+
+    rng = np.random.default_rng(k)
+    for nc, W in ((3, sm._BARY), (4, sm._BIL)):
+        P, E, reg = _elements(rng, 900, nc)
+        vals = rng.random((900 * len(W), k)) * rng.choice([1e-6, 1.0, 1e3])
+        vals[5] = np.nan
+
+        def ev(pts: np.ndarray, rg: np.ndarray) -> np.ndarray:
+            assert pts.shape == (900 * len(W), 2)
+            return vals
+
+        got = sm._variation(None, P, E, reg, ev)
+        c = vals.reshape(900, len(W), k)
+        iu, ju = np.triu_indices(len(W), 1)
+        d = c[:, ju] - c[:, iu]
+        want = np.sqrt(np.maximum(0.0, (d * d).sum(-1).max(axis=1)))
+        assert got.tobytes() == want.tobytes()
+        assert np.isnan(got[0]) and np.isfinite(got[1:]).all()
