@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
 
 from OCP.Bnd import Bnd_Box
 from OCP.BRep import BRep_Tool

@@ -546,7 +546,6 @@ def reference_quadtree(
     t0 = time.perf_counter()
     opts = _validate(model, resolution, alpha, max_level, samples_per_side, certified, refine_contact)
     g = _Geometry(model, opts)
-    st = _Stats()
     n = opts.samples_per_side
     out: list[tuple[int, int, int, int, int, float, bool, list[Cell], NDArray]] = []
 

@@ -1210,7 +1210,6 @@ def triangulate(
         if holes:
             poly = shapely.difference(poly, shapely.union_all([shapely.Polygon(h) for h in holes]))
         region_polys.append(poly)
-    region_polys_a = np.asarray(region_polys, dtype=object)
     for p in region_polys:
         shapely.prepare(p)
 
@@ -1576,7 +1575,6 @@ def triangulate(
     pt_tree = cKDTree(points)
     cids = np.where(used[curve_ids_flat], new_index[curve_ids_flat], -1)
     # curve vertices not used by the mesh (outside every leaf?) would be an error; keep as -1 and drop
-    cur_ids, cur_off = curve_ids_flat, c_off
     cur_ids = cids
     keepc = cur_ids >= 0
     cur_ids2 = cur_ids[keepc]
