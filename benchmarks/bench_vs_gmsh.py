@@ -347,9 +347,11 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
         tr = measure_traced(lambda: gmsh_mesh(model, brep, callback=GradientSizeField(
             model, alpha, hbv, n=grid).callback(f, bf)), gm_s, trace_limit)
         gg = guarantee(run.mesh, model, alpha, hbv)
+        field_s = min(GradientSizeField(model, alpha, hbv, n=grid).seconds for _ in range(REPEATS))
         rows.append(_row(label, mesher, run.mesh, gg, gm_s, gm_s + d.seconds,
                          gm_rss, tr.tracemalloc_mib,
-                         {"tuning_s": tune.seconds, "attempts": len(tune.attempts), "factor": f}, model))
+                         {"tuning_s": tune.seconds, "attempts": len(tune.attempts), "factor": f,
+                          "field_s": field_s}, model))
         log(f"  {mesher}: {run.mesh.n_elements} elements, {gm_s:.2f} s (tuning {tune.seconds:.1f} s, "
             f"{len(tune.attempts)} runs, factor {f:.3g}), variation {gg.max_variation:.4f}")
         # hetcad at the boundary accuracy Gmsh reached (its largest chord-to-curve distance), when that is
@@ -532,6 +534,11 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
         "",
         table(head, body),
     ]
+    fields = [(r["model"], r["mesher"], r["field_s"], r["mesh_s"]) for r in rows if "field_s" in r]
+    if fields:
+        text += ["", "Of Gmsh's 'mesh s', its size field (the composition gradient on the 256-cell grid, best of "
+                 f"{REPEATS}): " + "; ".join(f"{m} ({me}) {fs:.3f} of {ms:.3f} s" for m, me, fs, ms in fields)
+                 + "."]
     if ratios:
         text += ["", "Ratios hetcad / Gmsh (size field) at the same settings (< 1: hetcad smaller/faster):", "",
                  table(["model", "hetcad", "vs", "elements", "mesh time", "mesh+deck time",

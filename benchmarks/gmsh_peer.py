@@ -15,7 +15,11 @@ filter: conservative inside the cell), capped above by ``h_max``, and also by
 ``h_boundary + grading * distance to the material boundaries`` (the boundary refinement of the quadtree,
 growing away from the boundary). Boundary curves (callback ``dim <= 1``) get at most
 ``boundary_factor * h_boundary``. Gmsh reads the field through ``gmsh.model.mesh.setSizeCallback``
-(a pure-Python lookup of a precomputed list: about a microsecond a call).
+(a pure-Python lookup of a precomputed list: about a microsecond a call). The grid is classified by
+the model's region polygons (``model.discretise`` at 1e-4 of the size, shapely) and the distance to the
+boundaries comes from a distance transform and a k-d tree of the boundary polylines, all vectorised:
+25-40 ms on the benchmark models (what a script preparing a field would spend; an earlier version with
+exact OCCT point classification and shapely distances took 0.1-0.5 s, which inflated Gmsh's time).
 
 :func:`tuned_gmsh_mesh` bisects ``factor`` (in log scale) to the largest value whose mesh passes
 :func:`benchmarks.common.guarantee`; :func:`uniform_gmsh_mesh` bisects a constant size. Both return the
@@ -86,10 +90,16 @@ class GradientSizeField:
     of cell sizes that the Gmsh callback reads.
     """
 
+    NEAR = 8
+    """Cells within this many cell sides of a boundary get their boundary distance from a k-d tree of the
+    boundary samples (within a quarter cell of the exact one), the others from the distance transform
+    (within a cell diagonal: conservative, the field is smaller there by at most grading x that)."""
+
     def __init__(self, model: Any, alpha: float, h_boundary: float, *, n: int = 256,
                  grading: float = 0.5, h_max: float | None = None) -> None:
         import shapely
-        from scipy.ndimage import maximum_filter
+        from scipy.ndimage import distance_transform_edt, maximum_filter
+        from scipy.spatial import cKDTree
 
         t0 = time.perf_counter()
         x0, y0, x1, y1 = model.bounds
@@ -102,12 +112,28 @@ class GradientSizeField:
         self.alpha = float(alpha)
         self.h_boundary = float(h_boundary)
         self.h_max = float(h_max if h_max is not None else size / 8.0)
+        # the model's boundaries and regions as polylines / polygons (chord 1e-4 of the size): what a
+        # script preparing a Gmsh size field would use; the grid needs no exact classification
+        disc = model.discretise(1e-4 * size, size / 64.0)
+        polys = []
+        for rings in disc.region_rings:
+            poly = shapely.Polygon(rings[0], list(rings[1:])) if len(rings) else shapely.Polygon()
+            shapely.prepare(poly)
+            polys.append(poly)
+
+        def regions(pts: NDArray[np.float64]) -> NDArray[np.int64]:
+            out = np.full(pts.shape[0], -1, dtype=np.int64)
+            for r, poly in enumerate(polys):  # the first region whose closed polygon holds the point
+                free = np.flatnonzero(out < 0)
+                out[free[shapely.intersects_xy(poly, pts[free, 0], pts[free, 1])]] = r
+            return out
+
         # grid corner points (ny + 1, nx + 1)
         gx = x0 + self.cell * np.arange(self.nx + 1)
         gy = y0 + self.cell * np.arange(self.ny + 1)
         X, Y = np.meshgrid(gx, gy)
         P = np.column_stack([X.ravel(), Y.ravel()])
-        reg = np.asarray(model.regions_of(P), dtype=np.int64)
+        reg = regions(P)
         inside = reg >= 0
         grad = np.zeros(P.shape[0])
         if inside.any():
@@ -125,21 +151,41 @@ class GradientSizeField:
         # cell value: max over its 4 corners (each already a 3x3 max)
         Gc = np.maximum.reduce([G[:-1, :-1], G[1:, :-1], G[:-1, 1:], G[1:, 1:]])
         self.grad = Gc  # (ny, nx)
-        # distance of cell centres to the material boundaries (outer boundary, holes, interfaces)
-        faces_b = []
-        disc = model.discretise(1e-4 * size, size / 64.0)
+        # distance of cell centres to the material boundaries (outer boundary, holes, interfaces), with
+        # the boundary polylines sampled at spacing <= cell / 4: the cells they pass through are marked and
+        # the Euclidean distance transform gives each cell centre's distance d to the nearest marked
+        # centre, which lies within half a cell diagonal of the boundary (so d minus that is at most the
+        # true distance); within NEAR cells of the boundary, the distance to the nearest sample (k-d tree)
+        # minus half the spacing instead (the polyline is at most that much nearer than its nearest sample)
+        step = self.cell / 4.0
+        half_diag = self.cell * math.sqrt(0.5)
+        mask = np.ones((self.ny, self.nx), dtype=bool)
+        samples = []
         for cv in disc.curves:
-            faces_b.append(shapely.LineString(cv.points))
+            q = np.asarray(cv.points, dtype=np.float64)
+            seg = np.linalg.norm(np.diff(q, axis=0), axis=1)
+            k = np.maximum(1, np.ceil(seg / step).astype(np.int64))
+            i = np.repeat(np.arange(len(seg)), k)
+            t = (np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k)) / np.repeat(k, k)
+            pts = np.vstack([q[i] + t[:, None] * (q[i + 1] - q[i]), q[-1:]])
+            ci = np.clip(np.floor((pts[:, 0] - x0) / self.cell).astype(np.int64), 0, self.nx - 1)
+            cj = np.clip(np.floor((pts[:, 1] - y0) / self.cell).astype(np.int64), 0, self.ny - 1)
+            mask[cj, ci] = False
+            samples.append(pts)
         cx = x0 + self.cell * (np.arange(self.nx) + 0.5)
         cy = y0 + self.cell * (np.arange(self.ny) + 0.5)
         CX, CY = np.meshgrid(cx, cy)
-        bnd = shapely.union_all(faces_b)
-        dist = shapely.distance(bnd, shapely.points(np.column_stack([CX.ravel(), CY.ravel()])))
+        centres = np.column_stack([CX.ravel(), CY.ravel()])
+        if samples:
+            dist = (distance_transform_edt(mask) * self.cell).ravel() - half_diag
+            near = np.flatnonzero(dist <= self.NEAR * self.cell)
+            dist[near] = cKDTree(np.vstack(samples)).query(centres[near])[0] - 0.5 * step
+        else:
+            dist = np.full(centres.shape[0], np.inf)
         # distance from any point of the cell: centre distance minus half the cell diagonal
-        dist = np.maximum(0.0, dist - self.cell * math.sqrt(0.5)).reshape(CX.shape)
+        dist = np.maximum(0.0, dist - half_diag).reshape(CX.shape)
         self.h_geom = np.minimum(self.h_max, self.h_boundary + grading * dist)
-        self.inside = (np.asarray(model.regions_of(np.column_stack([CX.ravel(), CY.ravel()])))
-                       >= 0).reshape(CX.shape)
+        self.inside = (regions(centres) >= 0).reshape(CX.shape)
         self.seconds = time.perf_counter() - t0
 
     def sizes(self, factor: float) -> NDArray[np.float64]:

@@ -21,7 +21,7 @@ if str(ROOT) not in sys.path:
 from benchmarks import bench_scaling, bench_vs_gmsh  # noqa: E402
 from benchmarks.common import (  # noqa: E402
     boundary_deviation, boundary_edge_lengths, fit_exponent, guarantee, measure, mesh_from_triangles,
-    replace_sections,
+    load_example, replace_sections,
 )
 from benchmarks.gmsh_peer import (  # noqa: E402
     GradientSizeField, constant_for_count, gmsh_mesh, tuned_gmsh_mesh, uniform_gmsh_mesh, write_brep,
@@ -103,6 +103,36 @@ def test_gmsh_tuned_and_uniform_meet_the_guarantee(plate, brep):
     assert fld.sizes(1.0).min() > 0 and fld.estimated_elements(0.5) > fld.estimated_elements(1.0)
     run = constant_for_count(model, brep, 300)
     assert 200 < run.mesh.n_elements < 450
+
+
+def test_size_field_boundary_distance_and_regions() -> None:
+    """The size field's boundary term against the exact distances (shapely, to the same polylines): never
+    larger than the exact formula (the distance is a lower bound) and smaller by at most grading x (a cell
+    diagonal + a quarter cell) far from the boundaries, by grading x a quarter cell near them; the grid's
+    regions agree with the model's exact ``regions_of`` away from the boundaries."""
+    import shapely
+
+    ex = load_example("plate_holes_build123d")
+    model = ex.model
+    x0, y0, x1, y1 = model.bounds
+    size = max(x1 - x0, y1 - y0)
+    hb, grading = size / 64, 0.5
+    fld = GradientSizeField(model, 0.1, hb, n=64, grading=grading)
+    cx = x0 + fld.cell * (np.arange(fld.nx) + 0.5)
+    cy = y0 + fld.cell * (np.arange(fld.ny) + 0.5)
+    CX, CY = np.meshgrid(cx, cy)
+    disc = model.discretise(1e-4 * size, size / 64.0)
+    bnd = shapely.union_all([shapely.LineString(c.points) for c in disc.curves])
+    D = shapely.distance(bnd, shapely.points(np.column_stack([CX.ravel(), CY.ravel()]))).reshape(CX.shape)
+    half = fld.cell * math.sqrt(0.5)
+    exact = np.minimum(fld.h_max, hb + grading * np.maximum(0.0, D - half))
+    assert np.all(fld.h_geom <= exact * (1 + 1e-12))
+    near = D <= GradientSizeField.NEAR * fld.cell - 2 * half
+    assert np.all(exact[near] - fld.h_geom[near] <= grading * 0.125 * fld.cell + 1e-12)
+    assert np.all(exact - fld.h_geom <= grading * (2 * half + 0.125 * fld.cell) + 1e-12)
+    reg = np.asarray(model.regions_of(np.column_stack([CX.ravel(), CY.ravel()]))).reshape(CX.shape)
+    far = D > 1e-3 * size
+    assert np.array_equal(fld.inside[far], reg[far] >= 0)
 
 
 @pytest.mark.ccx
