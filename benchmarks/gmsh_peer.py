@@ -92,8 +92,8 @@ class GradientSizeField:
 
     NEAR = 8
     """Cells within this many cell sides of a boundary get their boundary distance from a k-d tree of the
-    boundary samples (within a quarter cell of the exact one), the others from the distance transform
-    (within a cell diagonal: conservative, the field is smaller there by at most grading x that)."""
+    boundary samples (at most a quarter cell below the exact one), the others from the distance
+    transform (within half a cell diagonal of it, either side)."""
 
     def __init__(self, model: Any, alpha: float, h_boundary: float, *, n: int = 256,
                  grading: float = 0.5, h_max: float | None = None) -> None:
@@ -154,9 +154,10 @@ class GradientSizeField:
         # distance of cell centres to the material boundaries (outer boundary, holes, interfaces), with
         # the boundary polylines sampled at spacing <= cell / 4: the cells they pass through are marked and
         # the Euclidean distance transform gives each cell centre's distance d to the nearest marked
-        # centre, which lies within half a cell diagonal of the boundary (so d minus that is at most the
-        # true distance); within NEAR cells of the boundary, the distance to the nearest sample (k-d tree)
-        # minus half the spacing instead (the polyline is at most that much nearer than its nearest sample)
+        # centre, which lies within half a cell diagonal of the boundary (so the true distance is within
+        # half a diagonal of d: d is used, the middle of that range); within NEAR cells of the boundary,
+        # the distance to the nearest sample (k-d tree) minus half the spacing instead (the polyline is at
+        # most that much nearer than its nearest sample)
         step = self.cell / 4.0
         half_diag = self.cell * math.sqrt(0.5)
         mask = np.ones((self.ny, self.nx), dtype=bool)
@@ -177,8 +178,8 @@ class GradientSizeField:
         CX, CY = np.meshgrid(cx, cy)
         centres = np.column_stack([CX.ravel(), CY.ravel()])
         if samples:
-            dist = (distance_transform_edt(mask) * self.cell).ravel() - half_diag
-            near = np.flatnonzero(dist <= self.NEAR * self.cell)
+            dist = (distance_transform_edt(mask) * self.cell).ravel()
+            near = np.flatnonzero(dist <= self.NEAR * self.cell + half_diag)
             dist[near] = cKDTree(np.vstack(samples)).query(centres[near])[0] - 0.5 * step
         else:
             dist = np.full(centres.shape[0], np.inf)

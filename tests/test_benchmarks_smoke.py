@@ -106,10 +106,11 @@ def test_gmsh_tuned_and_uniform_meet_the_guarantee(plate, brep):
 
 
 def test_size_field_boundary_distance_and_regions() -> None:
-    """The size field's boundary term against the exact distances (shapely, to the same polylines): never
-    larger than the exact formula (the distance is a lower bound) and smaller by at most grading x (a cell
-    diagonal + a quarter cell) far from the boundaries, by grading x a quarter cell near them; the grid's
-    regions agree with the model's exact ``regions_of`` away from the boundaries."""
+    """The size field's boundary term against the exact distances (shapely, to the same polylines): near
+    the boundaries never larger than the exact formula and smaller by at most grading x a quarter cell
+    (the k-d tree's lower bound); farther, within grading x half a cell diagonal of it either way (the
+    distance transform); the grid's regions agree with the model's exact ``regions_of`` away from the
+    boundaries."""
     import shapely
 
     ex = load_example("plate_holes_build123d")
@@ -126,10 +127,10 @@ def test_size_field_boundary_distance_and_regions() -> None:
     D = shapely.distance(bnd, shapely.points(np.column_stack([CX.ravel(), CY.ravel()]))).reshape(CX.shape)
     half = fld.cell * math.sqrt(0.5)
     exact = np.minimum(fld.h_max, hb + grading * np.maximum(0.0, D - half))
-    assert np.all(fld.h_geom <= exact * (1 + 1e-12))
-    near = D <= GradientSizeField.NEAR * fld.cell - 2 * half
+    near = D <= GradientSizeField.NEAR * fld.cell
+    assert np.all(fld.h_geom[near] <= exact[near] * (1 + 1e-12))
     assert np.all(exact[near] - fld.h_geom[near] <= grading * 0.125 * fld.cell + 1e-12)
-    assert np.all(exact - fld.h_geom <= grading * (2 * half + 0.125 * fld.cell) + 1e-12)
+    assert np.all(np.abs(exact - fld.h_geom) <= grading * half + 1e-12)
     reg = np.asarray(model.regions_of(np.column_stack([CX.ravel(), CY.ravel()]))).reshape(CX.shape)
     far = D > 1e-3 * size
     assert np.array_equal(fld.inside[far], reg[far] >= 0)
