@@ -38,6 +38,7 @@ from hetcad.tolerances import Tolerances
 from meshing.protocol import BoxState, Cell, Curve, Discretisation
 
 __all__ = [
+    "Counting",
     "Segment",
     "Arc",
     "SyntheticModel",
@@ -717,3 +718,19 @@ ALL_FACTORIES: dict[str, Callable[[], SyntheticModel]] = {
     "sliver": sliver,
     "lone_disk": lone_disk,
 }
+
+
+class Counting:
+    """``model`` with its ``compositions`` calls counted (``points``: points evaluated), everything else
+    delegated."""
+
+    def __init__(self, model):
+        self._m = model
+        self.points = 0
+
+    def compositions(self, points, regions=None):
+        self.points += len(np.asarray(points).reshape(-1, 2))
+        return self._m.compositions(points, regions)
+
+    def __getattr__(self, name):
+        return getattr(self._m, name)

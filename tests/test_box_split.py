@@ -4,7 +4,6 @@ per box and region, the same areas, the same shapes; and a failed Splitter falls
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -15,30 +14,12 @@ import shapely
 import hetcad as hc
 from features.model import HetObject
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import exload  # noqa: E402
 
 
 def _example(name: str):
-    key = f"hetcad_box_split_{name}"
-    if key not in sys.modules:
-        spec = importlib.util.spec_from_file_location(key, EXAMPLES / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[key] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[key]
-
-
-def _cut_boxes(model, level: int) -> np.ndarray:
-    """The CUT boxes ``(m, 4)`` of the level-``level`` grid over the model's bounding square."""
-    x0, y0, x1, y1 = model.bounds
-    size = max(x1 - x0, y1 - y0)
-    n = 2 ** level
-    side = size / n
-    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    lo = np.column_stack([x0 + i.ravel() * side, y0 + j.ravel() * side])
-    boxes = np.hstack([lo, lo + side])
-    state, _ = model.classify_boxes(boxes)
-    return boxes[np.asarray(state) == 2]
+    return exload.example(name, "box_split")
 
 
 def _compare(model, boxes: np.ndarray) -> int:
@@ -76,7 +57,7 @@ def _compare(model, boxes: np.ndarray) -> int:
 def test_split_cells_equal_common_cells(name, levels):
     model = _example(name).model
     for level in levels:
-        boxes = _cut_boxes(model, level)
+        boxes = exload.cut_boxes(model, level)
         assert len(boxes) > 4
         # the Splitter's cells pass the polygon check everywhere, also at the seam of the blade's periodic
         # B-spline faces where two Commons of level 6 fail it
@@ -86,7 +67,7 @@ def test_split_cells_equal_common_cells(name, levels):
 def test_split_boxes_of_mixed_sizes():
     """Boxes of two levels in one call (disjoint interiors, sides partly shared): same cells."""
     model = _example("paper_h2").model
-    coarse = _cut_boxes(model, 4)
+    coarse = exload.cut_boxes(model, 4)
     fine = []
     for b in coarse[1::2]:
         h = 0.5 * (b[2] - b[0])

@@ -4,7 +4,6 @@ parent's faces by its two mid-lines; they get the same cells as the Splitter of 
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 
@@ -13,29 +12,12 @@ import pytest
 
 import hetcad as hc
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import exload  # noqa: E402
 
 
 def _example(name: str):
-    key = f"hetcad_cell_cache_{name}"
-    if key not in sys.modules:
-        spec = importlib.util.spec_from_file_location(key, EXAMPLES / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[key] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[key]
-
-
-def _grid_cut(model, level: int) -> np.ndarray:
-    x0, y0, x1, y1 = model.bounds
-    size = max(x1 - x0, y1 - y0)
-    n = 2 ** level
-    side = size / n
-    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    lo = np.column_stack([x0 + i.ravel() * side, y0 + j.ravel() * side])
-    boxes = np.hstack([lo, lo + side])
-    state, _ = model.classify_boxes(boxes)
-    return boxes[np.asarray(state) == 2]
+    return exload.example(name, "cell_cache")
 
 
 def _quadrants(boxes: np.ndarray) -> np.ndarray:
@@ -48,7 +30,7 @@ def _quadrants(boxes: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("name,level", [("turbine_blade", 4), ("paper_h2", 4)])
 def test_quadrant_cells_from_parent_faces(name: str, level: int) -> None:
     model = _example(name).model
-    parents = _grid_cut(model, level)
+    parents = exload.cut_boxes(model, level)
     kids = _quadrants(parents)
     ref = model.box_cells_many(kids)  # outside the context: the whole region faces split by all box sides
     assert model._cell_cache is None
@@ -101,7 +83,7 @@ def test_only_quadrants_use_parents() -> None:
     """Boxes that are not quadrants of a cached box (shifted by a third of their side, or of another
     size) are split from the region faces."""
     model = _example("paper_h2").model
-    parents = _grid_cut(model, 4)
+    parents = exload.cut_boxes(model, 4)
     with model.cell_cache():
         model.box_cells_many(parents)
         kids = _quadrants(parents)
@@ -130,7 +112,7 @@ def test_check_piece_clips_like_the_whole_polygon() -> None:
     import shapely
 
     model = _example("turbine_blade").model
-    boxes = np.vstack([_grid_cut(model, 5), _quadrants(_grid_cut(model, 5))])
+    boxes = np.vstack([exload.cut_boxes(model, 5), _quadrants(exload.cut_boxes(model, 5))])
     n_tiled = 0
     for b in boxes:
         bx = tuple(float(v) for v in b)

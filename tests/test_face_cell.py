@@ -6,7 +6,6 @@ and on faces bounded by an ellipse (GProp) and a periodic B-spline (quadrature).
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import sys
 from pathlib import Path
@@ -27,17 +26,12 @@ from OCP.TopExp import TopExp_Explorer
 from features.geometry import AREA_EPS, as_face, face_area, face_wires, to_face
 from features.model import _box_face, _curve_params, _eval
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import exload  # noqa: E402
 
 
 def _example(name: str):
-    key = f"hetcad_face_cell_{name}"
-    if key not in sys.modules:
-        spec = importlib.util.spec_from_file_location(key, EXAMPLES / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules[key] = mod
-        spec.loader.exec_module(mod)
-    return sys.modules[key].model
+    return exload.example(name, "face_cell").model
 
 
 def _reference_rings(model, face, deflection: float) -> tuple[np.ndarray, ...]:

@@ -9,7 +9,7 @@ import pytest
 import meshing.pointmemo as pm
 from meshing.pointmemo import RowMemo, point_values, row_hashes, unique_rows
 from meshing.variation import variation_values
-from synthetic import ALL_FACTORIES
+from synthetic import ALL_FACTORIES, Counting
 
 
 def _rows(seed: int = 0, n: int = 500) -> np.ndarray:
@@ -87,19 +87,6 @@ def test_row_memo_returns_only_exact_keys(monkeypatch, collide):
     np.testing.assert_array_equal(memo2.values(memo2.lookup(many))[:, 0], many[:, 0])
 
 
-class _Counting:
-    def __init__(self, model):
-        self._m = model
-        self.points = 0
-
-    def compositions(self, points, regions=None):
-        self.points += len(np.asarray(points).reshape(-1, 2))
-        return self._m.compositions(points, regions)
-
-    def __getattr__(self, name):
-        return getattr(self._m, name)
-
-
 def test_point_values_equal_model_values_with_fewer_evaluations():
     model = ALL_FACTORIES["disk_in_square"]()
     rng = np.random.default_rng(3)
@@ -107,7 +94,7 @@ def test_point_values_equal_model_values_with_fewer_evaluations():
     pts = pts[rng.integers(0, 400, 1200)]
     reg = model.regions_of(pts)
     reg = np.where(reg < 0, 0, reg)
-    m = _Counting(model)
+    m = Counting(model)
     got = point_values(m, pts, reg)
     want = variation_values(model, model.compositions(pts, reg))
     assert np.array_equal(got, want, equal_nan=True)
@@ -125,7 +112,7 @@ def test_point_evaluator_probes_then_chooses(monkeypatch, min_cost, deduplicates
     pts = pts[rng.integers(0, 300, 900)]
     reg = np.maximum(model.regions_of(pts), 0)
     want = variation_values(model, model.compositions(pts, reg))
-    m = _Counting(model)
+    m = Counting(model)
     ev = pm.PointEvaluator(m, probe=100)
     small = ev(pts[:50], reg[:50])  # below the probe: direct, not timed
     assert ev.cost is None and m.points == 50

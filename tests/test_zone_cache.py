@@ -8,24 +8,9 @@ import pytest
 
 import meshing.triangulate as tr
 from meshcheck import triangulation_problems
-from synthetic import ALL_FACTORIES
+from synthetic import ALL_FACTORIES, Counting
 from meshing.balance import balanced
 from meshing.quadtree import build_quadtree
-
-
-class _Counting:
-    """The model with its ``compositions`` calls counted (points evaluated), everything else delegated."""
-
-    def __init__(self, model):
-        self._m = model
-        self.points = 0
-
-    def compositions(self, points, regions=None):
-        self.points += len(np.asarray(points).reshape(-1, 2))
-        return self._m.compositions(points, regions)
-
-    def __getattr__(self, name):
-        return getattr(self._m, name)
 
 
 @pytest.mark.parametrize("name,res", [("disk_in_square", 5), ("tangent_circle", 6), ("lone_disk", 6)])
@@ -35,7 +20,7 @@ def test_cached_zone_equals_uncached(monkeypatch, name, res):
     runs = {}
     for cached in (True, False):
         monkeypatch.setattr(tr, "ZONE_VARIATION_CACHE", cached)
-        m = _Counting(model)
+        m = Counting(model)
         runs[cached] = (tr.triangulate(m, tree), m.points)
     (a, na), (b, nb) = runs[True], runs[False]
     assert np.array_equal(a.points, b.points)
