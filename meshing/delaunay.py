@@ -42,6 +42,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
 from meshing.triangulate import (_centroids, _finish_run, _Passes, _piece_edges, _read_run, _refine_pass,
@@ -180,6 +181,7 @@ def refine_delaunay(
     counts = _Passes()
     n_var_evaluated = n_var_cached = n_var_certified = 0
     lips = _lipschitz(model)
+    pev = PointEvaluator(model)  # one per run: it measures the model's cost per point once
     # per element of the previous pass (keyed by its sorted vertex numbers: Triangle keeps the numbers of
     # the vertices it had): its leaf, whether it lies in a piece of its region, its sampled variation
     prev_key = np.zeros(0, np.int64)
@@ -243,7 +245,7 @@ def refine_delaunay(
                 todo = todo[~cert[0]]
                 n_var_certified += int(cert[0].sum())
             if len(todo):
-                var[todo] = _lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1, thr[todo])
+                var[todo] = _lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1, thr[todo], pev)
                 n_var_evaluated += len(todo)
             var_all[span] = var
             bad = var > thr
@@ -308,12 +310,16 @@ def _certified(lips: NDArray[np.float64], P: NDArray[np.float64], T: NDArray[np.
 
 
 def _lattice_variation(model: MeshableModel, P: NDArray[np.float64], T: NDArray[np.int64],
-                       reg: NDArray[np.int64], bound: NDArray[np.float64] | float | None = None) -> NDArray[np.float64]:
+                       reg: NDArray[np.int64], bound: NDArray[np.float64] | float | None = None,
+                       values: PointEvaluator | None = None) -> NDArray[np.float64]:
     """``(t,)`` d_max of triangles ``T`` on the 28-point lattice (what the guarantee is measured on):
-    :func:`meshing.verify.lattice_variation` (see there for ``bound``: the caller compares with it only)."""
+    :func:`meshing.verify.lattice_variation` (see there for ``bound``: the caller compares with it only),
+    the values from ``values`` (a :class:`meshing.pointmemo.PointEvaluator`: the lattice points on the
+    sides that neighbouring triangles share are evaluated once, for models slow enough for that to pay;
+    the same bits either way)."""
     from meshing.verify import lattice_variation
 
-    return lattice_variation(model, P, T, reg, bound=bound)
+    return lattice_variation(model, P, T, reg, bound=bound, values=values)
 
 
 def smooth_delaunay(
@@ -349,6 +355,7 @@ def smooth_delaunay(
                        chord_tolerance=chord_tolerance, iterations=iterations, lipschitz=lips)
     stats.pop("variation", None)
     a0 = ang0[act]
+    pev = PointEvaluator(model)
     v_old: dict[int, float] = {}
     n_rev = 0
     for _ in range(len(P0) + 1):  # each round puts at least one node back: it terminates
@@ -366,12 +373,12 @@ def smooth_delaunay(
         v = np.zeros(len(chk))
         cert, ub = _certified(lips, P, Tc, ra[chk], alpha)
         v[cert] = ub
-        v[~cert] = _lattice_variation(model, P, Tc[~cert], ra[chk][~cert], alpha)
+        v[~cert] = _lattice_variation(model, P, Tc[~cert], ra[chk][~cert], alpha, pev)
         over = np.flatnonzero(~bad & (v > alpha))
         if len(over):
             need = [int(chk[j]) for j in over if int(chk[j]) not in v_old]
             if need:
-                vo = _lattice_variation(model, P0, Ta[need], ra[need])
+                vo = _lattice_variation(model, P0, Ta[need], ra[need], values=pev)
                 v_old.update(zip(need, vo.tolist()))
             bad[over] = v[over] > np.array([max(alpha, v_old[int(chk[j])]) for j in over]) + 1e-12
         if not bad.any():
