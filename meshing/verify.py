@@ -158,6 +158,13 @@ temporaries stay in the cache: measured 13 ms for 5000 triangles against 25-270 
 triangles of 28 points: 6.5 ms in blocks of 256, 3.2 ms in blocks of 64 with the products doubled and
 subtracted in place, 3.4-3.7 ms in blocks of 32 or 16)."""
 
+LATTICE_EXPLICIT_BELOW = 1e-10
+"""An element whose largest squared distance ``|a|^2 + |b|^2 - 2 a.b`` is at most this times its values'
+largest squared norm is measured again by the explicit differences: the expansion's absolute error is
+a few ulp of ``|a|^2``, so the variation's relative error is about ``eps |a|^2 / d^2``: below 1e-6 above
+this threshold (a variation of ``1e-5 |a|``), all rounding near 0 (measured before: a uniform element
+reported 1.5e-8 instead of 0)."""
+
 LATTICE_POINTS_CHUNK = 4096
 """Elements per call of the values in :func:`lattice_variation` (bounds the memory of large meshes; the
 values of a point do not depend on the other points of the call)."""
@@ -221,7 +228,21 @@ def lattice_variation(
             g *= 2.0  # exact: the same bits as 2.0 * g
             d2 = sq[:, :, None] + sq[:, None, :]
             d2 -= g  # (sq_i + sq_j) - 2 g_ij, as written out in one expression
-            out[b0 + sel] = d2.reshape(len(sel), -1).max(axis=1)
+            dm = d2.reshape(len(sel), -1).max(axis=1)
+            # where the largest squared distance is tiny against the values' squared norms, the
+            # expansion above has lost its digits (absolute error ~ eps |a|^2): those elements get the
+            # explicit differences (exact to rounding; far below any alpha, so no refinement decision
+            # changes, only what a report shows: 0 for a uniform element instead of ~1e-8 noise)
+            small = np.flatnonzero(dm <= LATTICE_EXPLICIT_BELOW * sq.max(axis=1))
+            if len(small):
+                cs = c[small]
+                flat = np.all(cs == cs[:, :1, :], axis=(1, 2))  # one value: 0 without the pairs
+                dm[small[flat]] = 0.0
+                small, cs = small[~flat], cs[~flat]
+            if len(small):
+                diff = cs[:, :, None, :] - cs[:, None, :, :]
+                dm[small] = np.einsum("mijk,mijk->mij", diff, diff).reshape(len(small), -1).max(axis=1)
+            out[b0 + sel] = dm
     return np.sqrt(np.maximum(out, 0.0))
 
 

@@ -4,6 +4,8 @@ chunked compositions against one call per region over all points."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -304,3 +306,34 @@ def test_smoothing_variation_equals_the_pairwise_sums(k: int) -> None:
         want = np.sqrt(np.maximum(0.0, (d * d).sum(-1).max(axis=1)))
         assert got.tobytes() == want.tobytes()
         assert np.isnan(got[0]) and np.isfinite(got[1:]).all()
+
+
+class _NearlyUniform:
+    """Two materials, a = 0.3 + eps x: the variation of an element is sqrt(2) eps (its x-range), far below
+    the rounding of |a|^2 + |b|^2 - 2 a.b (~1e-8 in the root); eps = 0 is a uniform composition."""
+
+    n_materials = 2
+
+    def __init__(self, eps: float) -> None:
+        self.eps = eps
+
+    def compositions(self, points: np.ndarray, regions: np.ndarray) -> np.ndarray:
+        a = 0.3 + self.eps * points[:, 0]
+        return np.stack([a, 1.0 - a], axis=1)
+
+
+@pytest.mark.parametrize("eps", [0.0, 1e-9, 1e-6])
+def test_lattice_variation_of_tiny_variations(eps: float) -> None:
+    """Tiny variations are measured to rounding of the differences, not of the squared norms: the exact
+    sqrt(2) eps x-range (the lattice holds the corners), 0 for a uniform composition."""
+    import meshing.verify as vf
+
+    rng = np.random.default_rng(5)
+    P, E, reg = _elements(rng, 300, 3)
+    got = vf.lattice_variation(_NearlyUniform(eps), P, E, reg)
+    X = P[E][:, :, 0]
+    want = math.sqrt(2.0) * eps * (X.max(axis=1) - X.min(axis=1))
+    if eps == 0.0:
+        assert np.all(got == 0.0)
+    else:
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-15)
