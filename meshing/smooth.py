@@ -232,7 +232,9 @@ def smooth(
     fix |= (on_curves == 1) & (prev_n < 0)
     interior = (~fix) & (on_curves == 0)
     movable = sliding | interior
-    colour = independent_sets(n, E)
+    # only the movable nodes move, so only they need colours: the edges between two of them (a node that
+    # stays put may share an element with anything), far fewer colours than colouring the whole graph
+    colour = independent_sets(n, E[movable[E[:, 0]] & movable[E[:, 1]]])
     n_col = int(colour.max()) + 1 if n else 0
     if lipschitz is None:
         lips = [model.lipschitz(r) for r in range(model.n_regions)]
