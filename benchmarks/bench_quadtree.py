@@ -3,14 +3,15 @@
     /work/venv/bin/python benchmarks/bench_quadtree.py [--max-res 10] [--no-write]
 
 Measures build_quadtree + balanced at resolution 7, alpha 0.1 (the paper's setting), then a table for
-resolutions 6..max-res: leaves, box_cells calls, seconds of the build, of balancing, and the share of the
-time spent inside the model's methods (OCCT), with fitted growth exponents (leaves ~ 2**(a * res),
+resolutions 6..max-res: leaves, the cut boxes whose cells were computed, seconds of the build, of
+balancing, and of the time spent inside the model's methods (OCCT and its numpy), with fitted growth exponents (leaves ~ 2**(a * res),
 seconds ~ leaves**b). Appends (or replaces) a "## Quadtree" section of benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.util
 import os
 import pathlib
@@ -30,9 +31,12 @@ from meshing.quadtree import build_quadtree  # noqa: E402
 
 
 class Timed:
-    """Wraps a model and adds up the time spent in its methods (to separate OCCT from the mesher)."""
+    """Wraps a model and adds up the time spent in its methods (to separate OCCT from the mesher).
 
-    METHODS = ("classify_boxes", "box_cells", "compositions", "regions_of", "area", "lipschitz")
+    ``box_cells`` counts the boxes whose cells were asked for, one at a time or many at once
+    (``box_cells_many``, what the quadtree calls for two or more cut boxes), and their time."""
+
+    METHODS = ("classify_boxes", "box_cells", "box_cells_many", "compositions", "regions_of", "area", "lipschitz")
 
     def __init__(self, model: Any) -> None:
         self._model = model
@@ -49,8 +53,9 @@ class Timed:
             try:
                 return attr(*a, **k)
             finally:
-                self.seconds[name] += time.perf_counter() - t
-                self.calls[name] += 1
+                key = "box_cells" if name == "box_cells_many" else name
+                self.seconds[key] += time.perf_counter() - t
+                self.calls[key] += len(a[0]) if name == "box_cells_many" else 1
 
         return wrapped
 
@@ -68,14 +73,18 @@ def load_model() -> Any:
 
 
 def run(model: Timed, res: int, alpha: float) -> dict[str, Any]:
+    """One quadtree + balancing as the pipeline runs them (inside the model's ``cell_cache``: the faces
+    of split boxes reused for their quadrants)."""
     model.reset()
-    t0 = time.perf_counter()
-    tree = build_quadtree(model, res, alpha)
-    t1 = time.perf_counter()
-    occ_build = sum(model.seconds.values())
-    cells_build = model.calls["box_cells"]
-    out = balanced(tree, model)
-    t2 = time.perf_counter()
+    cache = getattr(model, "cell_cache", None)
+    with cache() if callable(cache) else contextlib.nullcontext():
+        t0 = time.perf_counter()
+        tree = build_quadtree(model, res, alpha)
+        t1 = time.perf_counter()
+        occ_build = sum(model.seconds.values())
+        cells_build = model.calls["box_cells"]
+        out = balanced(tree, model)
+        t2 = time.perf_counter()
     assert count_violations(out) == 0
     return {
         "res": res,
@@ -116,17 +125,17 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Resolution 7: build {head['build_s']:.2f} s + balancing {head['balance_s']:.2f} s = "
         f"{head['build_s'] + head['balance_s']:.2f} s (target < 0.5 s); {head['leaves']} leaves "
-        f"({head['balanced_leaves']} balanced), {head['box_cells']} + {head['box_cells_balance']} box_cells calls "
-        f"taking {head['box_cells_s']:.2f} s; time inside the model (OCCT + its numpy) {head['model_s']:.2f} s of "
+        f"({head['balanced_leaves']} balanced), cells of {head['box_cells']} + {head['box_cells_balance']} cut boxes "
+        f"taking {head['box_cells_s']:.3f} s; time inside the model (OCCT + its numpy) {head['model_s']:.2f} s of "
         f"{head['build_s'] + head['balance_s']:.2f} s; {head['above_alpha']} leaves stopped above alpha at max_level.",
         "",
-        "| res | leaves | balanced | box_cells (build + balance) | above alpha | build s | balance s | in model s | box_cells s |",
+        "| res | leaves | balanced | boxes with cells (build + balance) | above alpha | build s | balance s | in model s | cells s |",
         "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {r['res']} | {r['leaves']} | {r['balanced_leaves']} | {r['box_cells']} + {r['box_cells_balance']} | "
-            f"{r['above_alpha']} | {r['build_s']:.2f} | {r['balance_s']:.2f} | {r['model_s']:.2f} | {r['box_cells_s']:.2f} |"
+            f"{r['above_alpha']} | {r['build_s']:.3f} | {r['balance_s']:.3f} | {r['model_s']:.3f} | {r['box_cells_s']:.3f} |"
         )
     lines += [
         "",

@@ -237,3 +237,14 @@ def test_heat_averaging_rules(plate, brep, tmp_path):
     assert "at most 5 %" in text and "10.0-10.0x" in text and "6.0-6.0x" in text
     assert "0.800-0.800x (beta dx_max)^2 on hetcad's" in text and "0.500-0.500x on the uniform" in text
     assert "x-extent 0.125) lie at x = 0.04-0.04" in text
+
+
+def test_bench_quadtree_times_the_cells() -> None:
+    """bench_quadtree's model timer sees the cells the quadtree asks for many at once (box_cells_many),
+    counted per cut box, and their time is part of the time inside the model."""
+    from benchmarks import bench_quadtree
+
+    model = bench_quadtree.Timed(bench_quadtree.load_model())
+    row = bench_quadtree.run(model, 4, 0.1)
+    assert row["box_cells"] > 1 and row["box_cells"] == model.calls["box_cells"] - row["box_cells_balance"]
+    assert 0.0 < row["box_cells_s"] <= row["model_s"] <= row["build_s"] + row["balance_s"]
