@@ -100,6 +100,9 @@ def _signed_area(ring: NDArray[np.float64]) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
 
+CELL_METHODS = ("assembled", "splitter")
+"""Values of ``HetObject.cells``."""
+
 MIN_SIZE = 1e3 * 1e-7
 """Smallest model size accepted: a thousand times OCCT's absolute Precision::Confusion (1e-7)."""
 
@@ -194,9 +197,20 @@ class HetObject:
         named_source_edges: Mapping[str, Sequence[TopoDS_Edge]] | None = None,
         name: str = "model",
         description: str = "",
+        cells: str = "assembled",
     ) -> None:
         if not (len(regions) == len(functions) == len(region_names)) or not regions:
             raise ModelError(f"model {name!r}: needs as many functions and names as regions (at least one)")
+        if cells not in CELL_METHODS:
+            raise ModelError(f"model {name!r}: cells must be one of {CELL_METHODS}, got {cells!r}")
+        self.cells = cells
+        """How cut boxes get their cells: ``"assembled"`` (:mod:`features.cells`: the region edges cut at
+        their crossings with the box sides and closed along them, no Boolean; degenerate boxes by the
+        Splitter) or ``"splitter"`` (one OCCT Splitter of the regions by the box sides per call, the
+        paper-faithful reference)."""
+        self.cell_fallbacks: dict[str, int] = {}
+        """Boxes the assembled cells left to the Splitter, by reason (see :mod:`features.cells`)."""
+        self._assembler: Any = None
         self.name = name
         self.description = description
         self._regions = tuple(regions)
@@ -778,6 +792,10 @@ class HetObject:
         ``kernel_fallbacks`` and logged.
         """
         bx = tuple(float(v) for v in np.asarray(box, dtype=float).reshape(4))
+        if self.cells == "assembled":
+            got = self._assembled([bx], [self._candidates(bx)])[0]
+            if got is not None:
+                return got
         bf = _box_face(bx)
         cells = []
         for r in self._candidates(bx):
@@ -795,6 +813,65 @@ class HetObject:
         about 3x faster again); the Commons above are its fallback."""
         B = [tuple(float(v) for v in b) for b in np.asarray(boxes, dtype=float).reshape(-1, 4)]
         cands = [self._candidates(b) for b in B]
+        if self.cells != "assembled":
+            return self._splitter_cells(B, cands)
+        got = self._assembled(B, cands)
+        todo = [i for i, g in enumerate(got) if g is None]
+        if todo:
+            for i, cells in zip(todo, self._splitter_cells([B[i] for i in todo], [cands[i] for i in todo])):
+                got[i] = cells
+        return got  # type: ignore[return-value]
+
+    def _assembler_for(self) -> Any:
+        if self._assembler is None:
+            from features.cells import CellAssembler
+
+            self._assembler = CellAssembler(self._edges, self._adaptors, self._ends, self._edge_regions,
+                                            self._curve_images, self._tol.merge, self._tol.size, _curve_params,
+                                            self._point_in)
+        return self._assembler
+
+    def _point_in(self, r: int, x: float, y: float) -> bool | None:
+        """Whether ``(x, y)`` is IN region ``r`` (True), OUT (False) or ON its boundary (None), exactly."""
+        cls, (ox, oy, xx, xy, yx, yy) = self._classifier(r)
+        st = cls.Perform(gp_Pnt2d((x - ox) * xx + (y - oy) * xy, (x - ox) * yx + (y - oy) * yy))
+        if st == TopAbs_IN:
+            return True
+        if st == TopAbs_ON:
+            return None
+        return False
+
+    def _assembled(self, B: list[tuple[float, ...]], cands: list[list[int]]) -> list[list[Cell] | None]:
+        """The cells of boxes ``B`` by :class:`features.cells.CellAssembler` (each checked against the
+        region's polygon like the Splitter's); ``None`` for a box it cannot certify (counted by reason in
+        ``cell_fallbacks``)."""
+        from features.cells import Degenerate
+
+        asm = self._assembler_for()
+        asm.prefetch(B)
+        out: list[list[Cell] | None] = []
+        for b, c in zip(B, cands):
+            side = max(b[2] - b[0], b[3] - b[1])
+            defl = max(1e-3 * side, self._tol.geometry)
+            try:
+                per = asm.box_cells(b, c, defl)
+            except Degenerate as exc:
+                why = str(exc.args[0]) if exc.args else "degenerate"
+                self.cell_fallbacks[why] = self.cell_fallbacks.get(why, 0) + 1
+                log.debug("model %r: box %s: assembled cells not certified (%s); the Splitter instead",
+                          self.name, b, why)
+                out.append(None)
+                continue
+            cells: list[Cell] = []
+            for r in c:
+                got = [Cell(region=r, area=a, rings=rings) for a, rings in per[r] if a >= self._tol.area]
+                cells.extend(self._checked(b, r, got))
+            out.append(cells)
+        return out
+
+    def _splitter_cells(self, B: list[tuple[float, ...]], cands: list[list[int]]) -> list[list[Cell]]:
+        """:meth:`box_cells_many` by the Splitter (``cells="splitter"``, and the boxes the assembled cells
+        leave to it)."""
         split = self._split_many(B, cands) if self.split_boxes and len(B) > 1 else None
         per: list[dict[int, list[TopoDS_Face]]] = split if split is not None else [{} for _ in B]
         faces = [_box_face(b) for b in B] if split is None else []
@@ -1023,6 +1100,12 @@ class HetObject:
             if a < self._tol.area:
                 continue
             got.append(Cell(region=r, area=a, rings=rings))
+        return self._checked(bx, r, got)
+
+    def _checked(self, bx: tuple[float, ...], r: int, got: list[Cell]) -> list[Cell]:
+        """``got``, the cells of region ``r`` in box ``bx``, checked against the region's polygon (see
+        :meth:`box_cells`): replaced by the fine polygon's cells when the areas disagree."""
+        side = max(bx[2] - bx[0], bx[3] - bx[1])
         expected = shapely.clip_by_rect(self._check_piece(r, bx), *bx)
         bound = 4.0 * self._check_chord * (expected.length + 4.0 * side) + self._tol.area
         if abs(sum(c.area for c in got) - expected.area) > bound:

@@ -1,0 +1,631 @@
+"""The cells of cut boxes assembled from the model's edges, without an OCCT Boolean per level.
+
+A cut box's cells are the pieces of the model's region faces inside the box. Instead of splitting the region
+faces by the box sides (``BRepAlgoAPI_Splitter``, the paper-faithful reference, ``cells="splitter"``), this
+module (``cells="assembled"``, the default):
+
+1. intersects every model edge with the lines of the box sides: lines and circular arcs in closed form,
+   polynomial B-splines by bisection on their x- (y-) monotone pieces (the roots of the derivative of the
+   spline's piecewise-polynomial image, :mod:`features.splines`), each (edge, line) once per model
+   (cached: the lines of a level are the lines of the next level's even positions);
+2. splits each edge at its crossings into pieces that lie inside the closed box, and snaps the piece ends
+   that lie within the merge tolerance of a side onto it (the same bits in the two boxes that share it);
+3. chains the pieces of each region inside the box (the region is on the left of its oriented edges:
+   FORWARD edges of its face) from an entry on the box boundary to an exit, and closes them along the box
+   sides counter-clockwise (a Weiler-Atherton walk); pieces that never touch the box boundary form closed
+   loops (counter-clockwise: outer rings, clockwise: holes, given to the outer ring that contains them);
+   a straight edge lying along a box side belongs to the box it has on its left;
+4. discretises the rings exactly as ``HetObject._face_cell`` does the Splitter's faces (a line's start, a
+   curve by ``_curve_params`` with the same deflection) and integrates the exact area by Green's theorem
+   on the pieces (:func:`features.geometry.edge_green`; box sides in closed form).
+
+Anything it cannot certify (a tangency of a curve with a side line, a curve type without a closed form or
+polynomial image, ambiguous chaining, an inconsistent walk, a point classified ON a boundary) makes the
+box *degenerate*: the caller computes that box's cells with the Splitter instead and counts the reason in
+``HetObject.cell_fallbacks``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+from OCP.BRep import BRep_Tool
+from OCP.GeomAbs import GeomAbs_BSplineCurve, GeomAbs_Circle, GeomAbs_Line
+
+from features.geometry import curve_image, edge_green, shape_bounds
+
+__all__ = ["CellAssembler", "Degenerate"]
+
+_LINE, _CIRCLE, _BSPLINE = GeomAbs_Line.value, GeomAbs_Circle.value, GeomAbs_BSplineCurve.value
+_TWO_PI = 2.0 * math.pi
+
+
+class Degenerate(Exception):
+    """A box whose cells this construction cannot certify; ``args[0]`` names the reason."""
+
+
+class _Edge:
+    """One model edge (FORWARD) prepared for crossings: its kind, parameter range, end points, bounds, a
+    vectorised evaluator and the parameters where x' = 0 and y' = 0 (monotone pieces)."""
+
+    __slots__ = ("k", "kind", "u0", "u1", "a0", "a1", "bounds", "closed", "evaluate", "breaks", "ok", "circle")
+
+    def __init__(self, k: int, edge: Any, adaptor: Any, ends: Any, images: dict[int, Any], grow: float) -> None:
+        self.k = k
+        self.kind = adaptor.GetType().value
+        self.u0, self.u1 = adaptor.FirstParameter(), adaptor.LastParameter()
+        self.a0 = (float(ends[0][0]), float(ends[0][1]))
+        self.a1 = (float(ends[1][0]), float(ends[1][1]))
+        b = shape_bounds(edge)
+        self.bounds = (b[0] - grow, b[1] - grow, b[2] + grow, b[3] + grow)
+        self.closed = bool(BRep_Tool.IsClosed_s(edge))
+        self.ok = True
+        self.circle: tuple[float, ...] | None = None
+        self.breaks: tuple[NDArray[np.float64], NDArray[np.float64]] = (np.zeros(0), np.zeros(0))
+        self.evaluate: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+        if self.kind == _LINE:
+            ax, ay = self.a0
+            dx, dy = self.a1[0] - ax, self.a1[1] - ay
+            du = self.u1 - self.u0
+            u0 = self.u0
+            self.evaluate = lambda u: np.column_stack([ax + (u - u0) / du * dx, ay + (u - u0) / du * dy])
+        elif self.kind == _CIRCLE:
+            circ = adaptor.Circle()
+            ctr, r = circ.Location(), circ.Radius()
+            X, Y = circ.XAxis().Direction(), circ.YAxis().Direction()
+            cx, cy = ctr.X(), ctr.Y()
+            xx, xy, yx, yy = r * X.X(), r * X.Y(), r * Y.X(), r * Y.Y()
+            self.circle = (cx, cy, xx, xy, yx, yy)
+            self.evaluate = lambda u: np.column_stack([cx + np.cos(u) * xx + np.sin(u) * yx,
+                                                       cy + np.cos(u) * xy + np.sin(u) * yy])
+            # x' = -sin u xx + cos u yx = 0 at u = atan2(yx, xx) (+ pi); likewise y
+            self.breaks = tuple(self._wrap(np.array([math.atan2(a, b), math.atan2(a, b) + math.pi]))
+                                for a, b in ((yx, xx), (yy, xy)))  # type: ignore[assignment]
+        elif self.kind == _BSPLINE:
+            img = curve_image(edge, images)
+            if img is None or img.rational:
+                self.ok = False
+                return
+            from scipy.interpolate import PPoly
+
+            self.evaluate = img.points
+            breaks = []
+            for axis in (0, 1):
+                sp = img.spline
+                pp = PPoly.from_spline((sp.t, sp.c[:, axis], sp.k), extrapolate=False)
+                roots = pp.derivative().roots(discontinuity=False, extrapolate=False)
+                roots = roots[np.isfinite(roots)]
+                if img.period:
+                    roots = self.u0 + np.mod(roots - self.u0, img.period)
+                breaks.append(np.unique(roots[(roots > self.u0) & (roots < self.u1)]))
+            self.breaks = (breaks[0], breaks[1])
+        else:
+            self.ok = False
+
+    def _wrap(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
+        u = self.u0 + np.mod(u - self.u0, _TWO_PI)
+        return np.unique(u[(u > self.u0) & (u < self.u1)])
+
+
+class CellAssembler:
+    """Cells of cut boxes from a model's edges (see the module docstring).
+
+    ``edges``, ``adaptors``, ``ends``, ``edge_regions``: the model's (curve id order); ``images``: its
+    B-spline image cache; ``merge``: the snapping tolerance (``tolerances.merge``); ``curve_params``:
+    ``features.model._curve_params``; ``inside(r, x, y)``: whether a point is IN region ``r`` (True), OUT
+    (False), or ON its boundary (None)."""
+
+    def __init__(self, edges: Any, adaptors: Any, ends: Any, edge_regions: Any, images: dict[int, Any],
+                 merge: float, size: float, curve_params: Callable[..., NDArray[np.float64]],
+                 inside: Callable[[int, float, float], bool | None]) -> None:
+        self._E = [_Edge(k, e, a, en, images, 1e-9 * size + merge) for k, (e, a, en) in
+                   enumerate(zip(edges, adaptors, ends))]
+        self._edges = edges
+        self._adaptors = adaptors
+        self._regions = edge_regions
+        self._images = images
+        self._merge = merge
+        self._size = size
+        self._curve_params = curve_params
+        self._inside = inside
+        self._eb = np.array([e.bounds for e in self._E], dtype=float).reshape(-1, 4)
+        self._roots: dict[tuple[int, int, float, float], tuple[list[Any], list[Any], list[Any]]] = {}
+        self.tangencies = 0
+        """Tangency points of curves with box sides met so far (handled: a split point)."""
+
+    # ----------------------------------------------------------------------------------------------
+    # crossings of an edge with a line x = c (axis 0) or y = c (axis 1)
+
+    def _crossings(self, E: _Edge, axis: int, c: float, tol: float) -> tuple[list[Any], list[Any], list[Any]]:
+        """``(roots, tangencies, dropped)``: the parameters strictly inside the edge's range where its
+        ``axis`` coordinate equals ``c``, each with the other coordinate there (``(t, other)``, by OCCT's
+        evaluation); the points where that coordinate has an extremum within ``tol`` of ``c`` (a tangency
+        with the line: ``(t, other)``); and the roots dropped because they lie on a monotone piece next
+        to a tangency (the curve stays within ``tol`` of the line between them and the tangency point: the
+        tangency point replaces them). Cached per (edge, axis, c)."""
+        key = (E.k, axis, c, tol)
+        hit = self._roots.get(key)
+        if hit is not None:
+            return hit
+        if E.kind == _BSPLINE:
+            self._spline_batch(E, axis, [c], tol)
+            return self._roots[key]
+        roots: list[float] = []
+        tang: list[float] = []
+        if E.kind == _LINE:
+            a, b = E.a0[axis], E.a1[axis]
+            d = b - a
+            out = []
+            if abs(d) > 1e-15 * self._size:
+                s = (c - a) / d
+                if 0.0 < s < 1.0:
+                    out.append((E.u0 + s * (E.u1 - E.u0), E.a0[1 - axis] + s * (E.a1[1 - axis] - E.a0[1 - axis])))
+            res: tuple[list[Any], list[Any], list[Any]] = (out, [], [])
+            self._roots[key] = res
+            return res
+        spans: list[tuple[float, float]] = []  # the parameter ranges next to each tangency
+        if E.kind == _CIRCLE:
+            cx, cy, xx, xy, yx, yy = E.circle  # type: ignore[misc]
+            ctr, p, q = (cx, xx, yx) if axis == 0 else (cy, xy, yy)
+            rho = math.hypot(p, q)
+            phi = math.atan2(q, p)
+            v = (c - ctr) / rho
+            if abs(abs(c - ctr) - rho) <= tol:  # the line within tol of the circle's extreme: a tangency
+                u = E.u0 + (((phi if v > 0 else phi + math.pi) - E.u0) % _TWO_PI)
+                if u > E.u1 + 1e-12 and u - _TWO_PI >= E.u0 - 1e-12:
+                    u -= _TWO_PI
+                if E.u0 - 1e-12 <= u <= E.u1 + 1e-12:
+                    tang.append(min(max(u, E.u0), E.u1))
+                spans.append((-math.inf, math.inf))  # every root of a circle's near-tangent line is near it
+            if abs(v) < 1.0:
+                w = math.acos(v)
+                us = E.u0 + np.mod(np.array([phi - w, phi + w]) - E.u0, _TWO_PI)
+                eps = 1e-13 * _TWO_PI
+                roots = sorted(float(u) for u in us if E.u0 + eps < u < E.u1 - eps)
+        else:  # polynomial B-spline: bisection on the monotone pieces
+            br = E.breaks[axis]
+            nodes = np.r_[E.u0, br, E.u1]
+            vals = E.evaluate(nodes)[:, axis] - c
+            for i in range(1, len(nodes) - 1):
+                if abs(vals[i]) <= tol:
+                    tang.append(float(nodes[i]))
+                    spans.append((float(nodes[i - 1]), float(nodes[i + 1])))
+            lo, hi = nodes[:-1], nodes[1:]
+            flo, fhi = vals[:-1], vals[1:]
+            m = (flo * fhi) < 0
+            lo, hi, flo = lo[m], hi[m], flo[m]
+            if lo.size:
+                for _ in range(200):  # to the last bit of the parameter
+                    mid = 0.5 * (lo + hi)
+                    if np.all((mid <= lo) | (mid >= hi)):
+                        break
+                    fm = E.evaluate(mid)[:, axis] - c
+                    left = (fm * flo) <= 0  # the root is in [lo, mid]
+                    hi = np.where(left, mid, hi)
+                    lo = np.where(left, lo, mid)
+                    flo = np.where(left, flo, fm)
+                roots = sorted((0.5 * (lo + hi)).tolist())
+        a = self._adaptors[E.k]
+
+        def other(u: float) -> float:
+            p = a.Value(u)
+            return p.Y() if axis == 0 else p.X()
+
+        kept, dropped = [], []
+        for u in roots:
+            (dropped if any(lo < u < hi for lo, hi in spans) else kept).append((u, other(u)))
+        res = (kept, [(u, other(u)) for u in tang], dropped)
+        self._roots[key] = res
+        return res
+
+    def _spline_batch(self, E: _Edge, axis: int, cs: list[float], tol: float) -> None:
+        """:meth:`_crossings` of B-spline edge ``E`` with the lines ``axis`` = each of ``cs``, all at once
+        (one vectorised bisection over every bracketing monotone piece of every line)."""
+        br = E.breaks[axis]
+        nodes = np.r_[E.u0, br, E.u1]
+        cv = np.asarray(cs, dtype=float)
+        F = E.evaluate(nodes)[:, axis][None, :] - cv[:, None]  # (m, n + 1)
+        ci, pi = np.nonzero(F[:, :-1] * F[:, 1:] < 0)
+        lo, hi = nodes[pi], nodes[pi + 1]
+        flo = F[ci, pi]
+        cc = cv[ci]
+        if lo.size:
+            for _ in range(200):  # to the last bit of the parameter
+                mid = 0.5 * (lo + hi)
+                if np.all((mid <= lo) | (mid >= hi)):
+                    break
+                fm = E.evaluate(mid)[:, axis] - cc
+                left = (fm * flo) <= 0  # the root is in [lo, mid]
+                hi = np.where(left, mid, hi)
+                lo = np.where(left, lo, mid)
+                flo = np.where(left, flo, fm)
+        roots = 0.5 * (lo + hi)
+        a = self._adaptors[E.k]
+
+        def other(u: float) -> float:
+            p = a.Value(u)
+            return p.Y() if axis == 0 else p.X()
+
+        ti, tj = np.nonzero(np.abs(F[:, 1:-1]) <= tol)  # tangencies at the interior breaks
+        for i, c in enumerate(cs):
+            spans = [(float(nodes[j]), float(nodes[j + 2])) for j in tj[ti == i].tolist()]
+            tang = [(float(nodes[j + 1]), other(float(nodes[j + 1]))) for j in tj[ti == i].tolist()]
+            kept, dropped = [], []
+            for u in sorted(roots[ci == i].tolist()):
+                (dropped if any(lo_ < u < hi_ for lo_, hi_ in spans) else kept).append((u, other(u)))
+            self._roots[(E.k, axis, c, tol)] = (kept, tang, dropped)
+
+    def prefetch(self, boxes: list[tuple[float, ...]]) -> None:
+        """Compute the B-spline crossings every box of ``boxes`` will ask for, in one batch per edge and
+        axis (:meth:`_spline_batch`)."""
+        splines = [E for E in self._E if E.kind == _BSPLINE and E.ok]
+        if not splines or not boxes:
+            return
+        bx = np.asarray(boxes, dtype=float)
+        tol_all = np.maximum(1e-9 * np.maximum(bx[:, 2] - bx[:, 0], bx[:, 3] - bx[:, 1]), self._merge)
+        for E in splines:
+            b = E.bounds
+            for axis in (0, 1):
+                want: dict[float, list[float]] = {}
+                for col in (axis, axis + 2):
+                    v = bx[:, col]
+                    m = (v >= b[axis]) & (v <= b[axis + 2]) & (bx[:, 1 - axis] <= b[3 - axis]) \
+                        & (bx[:, 3 - axis] >= b[1 - axis])
+                    for c, t in zip(v[m].tolist(), tol_all[m].tolist()):
+                        if (E.k, axis, c, t) not in self._roots:
+                            want.setdefault(t, []).append(c)
+                for t, cs in want.items():
+                    self._spline_batch(E, axis, sorted(set(cs)), t)
+
+    # ----------------------------------------------------------------------------------------------
+
+    def box_cells(self, bx: tuple[float, ...], cands: list[int], deflection: float,
+                  ) -> dict[int, list[tuple[float, tuple[NDArray[np.float64], ...]]]]:
+        """``{region: [(area, rings), ...]}`` for the candidate regions ``cands`` of box ``bx``; raises
+        :class:`Degenerate` when the box cannot be certified."""
+        x0, y0, x1, y1 = bx
+        side = max(x1 - x0, y1 - y0)
+        tol = max(1e-9 * side, self._merge)
+        eb = self._eb
+        near = np.flatnonzero((eb[:, 0] <= x1 + tol) & (eb[:, 2] >= x0 - tol)
+                              & (eb[:, 1] <= y1 + tol) & (eb[:, 3] >= y0 - tol)).tolist()
+        cset = set(cands)
+        # pieces per region: [k, lo, hi, rev, start point, end point, s_start, s_end]
+        per: dict[int, list[list[Any]]] = {r: [] for r in cands}
+        W, H = x1 - x0, y1 - y0
+        P = 2.0 * (W + H)
+
+        def snap(x: float, y: float) -> tuple[float, float, float | None]:
+            if abs(x - x0) <= tol:
+                x = x0
+            elif abs(x - x1) <= tol:
+                x = x1
+            if abs(y - y0) <= tol:
+                y = y0
+            elif abs(y - y1) <= tol:
+                y = y1
+            if y == y0:
+                s: float | None = x - x0
+            elif x == x1:
+                s = W + (y - y0)
+            elif y == y1:
+                s = W + H + (x1 - x)
+            elif x == x0:
+                s = 2.0 * W + H + (y1 - y)
+            else:
+                s = None
+            return x, y, s
+
+        for k in near:
+            E = self._E[k]
+            left, right = self._regions[k]
+            if left not in cset and right not in cset:
+                continue
+            if not E.ok:
+                raise Degenerate("curve type")
+            # split parameters: (u, x, y, at a tangency)
+            ts: list[tuple[float, float, float, bool]] = [(E.u0, E.a0[0], E.a0[1], False),
+                                                          (E.u1, E.a1[0], E.a1[1], False)]
+            for axis, c, lo_o, hi_o in ((0, x0, y0, y1), (0, x1, y0, y1), (1, y0, x0, x1), (1, y1, x0, x1)):
+                if E.bounds[axis] > c or E.bounds[axis + 2] < c:
+                    continue
+                roots, tang, dropped = self._crossings(E, axis, c, tol)
+                for u, o in roots:
+                    if lo_o - tol <= o <= hi_o + tol:
+                        ts.append((u, c, o, False) if axis == 0 else (u, o, c, False))
+                if not tang:
+                    continue
+                near = [o for u, o in tang if lo_o - tol <= o <= hi_o + tol]
+                for u, o in tang:
+                    if lo_o - tol <= o <= hi_o + tol:
+                        ts.append((u, c, o, True) if axis == 0 else (u, o, c, True))
+                        self.tangencies += 1
+                if len(near) < len(tang) and any(lo_o - tol <= o <= hi_o + tol for _u, o in dropped):
+                    raise Degenerate("tangency beyond a corner")
+            ts.sort()
+            us = np.array([t[0] for t in ts])
+            mids = E.evaluate(0.5 * (us[:-1] + us[1:]))
+            ins = ((mids[:, 0] >= x0 - tol) & (mids[:, 0] <= x1 + tol)
+                   & (mids[:, 1] >= y0 - tol) & (mids[:, 1] <= y1 + tol)).tolist()
+            # tiny sub-intervals (a crossing at a vertex, through a corner) are dropped
+            pieces: list[tuple[int, int]] = []
+            for i, inside in enumerate(ins):
+                if not inside:
+                    continue
+                a, b = ts[i], ts[i + 1]
+                mx, my = float(mids[i, 0]), float(mids[i, 1])
+                if max(abs(a[1] - mx), abs(a[2] - my), abs(b[1] - mx), abs(b[2] - my)) <= tol:
+                    continue
+                if pieces and pieces[-1][1] == i and not a[3]:
+                    pieces[-1] = (pieces[-1][0], i + 1)
+                else:
+                    pieces.append((i, i + 1))
+            for i, j in pieces:
+                a, b = ts[i], ts[j]
+                ax, ay, sa = snap(a[1], a[2])
+                bxx, byy, sb = snap(b[1], b[2])
+                on_side = None
+                if E.kind == _LINE and sa is not None and sb is not None:
+                    # a straight piece along a side: both ends and the middle on the same side line
+                    for sd, (lo_s, hi_s) in enumerate(((0.0, W), (W, W + H), (W + H, 2 * W + H), (2 * W + H, P))):
+                        if (lo_s - tol <= sa <= hi_s + tol or (sd == 3 and sa <= tol)) and \
+                                (lo_s - tol <= sb <= hi_s + tol or (sd == 3 and sb <= tol)):
+                            mx, my = 0.5 * (ax + bxx), 0.5 * (ay + byy)
+                            d = (abs(my - y0), abs(mx - x1), abs(my - y1), abs(mx - x0))[sd]
+                            if d <= tol:
+                                on_side = sd
+                                break
+                for r, rev in ((left, False), (right, True)):
+                    if r not in cset:
+                        continue
+                    if on_side is not None:
+                        # keep it for the region on its left if that is the box: the piece runs
+                        # counter-clockwise along the box side
+                        dx, dy = (bxx - ax, byy - ay) if not rev else (ax - bxx, ay - byy)
+                        ccw = (dx > 0, dy > 0, dx < 0, dy < 0)[on_side]
+                        if not ccw:
+                            continue
+                    if rev:
+                        per[r].append([k, a[0], b[0], True, (bxx, byy), (ax, ay), sb, sa])
+                    else:
+                        per[r].append([k, a[0], b[0], False, (ax, ay), (bxx, byy), sa, sb])
+        out: dict[int, list[tuple[float, tuple[NDArray[np.float64], ...]]]] = {}
+        for r in cands:
+            out[r] = self._region_cells(bx, r, per[r], tol, deflection)
+        return out
+
+    def _region_cells(self, bx: tuple[float, ...], r: int, pieces: list[list[Any]], tol: float,
+                      deflection: float) -> list[tuple[float, tuple[NDArray[np.float64], ...]]]:
+        x0, y0, x1, y1 = bx
+        W, H = x1 - x0, y1 - y0
+        P = 2.0 * (W + H)
+        n = len(pieces)
+        if n == 0:
+            cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+            st = self._inside(r, cx, cy)
+            if st is None:
+                raise Degenerate("ON")
+            if not st:
+                return []
+            return [self._cell([[("box", None)]], bx, deflection, tol)]
+        # chain interior ends to interior starts
+        nxt = [-1] * n
+        starts = [i for i in range(n) if pieces[i][6] is None]
+        for i in range(n):
+            if pieces[i][7] is not None:
+                continue
+            ex, ey = pieces[i][5]
+            hit = [j for j in starts if abs(pieces[j][4][0] - ex) <= tol and abs(pieces[j][4][1] - ey) <= tol]
+            if len(hit) != 1:
+                raise Degenerate("chaining")
+            nxt[i] = hit[0]
+        if len(set(j for j in nxt if j >= 0)) != sum(1 for j in nxt if j >= 0) or len(starts) != sum(
+                1 for j in nxt if j >= 0):
+            raise Degenerate("chaining")
+        used = [False] * n
+        chains: list[list[int]] = []  # from an entry to an exit
+        for i in range(n):
+            if pieces[i][6] is None:
+                continue
+            ch = [i]
+            used[i] = True
+            while pieces[ch[-1]][7] is None:
+                j = nxt[ch[-1]]
+                if used[j]:
+                    raise Degenerate("chaining")
+                used[j] = True
+                ch.append(j)
+            chains.append(ch)
+        loops: list[list[int]] = []
+        for i in range(n):
+            if used[i]:
+                continue
+            lp = [i]
+            used[i] = True
+            j = nxt[i]
+            while j != i:
+                if j < 0 or used[j]:
+                    raise Degenerate("chaining")
+                used[j] = True
+                lp.append(j)
+                j = nxt[j]
+            loops.append(lp)
+        rings: list[list[Any]] = []  # each a list of ("edge", piece) / ("side", (p, q))
+        if chains:
+            entry_s = [pieces[ch[0]][6] for ch in chains]
+            taken = [False] * len(chains)
+            for c0 in range(len(chains)):
+                if taken[c0]:
+                    continue
+                ring: list[Any] = []
+                c = c0
+                while True:
+                    taken[c] = True
+                    ring.extend(("edge", pieces[i]) for i in chains[c])
+                    last = pieces[chains[c][-1]]
+                    se = last[7]
+                    best, bd = -1, math.inf
+                    for c2, s2 in enumerate(entry_s):
+                        d = (s2 - se) % P
+                        if d > P - tol or d <= tol:
+                            # an entry where this chain exits: connect directly, unless the box side after
+                            # the point belongs to the region (two lobes meet there: walk on)
+                            d = P if self._side_inside(last, pieces[chains[c2][0]], se, W, H) else 0.0
+                        if d < bd - tol:
+                            best, bd = c2, d
+                        elif abs(d - bd) <= tol:
+                            raise Degenerate("walk")
+                    # the box corners passed on the way (counter-clockwise)
+                    p = last[5]
+                    corners = sorted(((sc - se) % P, q) for sc, q in
+                                     ((0.0, (x0, y0)), (W, (x1, y0)), (W + H, (x1, y1)), (2 * W + H, (x0, y1))))
+                    for dc, q in corners:
+                        if tol < dc < bd - tol:
+                            ring.append(("side", (p, q)))
+                            p = q
+                    q = pieces[chains[best][0]][4]
+                    if bd > 0.0 or p != q:
+                        ring.append(("side", (p, q)))
+                    if best == c0:
+                        break
+                    if taken[best]:
+                        raise Degenerate("walk")
+                    c = best
+                rings.append(ring)
+        holes: list[list[Any]] = []
+        outers: list[list[Any]] = list(rings)
+        n_walk = len(rings)
+        for lp in loops:
+            ring = [("edge", pieces[i]) for i in lp]
+            if self._green(ring, *pieces[lp[0]][4]) > 0:
+                if n_walk:
+                    raise Degenerate("loop")
+                outers.append(ring)
+            else:
+                holes.append(ring)
+        if not outers:
+            outers.append([("box", None)])  # holes only: the region surrounds them, the box is its
+        cells = []
+        groups: list[list[list[Any]]] = [[o] for o in outers]
+        if holes:
+            import shapely
+
+            polys = [shapely.Polygon(self._points(o, bx, deflection)) for o in outers]
+            for h in holes:
+                px, py = h[0][1][4]
+                inn = [i for i, pg in enumerate(polys) if shapely.contains_xy(pg, px, py)]
+                if len(inn) != 1:
+                    raise Degenerate("hole")
+                groups[inn[0]].append(h)
+        for g in groups:
+            cells.append(self._cell(g, bx, deflection, tol))
+        return cells
+
+    def _near(self, piece: list[Any], at_start: bool) -> tuple[float, float]:
+        """A point of ``piece`` (as the region orients it) just after its start / just before its end."""
+        k, lo, hi, rev = piece[:4]
+        E = self._E[k]
+        if E.kind == _LINE:
+            return piece[5] if at_start else piece[4]
+        h = 1e-3 * (hi - lo)
+        u = (hi - h if rev else lo + h) if at_start else (lo + h if rev else hi - h)
+        p = E.evaluate(np.array([u]))[0]
+        return float(p[0]), float(p[1])
+
+    def _side_inside(self, a: list[Any], b: list[Any], s: float, W: float, H: float) -> bool:
+        """Whether the box side leaving the point where piece ``a`` exits and piece ``b`` enters (perimeter
+        coordinate ``s``) runs into the region there: its direction strictly inside the region's angle at
+        the point, from ``b``'s way out counter-clockwise to ``a``'s way in."""
+        vx, vy = a[5]
+        P = 2.0 * (W + H)
+        s = s % P
+        if s >= P - 1e-12 * P:
+            s = 0.0
+        dx, dy = (1.0, 0.0) if s < W else (0.0, 1.0) if s < W + H else (-1.0, 0.0) if s < 2 * W + H else (0.0, -1.0)
+        ax, ay = self._near(a, False)
+        bx, by = self._near(b, True)
+        t0 = math.atan2(by - vy, bx - vx)
+        ra = (math.atan2(ay - vy, ax - vx) - t0) % _TWO_PI
+        rs = (math.atan2(dy, dx) - t0) % _TWO_PI
+        return 1e-12 < rs < ra - 1e-12
+
+    def _green(self, ring: list[Any], ox: float, oy: float) -> float:
+        """Twice the signed area of a ring of pieces about ``(ox, oy)``."""
+        total = 0.0
+        for kind, item in ring:
+            if kind == "side":
+                (ax, ay), (bx, by) = item
+                total += (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+                continue
+            k, lo, hi, rev, pa, pb = item[:6]
+            E = self._E[k]
+            if E.kind == _LINE:
+                (ax, ay), (bx, by) = pa, pb
+                total += (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
+                continue
+            (ax, ay), (bx, by) = (pb, pa) if rev else (pa, pb)
+            v = edge_green(self._edges[k], self._adaptors[k], E.kind, lo, hi, ax, ay, bx, by, ox, oy, self._images)
+            if v is None:
+                raise Degenerate("area")
+            total += -v if rev else v
+        return total
+
+    def _points(self, ring: list[Any], bx: tuple[float, ...], deflection: float) -> NDArray[np.float64]:
+        """The ring's points (before merging): each piece's start and, for a curve, its interior points."""
+        pts: list[tuple[float, float]] = []
+        for kind, item in ring:
+            if kind == "box":
+                x0, y0, x1, y1 = bx
+                pts.extend([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+                continue
+            if kind == "side":
+                pts.append(item[0])
+                continue
+            k, lo, hi, rev, pa, pb = item[:6]
+            E = self._E[k]
+            if E.kind == _LINE:
+                pts.append(pa)
+                continue
+            c = self._adaptors[k]
+            closed = E.closed and lo == E.u0 and hi == E.u1
+            us = self._curve_params(c, lo, hi, deflection, closed)
+            q = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
+            if rev:
+                q.reverse()
+            q[0] = pa
+            q.pop()
+            pts.extend(q)
+        return np.array(pts, dtype=float)
+
+    def _cell(self, group: list[list[Any]], bx: tuple[float, ...], deflection: float,
+              tol: float) -> tuple[float, tuple[NDArray[np.float64], ...]]:
+        merge = self._merge
+        rings = []
+        total = 0.0
+        ox = oy = None
+        for wi, ring in enumerate(group):
+            raw = self._points(ring, bx, deflection)
+            if ox is None:
+                ox, oy = float(raw[0, 0]), float(raw[0, 1])
+            if ring[0][0] == "box":
+                x0, y0, x1, y1 = bx
+                total += 2.0 * (x1 - x0) * (y1 - y0)
+            else:
+                total += self._green(ring, ox, oy)
+            pts = raw.tolist()
+            kept = [pts[0]] + [p for o, p in zip(pts, pts[1:]) if abs(p[0] - o[0]) > merge or abs(p[1] - o[1]) > merge]
+            if len(kept) > 1 and abs(kept[-1][0] - kept[0][0]) <= merge and abs(kept[-1][1] - kept[0][1]) <= merge:
+                kept.pop()
+            arr = np.array(kept, dtype=float)
+            x, y = arr[:, 0], arr[:, 1]
+            sa = float(x[:-1] @ y[1:] - x[1:] @ y[:-1]) + float(x[-1] * y[0] - x[0] * y[-1])
+            if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
+                raise Degenerate("orientation")
+            rings.append(arr)
+        area = 0.5 * total
+        if area < 0:
+            raise Degenerate("orientation")
+        return area, tuple(rings)
