@@ -282,10 +282,11 @@ class CellAssembler:
 
     # ----------------------------------------------------------------------------------------------
 
-    def box_cells(self, bx: tuple[float, ...], cands: list[int], deflection: float,
+    def box_cells(self, bx: tuple[float, ...], cands: list[int], deflection: float | None,
                   ) -> dict[int, list[tuple[float, tuple[NDArray[np.float64], ...]]]]:
-        """``{region: [(area, rings), ...]}`` for the candidate regions ``cands`` of box ``bx``; raises
-        :class:`Degenerate` when the box cannot be certified."""
+        """``{region: [(area, rings), ...]}`` for the candidate regions ``cands`` of box ``bx`` (rings
+        discretised with ``deflection``; none when it is None: areas only); raises :class:`Degenerate`
+        when the box cannot be certified."""
         x0, y0, x1, y1 = bx
         side = max(x1 - x0, y1 - y0)
         tol = max(1e-9 * side, self._merge)
@@ -513,7 +514,7 @@ class CellAssembler:
         if holes:
             import shapely
 
-            polys = [shapely.Polygon(self._points(o, bx, deflection)) for o in outers]
+            polys = [shapely.Polygon(self._points(o, bx, deflection or 1e-3 * (bx[2] - bx[0]))) for o in outers]
             for h in holes:
                 px, py = h[0][1][4]
                 inn = [i for i, pg in enumerate(polys) if shapely.contains_xy(pg, px, py)]
@@ -600,32 +601,38 @@ class CellAssembler:
             pts.extend(q)
         return np.array(pts, dtype=float)
 
-    def _cell(self, group: list[list[Any]], bx: tuple[float, ...], deflection: float,
+    def _cell(self, group: list[list[Any]], bx: tuple[float, ...], deflection: float | None,
               tol: float) -> tuple[float, tuple[NDArray[np.float64], ...]]:
+        """The exact area and the rings (``()`` when ``deflection`` is None: areas only) of one cell: its
+        outer ring and its holes, each a list of pieces (see :meth:`_region_cells`)."""
         merge = self._merge
         rings = []
         total = 0.0
-        ox = oy = None
+        first = group[0][0]
+        if first[0] == "box":
+            ox, oy = bx[0], bx[1]
+        else:
+            ox, oy = first[1][4] if first[0] == "edge" else first[1][0]
         for wi, ring in enumerate(group):
-            raw = self._points(ring, bx, deflection)
-            if ox is None:
-                ox, oy = float(raw[0, 0]), float(raw[0, 1])
             if ring[0][0] == "box":
-                x0, y0, x1, y1 = bx
-                total += 2.0 * (x1 - x0) * (y1 - y0)
+                g = 2.0 * (bx[2] - bx[0]) * (bx[3] - bx[1])
             else:
-                total += self._green(ring, ox, oy)
-            pts = raw.tolist()
+                g = self._green(ring, ox, oy)
+            if (wi == 0) != (g > 0):
+                raise Degenerate("orientation")
+            total += g
+            if deflection is None:
+                continue
+            pts = self._points(ring, bx, deflection).tolist()
             kept = [pts[0]] + [p for o, p in zip(pts, pts[1:]) if abs(p[0] - o[0]) > merge or abs(p[1] - o[1]) > merge]
             if len(kept) > 1 and abs(kept[-1][0] - kept[0][0]) <= merge and abs(kept[-1][1] - kept[0][1]) <= merge:
                 kept.pop()
             arr = np.array(kept, dtype=float)
+            # orientation of the polygon as _face_cell sets it (a tiny cell's polygon may disagree with the
+            # exact sign)
             x, y = arr[:, 0], arr[:, 1]
             sa = float(x[:-1] @ y[1:] - x[1:] @ y[:-1]) + float(x[-1] * y[0] - x[0] * y[-1])
             if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
-                raise Degenerate("orientation")
+                arr = arr[::-1].copy()
             rings.append(arr)
-        area = 0.5 * total
-        if area < 0:
-            raise Degenerate("orientation")
-        return area, tuple(rings)
+        return 0.5 * total, tuple(rings)

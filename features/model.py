@@ -582,16 +582,33 @@ class HetObject:
         boxes) or fails."""
         B = [tuple(float(v) for v in x) for x in boxes]
         cands = [self._candidates(x) for x in B]
-        per = self._split_many(B, cands)
-        if per is None:
-            return None
+        areas: list[dict[int, float] | None] = [None] * len(B)
+        if self.cells == "assembled":  # the assembled cells' areas (no Boolean); the Splitter for the rest
+            for i, cells in enumerate(self._assembled(B, cands, rings=False)):
+                if cells is not None:
+                    d: dict[int, float] = {}
+                    for cl in cells:
+                        d[cl.region] = d.get(cl.region, 0.0) + cl.area
+                    areas[i] = d
+        todo = [i for i, a in enumerate(areas) if a is None]
+        per = None
+        if todo and self.split_boxes and len(todo) >= 4:
+            per = self._split_many([B[i] for i in todo], [cands[i] for i in todo])
+            if per is None:
+                return None
+        for k, i in enumerate(todo):
+            if per is None:
+                faces = {r: self._common_in_box(_box_face(B[i]), B[i], r) for r in cands[i]}
+            else:
+                faces = per[k]
+            areas[i] = {r: sum(face_area(f, self._curve_images) for f in faces.get(r, [])) for r in cands[i]}
         tiny = self._tol.area
         out = []
-        for (x0, y0, x1, y1), c, faces in zip(B, cands, per):
+        for (x0, y0, x1, y1), c, ar in zip(B, cands, areas):
             full = (x1 - x0) * (y1 - y0)
             found = []
             for r in c:
-                a = sum(face_area(f, self._curve_images) for f in faces.get(r, []))
+                a = ar.get(r, 0.0)  # type: ignore[union-attr]
                 if a > tiny:
                     found.append((r, a))
             if not found:
@@ -676,7 +693,8 @@ class HetObject:
             state[flat] = fs
             region[flat] = fr
         occt = np.nonzero(doubtful & curved_near)[0]
-        split = self._exact_box_states_split(b[occt]) if self.split_boxes and occt.size >= 4 else None
+        split = (self._exact_box_states_split(b[occt])
+                 if (self.cells == "assembled" and occt.size) or (self.split_boxes and occt.size >= 4) else None)
         for k, i in enumerate(occt):
             s, r = split[k] if split is not None else self._exact_box_state(tuple(float(v) for v in b[i]))
             state[i] = s
@@ -841,7 +859,8 @@ class HetObject:
             return None
         return False
 
-    def _assembled(self, B: list[tuple[float, ...]], cands: list[list[int]]) -> list[list[Cell] | None]:
+    def _assembled(self, B: list[tuple[float, ...]], cands: list[list[int]], rings: bool = True
+                   ) -> list[list[Cell] | None]:
         """The cells of boxes ``B`` by :class:`features.cells.CellAssembler` (each checked against the
         region's polygon like the Splitter's); ``None`` for a box it cannot certify (counted by reason in
         ``cell_fallbacks``)."""
@@ -854,7 +873,7 @@ class HetObject:
             side = max(b[2] - b[0], b[3] - b[1])
             defl = max(1e-3 * side, self._tol.geometry)
             try:
-                per = asm.box_cells(b, c, defl)
+                per = asm.box_cells(b, c, defl if rings else None)
             except Degenerate as exc:
                 why = str(exc.args[0]) if exc.args else "degenerate"
                 self.cell_fallbacks[why] = self.cell_fallbacks.get(why, 0) + 1
@@ -865,7 +884,7 @@ class HetObject:
             cells: list[Cell] = []
             for r in c:
                 got = [Cell(region=r, area=a, rings=rings) for a, rings in per[r] if a >= self._tol.area]
-                cells.extend(self._checked(b, r, got))
+                cells.extend(self._checked(b, r, got) if rings else got)
             out.append(cells)
         return out
 
