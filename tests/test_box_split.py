@@ -19,11 +19,14 @@ import exload  # noqa: E402
 
 
 def _example(name: str):
+    model = exload.example(name, "box_split").model
+    model.cells = "splitter"  # this file tests the Splitter path (tests/test_cells_assembled.py the default)
     return exload.example(name, "box_split")
 
 
 def _compare(model, boxes: np.ndarray) -> int:
     """Assert the two paths agree; return the number of kernel fallbacks of the Splitter path."""
+    model.cells = "splitter"
     model.split_boxes = True
     n0 = len(model.kernel_fallbacks)
     split = model.box_cells_many(boxes)

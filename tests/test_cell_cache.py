@@ -17,6 +17,8 @@ import exload  # noqa: E402
 
 
 def _example(name: str):
+    model = exload.example(name, "cell_cache").model
+    model.cells = "splitter"  # the cache serves the Splitter path
     return exload.example(name, "cell_cache")
 
 

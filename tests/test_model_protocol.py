@@ -307,6 +307,7 @@ def test_box_cells_survive_an_empty_occt_common_on_a_bspline_seam() -> None:
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     obj = mod.model
+    obj.cells = "splitter"  # the Splitter's failure (the assembled cells need no fallback here: below)
     h = 0.8079205536379489
     box = np.array([49.8832632972024, -1.648338095737799, 49.8832632972024 + h, -1.648338095737799 + h])
     cells = obj.box_cells(box)
@@ -317,3 +318,12 @@ def test_box_cells_survive_an_empty_occt_common_on_a_bspline_seam() -> None:
         got = sum(c.area for c in cells if c.region == r)
         assert got == pytest.approx(exact, rel=1e-4)  # two discretisations of the spline
     assert {r for r, _ in obj.kernel_fallbacks} == {0, 1}
+    obj.cells = "assembled"
+    n = len(obj.kernel_fallbacks)
+    got = obj.box_cells(box)
+    assert len(obj.kernel_fallbacks) == n and not obj.cell_fallbacks
+    fine = obj.discretise(1e-11 * obj.tolerances.size, math.inf)  # area error ~1e-9 relative here
+    for r in range(obj.n_regions):
+        rings = fine.region_rings[r]
+        exact = shapely.clip_by_rect(shapely.Polygon(rings[0], rings[1:]), *box).area
+        assert sum(c.area for c in got if c.region == r) == pytest.approx(exact, rel=1e-8)
