@@ -143,6 +143,7 @@ def test_real_common_failure_names_the_box() -> None:
             return super()._common_faces(box_face, r)
 
     model.__class__ = NotDone
+    model.cells = "splitter"  # the Booleans' path (the default assembled cells use no Common here)
     with pytest.raises(ModelError) as ei:
         hc.mesh(model, 3, 0.2)
     assert "box [" in str(ei.value) or "box (" in str(ei.value), str(ei.value)
@@ -161,9 +162,12 @@ def test_batched_common_failure_falls_back_box_by_box() -> None:
     model = _plate().evaluate(MATS)
     model.__class__ = BatchFails
     model.split_boxes = False  # the Commons path (the default Splitter path is tested in test_box_split.py)
+    model.cells = "splitter"  # (the default assembled cells use no Boolean here)
     m1 = hc.mesh(model, 4, 0.2)
     assert calls and max(calls) > 1
-    ref = hc.mesh(_plate().evaluate(MATS), 4, 0.2)
+    ref_model = _plate().evaluate(MATS)
+    ref_model.cells = "splitter"
+    ref = hc.mesh(ref_model, 4, 0.2)
     assert np.array_equal(m1.points, ref.points)
     assert np.array_equal(m1.blocks[0].nodes, ref.blocks[0].nodes)
 
