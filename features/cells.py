@@ -28,7 +28,7 @@ box *degenerate*: the caller computes that box's cells with the Splitter instead
 from __future__ import annotations
 
 import math
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -287,12 +287,119 @@ class CellAssembler:
         """``{region: [(area, rings), ...]}`` for the candidate regions ``cands`` of box ``bx`` (rings
         discretised with ``deflection``; none when it is None: areas only); raises :class:`Degenerate`
         when the box cannot be certified."""
+        got = self.cells_many([bx], [cands], [deflection])[0]
+        if isinstance(got, str):
+            raise Degenerate(got)
+        return got
+
+    def cells_many(self, boxes: list[tuple[float, ...]], cands: list[list[int]], deflections: list[float | None],
+                   ) -> list[dict[int, list[tuple[float, tuple[NDArray[np.float64], ...]]]] | str]:
+        """:meth:`box_cells` of every box (``deflections``: one per box, or None: areas only), a box that
+        cannot be certified as the reason (a string). The curve evaluations and the B-spline pieces'
+        Green integrals of all boxes are batched: one numpy call per edge."""
+        prepared: list[Any] = []
+        want: dict[int, list[NDArray[np.float64]]] = {}
+        for bx, c in zip(boxes, cands):
+            try:
+                ets = self._split_params(bx, c)
+            except Degenerate as exc:
+                prepared.append(str(exc.args[0]))
+                continue
+            prepared.append(ets)
+            for k, _ts, um in ets:
+                want.setdefault(k, []).append(um)
+        evald: dict[int, Iterator[NDArray[np.float64]]] = {}
+        for k, lst in want.items():
+            allp = self._E[k].evaluate(np.concatenate(lst))
+            evald[k] = iter(np.split(allp, np.cumsum([len(u) for u in lst])[:-1]))
+        self._acc: list[float] = []  # per ring: its closed-form Green sum, then its total
+        self._terms: dict[int, list[tuple[float, float, float, float, float, int]]] = {}
+        out: list[Any] = []
+        for bx, c, ets, deflection in zip(boxes, cands, prepared, deflections):
+            if isinstance(ets, str):
+                out.append(ets)
+                continue
+            try:
+                out.append(self._box_pieces_cells(bx, c, [(k, ts, next(evald[k])) for k, ts, _um in ets], deflection))
+            except Degenerate as exc:
+                out.append(str(exc.args[0]))
+        # the B-spline pieces' Green integrals, one batch per edge
+        acc = self._acc
+        for k, terms in self._terms.items():
+            img = curve_image(self._edges[k], self._images)
+            T = np.array(terms, dtype=float).reshape(-1, 6)
+            v = img.green_many(T[:, 0], T[:, 1], T[:, 3], T[:, 4]) * T[:, 2]
+            for ring, g in zip(T[:, 5].astype(np.int64).tolist(), v.tolist()):
+                acc[ring] += g
+        final: list[Any] = []
+        for got in out:
+            if isinstance(got, str):
+                final.append(got)
+                continue
+            res: dict[int, list[tuple[float, tuple[NDArray[np.float64], ...]]]] = {}
+            bad = False
+            for r, cells in got.items():
+                lst = []
+                for ids, rings in cells:
+                    if any((wi == 0) != (acc[i] > 0) for wi, i in enumerate(ids)):
+                        bad = True
+                    lst.append((0.5 * sum(acc[i] for i in ids), rings))
+                res[r] = lst
+            final.append("orientation" if bad else res)
+        return final
+
+    def _split_params(self, bx: tuple[float, ...], cands: list[int]) -> list[Any]:
+        """Per model edge near box ``bx`` that bounds a candidate region: ``(k, ts, um)``, its split
+        parameters ``ts`` (``(u, x, y, at a tangency)``, sorted: its ends and its crossings with the box
+        sides) and the middles ``um`` of the intervals between them."""
         x0, y0, x1, y1 = bx
         side = max(x1 - x0, y1 - y0)
         tol = max(1e-9 * side, self._merge)
         eb = self._eb
         near = np.flatnonzero((eb[:, 0] <= x1 + tol) & (eb[:, 2] >= x0 - tol)
                               & (eb[:, 1] <= y1 + tol) & (eb[:, 3] >= y0 - tol)).tolist()
+        cset = set(cands)
+        out = []
+        for k in near:
+            E = self._E[k]
+            left, right = self._regions[k]
+            if left not in cset and right not in cset:
+                continue
+            if not E.ok:
+                raise Degenerate("curve type")
+            # split parameters: (u, x, y, at a tangency)
+            ts: list[tuple[float, float, float, bool]] = [(E.u0, E.a0[0], E.a0[1], False),
+                                                          (E.u1, E.a1[0], E.a1[1], False)]
+            for axis, c, lo_o, hi_o in ((0, x0, y0, y1), (0, x1, y0, y1), (1, y0, x0, x1), (1, y1, x0, x1)):
+                if E.bounds[axis] > c or E.bounds[axis + 2] < c:
+                    continue
+                roots, tang, dropped = self._crossings(E, axis, c, tol)
+                for u, o in roots:
+                    if lo_o - tol <= o <= hi_o + tol:
+                        ts.append((u, c, o, False) if axis == 0 else (u, o, c, False))
+                if not tang:
+                    continue
+                n_in = 0
+                for u, o in tang:
+                    if lo_o - tol <= o <= hi_o + tol:
+                        ts.append((u, c, o, True) if axis == 0 else (u, o, c, True))
+                        self.tangencies += 1
+                        n_in += 1
+                if n_in < len(tang) and any(lo_o - tol <= o <= hi_o + tol for _u, o in dropped):
+                    raise Degenerate("tangency beyond a corner")
+            ts.sort()
+            us = np.array([t[0] for t in ts])
+            out.append((k, ts, 0.5 * (us[:-1] + us[1:])))
+        return out
+
+    def _box_pieces_cells(self, bx: tuple[float, ...], cands: list[int], ets: list[Any],
+                          deflection: float | None) -> dict[int, list[Any]]:
+        """The cells of box ``bx`` from the split parameters and the curve points at the middles of each
+        edge (``(k, ts, mids)``): ``{region: [(ring ids, rings), ...]}`` (the ring ids index the Green sums
+        completed by :meth:`cells_many`)."""
+        x0, y0, x1, y1 = bx
+        side = max(x1 - x0, y1 - y0)
+        tol = max(1e-9 * side, self._merge)
         cset = set(cands)
         # pieces per region: [k, lo, hi, rev, start point, end point, s_start, s_end]
         per: dict[int, list[list[Any]]] = {r: [] for r in cands}
@@ -320,35 +427,9 @@ class CellAssembler:
                 s = None
             return x, y, s
 
-        for k in near:
+        for k, ts, mids in ets:
             E = self._E[k]
             left, right = self._regions[k]
-            if left not in cset and right not in cset:
-                continue
-            if not E.ok:
-                raise Degenerate("curve type")
-            # split parameters: (u, x, y, at a tangency)
-            ts: list[tuple[float, float, float, bool]] = [(E.u0, E.a0[0], E.a0[1], False),
-                                                          (E.u1, E.a1[0], E.a1[1], False)]
-            for axis, c, lo_o, hi_o in ((0, x0, y0, y1), (0, x1, y0, y1), (1, y0, x0, x1), (1, y1, x0, x1)):
-                if E.bounds[axis] > c or E.bounds[axis + 2] < c:
-                    continue
-                roots, tang, dropped = self._crossings(E, axis, c, tol)
-                for u, o in roots:
-                    if lo_o - tol <= o <= hi_o + tol:
-                        ts.append((u, c, o, False) if axis == 0 else (u, o, c, False))
-                if not tang:
-                    continue
-                near = [o for u, o in tang if lo_o - tol <= o <= hi_o + tol]
-                for u, o in tang:
-                    if lo_o - tol <= o <= hi_o + tol:
-                        ts.append((u, c, o, True) if axis == 0 else (u, o, c, True))
-                        self.tangencies += 1
-                if len(near) < len(tang) and any(lo_o - tol <= o <= hi_o + tol for _u, o in dropped):
-                    raise Degenerate("tangency beyond a corner")
-            ts.sort()
-            us = np.array([t[0] for t in ts])
-            mids = E.evaluate(0.5 * (us[:-1] + us[1:]))
             ins = ((mids[:, 0] >= x0 - tol) & (mids[:, 0] <= x1 + tol)
                    & (mids[:, 1] >= y0 - tol) & (mids[:, 1] <= y1 + tol)).tolist()
             # tiny sub-intervals (a crossing at a vertex, through a corner) are dropped
@@ -553,9 +634,11 @@ class CellAssembler:
         rs = (math.atan2(dy, dx) - t0) % _TWO_PI
         return 1e-12 < rs < ra - 1e-12
 
-    def _green(self, ring: list[Any], ox: float, oy: float) -> float:
-        """Twice the signed area of a ring of pieces about ``(ox, oy)``."""
+    def _green_parts(self, ring: list[Any], ox: float, oy: float) -> tuple[float, list[tuple[int, float, float, float]]]:
+        """Twice the signed area of a ring of pieces about ``(ox, oy)``: the sum over its lines, box sides
+        and circular arcs (closed forms), and its B-spline pieces as ``(edge, u0, u1, sign)`` terms."""
         total = 0.0
+        terms = []
         for kind, item in ring:
             if kind == "side":
                 (ax, ay), (bx, by) = item
@@ -567,11 +650,22 @@ class CellAssembler:
                 (ax, ay), (bx, by) = pa, pb
                 total += (ax - ox) * (by - oy) - (ay - oy) * (bx - ox)
                 continue
+            if E.kind == _BSPLINE:
+                terms.append((k, lo, hi, -1.0 if rev else 1.0))
+                continue
             (ax, ay), (bx, by) = (pb, pa) if rev else (pa, pb)
             v = edge_green(self._edges[k], self._adaptors[k], E.kind, lo, hi, ax, ay, bx, by, ox, oy, self._images)
             if v is None:
                 raise Degenerate("area")
             total += -v if rev else v
+        return total, terms
+
+    def _green(self, ring: list[Any], ox: float, oy: float) -> float:
+        """Twice the signed area of a ring of pieces about ``(ox, oy)`` (B-spline pieces one by one)."""
+        total, terms = self._green_parts(ring, ox, oy)
+        for k, lo, hi, sign in terms:
+            img = curve_image(self._edges[k], self._images)
+            total += sign * img.green(lo, hi, ox, oy)
         return total
 
     def _points(self, ring: list[Any], bx: tuple[float, ...], deflection: float) -> NDArray[np.float64]:
@@ -602,12 +696,13 @@ class CellAssembler:
         return np.array(pts, dtype=float)
 
     def _cell(self, group: list[list[Any]], bx: tuple[float, ...], deflection: float | None,
-              tol: float) -> tuple[float, tuple[NDArray[np.float64], ...]]:
-        """The exact area and the rings (``()`` when ``deflection`` is None: areas only) of one cell: its
-        outer ring and its holes, each a list of pieces (see :meth:`_region_cells`)."""
+              tol: float) -> tuple[list[int], tuple[NDArray[np.float64], ...]]:
+        """One cell: its outer ring and its holes, each a list of pieces (see :meth:`_region_cells`): the
+        ids of its rings' Green sums (completed, checked and added up by :meth:`cells_many`: the exact
+        area) and its rings (``()`` when ``deflection`` is None: areas only)."""
         merge = self._merge
         rings = []
-        total = 0.0
+        ids = []
         first = group[0][0]
         if first[0] == "box":
             ox, oy = bx[0], bx[1]
@@ -615,12 +710,14 @@ class CellAssembler:
             ox, oy = first[1][4] if first[0] == "edge" else first[1][0]
         for wi, ring in enumerate(group):
             if ring[0][0] == "box":
-                g = 2.0 * (bx[2] - bx[0]) * (bx[3] - bx[1])
+                g, terms = 2.0 * (bx[2] - bx[0]) * (bx[3] - bx[1]), []
             else:
-                g = self._green(ring, ox, oy)
-            if (wi == 0) != (g > 0):
-                raise Degenerate("orientation")
-            total += g
+                g, terms = self._green_parts(ring, ox, oy)
+            rid = len(self._acc)
+            self._acc.append(g)
+            ids.append(rid)
+            for k, lo, hi, sign in terms:
+                self._terms.setdefault(k, []).append((lo, hi, sign, ox, oy, rid))
             if deflection is None:
                 continue
             pts = self._points(ring, bx, deflection).tolist()
@@ -635,4 +732,4 @@ class CellAssembler:
             if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
                 arr = arr[::-1].copy()
             rings.append(arr)
-        return 0.5 * total, tuple(rings)
+        return ids, tuple(rings)

@@ -864,26 +864,20 @@ class HetObject:
         """The cells of boxes ``B`` by :class:`features.cells.CellAssembler` (each checked against the
         region's polygon like the Splitter's); ``None`` for a box it cannot certify (counted by reason in
         ``cell_fallbacks``)."""
-        from features.cells import Degenerate
-
         asm = self._assembler_for()
         asm.prefetch(B)
+        defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), self._tol.geometry) if rings else None for b in B]
         out: list[list[Cell] | None] = []
-        for b, c in zip(B, cands):
-            side = max(b[2] - b[0], b[3] - b[1])
-            defl = max(1e-3 * side, self._tol.geometry)
-            try:
-                per = asm.box_cells(b, c, defl if rings else None)
-            except Degenerate as exc:
-                why = str(exc.args[0]) if exc.args else "degenerate"
-                self.cell_fallbacks[why] = self.cell_fallbacks.get(why, 0) + 1
+        for b, c, per in zip(B, cands, asm.cells_many(B, cands, defl)):
+            if isinstance(per, str):
+                self.cell_fallbacks[per] = self.cell_fallbacks.get(per, 0) + 1
                 log.debug("model %r: box %s: assembled cells not certified (%s); the Splitter instead",
-                          self.name, b, why)
+                          self.name, b, per)
                 out.append(None)
                 continue
             cells: list[Cell] = []
             for r in c:
-                got = [Cell(region=r, area=a, rings=rings) for a, rings in per[r] if a >= self._tol.area]
+                got = [Cell(region=r, area=a, rings=rg) for a, rg in per[r] if a >= self._tol.area]
                 cells.extend(self._checked(b, r, got) if rings else got)
             out.append(cells)
         return out

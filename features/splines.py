@@ -123,6 +123,41 @@ class SplineImage:
         return float(wq @ f)
 
 
+    def green_many(self, u0: NDArray[np.float64], u1: NDArray[np.float64], ox: NDArray[np.float64],
+                   oy: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`green` of many ranges at once (``(n,)`` each, ``u0 <= u1``): one evaluation of the spline
+        at every Gauss point of every range."""
+        u0 = np.asarray(u0, dtype=float)
+        u1 = np.asarray(u1, dtype=float)
+        n = len(u0)
+        if n == 0:
+            return np.zeros(0)
+        if self.period:
+            s = np.floor((u0 - self.first) / self.period) * self.period
+            u0, u1 = u0 - s, u1 - s
+        b = self.breaks
+        i0 = np.searchsorted(b, u0, "right")
+        i1 = np.maximum(np.searchsorted(b, u1, "left"), i0)
+        cnt = i1 - i0 + 1  # intervals of each range
+        term = np.repeat(np.arange(n), cnt)
+        k = np.arange(len(term)) - np.repeat(np.cumsum(cnt) - cnt, cnt)  # interval index within its range
+        last = len(b) - 1
+        start = np.where(k == 0, u0[term], b[np.clip(i0[term] + k - 1, 0, last)])
+        end = np.where(k == cnt[term] - 1, u1[term], b[np.clip(i0[term] + k, 0, last)])
+        half = 0.5 * (end - start)
+        mid = 0.5 * (end + start)
+        nq = len(self.xi)
+        u = (mid[:, None] + half[:, None] * self.xi).ravel()
+        p, d = self._xy(u)
+        oxr = np.repeat(np.asarray(ox, dtype=float)[term], nq)
+        oyr = np.repeat(np.asarray(oy, dtype=float)[term], nq)
+        f = ((p[:, 0] - oxr) * d[:, 1] - (p[:, 1] - oyr) * d[:, 0]).reshape(-1, nq)
+        vals = (f @ self.wi) * half
+        out = np.zeros(n)
+        np.add.at(out, term, vals)
+        return out
+
+
 def _weights(curve: Any, n: int) -> NDArray[np.float64]:
     """The weights of a rational curve, one by one: ``Weights()`` returns OCCT's own array by pointer on OCP
     8, which Python then frees a second time (an abort at exit, seen here)."""

@@ -287,7 +287,7 @@ def test_inconsistent_boxes_fall_back():
     boxes = exload.cut_boxes(model, 4)
 
     class Refuses(CellAssembler):
-        def box_cells(self, *a, **k):
+        def _box_pieces_cells(self, *a, **k):
             raise Degenerate("walk")
 
     real = model._assembler_for()
@@ -307,3 +307,24 @@ def test_cells_option():
     assert model.cells == "assembled"
     with pytest.raises(Exception, match="cells must be one of"):
         HetObject(model.regions, model.region_functions, model.region_names, model.materials, cells="boolean")
+
+
+def test_green_many_equals_green():
+    """SplineImage.green_many (the batched Green integrals of the assembled cells) equals green() range
+    by range on the blade's periodic B-splines, for ranges within a span, across spans and the seam."""
+    from features.geometry import curve_image
+
+    model = _example("turbine_blade")
+    rng = np.random.default_rng(3)
+    for k, e in enumerate(model.edges):
+        img = curve_image(e, None)
+        if img is None:
+            continue
+        a, b = img.first, img.last
+        u0 = rng.uniform(a, b, 40)
+        u1 = np.minimum(u0 + rng.uniform(0, 0.3, 40) * (b - a), b)
+        u0[:3], u1[:3] = a, (b, a + 1e-3, img.breaks[2])  # whole, tiny, exactly to a knot
+        ox, oy = rng.uniform(-1, 1, 40), rng.uniform(-1, 1, 40)
+        got = img.green_many(u0, u1, ox, oy)
+        want = np.array([img.green(*t) for t in zip(u0, u1, ox, oy)])
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max())
