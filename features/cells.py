@@ -33,13 +33,15 @@ from typing import Any, Callable, Iterator
 import numpy as np
 from numpy.typing import NDArray
 from OCP.BRep import BRep_Tool
-from OCP.GeomAbs import GeomAbs_BSplineCurve, GeomAbs_Circle, GeomAbs_Line
+from OCP.GeomAbs import GeomAbs_BezierCurve, GeomAbs_BSplineCurve, GeomAbs_Circle, GeomAbs_Line
 
 from features.geometry import curve_image, edge_green, shape_bounds
 
 __all__ = ["CellAssembler", "Degenerate"]
 
-_LINE, _CIRCLE, _BSPLINE = GeomAbs_Line.value, GeomAbs_Circle.value, GeomAbs_BSplineCurve.value
+_LINE, _CIRCLE = GeomAbs_Line.value, GeomAbs_Circle.value
+_BSPLINE = -1  # (our own kind for the polynomial B-spline and Bezier curves)
+_SPLINES = (GeomAbs_BSplineCurve.value, GeomAbs_BezierCurve.value)
 _TWO_PI = 2.0 * math.pi
 
 
@@ -84,7 +86,8 @@ class _Edge:
             # x' = -sin u xx + cos u yx = 0 at u = atan2(yx, xx) (+ pi); likewise y
             self.breaks = tuple(self._wrap(np.array([math.atan2(a, b), math.atan2(a, b) + math.pi]))
                                 for a, b in ((yx, xx), (yy, xy)))  # type: ignore[assignment]
-        elif self.kind == _BSPLINE:
+        elif self.kind in _SPLINES:
+            self.kind = _BSPLINE
             img = curve_image(edge, images)
             if img is None or img.rational:
                 self.ok = False
@@ -96,7 +99,8 @@ class _Edge:
             for axis in (0, 1):
                 sp = img.spline
                 pp = PPoly.from_spline((sp.t, sp.c[:, axis], sp.k), extrapolate=False)
-                roots = pp.derivative().roots(discontinuity=False, extrapolate=False)
+                # (with the sign changes of x' across a knot where the curve is only C0: a corner)
+                roots = pp.derivative().roots(discontinuity=True, extrapolate=False)
                 roots = roots[np.isfinite(roots)]
                 if img.period:
                     roots = self.u0 + np.mod(roots - self.u0, img.period)
@@ -654,7 +658,7 @@ class CellAssembler:
                 terms.append((k, lo, hi, -1.0 if rev else 1.0))
                 continue
             (ax, ay), (bx, by) = (pb, pa) if rev else (pa, pb)
-            v = edge_green(self._edges[k], self._adaptors[k], E.kind, lo, hi, ax, ay, bx, by, ox, oy, self._images)
+            v = edge_green(self._edges[k], self._adaptors[k], _CIRCLE, lo, hi, ax, ay, bx, by, ox, oy, self._images)
             if v is None:
                 raise Degenerate("area")
             total += -v if rev else v

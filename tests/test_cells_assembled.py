@@ -328,3 +328,27 @@ def test_green_many_equals_green():
         got = img.green_many(u0, u1, ox, oy)
         want = np.array([img.green(*t) for t in zip(u0, u1, ox, oy)])
         np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13 * np.abs(want).max())
+
+
+def test_bezier_boundary():
+    """A face bounded by a cubic Bezier curve and a line (x-monotone pieces from the derivative's roots,
+    crossings by bisection, Green by the spline quadrature): the Splitter's cells, no fallback."""
+    pts = [(0.0, 0.0), (-0.5, 0.8), (1.5, 1.0), (1.0, 0.0)]  # x not monotone: two extrema
+    with bd.BuildSketch() as sk:
+        with bd.BuildLine():
+            bd.Bezier(*pts)
+            bd.Line(pts[-1], pts[0])
+        bd.make_face()
+    model = _single(sk.sketch.faces()[0])
+    assert any(a.GetType().name == "GeomAbs_BezierCurve" for a in model._adaptors)
+    for level in (2, 3, 5):
+        # a grid whose lines keep clear of the base line y = 0 (the model's bounds start 1e-7 below it,
+        # within OCCT's tolerance: the Splitter would add a sliver there, see the strips above)
+        n = 2 ** level
+        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        lo = np.column_stack([-0.55 + i.ravel() * 2.2 / n, -0.37 + j.ravel() * 2.2 / n])
+        boxes = np.hstack([lo, lo + 2.2 / n])
+        boxes = boxes[model.classify_boxes(boxes)[0] == 2]
+        got, ref, fb = _both(model, boxes)
+        assert not fb
+        _assert_equal_cells(model, boxes, got, ref)
