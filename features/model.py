@@ -6,11 +6,15 @@ not import ``meshing`` (tests/test_layers.py), so the :class:`Cell`, :class:`Cur
 meaning of ``meshing.protocol``'s (duck-typed), and box states are the plain ints of ``BoxState``.
 
 Costs (2-core machine, see the H2 report): ``classify_boxes`` settles most boxes with shapely
-(STRtree over a fine boundary discretisation); doubtful boxes cost one OCCT Common per candidate region
-(~1 ms); ``box_cells`` costs one Common per region whose bounding box meets the box. Many boxes at once
-(``box_cells_many``, and four or more doubtful boxes of one ``classify_boxes`` call) cost ONE OCCT
-Splitter of the candidate regions by the box sides (about 1.5 ms per box on the turbine blade's B-spline
-faces, a few ms fixed); the Commons remain its fallback.
+(STRtree over a fine boundary discretisation). Cut boxes' cells and the doubtful boxes of
+``classify_boxes`` come by default (``cells="assembled"``) from :mod:`features.cells`: the region edges
+cut at their crossings with the box sides (closed forms, bisection on B-splines, cached per grid line)
+and closed along the sides, no Boolean (~0.1 ms per box on the turbine blade, against ~1.5 ms for the
+Splitter's faces and their walk). Boxes it cannot certify, and every box with ``cells="splitter"`` (the
+paper-faithful reference), go to OCCT: many boxes at once (``box_cells_many``, and four or more doubtful
+boxes of one ``classify_boxes`` call) cost ONE Splitter of the candidate regions by the box sides (about
+1.5 ms per box on the turbine blade's B-spline faces, a few ms fixed), with one Common per region and box
+(~1 ms) as its fallback.
 """
 
 from __future__ import annotations
@@ -796,7 +800,9 @@ class HetObject:
         return area, tuple(rings)
 
     def box_cells(self, box: NDArray[np.float64]) -> list[Cell]:
-        """Cells of box ``[x0, y0, x1, y1]``: OCCT Common of the box face with each candidate region.
+        """Cells of box ``[x0, y0, x1, y1]``: OCCT Common of the box face with each candidate region
+        (with ``cells="assembled"``, the default: :mod:`features.cells`, the Commons only if it cannot
+        certify the box).
 
         Each cell: its region, its exact area (GProp) and its rings (exterior CCW, holes CW, ``(p, 2)``
         each, curved edges discretised with deflection 1e-3 of the box side). Cells with an area below
@@ -828,7 +834,11 @@ class HetObject:
         on the turbine blade's B-spline faces). If a batched Boolean fails, that region's boxes are done
         one by one, so a kernel failure still names its box. With ``split_boxes`` (the default) the faces
         come instead from ONE Splitter of all candidate regions by the box sides (:meth:`_split_many`,
-        about 3x faster again); the Commons above are its fallback."""
+        about 3x faster again); the Commons above are its fallback.
+
+        With ``cells="assembled"`` (the default) the cells come from :mod:`features.cells` instead (no
+        Boolean; the same cells, areas to ~1e-13 of the box area, and the same polygon check), and only
+        the boxes it cannot certify go the way above (counted in ``cell_fallbacks``)."""
         B = [tuple(float(v) for v in b) for b in np.asarray(boxes, dtype=float).reshape(-1, 4)]
         cands = [self._candidates(b) for b in B]
         if self.cells != "assembled":
