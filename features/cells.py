@@ -9,20 +9,27 @@ module (``cells="assembled"``, the default):
    spline's piecewise-polynomial image, :mod:`features.splines`), each (edge, line) once per model
    (cached: the lines of a level are the lines of the next level's even positions);
 2. splits each edge at its crossings into pieces that lie inside the closed box, and snaps the piece ends
-   that lie within the merge tolerance of a side onto it (the same bits in the two boxes that share it);
+   that lie within the merge tolerance of a side onto it (the same bits in the two boxes that share it):
+   so a vertex on a grid line, a crossing at a box corner, a straight edge along a side need nothing
+   special; a curve tangent to a side line (an extremum of x or y within the merge tolerance of it) is
+   split at the tangency point instead of at its two near-coincident crossings;
 3. chains the pieces of each region inside the box (the region is on the left of its oriented edges:
    FORWARD edges of its face) from an entry on the box boundary to an exit, and closes them along the box
-   sides counter-clockwise (a Weiler-Atherton walk); pieces that never touch the box boundary form closed
+   sides counter-clockwise (a Weiler-Atherton walk; where an exit and an entry meet at one point, a
+   vertex or a tangency on a side, the walk connects them unless the box side leaving that point lies in
+   the region's angle there: two lobes touching); pieces that never touch the box boundary form closed
    loops (counter-clockwise: outer rings, clockwise: holes, given to the outer ring that contains them);
    a straight edge lying along a box side belongs to the box it has on its left;
 4. discretises the rings exactly as ``HetObject._face_cell`` does the Splitter's faces (a line's start, a
    curve by ``_curve_params`` with the same deflection) and integrates the exact area by Green's theorem
    on the pieces (:func:`features.geometry.edge_green`; box sides in closed form).
 
-Anything it cannot certify (a tangency of a curve with a side line, a curve type without a closed form or
-polynomial image, ambiguous chaining, an inconsistent walk, a point classified ON a boundary) makes the
-box *degenerate*: the caller computes that box's cells with the Splitter instead and counts the reason in
-``HetObject.cell_fallbacks``.
+Anything it cannot certify (a curve type without a closed form or polynomial image: ellipses, offsets,
+rational B-splines; a near-tangency just beyond a box corner; ambiguous chaining; two entries at one
+point; an inconsistent walk or ring orientation; a hole in no outer ring; a box centre classified ON a
+boundary) makes the box *degenerate*: the caller computes that box's cells with the Splitter instead and
+counts the reason in ``HetObject.cell_fallbacks``. Measured: no fallback on any example, on random box
+sets over them, or on the fuzz models (tests/test_cells_assembled.py).
 """
 
 from __future__ import annotations
@@ -484,7 +491,8 @@ class CellAssembler:
         return out
 
     def _region_cells(self, bx: tuple[float, ...], r: int, pieces: list[list[Any]], tol: float,
-                      deflection: float) -> list[tuple[float, tuple[NDArray[np.float64], ...]]]:
+                      deflection: float | None) -> list[tuple[list[int], tuple[NDArray[np.float64], ...]]]:
+        """The cells of region ``r`` in box ``bx`` from its oriented pieces there (see :meth:`_cell`)."""
         x0, y0, x1, y1 = bx
         W, H = x1 - x0, y1 - y0
         P = 2.0 * (W + H)
