@@ -33,14 +33,21 @@ def _example(name: str) -> HetObject:
 
 
 def _both(model: HetObject, boxes: np.ndarray) -> tuple[list, list, dict]:
-    """The assembled cells, the Splitter's, and the fallbacks of the assembled call."""
+    """The assembled cells, the Splitter's, and the fallbacks of the assembled call. The (region, box)
+    pairs where the Splitter's cells failed the polygon check (the blade's seam) are put in
+    ``model.splitter_failed`` (their reference is the polygon then, not the Splitter); the assembled
+    cells must never fail it."""
     model.cells = "splitter"
+    n0 = len(model.kernel_fallbacks)
     try:
         ref = model.box_cells_many(boxes)
     finally:
         model.cells = "assembled"
+    model.splitter_failed = set(model.kernel_fallbacks[n0:])
     before = dict(model.cell_fallbacks)
+    n1 = len(model.kernel_fallbacks)
     got = model.box_cells_many(boxes)
+    assert len(model.kernel_fallbacks) == n1, model.kernel_fallbacks[n1:]
     new = {k: v - before.get(k, 0) for k, v in model.cell_fallbacks.items() if v - before.get(k, 0)}
     return got, ref, new
 
@@ -61,13 +68,14 @@ def _curve_distance(model: HetObject, p: np.ndarray) -> np.ndarray:
 
 
 def _assert_equal_cells(model: HetObject, boxes: np.ndarray, got: list, ref: list) -> None:
-    tol_geo = model.tolerances.geometry
     assert len(got) == len(ref) == len(boxes)
     for b, cg, cr in zip(boxes, got, ref):
         side = b[2] - b[0]
         full = (b[2] - b[0]) * (b[3] - b[1])
         assert sorted({c.region for c in cg}) == sorted({c.region for c in cr}), b
         for r in {c.region for c in cr}:
+            if (r, tuple(float(v) for v in b)) in getattr(model, "splitter_failed", ()):
+                continue
             a = [c for c in cg if c.region == r]
             e = [c for c in cr if c.region == r]
             assert len(a) == len(e), (b, r)
@@ -83,14 +91,14 @@ def _assert_equal_cells(model: HetObject, boxes: np.ndarray, got: list, ref: lis
                     if (~on).any():
                         assert _curve_distance(model, ring[~on]).max() <= 1e-9 * side, (b, r)
                     # crossing points (on the boundary, not corners) are on the curves and are the
-                    # Splitter's, within OCCT's intersection accuracy
+                    # Splitter's (within 1e-9 of the side: 3e-12 at worst, measured)
                     corner = (np.isin(ring[:, 0], b[[0, 2]]) & np.isin(ring[:, 1], b[[1, 3]]))
                     cross = ring[on & ~corner]
                     if len(cross):
                         assert _curve_distance(model, cross).max() <= 1e-9 * side, (b, r)
                         theirs = np.vstack([g for c in e for g in c.rings])
                         dist = np.min(np.hypot(*(cross[:, None, :] - theirs[None, :, :]).transpose(2, 0, 1)), axis=1)
-                        assert dist.max() <= tol_geo, (b, r, dist.max())
+                        assert dist.max() <= 1e-9 * side, (b, r, dist.max())
 
 
 def _assert_shared_sides_agree(cells: list, boxes: np.ndarray) -> None:
@@ -128,7 +136,7 @@ def test_assembled_cells_equal_the_splitter_cells_on_the_examples(name, levels):
         assert not fb, fb
         _assert_equal_cells(model, boxes, got, ref)
         _assert_shared_sides_agree(got, boxes)
-        assert not model.kernel_fallbacks or name == "turbine_blade"  # the Splitter's seam failures
+        assert not model.splitter_failed or name == "turbine_blade"  # the Splitter's seam failures
 
 
 @pytest.mark.parametrize("name", ["paper_h2", "turbine_blade", "fibre_cell", "twin_part"])
