@@ -6,11 +6,15 @@ not import ``meshing`` (tests/test_layers.py), so the :class:`Cell`, :class:`Cur
 meaning of ``meshing.protocol``'s (duck-typed), and box states are the plain ints of ``BoxState``.
 
 Costs (2-core machine, see the H2 report): ``classify_boxes`` settles most boxes with shapely
-(STRtree over a fine boundary discretisation); doubtful boxes cost one OCCT Common per candidate region
-(~1 ms); ``box_cells`` costs one Common per region whose bounding box meets the box. Many boxes at once
-(``box_cells_many``, and four or more doubtful boxes of one ``classify_boxes`` call) cost ONE OCCT
-Splitter of the candidate regions by the box sides (about 1.5 ms per box on the turbine blade's B-spline
-faces, a few ms fixed); the Commons remain its fallback.
+(STRtree over a fine boundary discretisation). Cut boxes' cells and the doubtful boxes of
+``classify_boxes`` come by default (``cells="assembled"``) from :mod:`features.cells`: the region edges
+cut at their crossings with the box sides (closed forms, bisection on B-splines, cached per grid line)
+and closed along the sides, no Boolean (~0.1 ms per box on the turbine blade, against ~1.5 ms for the
+Splitter's faces and their walk). Boxes it cannot certify, and every box with ``cells="splitter"`` (the
+paper-faithful reference), go to OCCT: many boxes at once (``box_cells_many``, and four or more doubtful
+boxes of one ``classify_boxes`` call) cost ONE Splitter of the candidate regions by the box sides (about
+1.5 ms per box on the turbine blade's B-spline faces, a few ms fixed), with one Common per region and box
+(~1 ms) as its fallback.
 """
 
 from __future__ import annotations
@@ -99,6 +103,9 @@ def _signed_area(ring: NDArray[np.float64]) -> float:
     x, y = ring[:, 0], ring[:, 1]
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
 
+
+CELL_METHODS = ("assembled", "splitter")
+"""Values of ``HetObject.cells``."""
 
 MIN_SIZE = 1e3 * 1e-7
 """Smallest model size accepted: a thousand times OCCT's absolute Precision::Confusion (1e-7)."""
@@ -194,9 +201,20 @@ class HetObject:
         named_source_edges: Mapping[str, Sequence[TopoDS_Edge]] | None = None,
         name: str = "model",
         description: str = "",
+        cells: str = "assembled",
     ) -> None:
         if not (len(regions) == len(functions) == len(region_names)) or not regions:
             raise ModelError(f"model {name!r}: needs as many functions and names as regions (at least one)")
+        if cells not in CELL_METHODS:
+            raise ModelError(f"model {name!r}: cells must be one of {CELL_METHODS}, got {cells!r}")
+        self.cells = cells
+        """How cut boxes get their cells: ``"assembled"`` (:mod:`features.cells`: the region edges cut at
+        their crossings with the box sides and closed along them, no Boolean; degenerate boxes by the
+        Splitter) or ``"splitter"`` (one OCCT Splitter of the regions by the box sides per call, the
+        paper-faithful reference)."""
+        self.cell_fallbacks: dict[str, int] = {}
+        """Boxes the assembled cells left to the Splitter, by reason (see :mod:`features.cells`)."""
+        self._assembler: Any = None
         self.name = name
         self.description = description
         self._regions = tuple(regions)
@@ -568,16 +586,33 @@ class HetObject:
         boxes) or fails."""
         B = [tuple(float(v) for v in x) for x in boxes]
         cands = [self._candidates(x) for x in B]
-        per = self._split_many(B, cands)
-        if per is None:
-            return None
+        areas: list[dict[int, float] | None] = [None] * len(B)
+        if self.cells == "assembled":  # the assembled cells' areas (no Boolean); the Splitter for the rest
+            for i, cells in enumerate(self._assembled(B, cands, rings=False)):
+                if cells is not None:
+                    d: dict[int, float] = {}
+                    for cl in cells:
+                        d[cl.region] = d.get(cl.region, 0.0) + cl.area
+                    areas[i] = d
+        todo = [i for i, a in enumerate(areas) if a is None]
+        per = None
+        if todo and self.split_boxes and len(todo) >= 4:
+            per = self._split_many([B[i] for i in todo], [cands[i] for i in todo])
+            if per is None:
+                return None
+        for k, i in enumerate(todo):
+            if per is None:
+                faces = {r: self._common_in_box(_box_face(B[i]), B[i], r) for r in cands[i]}
+            else:
+                faces = per[k]
+            areas[i] = {r: sum(face_area(f, self._curve_images) for f in faces.get(r, [])) for r in cands[i]}
         tiny = self._tol.area
         out = []
-        for (x0, y0, x1, y1), c, faces in zip(B, cands, per):
+        for (x0, y0, x1, y1), c, ar in zip(B, cands, areas):
             full = (x1 - x0) * (y1 - y0)
             found = []
             for r in c:
-                a = sum(face_area(f, self._curve_images) for f in faces.get(r, []))
+                a = ar.get(r, 0.0)  # type: ignore[union-attr]
                 if a > tiny:
                     found.append((r, a))
             if not found:
@@ -662,7 +697,8 @@ class HetObject:
             state[flat] = fs
             region[flat] = fr
         occt = np.nonzero(doubtful & curved_near)[0]
-        split = self._exact_box_states_split(b[occt]) if self.split_boxes and occt.size >= 4 else None
+        split = (self._exact_box_states_split(b[occt])
+                 if (self.cells == "assembled" and occt.size) or (self.split_boxes and occt.size >= 4) else None)
         for k, i in enumerate(occt):
             s, r = split[k] if split is not None else self._exact_box_state(tuple(float(v) for v in b[i]))
             state[i] = s
@@ -764,7 +800,9 @@ class HetObject:
         return area, tuple(rings)
 
     def box_cells(self, box: NDArray[np.float64]) -> list[Cell]:
-        """Cells of box ``[x0, y0, x1, y1]``: OCCT Common of the box face with each candidate region.
+        """Cells of box ``[x0, y0, x1, y1]``: OCCT Common of the box face with each candidate region
+        (with ``cells="assembled"``, the default: :mod:`features.cells`, the Commons only if it cannot
+        certify the box).
 
         Each cell: its region, its exact area (GProp) and its rings (exterior CCW, holes CW, ``(p, 2)``
         each, curved edges discretised with deflection 1e-3 of the box side). Cells with an area below
@@ -778,6 +816,10 @@ class HetObject:
         ``kernel_fallbacks`` and logged.
         """
         bx = tuple(float(v) for v in np.asarray(box, dtype=float).reshape(4))
+        if self.cells == "assembled":
+            got = self._assembled([bx], [self._candidates(bx)])[0]
+            if got is not None:
+                return got
         bf = _box_face(bx)
         cells = []
         for r in self._candidates(bx):
@@ -792,9 +834,67 @@ class HetObject:
         on the turbine blade's B-spline faces). If a batched Boolean fails, that region's boxes are done
         one by one, so a kernel failure still names its box. With ``split_boxes`` (the default) the faces
         come instead from ONE Splitter of all candidate regions by the box sides (:meth:`_split_many`,
-        about 3x faster again); the Commons above are its fallback."""
+        about 3x faster again); the Commons above are its fallback.
+
+        With ``cells="assembled"`` (the default) the cells come from :mod:`features.cells` instead (no
+        Boolean; the same cells, areas to ~1e-13 of the box area, and the same polygon check), and only
+        the boxes it cannot certify go the way above (counted in ``cell_fallbacks``)."""
         B = [tuple(float(v) for v in b) for b in np.asarray(boxes, dtype=float).reshape(-1, 4)]
         cands = [self._candidates(b) for b in B]
+        if self.cells != "assembled":
+            return self._splitter_cells(B, cands)
+        got = self._assembled(B, cands)
+        todo = [i for i, g in enumerate(got) if g is None]
+        if todo:
+            for i, cells in zip(todo, self._splitter_cells([B[i] for i in todo], [cands[i] for i in todo])):
+                got[i] = cells
+        return got  # type: ignore[return-value]
+
+    def _assembler_for(self) -> Any:
+        if self._assembler is None:
+            from features.cells import CellAssembler
+
+            self._assembler = CellAssembler(self._edges, self._adaptors, self._ends, self._edge_regions,
+                                            self._curve_images, self._tol.merge, self._tol.size, _curve_params,
+                                            self._point_in)
+        return self._assembler
+
+    def _point_in(self, r: int, x: float, y: float) -> bool | None:
+        """Whether ``(x, y)`` is IN region ``r`` (True), OUT (False) or ON its boundary (None), exactly."""
+        cls, (ox, oy, xx, xy, yx, yy) = self._classifier(r)
+        st = cls.Perform(gp_Pnt2d((x - ox) * xx + (y - oy) * xy, (x - ox) * yx + (y - oy) * yy))
+        if st == TopAbs_IN:
+            return True
+        if st == TopAbs_ON:
+            return None
+        return False
+
+    def _assembled(self, B: list[tuple[float, ...]], cands: list[list[int]], rings: bool = True
+                   ) -> list[list[Cell] | None]:
+        """The cells of boxes ``B`` by :class:`features.cells.CellAssembler` (each checked against the
+        region's polygon like the Splitter's); ``None`` for a box it cannot certify (counted by reason in
+        ``cell_fallbacks``)."""
+        asm = self._assembler_for()
+        asm.prefetch(B)
+        defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), self._tol.geometry) if rings else None for b in B]
+        out: list[list[Cell] | None] = []
+        for b, c, per in zip(B, cands, asm.cells_many(B, cands, defl)):
+            if isinstance(per, str):
+                self.cell_fallbacks[per] = self.cell_fallbacks.get(per, 0) + 1
+                log.debug("model %r: box %s: assembled cells not certified (%s); the Splitter instead",
+                          self.name, b, per)
+                out.append(None)
+                continue
+            cells: list[Cell] = []
+            for r in c:
+                got = [Cell(region=r, area=a, rings=rg) for a, rg in per[r] if a >= self._tol.area]
+                cells.extend(self._checked(b, r, got) if rings else got)
+            out.append(cells)
+        return out
+
+    def _splitter_cells(self, B: list[tuple[float, ...]], cands: list[list[int]]) -> list[list[Cell]]:
+        """:meth:`box_cells_many` by the Splitter (``cells="splitter"``, and the boxes the assembled cells
+        leave to it)."""
         split = self._split_many(B, cands) if self.split_boxes and len(B) > 1 else None
         per: list[dict[int, list[TopoDS_Face]]] = split if split is not None else [{} for _ in B]
         faces = [_box_face(b) for b in B] if split is None else []
@@ -1023,6 +1123,12 @@ class HetObject:
             if a < self._tol.area:
                 continue
             got.append(Cell(region=r, area=a, rings=rings))
+        return self._checked(bx, r, got)
+
+    def _checked(self, bx: tuple[float, ...], r: int, got: list[Cell]) -> list[Cell]:
+        """``got``, the cells of region ``r`` in box ``bx``, checked against the region's polygon (see
+        :meth:`box_cells`): replaced by the fine polygon's cells when the areas disagree."""
+        side = max(bx[2] - bx[0], bx[3] - bx[1])
         expected = shapely.clip_by_rect(self._check_piece(r, bx), *bx)
         bound = 4.0 * self._check_chord * (expected.length + 4.0 * side) + self._tol.area
         if abs(sum(c.area for c in got) - expected.area) > bound:
