@@ -25,6 +25,14 @@ the test fails (points near a centre of curvature, where many sites are nearly e
 with more sites, then recomputed by brute force over all segments. Splitting the long segments keeps
 ``h`` local: with the longest SEGMENT as ``h`` (before), B-spline polylines whose segment lengths vary
 thirty-fold failed the test for most points near the curve.
+
+The k-d tree query is most of that cost (about 0.5 us per point for K = 3 on 2.7k sites), and the
+points asked for are dense (quadrant samples, element lattices, nodes: tens of points per 0.1 mm on the
+turbine blade). So the index keeps a uniform grid of cells (:class:`_CellGrid`, side 2 ``h``), each
+cell with the few segments that can be nearest to any of its points, certified once per cell by the
+same site argument at the cell's centre; a point in a built cell costs a table look-up and the exact
+distances to those segments (the same arithmetic again, so the same bits). Points outside the grid,
+in cells that fail the certificate or have many candidates go to the tree as above.
 """
 
 from __future__ import annotations
@@ -51,6 +59,11 @@ _MAX_SITES_PER_SEGMENT = 8  # ... unless that makes more than 8 x (segments) pie
 _SPLIT_RATIO = 3.0  # ... and only if the longest segment is longer than this x the step
 _BRUTE_MAX_SEGMENTS = 32  # below this, brute force is faster than the tree
 _CHUNK = 1 << 16
+_GRID_STEP = 2.0  # side of a cell of the candidate grid / h
+_GRID_MARGIN = 0.1  # the grid covers the vertices' bounding box grown by this x its larger side
+_GRID_MAX_CELLS = 1 << 20  # ... in at most about this many cells (coarser cells if needed)
+_GRID_K = 32  # nearest sites examined at a new cell's centre
+_GRID_WIDTHS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # candidate lists padded to these lengths; longer -> the tree path
 
 
 # ----------------------------------------------------------------------------------------- distances
@@ -143,6 +156,7 @@ class _PolylineIndex:
         self._tree: Any = None
         self._sites: NDArray[np.float64] | None = None
         self._site_adj: NDArray[np.int64] | None = None
+        self._grid: _CellGrid | None = None
         self.h = self.h_segments  # set to the longest piece (plus margin) when the sites are built
 
     def _build_sites(self) -> None:
@@ -183,10 +197,12 @@ class _PolylineIndex:
             # sliding-midpoint tree: several times faster than the balanced default on curve vertices
             self._build_sites()
             self._tree = cKDTree(self._sites, leafsize=64, balanced_tree=False, compact_nodes=False)
+        if self._grid is None:
+            self._grid = _CellGrid(self)
         out = np.empty(n)
         for s in range(0, n, _CHUNK):
             p = points[s : s + _CHUNK]
-            out[s : s + len(p)] = np.sqrt(self._tree_sq(p))
+            out[s : s + len(p)] = np.sqrt(self._grid.sq(p))
         return out
 
     def _tree_sq(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -216,6 +232,138 @@ class _PolylineIndex:
                 return dc2
         dc2[todo] = _brute_sq(p[todo], self.A, self.B)
         return dc2
+
+
+class _CellGrid:
+    """Candidate segments per cell of a uniform grid, for :class:`_PolylineIndex` (module docstring).
+
+    A cell of side ``w`` (``_GRID_STEP`` x ``h``, coarser if the grid would have more than
+    ``_GRID_MAX_CELLS`` cells), centre ``c``, half diagonal ``r`` (with a rounding margin), is built the
+    first time a point falls in it: with ``d_c`` the distance from ``c`` to the nearest of the segments of
+    its ``_GRID_K`` nearest sites, every point ``p`` of the cell has ``d(p) <= d_c + r``, and a segment
+    that is nearest to ``p`` (or within rounding of it) has ``d(c, s) <= d(p, s) + r <= d_c + 2 r =: T``.
+    Such a segment has a site within ``sqrt(T^2 + h^2 / 4)`` of ``c`` (as in the module docstring); if
+    the ``_GRID_K``-th site is farther, the examined segments with ``d(c, s) <= T`` (margins of 1e-9
+    relative and 1e-12 of the coordinates) are all the candidates the cell's points need. A point's
+    distance is then the minimum over its cell's candidates, with the arithmetic of the brute force: the
+    same bits. Cells that fail the test, have more than ``_GRID_WIDTHS[-1]`` candidates or lie outside
+    the grid (and NaN points) go to :meth:`_PolylineIndex._tree_sq`. The cells persist: later calls
+    near the same points only look them up (measured on the turbine blade's two B-spline profiles,
+    754k points of one mesh: 550 ms by the tree, 230 ms with the grid built on the way, 140 ms warm).
+
+    Dense table ``(ny * nx,)`` int32: ``-1`` not built, ``-2`` tree path, else ``row * 16 + class``:
+    the cell's candidates are ``self._cand[class][row]``, padded with repeats to
+    ``_GRID_WIDTHS[class]``.
+    """
+
+    def __init__(self, index: "_PolylineIndex") -> None:
+        self.index = index
+        V = index.V
+        lo, hi = V.min(axis=0), V.max(axis=0)
+        ext = float((hi - lo).max())
+        margin = _GRID_MARGIN * ext
+        wx, wy = float(hi[0] - lo[0]) + 2.0 * margin, float(hi[1] - lo[1]) + 2.0 * margin
+        w = max(_GRID_STEP * index.h, math.sqrt(wx * wy / _GRID_MAX_CELLS))
+        self.enabled = bool(ext > 0.0 and w > 0.0 and math.isfinite(w))
+        if not self.enabled:
+            return
+        self.w = w
+        self.x0, self.y0 = float(lo[0]) - margin, float(lo[1]) - margin
+        self.nx, self.ny = int(math.ceil(wx / w)) + 1, int(math.ceil(wy / w)) + 1
+        coord = max(abs(self.x0), abs(self.y0), abs(self.x0 + self.nx * w), abs(self.y0 + self.ny * w))
+        self.abs_eps = 1e-12 * coord
+        self.r = 0.5 * math.sqrt(2.0) * w * (1.0 + 1e-6) + self.abs_eps
+        self.table = np.full(self.nx * self.ny, -1, dtype=np.int32)
+        self._cand = [np.zeros((0, k), dtype=np.int64) for k in _GRID_WIDTHS]
+        self._n = [0] * len(_GRID_WIDTHS)
+
+    def _cells(self, p: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Cell index ``(n,)`` of each point and whether it lies in the grid ``(n,)``."""
+        gx = np.floor((p[:, 0] - self.x0) * (1.0 / self.w))
+        gy = np.floor((p[:, 1] - self.y0) * (1.0 / self.w))
+        valid = (gx >= 0.0) & (gx < self.nx) & (gy >= 0.0) & (gy < self.ny)  # False for NaN
+        cell = np.where(valid, gy * self.nx + gx, 0.0).astype(np.int64)
+        return cell, valid
+
+    def _build(self, cells: NDArray[np.int64]) -> None:
+        """Candidates of the distinct, not yet built ``cells`` ``(c,)`` (see the class docstring)."""
+        ix = self.index
+        assert ix._tree is not None and ix._site_adj is not None
+        cy, cx = np.divmod(cells, self.nx)
+        c = np.stack([self.x0 + (cx + 0.5) * self.w, self.y0 + (cy + 0.5) * self.w], axis=1)
+        k = min(_GRID_K, len(ix._sites))
+        rk, site = ix._tree.query(c, k=k, workers=1)
+        if k == 1:
+            rk, site = rk[:, None], site[:, None]
+        seg = np.sort(ix._site_adj[site].reshape(len(c), -1), axis=1)
+        # the distinct (cell, segment) pairs (sites on one segment repeat it), in row order
+        first_of = np.ones(seg.shape, dtype=bool)
+        first_of[:, 1:] = seg[:, 1:] != seg[:, :-1]
+        row, col = np.nonzero(first_of)
+        sg = seg[row, col]
+        t = ix.seg
+        dx = c[row, 0] - t.ax[sg]
+        dy = c[row, 1] - t.ay[sg]
+        u = (dx * t.ex[sg] + dy * t.ey[sg]) * t.inv_ll[sg]
+        np.clip(u, 0.0, 1.0, out=u)
+        dx -= u * t.ex[sg]
+        dy -= u * t.ey[sg]
+        d2 = dx * dx + dy * dy
+        start = np.flatnonzero(np.r_[True, row[1:] != row[:-1]])  # every cell has pairs
+        dc = np.sqrt(np.minimum.reduceat(d2, start))
+        T = (dc + 2.0 * self.r) * (1.0 + 1e-9) + self.abs_eps
+        need = np.sqrt(T * T + 0.25 * ix.h * ix.h) * (1.0 + 1e-9) + self.abs_eps
+        ok = rk[:, -1] > need if k < len(ix._sites) else np.ones(len(c), dtype=bool)
+        keep = d2 <= (T * T)[row]
+        row, sg = row[keep], sg[keep]
+        cnt = np.bincount(row, minlength=len(c))
+        first = np.cumsum(cnt) - cnt
+        pos = np.arange(len(row)) - first[row]
+        slot = np.full(len(c), -2, dtype=np.int32)
+        lo = 0
+        for j, width in enumerate(_GRID_WIDTHS):
+            mine = np.flatnonzero(ok & (cnt > lo) & (cnt <= width))
+            lo = width
+            if len(mine) == 0:
+                continue
+            tab = np.repeat(sg[first[mine]][:, None], width, axis=1)  # padded with the first
+            local = np.full(len(c), -1, dtype=np.int64)
+            local[mine] = np.arange(len(mine))
+            sel = local[row] >= 0
+            tab[local[row[sel]], pos[sel]] = sg[sel]
+            n0 = self._n[j]
+            if n0 + len(mine) > len(self._cand[j]):
+                grown = np.empty((max(2 * len(self._cand[j]), n0 + len(mine), 256), width), dtype=np.int64)
+                grown[:n0] = self._cand[j][:n0]
+                self._cand[j] = grown
+            self._cand[j][n0 : n0 + len(mine)] = tab
+            self._n[j] = n0 + len(mine)
+            slot[mine] = ((n0 + np.arange(len(mine))) * 16 + j).astype(np.int32)
+        self.table[cells] = slot
+
+    def sq(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Squared distances ``(n,)`` of ``p`` ``(n, 2)``, bit for bit those of the brute force."""
+        ix = self.index
+        if not self.enabled:
+            return ix._tree_sq(p)
+        cell, valid = self._cells(p)
+        slot = np.where(valid, self.table[cell], -2)
+        new = slot == -1
+        if new.any():
+            self._build(np.unique(cell[new]))
+            slot = np.where(valid, self.table[cell], -2)
+        out = np.empty(len(p))
+        cls = slot & 15
+        row = slot >> 4
+        good = slot >= 0
+        for j, width in enumerate(_GRID_WIDTHS):
+            sel = np.flatnonzero(good & (cls == j))
+            if len(sel):
+                out[sel] = _cand_sq(p[sel], ix.seg, self._cand[j][row[sel]])
+        rest = np.flatnonzero(~good)
+        if len(rest):
+            out[rest] = ix._tree_sq(p[rest])
+        return out
 
 
 def polyline_distances(points: ArrayLike, paths: Sequence[ArrayLike]) -> NDArray[np.float64]:

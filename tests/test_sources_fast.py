@@ -1,5 +1,6 @@
-"""The k-d tree path of polyline distances (features/sources.py, ``_PolylineIndex``): sites on long
-segments, the certification test, and equality with brute force and with independent references."""
+"""The k-d tree and candidate-grid paths of polyline distances (features/sources.py, ``_PolylineIndex``,
+``_CellGrid``): sites on long segments, the certification tests, and equality with brute force (bit for
+bit) and with independent references."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ import numpy as np
 import pytest
 import shapely
 
+import features.sources as _fs
 from features.sources import (
     _KS,
+    _CellGrid,
     Source,
     _brute_sq,
     _cand_sq,
@@ -200,3 +203,115 @@ def test_all_zero_length_segments() -> None:
     d = idx.distances(pts)
     np.testing.assert_array_equal(d, _brute(pts, idx))
     np.testing.assert_allclose(d, np.hypot(pts[:, 0] - 1.0, pts[:, 1] - 2.0), rtol=1e-15)
+
+
+# ------------------------------------------------------------------------------ the candidate grid
+
+
+def _argmin_segments(pts: np.ndarray, idx: _PolylineIndex) -> tuple[np.ndarray, np.ndarray]:
+    """Brute force, segment by segment: the minimum squared distance ``(n,)`` and the set of segments
+    ``(n, m)`` bool that attain it (ties)."""
+    d = np.stack([_cand_sq(pts, idx.seg, np.full((len(pts), 1), i)) for i in range(len(idx.A))], axis=1)
+    best = d.min(axis=1)
+    return best, d == best[:, None]
+
+
+@pytest.mark.parametrize("make, tol", [(_blade_like_spline, 1e-4), (_s_curve, None)])
+def test_grid_equals_brute_force_cold_and_warm(make, tol) -> None:
+    """The grid path (cells built on the way, then looked up) gives the brute force's bits, on points
+    near and far, in one call and in many small calls, and whatever the order of the calls."""
+    src = Source(make(), [1.0, 0.0], tolerance=tol)
+    v = src.paths[0]
+    size = float(np.ptp(v, axis=0).max())
+    pts = _query_points(v, size, 11)
+    far = np.random.default_rng(2).uniform(-20 * size, 20 * size, (500, 2))  # outside the grid
+    pts = np.concatenate([pts, far])
+    idx = _PolylineIndex(src.paths)
+    ref = _brute(pts, idx)
+    cold = idx.distances(pts)
+    grid = idx._grid
+    assert isinstance(grid, _CellGrid) and grid.enabled
+    built = grid.table >= 0
+    assert built.sum() > 100  # the fast path was used
+    np.testing.assert_array_equal(cold, ref)
+    np.testing.assert_array_equal(idx.distances(pts), ref)  # warm: the same cells looked up
+    # many small calls in another order, on a fresh index
+    idx2 = _PolylineIndex(src.paths)
+    perm = np.random.default_rng(3).permutation(len(pts))
+    out = np.empty(len(pts))
+    for s in range(0, len(pts), 97):
+        out[perm[s : s + 97]] = idx2.distances(pts[perm[s : s + 97]])
+    np.testing.assert_array_equal(out, ref)
+
+
+def test_grid_cells_hold_the_nearest_segment_of_every_point() -> None:
+    """For built cells: every point of the cell (random inside, its corners, points on its sides and
+    a hair outside them, where the cell of a point is decided by rounding) has a brute-force nearest
+    segment among the cell's candidates."""
+    src = Source(_blade_like_spline(), [1.0, 0.0], tolerance=1e-4)
+    idx = _PolylineIndex(src.paths)
+    v = src.paths[0]
+    rng = np.random.default_rng(7)
+    idx.distances(v[rng.integers(0, len(v), 300)] + rng.normal(0.0, 0.3, (300, 2)))
+    g = idx._grid
+    cells = np.flatnonzero(g.table >= 0)
+    cells = cells[rng.permutation(len(cells))[:120]]
+    cy, cx = np.divmod(cells, g.nx)
+    x0, y0 = g.x0 + cx * g.w, g.y0 + cy * g.w
+    u = np.concatenate([rng.uniform(0, 1, (20, 2)), [[0, 0], [1, 0], [0, 1], [1, 1], [0.5, 0], [0, 0.5]]])
+    u = np.concatenate([u, u * (1 + 1e-13) - 0.5e-13])
+    pts = (np.stack([x0, y0], 1)[:, None, :] + g.w * u[None]).reshape(-1, 2)
+    owner = np.repeat(cells, len(u))
+    cell, valid = g._cells(pts)
+    assert valid.all()
+    best, ties = _argmin_segments(pts, idx)
+    for j in range(len(pts)):
+        slot = g.table[cell[j]]
+        if slot < 0:
+            continue
+        cand = g._cand[slot & 15][slot >> 4]
+        assert ties[j, cand].any(), (j, owner[j], cell[j])
+    np.testing.assert_array_equal(idx.distances(pts), np.sqrt(best))
+
+
+def test_grid_fallbacks_keep_the_bits(monkeypatch) -> None:
+    """Cells that fail the certificate (few sites examined), cells with more candidates than the widest
+    list, and a grid coarsened by the cell cap all fall back to the tree or stay exact."""
+    src = Source(_s_curve(), [1.0, 0.0])
+    v = src.paths[0]
+    pts = _query_points(v, 4.0, 13)
+    ref = _brute(pts, _PolylineIndex(src.paths))
+    for name, value in (("_GRID_K", 2), ("_GRID_WIDTHS", (2,)), ("_GRID_MAX_CELLS", 64)):
+        with monkeypatch.context() as mp:
+            mp.setattr(_fs, name, value)
+            idx = _PolylineIndex(src.paths)
+            np.testing.assert_array_equal(idx.distances(pts), ref)
+            np.testing.assert_array_equal(idx.distances(pts[::-1]), ref[::-1])
+            t = idx._grid.table
+            if name != "_GRID_MAX_CELLS":
+                assert (t == -2).any()  # some cells went to the tree path
+            else:
+                assert idx._grid.nx * idx._grid.ny <= 4 * 64
+
+
+def test_grid_on_the_turbine_blade_sources() -> None:
+    """The example's two B-spline profiles (742 and 712 segments): grid == brute force on points in
+    and around the coating, and the Source's distances are these."""
+    from exload import example
+
+    mod = example("turbine_blade", "sources_fast")
+    graded = mod.model.region_functions[0]
+    rng = np.random.default_rng(17)
+    for src in graded.sources:
+        assert len(src.paths) == 1 and len(src.paths[0]) > 500
+        v = src.paths[0]
+        idx = _PolylineIndex(src.paths)
+        pts = np.concatenate([
+            v[rng.integers(0, len(v), 4000)] + rng.normal(0.0, 0.4, (4000, 2)),
+            v[rng.integers(0, len(v), 1000)] + rng.normal(0.0, 1e-4, (1000, 2)),
+            rng.uniform(v.min(0) - 5, v.max(0) + 5, (1000, 2)),
+        ])
+        ref = _brute(pts, idx)
+        np.testing.assert_array_equal(idx.distances(pts), ref)
+        np.testing.assert_array_equal(src.distances(pts), ref)
+        assert (idx._grid.table >= 0).sum() > 1000
