@@ -62,7 +62,10 @@ _CHUNK = 1 << 16
 _GRID_STEP = 2.0  # side of a cell of the candidate grid / h
 _GRID_MARGIN = 0.1  # the grid covers the vertices' bounding box grown by this x its larger side
 _GRID_MAX_CELLS = 1 << 20  # ... in at most about this many cells (coarser cells if needed)
-_GRID_K = 32  # nearest sites examined at a new cell's centre
+_GRID_K = 32  # nearest sites examined at a new cell's centre (where its coarse cell has no list)
+_GRID_COARSE = 4  # a coarse cell is this many cells wide
+_GRID_K_COARSE = 128  # nearest sites examined at a coarse cell's centre
+_GRID_COARSE_MAX = 256  # at most this many candidates in a coarse cell's list
 _GRID_WIDTHS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # candidate lists padded to these lengths; longer -> the tree path
 
 
@@ -248,8 +251,16 @@ class _CellGrid:
     distance is then the minimum over its cell's candidates, with the arithmetic of the brute force: the
     same bits. Cells that fail the test, have more than ``_GRID_WIDTHS[-1]`` candidates or lie outside
     the grid (and NaN points) go to :meth:`_PolylineIndex._tree_sq`. The cells persist: later calls
-    near the same points only look them up (measured on the turbine blade's two B-spline profiles,
-    754k points of one mesh: 550 ms by the tree, 230 ms with the grid built on the way, 140 ms warm).
+    near the same points only look them up.
+
+    Cells are built from COARSE cells (``_GRID_COARSE`` cells wide, the same test with their larger
+    half diagonal ``R`` and ``_GRID_K_COARSE`` sites): a coarse cell's list holds every segment that can
+    be nearest to a point within ``R`` of its centre, so it holds a cell's (the cell lies in it), and the
+    cell's list is that list filtered by the cell's own test, without a tree query. A coarse cell that
+    fails its test (or has more than ``_GRID_COARSE_MAX`` candidates) leaves its cells to the tree query
+    above. Measured on the turbine blade's two B-spline profiles, the 754k distance evaluations of one
+    mesh: 550 ms by the tree alone; 185 ms with cells built from the tree, 165 ms with coarse cells;
+    115-120 ms when the cells are built already (a second mesh of the same model).
 
     Dense table ``(ny * nx,)`` int32: ``-1`` not built, ``-2`` tree path, else ``row * 16 + class``:
     the cell's candidates are ``self._cand[class][row]``, padded with repeats to
@@ -276,6 +287,13 @@ class _CellGrid:
         self.table = np.full(self.nx * self.ny, -1, dtype=np.int32)
         self._cand = [np.zeros((0, k), dtype=np.int64) for k in _GRID_WIDTHS]
         self._n = [0] * len(_GRID_WIDTHS)
+        self.ncx = -(-self.nx // _GRID_COARSE)
+        self.ncy = -(-self.ny // _GRID_COARSE)
+        self.R = 0.5 * math.sqrt(2.0) * _GRID_COARSE * w * (1.0 + 1e-6) + self.abs_eps
+        self._ctable = np.full(self.ncx * self.ncy, -1, dtype=np.int64)
+        self._cstart = np.zeros(0, dtype=np.int64)
+        self._ccount = np.zeros(0, dtype=np.int64)
+        self._cseg = np.zeros(0, dtype=np.int64)
 
     def _cells(self, p: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         """Cell index ``(n,)`` of each point and whether it lies in the grid ``(n,)``."""
@@ -285,23 +303,34 @@ class _CellGrid:
         cell = np.where(valid, gy * self.nx + gx, 0.0).astype(np.int64)
         return cell, valid
 
-    def _build(self, cells: NDArray[np.int64]) -> None:
-        """Candidates of the distinct, not yet built ``cells`` ``(c,)`` (see the class docstring)."""
+    def _tree_pairs(
+        self, c: NDArray[np.float64], k: int
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+        """The distinct (centre row, segment) pairs ``(q,)``, ``(q,)`` of the ``k`` nearest sites of each
+        centre ``c`` ``(c, 2)`` (rows in order; a site on one segment repeats it), and the distance of
+        the ``k``-th site ``(c,)`` (``inf`` if ``k`` covers all the sites)."""
         ix = self.index
         assert ix._tree is not None and ix._site_adj is not None
-        cy, cx = np.divmod(cells, self.nx)
-        c = np.stack([self.x0 + (cx + 0.5) * self.w, self.y0 + (cy + 0.5) * self.w], axis=1)
-        k = min(_GRID_K, len(ix._sites))
+        k = min(k, len(ix._sites))
         rk, site = ix._tree.query(c, k=k, workers=1)
         if k == 1:
             rk, site = rk[:, None], site[:, None]
         seg = np.sort(ix._site_adj[site].reshape(len(c), -1), axis=1)
-        # the distinct (cell, segment) pairs (sites on one segment repeat it), in row order
         first_of = np.ones(seg.shape, dtype=bool)
         first_of[:, 1:] = seg[:, 1:] != seg[:, :-1]
         row, col = np.nonzero(first_of)
-        sg = seg[row, col]
-        t = ix.seg
+        far = rk[:, -1] if k < len(ix._sites) else np.full(len(c), np.inf)
+        return row, seg[row, col], far
+
+    def _filter(
+        self, c: NDArray[np.float64], row: NDArray[np.int64], sg: NDArray[np.int64], r: float
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+        """Of the pairs (row, segment) (rows in increasing order), the segments that can be
+        nearest to a point within ``r`` of the centre ``c[row]``: ``d(c, s) <= d_c + 2 r`` (with
+        margins), ``d_c`` the smallest ``d(c, s)`` of the centre's pairs. Also ``sqrt(T^2 + h^2 / 4)``
+        ``(c,)`` with that bound ``T`` (``inf`` for a centre without pairs): a centre's pairs hold every
+        such segment if they hold every site within that distance (the certificate)."""
+        t = self.index.seg
         dx = c[row, 0] - t.ax[sg]
         dy = c[row, 1] - t.ay[sg]
         u = (dx * t.ex[sg] + dy * t.ey[sg]) * t.inv_ll[sg]
@@ -309,13 +338,68 @@ class _CellGrid:
         dx -= u * t.ex[sg]
         dy -= u * t.ey[sg]
         d2 = dx * dx + dy * dy
-        start = np.flatnonzero(np.r_[True, row[1:] != row[:-1]])  # every cell has pairs
+        is_start = np.r_[True, row[1:] != row[:-1]]
+        start = np.flatnonzero(is_start)
         dc = np.sqrt(np.minimum.reduceat(d2, start))
-        T = (dc + 2.0 * self.r) * (1.0 + 1e-9) + self.abs_eps
-        need = np.sqrt(T * T + 0.25 * ix.h * ix.h) * (1.0 + 1e-9) + self.abs_eps
-        ok = rk[:, -1] > need if k < len(ix._sites) else np.ones(len(c), dtype=bool)
-        keep = d2 <= (T * T)[row]
+        T = (dc + 2.0 * r) * (1.0 + 1e-9) + self.abs_eps
+        h = self.index.h
+        need = np.full(len(c), np.inf)
+        need[row[start]] = np.sqrt(T * T + 0.25 * h * h) * (1.0 + 1e-9) + self.abs_eps
+        keep = d2 <= (T * T)[np.cumsum(is_start) - 1]
+        return row[keep], sg[keep], need
+
+    def _coarse(self, parents: NDArray[np.int64]) -> None:
+        """Candidates (``_cstart``, ``_ccount`` into ``_cseg``) of the distinct, not yet built coarse
+        cells ``parents`` (side ``_GRID_COARSE`` x ``w``), from the tree."""
+        f = _GRID_COARSE * self.w
+        cy, cx = np.divmod(parents, self.ncx)
+        c = np.stack([self.x0 + (cx + 0.5) * f, self.y0 + (cy + 0.5) * f], axis=1)
+        row, sg, far = self._tree_pairs(c, _GRID_K_COARSE)
+        row, sg, need = self._filter(c, row, sg, self.R)
+        cnt = np.bincount(row, minlength=len(c))
+        ok = (far > need) & (cnt <= _GRID_COARSE_MAX)
+        keep = ok[row]
         row, sg = row[keep], sg[keep]
+        cnt = np.where(ok, cnt, 0)
+        n0 = len(self._cseg)
+        self._cseg = np.concatenate([self._cseg, sg])
+        start = n0 + np.cumsum(cnt) - cnt
+        self._ctable[parents] = np.where(ok, len(self._cstart) + np.arange(len(c)), -2)
+        self._cstart = np.concatenate([self._cstart, start])
+        self._ccount = np.concatenate([self._ccount, cnt])
+
+    def _build(self, cells: NDArray[np.int64]) -> None:
+        """Candidates of the distinct, not yet built ``cells`` ``(c,)`` (see the class docstring): from
+        their coarse cell's candidates, or from the tree where the coarse cell has none."""
+        cy, cx = np.divmod(cells, self.nx)
+        c = np.stack([self.x0 + (cx + 0.5) * self.w, self.y0 + (cy + 0.5) * self.w], axis=1)
+        parent = (cy // _GRID_COARSE) * self.ncx + cx // _GRID_COARSE
+        new = np.unique(parent[self._ctable[parent] == -1])
+        if len(new):
+            self._coarse(new)
+        pslot = self._ctable[parent]
+        via = np.flatnonzero(pslot >= 0)
+        direct = np.flatnonzero(pslot < 0)
+        ok = np.ones(len(c), dtype=bool)
+        rows, sgs = [], []
+        if len(via):
+            n = self._ccount[pslot[via]]
+            row = np.repeat(via, n)
+            first = np.cumsum(n) - n
+            sg = self._cseg[np.repeat(self._cstart[pslot[via]] - first, n) + np.arange(int(n.sum()))]
+            row, sg, _ = self._filter(c, row, sg, self.r)  # a coarse cell's list holds the cell's
+            rows.append(row)
+            sgs.append(sg)
+        if len(direct):
+            row, sg, far = self._tree_pairs(c[direct], _GRID_K)
+            row, sg, need = self._filter(c[direct], row, sg, self.r)
+            ok[direct] = far > need
+            rows.append(direct[row])
+            sgs.append(sg)
+        row = np.concatenate(rows)
+        sg = np.concatenate(sgs)
+        order = np.argsort(row, kind="stable")
+        row, sg = row[order], sg[order]
         cnt = np.bincount(row, minlength=len(c))
         first = np.cumsum(cnt) - cnt
         pos = np.arange(len(row)) - first[row]

@@ -275,23 +275,37 @@ def test_grid_cells_hold_the_nearest_segment_of_every_point() -> None:
 
 
 def test_grid_fallbacks_keep_the_bits(monkeypatch) -> None:
-    """Cells that fail the certificate (few sites examined), cells with more candidates than the widest
-    list, and a grid coarsened by the cell cap all fall back to the tree or stay exact."""
+    """Cells that fail the certificate (few sites examined), coarse cells that fail theirs or hold too
+    many candidates, cells with more candidates than the widest list, and grids coarsened by the cell
+    cap all fall back to the tree or stay exact."""
     src = Source(_s_curve(), [1.0, 0.0])
     v = src.paths[0]
     pts = _query_points(v, 4.0, 13)
     ref = _brute(pts, _PolylineIndex(src.paths))
-    for name, value in (("_GRID_K", 2), ("_GRID_WIDTHS", (2,)), ("_GRID_MAX_CELLS", 64)):
+    cases = (
+        {"_GRID_K": 2, "_GRID_K_COARSE": 2},  # certificates fail: the tree path
+        {"_GRID_K": 2},  # coarse lists only
+        {"_GRID_COARSE_MAX": 1},  # coarse lists fail: every cell from the tree
+        {"_GRID_WIDTHS": (2,)},  # long lists: the tree path
+        {"_GRID_MAX_CELLS": 64},  # coarse cells
+        {"_GRID_COARSE": 1},  # coarse cells as fine as the cells
+    )
+    for case in cases:
         with monkeypatch.context() as mp:
-            mp.setattr(_fs, name, value)
+            for name, value in case.items():
+                mp.setattr(_fs, name, value)
             idx = _PolylineIndex(src.paths)
             np.testing.assert_array_equal(idx.distances(pts), ref)
             np.testing.assert_array_equal(idx.distances(pts[::-1]), ref[::-1])
-            t = idx._grid.table
-            if name != "_GRID_MAX_CELLS":
-                assert (t == -2).any()  # some cells went to the tree path
-            else:
-                assert idx._grid.nx * idx._grid.ny <= 4 * 64
+            g = idx._grid
+            if "_GRID_K_COARSE" in case or "_GRID_WIDTHS" in case:
+                assert (g.table == -2).any()  # some cells went to the tree path
+            if "_GRID_COARSE_MAX" in case:
+                assert (g._ctable == -2).any() and (g.table >= 0).any()
+            if "_GRID_K" in case and len(case) == 1:
+                assert (g._ctable >= 0).any() and (g.table >= 0).any()
+            if "_GRID_MAX_CELLS" in case:
+                assert g.nx * g.ny <= 4 * 64
 
 
 def test_grid_on_the_turbine_blade_sources() -> None:
