@@ -51,7 +51,7 @@ from meshing.sampling import (
     _dmax_block,
     cell_cover_radius,
     cell_samples,
-    cells_samples,
+    cells_samples_flat,
     quadrant_cover_radius,
     quadrant_samples,
     segment_dmax,
@@ -208,15 +208,17 @@ def _evaluate(
     # all samples of the level: quadrants first, then cells
     qpts = quadrant_samples(boxes[inside, :2], np.full(inside.size, side), n).reshape(-1, 2)
     qreg = np.repeat(region[inside], n * n)
-    cpts, creg, csizes = [], [], []
+    csizes = np.zeros(0, dtype=np.int64)
     flat = [(i, c) for i in cells for c in cells[i]]
     if flat:
-        cpts = cells_samples([c.rings for _, c in flat], boxes[[i for i, _ in flat]], n, crossings=opts.certified)
-        for (_, c), p in zip(flat, cpts):
-            creg.append(np.full(p.shape[0], c.region, dtype=np.int64))
-            csizes.append(p.shape[0])
-    pts = np.vstack([qpts] + cpts) if cpts else qpts
-    regs = np.concatenate([qreg] + creg) if creg else qreg
+        cpts, csizes = cells_samples_flat(
+            [c.rings for _, c in flat], boxes[[i for i, _ in flat]], n, crossings=opts.certified
+        )
+        creg = np.repeat(np.array([c.region for _, c in flat], dtype=np.int64), csizes)
+        pts = np.vstack([qpts, cpts])
+        regs = np.concatenate([qreg, creg])
+    else:
+        pts, regs = qpts, qreg
     if pts.shape[0]:
         comp = np.asarray(model.compositions(pts, regs), dtype=np.float64)
         st.composition_calls += 1
@@ -241,7 +243,7 @@ def _evaluate(
             d = d + 2.0 * _lipschitz(model, region[inside]) * float(quadrant_cover_radius(side, n))
         qdmax[inside] = d
     cdmax: dict[int, NDArray[np.float64]] = {i: np.zeros(0) for i in cells}
-    if csizes:
+    if len(csizes):
         offs = np.concatenate([[0], np.cumsum(csizes)]).astype(np.int64)
         d = segment_dmax(comp[nq:], offs)
         if opts.certified:

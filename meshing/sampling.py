@@ -26,6 +26,7 @@ __all__ = [
     "quadrant_samples",
     "cell_samples",
     "cells_samples",
+    "cells_samples_flat",
     "segment_dmax",
     "quadrant_cover_radius",
     "cell_cover_radius",
@@ -116,6 +117,9 @@ def cells_samples(
     ``(c, 4)`` its quadrant. The same arrays bit for bit, from one grid computation and one shapely
     predicate call for all cells (the polygons of the hole-free cells made in one call too): measured
     on the paper example's 210 level-7 cells 3.9 -> 1.4 ms."""
+    if not crossings:
+        pts, sizes = cells_samples_flat(rings, boxes, n)
+        return np.split(pts, np.cumsum(sizes)[:-1]) if len(sizes) else []
     c = len(rings)
     if c == 0:
         return []
@@ -138,6 +142,47 @@ def cells_samples(
             parts += [_ring_grid_crossings(np.asarray(r, dtype=np.float64), b[j], n) for r in rings[j]]
         out.append(np.vstack(parts))
     return out
+
+
+def cells_samples_flat(
+    rings: Sequence[Sequence[NDArray[np.float64]]], boxes: NDArray[np.float64], n: int, *, crossings: bool = False
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """:func:`cells_samples` as one array: the samples of all cells ``(N, 2)``, cell after cell, and
+    the number of each cell's samples ``(c,)``; the same points bit for bit, placed by one scatter
+    instead of one ``vstack`` per cell (turbine blade, 2.9k cells a mesh: 8 ms of the 28 ms). With
+    ``crossings`` the per-cell :func:`cells_samples`, concatenated."""
+    c = len(rings)
+    if c == 0:
+        return np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
+    if crossings:
+        parts = cells_samples(rings, boxes, n, crossings=True)
+        return np.vstack(parts), np.array([len(p) for p in parts], dtype=np.int64)
+    b = np.asarray(boxes, dtype=np.float64).reshape(c, 4)
+    g = b[:, None, :2] + (b[:, 2] - b[:, 0])[:, None, None] * grid_unit(n)[None]  # (c, n n, 2)
+    n_rings = np.array([len(r) for r in rings], dtype=np.int64)
+    flat = [np.asarray(r, dtype=np.float64) for rs in rings for r in rs]
+    ring_len = np.array([len(r) for r in flat], dtype=np.int64)
+    plain = np.flatnonzero(n_rings == 1)
+    polys = np.empty(c, dtype=object)
+    if len(plain):
+        first_ring = np.cumsum(n_rings) - n_rings
+        shells = [flat[i] for i in first_ring[plain].tolist()]
+        idx = np.repeat(np.arange(len(plain)), ring_len[first_ring[plain]])
+        polys[plain] = shapely.polygons(shapely.linearrings(np.concatenate(shells, axis=0), indices=idx))
+    for j in np.flatnonzero(n_rings != 1).tolist():
+        polys[j] = shapely.Polygon(rings[j][0], [r for r in rings[j][1:]])
+    keep = shapely.intersects_xy(polys[:, None], g[:, :, 0], g[:, :, 1])  # (c, n n)
+    n_grid = keep.sum(axis=1)
+    n_vert = np.add.reduceat(ring_len, np.cumsum(n_rings) - n_rings)  # every cell has a ring
+    sizes = n_grid + n_vert
+    start = np.cumsum(sizes) - sizes
+    out = np.empty((int(sizes.sum()), 2))
+    gpos = np.repeat(start - (np.cumsum(n_grid) - n_grid), n_grid) + np.arange(int(n_grid.sum()))
+    out[gpos] = g[keep]
+    verts = np.concatenate(flat, axis=0)
+    vpos = np.repeat(start + n_grid - (np.cumsum(n_vert) - n_vert), n_vert) + np.arange(len(verts))
+    out[vpos] = verts
+    return out, sizes
 
 
 def _pair_sq(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -227,7 +272,13 @@ def segment_dmax(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDA
     """d_max of consecutive groups of rows: ``values`` ``(N, k)``, group ``i`` is
     ``values[offsets[i]:offsets[i + 1]]``. Returns ``(m,)``; a group of fewer than two rows has 0.
 
-    Groups are batched by size (one numpy block per distinct size), so the cost is vectorised.
+    Groups are batched by size class (one numpy block per class of :data:`_SIZE_CLASSES`, a group
+    padded to its class's size with copies of its last row), so the cost is vectorised. Copies change
+    no bit of :func:`_dmax_block`: the coordinate bounds are the same, ``argmin`` / ``argmax`` return
+    the first occurrence (an original row), and the pairs they add are pairs already counted (the same
+    subtraction up to its sign, squared) or zero. The cells of one quadtree level have a hundred and
+    more distinct sample counts (turbine blade: 218 in 11 calls): one block each cost 10.4 ms a mesh,
+    size classes 4.7 ms.
     """
     offsets = np.asarray(offsets, dtype=np.int64)
     m = offsets.size - 1
@@ -235,10 +286,21 @@ def segment_dmax(values: NDArray[np.float64], offsets: NDArray[np.int64]) -> NDA
     if m == 0:
         return out
     sizes = np.diff(offsets)
-    for s in np.unique(sizes):
-        if s < 2:
+    cls = np.searchsorted(_SIZE_CLASSES, sizes)  # the smallest class >= the size
+    for c in np.unique(cls[sizes >= 2]):
+        if c >= len(_SIZE_CLASSES):  # beyond the classes: one block per size
+            big = np.flatnonzero((cls == c) & (sizes >= 2))
+            for s in np.unique(sizes[big]):
+                idx = big[sizes[big] == s]
+                out[idx] = _dmax_block(values[offsets[idx][:, None] + np.arange(s)[None, :]])
             continue
-        idx = np.flatnonzero(sizes == s)
-        rows = offsets[idx][:, None] + np.arange(s)[None, :]
+        idx = np.flatnonzero((cls == c) & (sizes >= 2))
+        width = int(_SIZE_CLASSES[c])
+        rows = offsets[idx][:, None] + np.minimum(np.arange(width)[None, :], sizes[idx][:, None] - 1)
         out[idx] = _dmax_block(values[rows])
     return out
+
+
+_SIZE_CLASSES = np.array([2, 4, 8, 16, 32, 64, 128, 256], dtype=np.int64)
+"""Group sizes of :func:`segment_dmax`'s blocks (powers of two: fewer blocks paid better than less
+padding, turbine blade 4.7 ms against 5.6 ms with half steps and 7.0 ms with quarter steps)."""

@@ -329,3 +329,72 @@ def test_grid_on_the_turbine_blade_sources() -> None:
         np.testing.assert_array_equal(idx.distances(pts), ref)
         np.testing.assert_array_equal(src.distances(pts), ref)
         assert (idx._grid.table >= 0).sum() > 1000
+
+
+# ------------------------------------------------------------------ sampling fast paths (meshing/)
+def _group_dmax(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Reference: every pair of every group, one group at a time (0 for groups of fewer than 2)."""
+    out = np.zeros(len(offsets) - 1)
+    for i in range(len(out)):
+        v = values[offsets[i] : offsets[i + 1]]
+        if len(v) < 2:
+            continue
+        iu, ju = np.triu_indices(len(v), 1)
+        d = v[iu] - v[ju]
+        out[i] = np.sqrt(np.einsum("pk,pk->p", d, d).max())
+    return out
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_segment_dmax_size_classes_equal_every_pair(k: int) -> None:
+    """Groups padded to size classes with copies of their last row: the same d_max bit for bit as every
+    pair of the group, for sizes 0 to past the largest class, with ties, NaN and two-material lines."""
+    from meshing.sampling import _SIZE_CLASSES, segment_dmax
+
+    rng = np.random.default_rng(21 + k)
+    sizes = np.concatenate([np.arange(0, 70), rng.integers(0, 40, 300), [int(_SIZE_CLASSES[-1]) + 7, 300]])
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    n = int(offsets[-1])
+    cases = [rng.random((n, k)), np.round(rng.random((n, k)), 1)]
+    x = rng.random((n, 1))
+    cases.append(np.concatenate([x, 1.0 - x] + [0.0 * x] * (k - 2), axis=1))  # on a line
+    nan = rng.random((n, k))
+    nan[offsets[5:-1:7] + 1] = np.nan  # second row of some groups (size >= 2 or the next group's first)
+    cases.append(nan)
+    for v in cases:
+        got = segment_dmax(v, offsets)
+        assert np.array_equal(got, _group_dmax(v, offsets), equal_nan=True)
+
+
+def test_cells_samples_flat_equals_per_cell_samples() -> None:
+    """The flat samples are the per-cell arrays of cell_samples, concatenated, with their sizes: cells
+    cut from boxes (grid points on the cut and on the sides), convex cells, cells with holes; and with
+    crossings."""
+    from meshing.sampling import cell_samples, cells_samples, cells_samples_flat
+
+    rng = np.random.default_rng(5)
+    rings, boxes = [], []
+    for k in range(200):
+        lo = rng.random(2) * 50.0
+        s = rng.random() * 2.0 + 0.05
+        boxes.append([lo[0], lo[1], lo[0] + s, lo[1] + s])
+        if k % 3 == 0:
+            rings.append((np.array([[0, 0], [1, 0], [1, 0.5], [0.5, 1], [0, 1]]) * s + lo,))
+        elif k % 3 == 1:
+            a = np.sort(rng.random(rng.integers(3, 12)) * 2 * np.pi)
+            rings.append(((0.5 + 0.45 * np.column_stack([np.cos(a), np.sin(a)])) * s + lo,))
+        else:
+            outer = np.array([[0, 0], [1, 0], [1, 1], [0, 1]]) * s + lo
+            hole = np.array([[0.25, 0.25], [0.25, 0.75], [0.75, 0.75], [0.75, 0.25]]) * s + lo
+            rings.append((outer, hole))
+    boxes = np.array(boxes)
+    for n in (3, 5):
+        for crossings in (False, True):
+            pts, sizes = cells_samples_flat(rings, boxes, n, crossings=crossings)
+            want = [cell_samples(r, b, n, crossings=crossings) for r, b in zip(rings, boxes)]
+            assert sizes.tolist() == [len(w) for w in want]
+            assert pts.tobytes() == np.vstack(want).tobytes()
+            lst = cells_samples(rings, boxes, n, crossings=crossings)
+            assert [a.tobytes() for a in lst] == [w.tobytes() for w in want]
+    pts, sizes = cells_samples_flat([], np.zeros((0, 4)), 5)
+    assert pts.shape == (0, 2) and sizes.shape == (0,)
