@@ -476,8 +476,10 @@ def arc_distances(points: NDArray[np.float64], arc: Sequence[float]) -> NDArray[
     cx, cy, r, start, span = (float(v) for v in arc)
     dx = points[:, 0] - cx
     dy = points[:, 1] - cy
-    rel = np.mod(np.arctan2(dy, dx) - start, 2.0 * math.pi)
     radial = np.abs(np.hypot(dx, dy) - r)
+    if span >= 2.0 * math.pi:  # a full circle: every angle is in range (np.mod's result is <= 2 pi)
+        return radial
+    rel = np.mod(np.arctan2(dy, dx) - start, 2.0 * math.pi)
     e0 = (cx + r * math.cos(start), cy + r * math.sin(start))
     e1 = (cx + r * math.cos(start + span), cy + r * math.sin(start + span))
     ends = np.minimum(

@@ -398,3 +398,25 @@ def test_cells_samples_flat_equals_per_cell_samples() -> None:
             assert [a.tobytes() for a in lst] == [w.tobytes() for w in want]
     pts, sizes = cells_samples_flat([], np.zeros((0, 4)), 5)
     assert pts.shape == (0, 2) and sizes.shape == (0,)
+
+
+def test_full_circle_distances_skip_the_angle_test() -> None:
+    """A full circle (span 2 pi) returns | |p - c| - R | directly: the same bits as the general arc
+    formula (whose angle test always passes there), on random points, the centre, points on the
+    circle and points at polar angles next to the start (where np.mod rounds to 2 pi)."""
+    rng = np.random.default_rng(31)
+    for arc in ((0.1, 0.1, 0.071, 0.0, 2 * math.pi), (25.0, -3.0, 12.0, 1.3, 2 * math.pi)):
+        cx, cy, r, start, span = arc
+        a = np.concatenate([rng.uniform(0, 2 * math.pi, 2000), start + np.array([0.0, 1e-17, -1e-17, -1e-12])])
+        rad = np.concatenate([rng.uniform(0, 3 * r, 2000), [r, r, r, 2 * r]])
+        pts = np.column_stack([cx + rad * np.cos(a), cy + rad * np.sin(a)])
+        pts = np.concatenate([pts, [[cx, cy]], rng.uniform(-50, 50, (500, 2))])
+        dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
+        rel = np.mod(np.arctan2(dy, dx) - start, 2.0 * math.pi)
+        assert (rel <= span).all()
+        e = np.hypot(pts[:, 0] - (cx + r * math.cos(start)), pts[:, 1] - (cy + r * math.sin(start)))
+        want = np.where(rel <= span, np.abs(np.hypot(dx, dy) - r), e)
+        got = arc_distances(pts, arc)
+        assert got.tobytes() == want.tobytes()
+        ref = shapely.distance(shapely.points(pts), shapely.Point(cx, cy).buffer(r, 4096).exterior)
+        np.testing.assert_allclose(got, ref, atol=r * 1e-6)
