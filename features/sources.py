@@ -66,6 +66,9 @@ _GRID_K = 32  # nearest sites examined at a new cell's centre (where its coarse 
 _GRID_COARSE = 4  # a coarse cell is this many cells wide
 _GRID_K_COARSE = 128  # nearest sites examined at a coarse cell's centre
 _GRID_COARSE_MAX = 256  # at most this many candidates in a coarse cell's list
+_GRID_MIN_POINTS = 2  # a cell is built once this many points have been asked for in it (one call or more)
+_GRID_FREEZE_AFTER = 4096  # no more cells once this many are built and more than
+_GRID_FREEZE_FAILED = 0.5  # ... this fraction of them failed
 _GRID_WIDTHS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # candidate lists padded to these lengths; longer -> the tree path
 
 
@@ -151,7 +154,8 @@ class _SegmentTable:
 class _PolylineIndex:
     """Segments of a set of polylines with a k-d tree on their sites (see the module docstring)."""
 
-    def __init__(self, paths: Sequence[NDArray[np.float64]]) -> None:
+    def __init__(self, paths: Sequence[NDArray[np.float64]], grid: bool = True) -> None:
+        self.use_grid = bool(grid)  # False: the tree alone (one-shot queries: no cells to reuse)
         self.A, self.B, self.V, self.adj = _segment_arrays(paths)
         self.seg = _SegmentTable(self.A, self.B)
         self.lengths = np.sqrt(((self.B - self.A) ** 2).sum(axis=1))
@@ -200,12 +204,12 @@ class _PolylineIndex:
             # sliding-midpoint tree: several times faster than the balanced default on curve vertices
             self._build_sites()
             self._tree = cKDTree(self._sites, leafsize=64, balanced_tree=False, compact_nodes=False)
-        if self._grid is None:
+        if self._grid is None and self.use_grid:
             self._grid = _CellGrid(self)
         out = np.empty(n)
         for s in range(0, n, _CHUNK):
             p = points[s : s + _CHUNK]
-            out[s : s + len(p)] = np.sqrt(self._grid.sq(p))
+            out[s : s + len(p)] = np.sqrt(self._grid.sq(p) if self._grid is not None else self._tree_sq(p))
         return out
 
     def _tree_sq(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -253,6 +257,13 @@ class _CellGrid:
     the grid (and NaN points) go to :meth:`_PolylineIndex._tree_sq`. The cells persist: later calls
     near the same points only look them up.
 
+    A cell is built once ``_GRID_MIN_POINTS`` points have been asked for in it (in one call or over
+    several; before that its points go to the tree): building costs about as much as ten points'
+    tree queries, so a cell asked for once (sparse one-off queries) should not be built; on the turbine
+    blade this costs 15 ms of the mesh's 190 ms against building every cell at once. When more than
+    ``_GRID_FREEZE_FAILED`` of the first ``_GRID_FREEZE_AFTER`` or more built cells failed, no more are
+    built (a curve whose cells mostly hold too many candidates).
+
     Cells are built from COARSE cells (``_GRID_COARSE`` cells wide, the same test with their larger
     half diagonal ``R`` and ``_GRID_K_COARSE`` sites): a coarse cell's list holds every segment that can
     be nearest to a point within ``R`` of its centre, so it holds a cell's (the cell lies in it), and the
@@ -285,6 +296,7 @@ class _CellGrid:
         self.abs_eps = 1e-12 * coord
         self.r = 0.5 * math.sqrt(2.0) * w * (1.0 + 1e-6) + self.abs_eps
         self.table = np.full(self.nx * self.ny, -1, dtype=np.int32)
+        self._hits = np.zeros(self.nx * self.ny, dtype=np.uint8)  # points asked for in unbuilt cells
         self._cand = [np.zeros((0, k), dtype=np.int64) for k in _GRID_WIDTHS]
         self._n = [0] * len(_GRID_WIDTHS)
         self.ncx = -(-self.nx // _GRID_COARSE)
@@ -294,6 +306,9 @@ class _CellGrid:
         self._cstart = np.zeros(0, dtype=np.int64)
         self._ccount = np.zeros(0, dtype=np.int64)
         self._cseg = np.zeros(0, dtype=np.int64)
+        self.n_built = 0
+        self.n_failed = 0
+        self.frozen = False
 
     def _cells(self, p: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
         """Cell index ``(n,)`` of each point and whether it lies in the grid ``(n,)``."""
@@ -424,6 +439,10 @@ class _CellGrid:
             self._n[j] = n0 + len(mine)
             slot[mine] = ((n0 + np.arange(len(mine))) * 16 + j).astype(np.int32)
         self.table[cells] = slot
+        self.n_built += len(cells)
+        self.n_failed += int((slot == -2).sum())
+        if self.n_built >= _GRID_FREEZE_AFTER and self.n_failed > _GRID_FREEZE_FAILED * self.n_built:
+            self.frozen = True  # most cells fail here: stop building (the built ones stay in use)
 
     def sq(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
         """Squared distances ``(n,)`` of ``p`` ``(n, 2)``, bit for bit those of the brute force."""
@@ -433,9 +452,14 @@ class _CellGrid:
         cell, valid = self._cells(p)
         slot = np.where(valid, self.table[cell], -2)
         new = slot == -1
-        if new.any():
-            self._build(np.unique(cell[new]))
-            slot = np.where(valid, self.table[cell], -2)
+        if new.any() and not self.frozen:
+            cells, count = np.unique(cell[new], return_counts=True)
+            hits = np.minimum(self._hits[cells] + count, 255)
+            self._hits[cells] = hits
+            dense = cells[hits >= _GRID_MIN_POINTS]
+            if len(dense):
+                self._build(dense)
+                slot = np.where(valid, self.table[cell], -2)
         out = np.empty(len(p))
         cls = slot & 15
         row = slot >> 4
@@ -452,9 +476,11 @@ class _CellGrid:
 
 def polyline_distances(points: ArrayLike, paths: Sequence[ArrayLike]) -> NDArray[np.float64]:
     """Exact distances ``(n,)`` from ``points`` ``(n, 2)`` to the union of polylines ``paths`` (each
-    ``(p, 2)``). Convenience wrapper (builds the index each call)."""
+    ``(p, 2)``). Convenience wrapper (builds the index each call, without the cell grid: one call has
+    no cells to reuse)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    return _PolylineIndex([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in paths]).distances(pts)
+    index = _PolylineIndex([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in paths], grid=False)
+    return index.distances(pts)
 
 
 def arc_polyline(arc: Sequence[float], tol: float) -> NDArray[np.float64]:

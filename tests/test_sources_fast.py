@@ -232,7 +232,7 @@ def test_grid_equals_brute_force_cold_and_warm(make, tol) -> None:
     grid = idx._grid
     assert isinstance(grid, _CellGrid) and grid.enabled
     built = grid.table >= 0
-    assert built.sum() > 100  # the fast path was used
+    assert built.sum() > 100 and not grid.frozen  # the fast path was used
     np.testing.assert_array_equal(cold, ref)
     np.testing.assert_array_equal(idx.distances(pts), ref)  # warm: the same cells looked up
     # many small calls in another order, on a fresh index
@@ -289,6 +289,8 @@ def test_grid_fallbacks_keep_the_bits(monkeypatch) -> None:
         {"_GRID_WIDTHS": (2,)},  # long lists: the tree path
         {"_GRID_MAX_CELLS": 64},  # coarse cells
         {"_GRID_COARSE": 1},  # coarse cells as fine as the cells
+        {"_GRID_K": 2, "_GRID_K_COARSE": 2, "_GRID_FREEZE_AFTER": 16},  # most fail: no more builds
+        {"_GRID_MIN_POINTS": 1},  # every cell asked for is built
     )
     for case in cases:
         with monkeypatch.context() as mp:
@@ -306,6 +308,8 @@ def test_grid_fallbacks_keep_the_bits(monkeypatch) -> None:
                 assert (g._ctable >= 0).any() and (g.table >= 0).any()
             if "_GRID_MAX_CELLS" in case:
                 assert g.nx * g.ny <= 4 * 64
+            if "_GRID_FREEZE_AFTER" in case:
+                assert g.frozen and (g.table == -1).any()
 
 
 def test_grid_on_the_turbine_blade_sources() -> None:
@@ -328,7 +332,7 @@ def test_grid_on_the_turbine_blade_sources() -> None:
         ref = _brute(pts, idx)
         np.testing.assert_array_equal(idx.distances(pts), ref)
         np.testing.assert_array_equal(src.distances(pts), ref)
-        assert (idx._grid.table >= 0).sum() > 1000
+        assert (idx._grid.table >= 0).sum() > 300 and not idx._grid.frozen
 
 
 # ------------------------------------------------------------------ sampling fast paths (meshing/)
@@ -420,3 +424,24 @@ def test_full_circle_distances_skip_the_angle_test() -> None:
         assert got.tobytes() == want.tobytes()
         ref = shapely.distance(shapely.points(pts), shapely.Point(cx, cy).buffer(r, 4096).exterior)
         np.testing.assert_allclose(got, ref, atol=r * 1e-6)
+
+
+def test_grid_cells_are_built_on_their_second_point() -> None:
+    """A cell asked for once is left to the tree (one-off sparse queries build nothing); the second
+    point in it, in the same call or a later one, builds it; the one-shot wrapper builds no grid."""
+    src = Source(_s_curve(), [1.0, 0.0])
+    idx = _PolylineIndex(src.paths)
+    v = src.paths[0]
+    p = v[100:101] + 1e-3
+    np.testing.assert_array_equal(idx.distances(p), _brute(p, idx))
+    g = idx._grid
+    assert (g.table >= 0).sum() == 0 and g.n_built == 0
+    np.testing.assert_array_equal(idx.distances(p), _brute(p, idx))  # the same cell again: built
+    cell, _ = g._cells(p)
+    assert g.table[cell[0]] >= 0 and g.n_built == 1
+    q = np.repeat(v[300:301] + 2e-3, 2, axis=0)  # two points of one new cell in one call
+    np.testing.assert_array_equal(idx.distances(q), _brute(q, idx))
+    assert g.table[g._cells(q)[0][0]] >= 0
+    one_shot = polyline_distances(q, src.paths)
+    np.testing.assert_array_equal(one_shot, _brute(q, idx))
+    assert _PolylineIndex(src.paths, grid=False)._grid is None
