@@ -260,7 +260,7 @@ class _CellGrid:
     A cell is built once ``_GRID_MIN_POINTS`` points have been asked for in it (in one call or over
     several; before that its points go to the tree): building costs about as much as ten points'
     tree queries, so a cell asked for once (sparse one-off queries) should not be built; on the turbine
-    blade this costs 15 ms of the mesh's 190 ms against building every cell at once. When more than
+    blade this costs 10-15 ms a mesh against building every cell asked for. When more than
     ``_GRID_FREEZE_FAILED`` of the first ``_GRID_FREEZE_AFTER`` or more built cells failed, no more are
     built (a curve whose cells mostly hold too many candidates).
 
@@ -270,8 +270,9 @@ class _CellGrid:
     cell's list is that list filtered by the cell's own test, without a tree query. A coarse cell that
     fails its test (or has more than ``_GRID_COARSE_MAX`` candidates) leaves its cells to the tree query
     above. Measured on the turbine blade's two B-spline profiles, the 754k distance evaluations of one
-    mesh: 550 ms by the tree alone; 185 ms with cells built from the tree, 165 ms with coarse cells;
-    115-120 ms when the cells are built already (a second mesh of the same model).
+    mesh (in-process A/B, best of 3, on a shared 2-core machine): 550-640 ms by the tree alone;
+    175-220 ms with the grid, its cells built on the way (coarse cells: 20 ms less than cells built
+    from the tree each); 115-145 ms when the cells are built already (a second mesh of the model).
 
     Dense table ``(ny * nx,)`` int32: ``-1`` not built, ``-2`` tree path, else ``row * 16 + class``:
     the cell's candidates are ``self._cand[class][row]``, padded with repeats to
