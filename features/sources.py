@@ -69,7 +69,7 @@ _GRID_COARSE_MAX = 256  # at most this many candidates in a coarse cell's list
 _GRID_MIN_POINTS = 2  # a cell is built once this many points have been asked for in it (one call or more)
 _GRID_FREEZE_AFTER = 4096  # no more cells once this many are built and more than
 _GRID_FREEZE_FAILED = 0.5  # ... this fraction of them failed
-_GRID_WIDTHS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # candidate lists padded to these lengths; longer -> the tree path
+_GRID_WIDTHS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # candidate lists padded to these lengths; longer: tree
 
 
 # ----------------------------------------------------------------------------------------- distances
@@ -245,8 +245,8 @@ class _CellGrid:
     """Candidate segments per cell of a uniform grid, for :class:`_PolylineIndex` (module docstring).
 
     A cell of side ``w`` (``_GRID_STEP`` x ``h``, coarser if the grid would have more than
-    ``_GRID_MAX_CELLS`` cells), centre ``c``, half diagonal ``r`` (with a rounding margin), is built the
-    first time a point falls in it: with ``d_c`` the distance from ``c`` to the nearest of the segments of
+    ``_GRID_MAX_CELLS`` cells), centre ``c``, half diagonal ``r`` (with a rounding margin), is built when
+    points fall in it (see below): with ``d_c`` the distance from ``c`` to the nearest of the segments of
     its ``_GRID_K`` nearest sites, every point ``p`` of the cell has ``d(p) <= d_c + r``, and a segment
     that is nearest to ``p`` (or within rounding of it) has ``d(c, s) <= d(p, s) + r <= d_c + 2 r =: T``.
     Such a segment has a site within ``sqrt(T^2 + h^2 / 4)`` of ``c`` (as in the module docstring); if

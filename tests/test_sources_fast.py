@@ -252,9 +252,12 @@ def test_grid_cells_hold_the_nearest_segment_of_every_point() -> None:
     idx = _PolylineIndex(src.paths)
     v = src.paths[0]
     rng = np.random.default_rng(7)
-    idx.distances(v[rng.integers(0, len(v), 300)] + rng.normal(0.0, 0.3, (300, 2)))
+    first = v[rng.integers(0, len(v), 300)] + rng.normal(0.0, 0.3, (300, 2))
+    idx.distances(first)
+    idx.distances(first)  # the second point in each cell builds it
     g = idx._grid
     cells = np.flatnonzero(g.table >= 0)
+    assert len(cells) >= 120
     cells = cells[rng.permutation(len(cells))[:120]]
     cy, cx = np.divmod(cells, g.nx)
     x0, y0 = g.x0 + cx * g.w, g.y0 + cy * g.w
