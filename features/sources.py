@@ -25,6 +25,14 @@ the test fails (points near a centre of curvature, where many sites are nearly e
 with more sites, then recomputed by brute force over all segments. Splitting the long segments keeps
 ``h`` local: with the longest SEGMENT as ``h`` (before), B-spline polylines whose segment lengths vary
 thirty-fold failed the test for most points near the curve.
+
+The k-d tree query is most of that cost (about 0.5 us per point for K = 3 on 2.7k sites), and the
+points asked for are dense (quadrant samples, element lattices, nodes: tens of points per 0.1 mm on the
+turbine blade). So the index keeps a uniform grid of cells (:class:`_CellGrid`, side 2 ``h``), each
+cell with the few segments that can be nearest to any of its points, certified once per cell by the
+same site argument at the cell's centre; a point in a built cell costs a table look-up and the exact
+distances to those segments (the same arithmetic again, so the same bits). Points outside the grid,
+in cells that fail the certificate or have many candidates go to the tree as above.
 """
 
 from __future__ import annotations
@@ -51,6 +59,17 @@ _MAX_SITES_PER_SEGMENT = 8  # ... unless that makes more than 8 x (segments) pie
 _SPLIT_RATIO = 3.0  # ... and only if the longest segment is longer than this x the step
 _BRUTE_MAX_SEGMENTS = 32  # below this, brute force is faster than the tree
 _CHUNK = 1 << 16
+_GRID_STEP = 2.0  # side of a cell of the candidate grid / h
+_GRID_MARGIN = 0.1  # the grid covers the vertices' bounding box grown by this x its larger side
+_GRID_MAX_CELLS = 1 << 20  # ... in at most about this many cells (coarser cells if needed)
+_GRID_K = 32  # nearest sites examined at a new cell's centre (where its coarse cell has no list)
+_GRID_COARSE = 4  # a coarse cell is this many cells wide
+_GRID_K_COARSE = 128  # nearest sites examined at a coarse cell's centre
+_GRID_COARSE_MAX = 256  # at most this many candidates in a coarse cell's list
+_GRID_MIN_POINTS = 2  # a cell is built once this many points have been asked for in it (one call or more)
+_GRID_FREEZE_AFTER = 4096  # no more cells once this many are built and more than
+_GRID_FREEZE_FAILED = 0.5  # ... this fraction of them failed
+_GRID_WIDTHS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # candidate lists padded to these lengths; longer: tree
 
 
 # ----------------------------------------------------------------------------------------- distances
@@ -135,7 +154,8 @@ class _SegmentTable:
 class _PolylineIndex:
     """Segments of a set of polylines with a k-d tree on their sites (see the module docstring)."""
 
-    def __init__(self, paths: Sequence[NDArray[np.float64]]) -> None:
+    def __init__(self, paths: Sequence[NDArray[np.float64]], grid: bool = True) -> None:
+        self.use_grid = bool(grid)  # False: the tree alone (one-shot queries: no cells to reuse)
         self.A, self.B, self.V, self.adj = _segment_arrays(paths)
         self.seg = _SegmentTable(self.A, self.B)
         self.lengths = np.sqrt(((self.B - self.A) ** 2).sum(axis=1))
@@ -143,6 +163,7 @@ class _PolylineIndex:
         self._tree: Any = None
         self._sites: NDArray[np.float64] | None = None
         self._site_adj: NDArray[np.int64] | None = None
+        self._grid: _CellGrid | None = None
         self.h = self.h_segments  # set to the longest piece (plus margin) when the sites are built
 
     def _build_sites(self) -> None:
@@ -183,10 +204,12 @@ class _PolylineIndex:
             # sliding-midpoint tree: several times faster than the balanced default on curve vertices
             self._build_sites()
             self._tree = cKDTree(self._sites, leafsize=64, balanced_tree=False, compact_nodes=False)
+        if self._grid is None and self.use_grid:
+            self._grid = _CellGrid(self)
         out = np.empty(n)
         for s in range(0, n, _CHUNK):
             p = points[s : s + _CHUNK]
-            out[s : s + len(p)] = np.sqrt(self._tree_sq(p))
+            out[s : s + len(p)] = np.sqrt(self._grid.sq(p) if self._grid is not None else self._tree_sq(p))
         return out
 
     def _tree_sq(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -218,11 +241,247 @@ class _PolylineIndex:
         return dc2
 
 
+class _CellGrid:
+    """Candidate segments per cell of a uniform grid, for :class:`_PolylineIndex` (module docstring).
+
+    A cell of side ``w`` (``_GRID_STEP`` x ``h``, coarser if the grid would have more than
+    ``_GRID_MAX_CELLS`` cells), centre ``c``, half diagonal ``r`` (with a rounding margin), is built when
+    points fall in it (see below): with ``d_c`` the distance from ``c`` to the nearest of the segments of
+    its ``_GRID_K`` nearest sites, every point ``p`` of the cell has ``d(p) <= d_c + r``, and a segment
+    that is nearest to ``p`` (or within rounding of it) has ``d(c, s) <= d(p, s) + r <= d_c + 2 r =: T``.
+    Such a segment has a site within ``sqrt(T^2 + h^2 / 4)`` of ``c`` (as in the module docstring); if
+    the ``_GRID_K``-th site is farther, the examined segments with ``d(c, s) <= T`` (margins of 1e-9
+    relative and 1e-12 of the coordinates) are all the candidates the cell's points need. A point's
+    distance is then the minimum over its cell's candidates, with the arithmetic of the brute force: the
+    same bits. Cells that fail the test, have more than ``_GRID_WIDTHS[-1]`` candidates or lie outside
+    the grid (and NaN points) go to :meth:`_PolylineIndex._tree_sq`. The cells persist: later calls
+    near the same points only look them up.
+
+    A cell is built once ``_GRID_MIN_POINTS`` points have been asked for in it (in one call or over
+    several; before that its points go to the tree): building costs about as much as ten points'
+    tree queries, so a cell asked for once (sparse one-off queries) should not be built; on the turbine
+    blade this costs 10-15 ms a mesh against building every cell asked for. When more than
+    ``_GRID_FREEZE_FAILED`` of the first ``_GRID_FREEZE_AFTER`` or more built cells failed, no more are
+    built (a curve whose cells mostly hold too many candidates).
+
+    Cells are built from COARSE cells (``_GRID_COARSE`` cells wide, the same test with their larger
+    half diagonal ``R`` and ``_GRID_K_COARSE`` sites): a coarse cell's list holds every segment that can
+    be nearest to a point within ``R`` of its centre, so it holds a cell's (the cell lies in it), and the
+    cell's list is that list filtered by the cell's own test, without a tree query. A coarse cell that
+    fails its test (or has more than ``_GRID_COARSE_MAX`` candidates) leaves its cells to the tree query
+    above. Measured on the turbine blade's two B-spline profiles, the 754k distance evaluations of one
+    mesh (in-process A/B, best of 3, on a shared 2-core machine): 550-640 ms by the tree alone;
+    175-220 ms with the grid, its cells built on the way (coarse cells: 20 ms less than cells built
+    from the tree each); 115-145 ms when the cells are built already (a second mesh of the model).
+
+    Dense table ``(ny * nx,)`` int32: ``-1`` not built, ``-2`` tree path, else ``row * 16 + class``:
+    the cell's candidates are ``self._cand[class][row]``, padded with repeats to
+    ``_GRID_WIDTHS[class]``.
+    """
+
+    def __init__(self, index: "_PolylineIndex") -> None:
+        self.index = index
+        V = index.V
+        lo, hi = V.min(axis=0), V.max(axis=0)
+        ext = float((hi - lo).max())
+        margin = _GRID_MARGIN * ext
+        wx, wy = float(hi[0] - lo[0]) + 2.0 * margin, float(hi[1] - lo[1]) + 2.0 * margin
+        w = max(_GRID_STEP * index.h, math.sqrt(wx * wy / _GRID_MAX_CELLS))
+        self.enabled = bool(ext > 0.0 and w > 0.0 and math.isfinite(w))
+        if not self.enabled:
+            return
+        self.w = w
+        self.x0, self.y0 = float(lo[0]) - margin, float(lo[1]) - margin
+        self.nx, self.ny = int(math.ceil(wx / w)) + 1, int(math.ceil(wy / w)) + 1
+        coord = max(abs(self.x0), abs(self.y0), abs(self.x0 + self.nx * w), abs(self.y0 + self.ny * w))
+        self.abs_eps = 1e-12 * coord
+        self.r = 0.5 * math.sqrt(2.0) * w * (1.0 + 1e-6) + self.abs_eps
+        self.table = np.full(self.nx * self.ny, -1, dtype=np.int32)
+        self._hits = np.zeros(self.nx * self.ny, dtype=np.uint8)  # points asked for in unbuilt cells
+        self._cand = [np.zeros((0, k), dtype=np.int64) for k in _GRID_WIDTHS]
+        self._n = [0] * len(_GRID_WIDTHS)
+        self.ncx = -(-self.nx // _GRID_COARSE)
+        self.ncy = -(-self.ny // _GRID_COARSE)
+        self.R = 0.5 * math.sqrt(2.0) * _GRID_COARSE * w * (1.0 + 1e-6) + self.abs_eps
+        self._ctable = np.full(self.ncx * self.ncy, -1, dtype=np.int64)
+        self._cstart = np.zeros(0, dtype=np.int64)
+        self._ccount = np.zeros(0, dtype=np.int64)
+        self._cseg = np.zeros(0, dtype=np.int64)
+        self.n_built = 0
+        self.n_failed = 0
+        self.frozen = False
+
+    def _cells(self, p: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+        """Cell index ``(n,)`` of each point and whether it lies in the grid ``(n,)``."""
+        gx = np.floor((p[:, 0] - self.x0) * (1.0 / self.w))
+        gy = np.floor((p[:, 1] - self.y0) * (1.0 / self.w))
+        valid = (gx >= 0.0) & (gx < self.nx) & (gy >= 0.0) & (gy < self.ny)  # False for NaN
+        cell = np.where(valid, gy * self.nx + gx, 0.0).astype(np.int64)
+        return cell, valid
+
+    def _tree_pairs(
+        self, c: NDArray[np.float64], k: int
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+        """The distinct (centre row, segment) pairs ``(q,)``, ``(q,)`` of the ``k`` nearest sites of each
+        centre ``c`` ``(c, 2)`` (rows in order; a site on one segment repeats it), and the distance of
+        the ``k``-th site ``(c,)`` (``inf`` if ``k`` covers all the sites)."""
+        ix = self.index
+        assert ix._tree is not None and ix._site_adj is not None
+        k = min(k, len(ix._sites))
+        rk, site = ix._tree.query(c, k=k, workers=1)
+        if k == 1:
+            rk, site = rk[:, None], site[:, None]
+        seg = np.sort(ix._site_adj[site].reshape(len(c), -1), axis=1)
+        first_of = np.ones(seg.shape, dtype=bool)
+        first_of[:, 1:] = seg[:, 1:] != seg[:, :-1]
+        row, col = np.nonzero(first_of)
+        far = rk[:, -1] if k < len(ix._sites) else np.full(len(c), np.inf)
+        return row, seg[row, col], far
+
+    def _filter(
+        self, c: NDArray[np.float64], row: NDArray[np.int64], sg: NDArray[np.int64], r: float
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+        """Of the pairs (row, segment) (rows in increasing order), the segments that can be
+        nearest to a point within ``r`` of the centre ``c[row]``: ``d(c, s) <= d_c + 2 r`` (with
+        margins), ``d_c`` the smallest ``d(c, s)`` of the centre's pairs. Also ``sqrt(T^2 + h^2 / 4)``
+        ``(c,)`` with that bound ``T`` (``inf`` for a centre without pairs): a centre's pairs hold every
+        such segment if they hold every site within that distance (the certificate)."""
+        t = self.index.seg
+        dx = c[row, 0] - t.ax[sg]
+        dy = c[row, 1] - t.ay[sg]
+        u = (dx * t.ex[sg] + dy * t.ey[sg]) * t.inv_ll[sg]
+        np.clip(u, 0.0, 1.0, out=u)
+        dx -= u * t.ex[sg]
+        dy -= u * t.ey[sg]
+        d2 = dx * dx + dy * dy
+        is_start = np.r_[True, row[1:] != row[:-1]]
+        start = np.flatnonzero(is_start)
+        dc = np.sqrt(np.minimum.reduceat(d2, start))
+        T = (dc + 2.0 * r) * (1.0 + 1e-9) + self.abs_eps
+        h = self.index.h
+        need = np.full(len(c), np.inf)
+        need[row[start]] = np.sqrt(T * T + 0.25 * h * h) * (1.0 + 1e-9) + self.abs_eps
+        keep = d2 <= (T * T)[np.cumsum(is_start) - 1]
+        return row[keep], sg[keep], need
+
+    def _coarse(self, parents: NDArray[np.int64]) -> None:
+        """Candidates (``_cstart``, ``_ccount`` into ``_cseg``) of the distinct, not yet built coarse
+        cells ``parents`` (side ``_GRID_COARSE`` x ``w``), from the tree."""
+        f = _GRID_COARSE * self.w
+        cy, cx = np.divmod(parents, self.ncx)
+        c = np.stack([self.x0 + (cx + 0.5) * f, self.y0 + (cy + 0.5) * f], axis=1)
+        row, sg, far = self._tree_pairs(c, _GRID_K_COARSE)
+        row, sg, need = self._filter(c, row, sg, self.R)
+        cnt = np.bincount(row, minlength=len(c))
+        ok = (far > need) & (cnt <= _GRID_COARSE_MAX)
+        keep = ok[row]
+        row, sg = row[keep], sg[keep]
+        cnt = np.where(ok, cnt, 0)
+        n0 = len(self._cseg)
+        self._cseg = np.concatenate([self._cseg, sg])
+        start = n0 + np.cumsum(cnt) - cnt
+        self._ctable[parents] = np.where(ok, len(self._cstart) + np.arange(len(c)), -2)
+        self._cstart = np.concatenate([self._cstart, start])
+        self._ccount = np.concatenate([self._ccount, cnt])
+
+    def _build(self, cells: NDArray[np.int64]) -> None:
+        """Candidates of the distinct, not yet built ``cells`` ``(c,)`` (see the class docstring): from
+        their coarse cell's candidates, or from the tree where the coarse cell has none."""
+        cy, cx = np.divmod(cells, self.nx)
+        c = np.stack([self.x0 + (cx + 0.5) * self.w, self.y0 + (cy + 0.5) * self.w], axis=1)
+        parent = (cy // _GRID_COARSE) * self.ncx + cx // _GRID_COARSE
+        new = np.unique(parent[self._ctable[parent] == -1])
+        if len(new):
+            self._coarse(new)
+        pslot = self._ctable[parent]
+        via = np.flatnonzero(pslot >= 0)
+        direct = np.flatnonzero(pslot < 0)
+        ok = np.ones(len(c), dtype=bool)
+        rows, sgs = [], []
+        if len(via):
+            n = self._ccount[pslot[via]]
+            row = np.repeat(via, n)
+            first = np.cumsum(n) - n
+            sg = self._cseg[np.repeat(self._cstart[pslot[via]] - first, n) + np.arange(int(n.sum()))]
+            row, sg, _ = self._filter(c, row, sg, self.r)  # a coarse cell's list holds the cell's
+            rows.append(row)
+            sgs.append(sg)
+        if len(direct):
+            row, sg, far = self._tree_pairs(c[direct], _GRID_K)
+            row, sg, need = self._filter(c[direct], row, sg, self.r)
+            ok[direct] = far > need
+            rows.append(direct[row])
+            sgs.append(sg)
+        row = np.concatenate(rows)
+        sg = np.concatenate(sgs)
+        order = np.argsort(row, kind="stable")
+        row, sg = row[order], sg[order]
+        cnt = np.bincount(row, minlength=len(c))
+        first = np.cumsum(cnt) - cnt
+        pos = np.arange(len(row)) - first[row]
+        slot = np.full(len(c), -2, dtype=np.int32)
+        lo = 0
+        for j, width in enumerate(_GRID_WIDTHS):
+            mine = np.flatnonzero(ok & (cnt > lo) & (cnt <= width))
+            lo = width
+            if len(mine) == 0:
+                continue
+            tab = np.repeat(sg[first[mine]][:, None], width, axis=1)  # padded with the first
+            local = np.full(len(c), -1, dtype=np.int64)
+            local[mine] = np.arange(len(mine))
+            sel = local[row] >= 0
+            tab[local[row[sel]], pos[sel]] = sg[sel]
+            n0 = self._n[j]
+            if n0 + len(mine) > len(self._cand[j]):
+                grown = np.empty((max(2 * len(self._cand[j]), n0 + len(mine), 256), width), dtype=np.int64)
+                grown[:n0] = self._cand[j][:n0]
+                self._cand[j] = grown
+            self._cand[j][n0 : n0 + len(mine)] = tab
+            self._n[j] = n0 + len(mine)
+            slot[mine] = ((n0 + np.arange(len(mine))) * 16 + j).astype(np.int32)
+        self.table[cells] = slot
+        self.n_built += len(cells)
+        self.n_failed += int((slot == -2).sum())
+        if self.n_built >= _GRID_FREEZE_AFTER and self.n_failed > _GRID_FREEZE_FAILED * self.n_built:
+            self.frozen = True  # most cells fail here: stop building (the built ones stay in use)
+
+    def sq(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Squared distances ``(n,)`` of ``p`` ``(n, 2)``, bit for bit those of the brute force."""
+        ix = self.index
+        if not self.enabled:
+            return ix._tree_sq(p)
+        cell, valid = self._cells(p)
+        slot = np.where(valid, self.table[cell], -2)
+        new = slot == -1
+        if new.any() and not self.frozen:
+            cells, count = np.unique(cell[new], return_counts=True)
+            hits = np.minimum(self._hits[cells] + count, 255)
+            self._hits[cells] = hits
+            dense = cells[hits >= _GRID_MIN_POINTS]
+            if len(dense):
+                self._build(dense)
+                slot = np.where(valid, self.table[cell], -2)
+        out = np.empty(len(p))
+        cls = slot & 15
+        row = slot >> 4
+        good = slot >= 0
+        for j, width in enumerate(_GRID_WIDTHS):
+            sel = np.flatnonzero(good & (cls == j))
+            if len(sel):
+                out[sel] = _cand_sq(p[sel], ix.seg, self._cand[j][row[sel]])
+        rest = np.flatnonzero(~good)
+        if len(rest):
+            out[rest] = ix._tree_sq(p[rest])
+        return out
+
+
 def polyline_distances(points: ArrayLike, paths: Sequence[ArrayLike]) -> NDArray[np.float64]:
     """Exact distances ``(n,)`` from ``points`` ``(n, 2)`` to the union of polylines ``paths`` (each
-    ``(p, 2)``). Convenience wrapper (builds the index each call)."""
+    ``(p, 2)``). Convenience wrapper (builds the index each call, without the cell grid: one call has
+    no cells to reuse)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    return _PolylineIndex([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in paths]).distances(pts)
+    index = _PolylineIndex([np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in paths], grid=False)
+    return index.distances(pts)
 
 
 def arc_polyline(arc: Sequence[float], tol: float) -> NDArray[np.float64]:
@@ -244,8 +503,10 @@ def arc_distances(points: NDArray[np.float64], arc: Sequence[float]) -> NDArray[
     cx, cy, r, start, span = (float(v) for v in arc)
     dx = points[:, 0] - cx
     dy = points[:, 1] - cy
-    rel = np.mod(np.arctan2(dy, dx) - start, 2.0 * math.pi)
     radial = np.abs(np.hypot(dx, dy) - r)
+    if span >= 2.0 * math.pi:  # a full circle: every angle is in range (np.mod's result is <= 2 pi)
+        return radial
+    rel = np.mod(np.arctan2(dy, dx) - start, 2.0 * math.pi)
     e0 = (cx + r * math.cos(start), cy + r * math.sin(start))
     e1 = (cx + r * math.cos(start + span), cy + r * math.sin(start + span))
     ends = np.minimum(

@@ -1,5 +1,6 @@
-"""The k-d tree path of polyline distances (features/sources.py, ``_PolylineIndex``): sites on long
-segments, the certification test, and equality with brute force and with independent references."""
+"""The k-d tree and candidate-grid paths of polyline distances (features/sources.py, ``_PolylineIndex``,
+``_CellGrid``): sites on long segments, the certification tests, and equality with brute force (bit for
+bit) and with independent references."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ import numpy as np
 import pytest
 import shapely
 
+import features.sources as _fs
 from features.sources import (
     _KS,
+    _CellGrid,
     Source,
     _brute_sq,
     _cand_sq,
@@ -200,3 +203,248 @@ def test_all_zero_length_segments() -> None:
     d = idx.distances(pts)
     np.testing.assert_array_equal(d, _brute(pts, idx))
     np.testing.assert_allclose(d, np.hypot(pts[:, 0] - 1.0, pts[:, 1] - 2.0), rtol=1e-15)
+
+
+# ------------------------------------------------------------------------------ the candidate grid
+
+
+def _argmin_segments(pts: np.ndarray, idx: _PolylineIndex) -> tuple[np.ndarray, np.ndarray]:
+    """Brute force, segment by segment: the minimum squared distance ``(n,)`` and the set of segments
+    ``(n, m)`` bool that attain it (ties)."""
+    d = np.stack([_cand_sq(pts, idx.seg, np.full((len(pts), 1), i)) for i in range(len(idx.A))], axis=1)
+    best = d.min(axis=1)
+    return best, d == best[:, None]
+
+
+@pytest.mark.parametrize("make, tol", [(_blade_like_spline, 1e-4), (_s_curve, None)])
+def test_grid_equals_brute_force_cold_and_warm(make, tol) -> None:
+    """The grid path (cells built on the way, then looked up) gives the brute force's bits, on points
+    near and far, in one call and in many small calls, and whatever the order of the calls."""
+    src = Source(make(), [1.0, 0.0], tolerance=tol)
+    v = src.paths[0]
+    size = float(np.ptp(v, axis=0).max())
+    pts = _query_points(v, size, 11)
+    far = np.random.default_rng(2).uniform(-20 * size, 20 * size, (500, 2))  # outside the grid
+    pts = np.concatenate([pts, far])
+    idx = _PolylineIndex(src.paths)
+    ref = _brute(pts, idx)
+    cold = idx.distances(pts)
+    grid = idx._grid
+    assert isinstance(grid, _CellGrid) and grid.enabled
+    built = grid.table >= 0
+    assert built.sum() > 100 and not grid.frozen  # the fast path was used
+    np.testing.assert_array_equal(cold, ref)
+    np.testing.assert_array_equal(idx.distances(pts), ref)  # warm: the same cells looked up
+    # many small calls in another order, on a fresh index
+    idx2 = _PolylineIndex(src.paths)
+    perm = np.random.default_rng(3).permutation(len(pts))
+    out = np.empty(len(pts))
+    for s in range(0, len(pts), 97):
+        out[perm[s : s + 97]] = idx2.distances(pts[perm[s : s + 97]])
+    np.testing.assert_array_equal(out, ref)
+
+
+def test_grid_cells_hold_the_nearest_segment_of_every_point() -> None:
+    """For built cells: every point of the cell (random inside, its corners, points on its sides and
+    a hair outside them, where the cell of a point is decided by rounding) has a brute-force nearest
+    segment among the cell's candidates."""
+    src = Source(_blade_like_spline(), [1.0, 0.0], tolerance=1e-4)
+    idx = _PolylineIndex(src.paths)
+    v = src.paths[0]
+    rng = np.random.default_rng(7)
+    first = v[rng.integers(0, len(v), 300)] + rng.normal(0.0, 0.3, (300, 2))
+    idx.distances(first)
+    idx.distances(first)  # the second point in each cell builds it
+    g = idx._grid
+    cells = np.flatnonzero(g.table >= 0)
+    assert len(cells) >= 120
+    cells = cells[rng.permutation(len(cells))[:120]]
+    cy, cx = np.divmod(cells, g.nx)
+    x0, y0 = g.x0 + cx * g.w, g.y0 + cy * g.w
+    u = np.concatenate([rng.uniform(0, 1, (20, 2)), [[0, 0], [1, 0], [0, 1], [1, 1], [0.5, 0], [0, 0.5]]])
+    u = np.concatenate([u, u * (1 + 1e-13) - 0.5e-13])
+    pts = (np.stack([x0, y0], 1)[:, None, :] + g.w * u[None]).reshape(-1, 2)
+    owner = np.repeat(cells, len(u))
+    cell, valid = g._cells(pts)
+    assert valid.all()
+    best, ties = _argmin_segments(pts, idx)
+    for j in range(len(pts)):
+        slot = g.table[cell[j]]
+        if slot < 0:
+            continue
+        cand = g._cand[slot & 15][slot >> 4]
+        assert ties[j, cand].any(), (j, owner[j], cell[j])
+    np.testing.assert_array_equal(idx.distances(pts), np.sqrt(best))
+
+
+def test_grid_fallbacks_keep_the_bits(monkeypatch) -> None:
+    """Cells that fail the certificate (few sites examined), coarse cells that fail theirs or hold too
+    many candidates, cells with more candidates than the widest list, and grids coarsened by the cell
+    cap all fall back to the tree or stay exact."""
+    src = Source(_s_curve(), [1.0, 0.0])
+    v = src.paths[0]
+    pts = _query_points(v, 4.0, 13)
+    ref = _brute(pts, _PolylineIndex(src.paths))
+    cases = (
+        {"_GRID_K": 2, "_GRID_K_COARSE": 2},  # certificates fail: the tree path
+        {"_GRID_K": 2},  # coarse lists only
+        {"_GRID_COARSE_MAX": 1},  # coarse lists fail: every cell from the tree
+        {"_GRID_WIDTHS": (2,)},  # long lists: the tree path
+        {"_GRID_MAX_CELLS": 64},  # coarse cells
+        {"_GRID_COARSE": 1},  # coarse cells as fine as the cells
+        {"_GRID_K": 2, "_GRID_K_COARSE": 2, "_GRID_FREEZE_AFTER": 16},  # most fail: no more builds
+        {"_GRID_MIN_POINTS": 1},  # every cell asked for is built
+    )
+    for case in cases:
+        with monkeypatch.context() as mp:
+            for name, value in case.items():
+                mp.setattr(_fs, name, value)
+            idx = _PolylineIndex(src.paths)
+            np.testing.assert_array_equal(idx.distances(pts), ref)
+            np.testing.assert_array_equal(idx.distances(pts[::-1]), ref[::-1])
+            g = idx._grid
+            if "_GRID_K_COARSE" in case or "_GRID_WIDTHS" in case:
+                assert (g.table == -2).any()  # some cells went to the tree path
+            if "_GRID_COARSE_MAX" in case:
+                assert (g._ctable == -2).any() and (g.table >= 0).any()
+            if "_GRID_K" in case and len(case) == 1:
+                assert (g._ctable >= 0).any() and (g.table >= 0).any()
+            if "_GRID_MAX_CELLS" in case:
+                assert g.nx * g.ny <= 4 * 64
+            if "_GRID_FREEZE_AFTER" in case:
+                assert g.frozen and (g.table == -1).any()
+
+
+def test_grid_on_the_turbine_blade_sources() -> None:
+    """The example's two B-spline profiles (742 and 712 segments): grid == brute force on points in
+    and around the coating, and the Source's distances are these."""
+    from exload import example
+
+    mod = example("turbine_blade", "sources_fast")
+    graded = mod.model.region_functions[0]
+    rng = np.random.default_rng(17)
+    for src in graded.sources:
+        assert len(src.paths) == 1 and len(src.paths[0]) > 500
+        v = src.paths[0]
+        idx = _PolylineIndex(src.paths)
+        pts = np.concatenate([
+            v[rng.integers(0, len(v), 4000)] + rng.normal(0.0, 0.4, (4000, 2)),
+            v[rng.integers(0, len(v), 1000)] + rng.normal(0.0, 1e-4, (1000, 2)),
+            rng.uniform(v.min(0) - 5, v.max(0) + 5, (1000, 2)),
+        ])
+        ref = _brute(pts, idx)
+        np.testing.assert_array_equal(idx.distances(pts), ref)
+        np.testing.assert_array_equal(src.distances(pts), ref)
+        assert (idx._grid.table >= 0).sum() > 300 and not idx._grid.frozen
+
+
+# ------------------------------------------------------------------ sampling fast paths (meshing/)
+def _group_dmax(values: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Reference: every pair of every group, one group at a time (0 for groups of fewer than 2)."""
+    out = np.zeros(len(offsets) - 1)
+    for i in range(len(out)):
+        v = values[offsets[i] : offsets[i + 1]]
+        if len(v) < 2:
+            continue
+        iu, ju = np.triu_indices(len(v), 1)
+        d = v[iu] - v[ju]
+        out[i] = np.sqrt(np.einsum("pk,pk->p", d, d).max())
+    return out
+
+
+@pytest.mark.parametrize("k", [2, 3])
+def test_segment_dmax_size_classes_equal_every_pair(k: int) -> None:
+    """Groups padded to size classes with copies of their last row: the same d_max bit for bit as every
+    pair of the group, for sizes 0 to past the largest class, with ties, NaN and two-material lines."""
+    from meshing.sampling import _SIZE_CLASSES, segment_dmax
+
+    rng = np.random.default_rng(21 + k)
+    sizes = np.concatenate([np.arange(0, 70), rng.integers(0, 40, 300), [int(_SIZE_CLASSES[-1]) + 7, 300]])
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    n = int(offsets[-1])
+    cases = [rng.random((n, k)), np.round(rng.random((n, k)), 1)]
+    x = rng.random((n, 1))
+    cases.append(np.concatenate([x, 1.0 - x] + [0.0 * x] * (k - 2), axis=1))  # on a line
+    nan = rng.random((n, k))
+    nan[offsets[5:-1:7] + 1] = np.nan  # second row of some groups (size >= 2 or the next group's first)
+    cases.append(nan)
+    for v in cases:
+        got = segment_dmax(v, offsets)
+        assert np.array_equal(got, _group_dmax(v, offsets), equal_nan=True)
+
+
+def test_cells_samples_flat_equals_per_cell_samples() -> None:
+    """The flat samples are the per-cell arrays of cell_samples, concatenated, with their sizes: cells
+    cut from boxes (grid points on the cut and on the sides), convex cells, cells with holes; and with
+    crossings."""
+    from meshing.sampling import cell_samples, cells_samples, cells_samples_flat
+
+    rng = np.random.default_rng(5)
+    rings, boxes = [], []
+    for k in range(200):
+        lo = rng.random(2) * 50.0
+        s = rng.random() * 2.0 + 0.05
+        boxes.append([lo[0], lo[1], lo[0] + s, lo[1] + s])
+        if k % 3 == 0:
+            rings.append((np.array([[0, 0], [1, 0], [1, 0.5], [0.5, 1], [0, 1]]) * s + lo,))
+        elif k % 3 == 1:
+            a = np.sort(rng.random(rng.integers(3, 12)) * 2 * np.pi)
+            rings.append(((0.5 + 0.45 * np.column_stack([np.cos(a), np.sin(a)])) * s + lo,))
+        else:
+            outer = np.array([[0, 0], [1, 0], [1, 1], [0, 1]]) * s + lo
+            hole = np.array([[0.25, 0.25], [0.25, 0.75], [0.75, 0.75], [0.75, 0.25]]) * s + lo
+            rings.append((outer, hole))
+    boxes = np.array(boxes)
+    for n in (3, 5):
+        for crossings in (False, True):
+            pts, sizes = cells_samples_flat(rings, boxes, n, crossings=crossings)
+            want = [cell_samples(r, b, n, crossings=crossings) for r, b in zip(rings, boxes)]
+            assert sizes.tolist() == [len(w) for w in want]
+            assert pts.tobytes() == np.vstack(want).tobytes()
+            lst = cells_samples(rings, boxes, n, crossings=crossings)
+            assert [a.tobytes() for a in lst] == [w.tobytes() for w in want]
+    pts, sizes = cells_samples_flat([], np.zeros((0, 4)), 5)
+    assert pts.shape == (0, 2) and sizes.shape == (0,)
+
+
+def test_full_circle_distances_skip_the_angle_test() -> None:
+    """A full circle (span 2 pi) returns | |p - c| - R | directly: the same bits as the general arc
+    formula (whose angle test always passes there), on random points, the centre, points on the
+    circle and points at polar angles next to the start (where np.mod rounds to 2 pi)."""
+    rng = np.random.default_rng(31)
+    for arc in ((0.1, 0.1, 0.071, 0.0, 2 * math.pi), (25.0, -3.0, 12.0, 1.3, 2 * math.pi)):
+        cx, cy, r, start, span = arc
+        a = np.concatenate([rng.uniform(0, 2 * math.pi, 2000), start + np.array([0.0, 1e-17, -1e-17, -1e-12])])
+        rad = np.concatenate([rng.uniform(0, 3 * r, 2000), [r, r, r, 2 * r]])
+        pts = np.column_stack([cx + rad * np.cos(a), cy + rad * np.sin(a)])
+        pts = np.concatenate([pts, [[cx, cy]], rng.uniform(-50, 50, (500, 2))])
+        dx, dy = pts[:, 0] - cx, pts[:, 1] - cy
+        rel = np.mod(np.arctan2(dy, dx) - start, 2.0 * math.pi)
+        assert (rel <= span).all()
+        e = np.hypot(pts[:, 0] - (cx + r * math.cos(start)), pts[:, 1] - (cy + r * math.sin(start)))
+        want = np.where(rel <= span, np.abs(np.hypot(dx, dy) - r), e)
+        got = arc_distances(pts, arc)
+        assert got.tobytes() == want.tobytes()
+        ref = shapely.distance(shapely.points(pts), shapely.Point(cx, cy).buffer(r, 4096).exterior)
+        np.testing.assert_allclose(got, ref, atol=r * 1e-6)
+
+
+def test_grid_cells_are_built_on_their_second_point() -> None:
+    """A cell asked for once is left to the tree (one-off sparse queries build nothing); the second
+    point in it, in the same call or a later one, builds it; the one-shot wrapper builds no grid."""
+    src = Source(_s_curve(), [1.0, 0.0])
+    idx = _PolylineIndex(src.paths)
+    v = src.paths[0]
+    p = v[100:101] + 1e-3
+    np.testing.assert_array_equal(idx.distances(p), _brute(p, idx))
+    g = idx._grid
+    assert (g.table >= 0).sum() == 0 and g.n_built == 0
+    np.testing.assert_array_equal(idx.distances(p), _brute(p, idx))  # the same cell again: built
+    cell, _ = g._cells(p)
+    assert g.table[cell[0]] >= 0 and g.n_built == 1
+    q = np.repeat(v[300:301] + 2e-3, 2, axis=0)  # two points of one new cell in one call
+    np.testing.assert_array_equal(idx.distances(q), _brute(q, idx))
+    assert g.table[g._cells(q)[0][0]] >= 0
+    one_shot = polyline_distances(q, src.paths)
+    np.testing.assert_array_equal(one_shot, _brute(q, idx))
+    assert _PolylineIndex(src.paths, grid=False)._grid is None
