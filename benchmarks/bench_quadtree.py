@@ -2,16 +2,19 @@
 
     /work/venv/bin/python benchmarks/bench_quadtree.py [--max-res 10] [--no-write]
 
-Measures build_quadtree + balanced at resolution 7, alpha 0.1 (the paper's setting), then a table for
-resolutions 6..max-res: leaves, the cut boxes whose cells were computed, seconds of the build, of
-balancing, and of the time spent inside the model's methods (OCCT and its numpy), with fitted growth exponents (leaves ~ 2**(a * res),
-seconds ~ leaves**b). Appends (or replaces) a "## Quadtree" section of benchmarks/RESULTS.md.
+Measures build_quadtree + balanced (best of 3) at resolution 7, alpha 0.1 (the paper's setting), then a
+table for resolutions 6..max-res: leaves, the cut boxes whose cells were computed, seconds of the build, of
+balancing, and of the time spent inside the model's methods (OCCT and its numpy), with fitted growth
+exponents (leaves ~ 2**(a * res), seconds ~ leaves**b); then the cells' seconds by the model's two paths
+(``cells="assembled"``, the default, and ``cells="splitter"``, OCCT's Splitter) side by side. Appends (or
+replaces) a "## Quadtree" section of benchmarks/RESULTS.md.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import importlib.util
 import os
 import pathlib
@@ -109,8 +112,26 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     model = Timed(load_model())
     build_quadtree(model, 3, args.alpha)  # warm-up (imports, caches)
-    head = run(model, 7, args.alpha)
-    rows = [run(model, r, args.alpha) for r in range(6, args.max_res + 1)]
+
+    def best_of(res: int, n: int = 3) -> dict[str, Any]:  # the least disturbed of n runs (shared machine)
+        return min((run(model, res, args.alpha) for _ in range(n)), key=lambda t: t["build_s"] + t["balance_s"])
+
+    head = best_of(7)
+    rows = [best_of(r) for r in range(6, args.max_res + 1)]
+    # the same builds with the cells from OCCT's Splitter (the reference path: cells="splitter"),
+    # interleaved with the default (assembled) path, best of 3 each
+    inner = model._model
+    paths = []
+    for r in range(6, args.max_res + 1):
+        best: dict[str, float] = {}
+        for _ in range(3):
+            for path in ("assembled", "splitter"):
+                inner.cells = path
+                t = run(model, r, args.alpha)
+                best[path] = min(best.get(path, math.inf), t["box_cells_s"])
+                best[path + "_total"] = min(best.get(path + "_total", math.inf), t["build_s"] + t["balance_s"])
+        inner.cells = "assembled"
+        paths.append((r, best))
     res = np.array([r["res"] for r in rows], dtype=float)
     leaves = np.array([r["leaves"] for r in rows], dtype=float)
     secs = np.array([r["build_s"] + r["balance_s"] for r in rows])
@@ -141,7 +162,19 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Growth: leaves ~ 2^({a:.2f} res); seconds ~ leaves^{b:.2f}.",
         "",
+        "The cut boxes' cells by the two paths of the model (`HetObject(cells=...)`), best of 3 interleaved "
+        "runs each: 'assembled' (the default: features/cells.py, the region edges' crossings with the box "
+        "sides chained into cells, exact Green areas) and 'splitter' (one OCCT BRepAlgoAPI_Splitter per "
+        "level, the reference). The meshes are the same either way.",
+        "",
+        "| res | cells s, assembled | cells s, Splitter | ratio | build + balance s, assembled | build + balance s, Splitter |",
+        "|---:|---:|---:|---:|---:|---:|",
     ]
+    for r, best in paths:
+        lines.append(f"| {r} | {best['assembled']:.4f} | {best['splitter']:.4f} | "
+                     f"{best['assembled'] / best['splitter']:.2f} | {best['assembled_total']:.3f} | "
+                     f"{best['splitter_total']:.3f} |")
+    lines.append("")
     text = "\n".join(lines)
     print(text)
     if not args.no_write:
