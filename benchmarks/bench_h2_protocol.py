@@ -2,7 +2,9 @@
 
 ``python benchmarks/bench_h2_protocol.py`` prints: classify_boxes on 10^4 random level-7 boxes (root square
 [0, 100]^2, where the plate's straight sides lie on grid lines, and the same boxes shifted so that no side
-does), box_cells per call on cut boxes of levels 7 and 3, regions_of and compositions on 10^5 points.
+does), box_cells per call and box_cells_many per box on cut boxes of levels 7 and 3, by both cell paths of the
+model (``cells="assembled"``, the default, and ``cells="splitter"``, OCCT), regions_of and compositions on
+10^5 points.
 Each figure is the best of ``REPEAT`` runs (the machine is shared; the best run is the least disturbed).
 """
 
@@ -59,8 +61,16 @@ def main() -> None:
         boxes = grid(level) - [0.3, 0.2, 0.3, 0.2]
         s, _ = model.classify_boxes(boxes)
         cut = boxes[s == 2][:100]
-        t = best(lambda: [model.box_cells(b) for b in cut], repeat=3)
-        print(f"box_cells, level {level}: {t / len(cut) * 1e3:.2f} ms per call ({len(cut)} cut boxes)")
+        # the model's two cell paths (cells=...), the same cells: "splitter" is OCCT (one Common per region
+        # for one box, one Splitter for many)
+        for path in ("assembled", "splitter"):
+            model.cells = path
+            t = best(lambda: [model.box_cells(b) for b in cut], repeat=3)
+            print(f"box_cells ({path}), level {level}: {t / len(cut) * 1e3:.2f} ms per call ({len(cut)} cut boxes)")
+            t = best(lambda: model.box_cells_many(cut), repeat=3)
+            print(f"box_cells_many ({path}), level {level}: {t / len(cut) * 1e3:.3f} ms per box ({len(cut)} cut boxes "
+                  "in one call)")
+        model.cells = "assembled"
     pts = rng.uniform([-5, -5], [105, 80], size=(100_000, 2))
     t = best(lambda: model.regions_of(pts), repeat=3)
     print(f"regions_of, 10^5 points: {t * 1e3:.1f} ms")
