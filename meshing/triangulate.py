@@ -1290,7 +1290,15 @@ def triangulate(
             sel = np.flatnonzero(hit)
             if len(sel) == 0:
                 continue
-            g = shapely.intersection(region_polys[r], shapely.box(bx[sel, 0], bx[sel, 1], bx[sel, 2], bx[sel, 3]))
+            bxs = shapely.box(bx[sel, 0], bx[sel, 1], bx[sel, 2], bx[sel, 3])
+            # the boxes that meet the (prepared) region only: the others' intersections are empty (the
+            # pieces drop them), and the predicate costs ~1 us a box against ~25-45 us for an overlay
+            meet = shapely.intersects(region_polys[r], bxs)
+            if not meet.all():
+                sel, bxs = sel[meet], bxs[meet]
+                if len(sel) == 0:
+                    continue
+            g = shapely.intersection(region_polys[r], bxs)
             dsel = deformed[sel]
             if dsel.any():
                 dpos = np.cumsum(deformed) - 1  # index into def_polys
