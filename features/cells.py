@@ -143,6 +143,10 @@ class CellAssembler:
         self._curve_params = curve_params
         self._inside = inside
         self._eb = np.array([e.bounds for e in self._E], dtype=float).reshape(-1, 4)
+        # the model's vertices (the edges' ends), exact: ring points within the merge tolerance of one are
+        # put on it (see :meth:`_cell`)
+        ends_xy = np.array([p for e in self._E for p in (e.a0, e.a1)], dtype=float).reshape(-1, 2)
+        self._verts = np.unique(ends_xy, axis=0) if len(ends_xy) else ends_xy
         self._roots: dict[tuple[int, int, float, float], tuple[list[Any], list[Any], list[Any]]] = {}
         self.tangencies = 0
         """Tangency points of curves with box sides met so far (handled: a split point)."""
@@ -737,6 +741,19 @@ class CellAssembler:
             if len(kept) > 1 and abs(kept[-1][0] - kept[0][0]) <= merge and abs(kept[-1][1] - kept[0][1]) <= merge:
                 kept.pop()
             arr = np.array(kept, dtype=float)
+            # a point within the merge tolerance of a model vertex is that vertex, bit for bit (the piece
+            # ends are snapped onto the box sides for the walk; a vertex that lies that close to a side
+            # or corner would otherwise be sampled a few ulp off it, where a material function may jump:
+            # two sources at one point), as the Splitter's faces keep their vertices
+            V = self._verts
+            vn = V[(V[:, 0] >= bx[0] - merge) & (V[:, 0] <= bx[2] + merge)
+                   & (V[:, 1] >= bx[1] - merge) & (V[:, 1] <= bx[3] + merge)]
+            if len(vn):
+                for v in vn:
+                    on = np.flatnonzero((np.abs(arr[:, 0] - v[0]) <= merge) & (np.abs(arr[:, 1] - v[1]) <= merge))
+                    arr[on] = v
+                # (two points put on one vertex: once)
+                arr = arr[np.any(arr != np.roll(arr, 1, axis=0), axis=1) | (len(arr) == 1)]
             # orientation of the polygon as _face_cell sets it (a tiny cell's polygon may disagree with the
             # exact sign)
             x, y = arr[:, 0], arr[:, 1]
