@@ -104,15 +104,21 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     # when the model is slow enough for that to pay
     ev = PointEvaluator(model) if ev is None else ev
     comp = ev(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, -1)
+    return _comp_variation(comp)
+
+
+def _comp_variation(comp: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(m,)`` the largest distance between two of the ``p`` sampled values ``comp`` ``(m, p, k)`` of each
+    element (:func:`_variation` after the evaluation)."""
+    m, p, k = comp.shape
     # every pair j > i at once: the same differences comp[j] - comp[i] and sums over k as pair by pair
     iu, ju = _PAIRS[p]
-    best = np.zeros(len(E))
-    k = comp.shape[2]
+    best = np.zeros(m)
     if k < 8:
         # the k squares added one by one, as numpy's sum over a last axis shorter than 8 does, on
         # contiguous (pairs) rows per value (2.5-3.5x faster than (d * d).sum(-1) for 2-4 values)
         ct = np.ascontiguousarray(comp.transpose(2, 0, 1))  # (k, m, p)
-        for lo in range(0, len(E), 512):
+        for lo in range(0, m, 512):
             d = ct[:, lo:lo + 512, ju] - ct[:, lo:lo + 512, iu]
             d *= d
             s = d[0] + 0.0
@@ -120,13 +126,85 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
                 s += d[j]
             best[lo:lo + 512] = np.maximum(0.0, s.max(axis=1))
         return np.sqrt(best)
-    for lo in range(0, len(E), 512):  # (512, pairs, k) temporaries stay in the cache
+    for lo in range(0, m, 512):  # (512, pairs, k) temporaries stay in the cache
         d = comp[lo:lo + 512, ju, :] - comp[lo:lo + 512, iu, :]
         best[lo:lo + 512] = np.maximum(0.0, (d * d).sum(-1).max(axis=1))
     return np.sqrt(best)
 
 
+class _SampleCache:
+    """The sampled values of each element at its last evaluation, with the corners they were sampled
+    with: a sample point whose weighted corners (weight != 0) are all bit-identical to the cached ones is
+    the same point, its value is reused (the compositions are a function of the point and its region
+    alone). In the smoothing one corner of an element moves at a time, so the points away from it (3 of
+    10 per triangle, 7 of 16 per quad) are not evaluated again, nor on the half step after the full one."""
+
+    def __init__(self, ev: PointEvaluator, sizes: tuple[int, int]) -> None:
+        self.ev = ev
+        self.sizes = sizes
+        self.X: list[NDArray[np.float64] | None] = [None, None]
+        self.C: list[NDArray[np.float64] | None] = [None, None]
+        # the bookkeeping costs about as much as evaluating a cheap model's points: the values are
+        # reused only when the evaluation measured on the first PROBE points costs at least MIN_COST a
+        # point (the turbine blade's B-spline distances, ~1 us; not the examples' closed-form fields,
+        # 0.05-0.25 us). Both ways give the same bits.
+        self.on: bool | None = None
+        self._t = 0.0
+        self._n = 0
+
+    PROBE = 2000
+    MIN_COST = 4e-7
+
+    def _eval(self, pts: NDArray[np.float64], reg: NDArray[np.int64]) -> NDArray[np.float64]:
+        if self.on is not None:
+            return self.ev(pts, reg)
+        t = time.perf_counter()
+        out = self.ev(pts, reg)
+        self._t += time.perf_counter() - t
+        self._n += len(pts)
+        if self._n >= self.PROBE:
+            self.on = self._t >= self.MIN_COST * self._n
+            if not self.on:
+                self.X = [None, None]
+                self.C = [None, None]
+        return out
+
+    def variation(self, kind: int, ids: NDArray[np.int64], X: NDArray[np.float64],
+                  reg: NDArray[np.int64]) -> NDArray[np.float64]:
+        """d_max (as :func:`_variation`) of the elements ``ids`` of ``kind`` (0 triangles, 1 quads) with
+        corners ``X`` ``(m, c, 2)`` and regions ``reg``; remembers their values."""
+        if len(ids) == 0:
+            return np.zeros(0)
+        W = _BARY if kind == 0 else _BIL
+        p, c = W.shape
+        pts = weighted_points(W, X)
+        if self.on is False:
+            return _comp_variation(self.ev(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(ids), p, -1))
+        Xc, Cc = self.X[kind], self.C[kind]
+        if Xc is None or Cc is None:
+            comp = self._eval(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(ids), p, -1)
+            if self.on is False:
+                return _comp_variation(comp)
+            Xc = self.X[kind] = np.full((self.sizes[kind], c, 2), np.nan)
+            Cc = self.C[kind] = np.zeros((self.sizes[kind], p, comp.shape[2]))
+        else:
+            X = np.ascontiguousarray(X)
+            # (m, c) corners whose bits changed (all of them where never sampled: NaN)
+            stale = ~(Xc[ids].view(np.int64) == X.view(np.int64)).all(axis=2)
+            need = (stale.astype(np.uint8) @ _NZ[kind]) > 0  # (m, p) points with a changed corner
+            comp = Cc[ids]
+            if need.any():
+                r, j = np.nonzero(need)
+                comp[r, j] = self._eval(pts[r, j], reg[r]).reshape(len(r), -1)
+                if self.on is False:
+                    return _comp_variation(comp)
+        Xc[ids] = X
+        Cc[ids] = comp
+        return _comp_variation(comp)
+
+
 _PAIRS = {p: np.triu_indices(p, 1) for p in (len(_BARY), len(_BIL))}
+_NZ = [(_BARY != 0).T.astype(np.uint8), (_BIL != 0).T.astype(np.uint8)]  # (c, p) corner c weighs on point p
 
 
 def element_variations(model: MeshableModel, points: NDArray[np.float64], triangles: NDArray[np.int64],
@@ -246,10 +324,15 @@ def smooth(
                              "n_fixed_off_curve": int(off.sum())}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
-    if variation is None:
-        variation = element_variations(model, P, T, tri_region, Q, qreg)
-    V = np.array(variation, dtype=np.float64, copy=True)
     ev = PointEvaluator(model)
+    cache = _SampleCache(ev, (len(T), len(Q)))
+    if variation is None:  # element_variations, remembering the sampled values
+        variation = np.concatenate([np.zeros(0)] + [
+            cache.variation(kind, np.arange(lo, min(lo + 20000, len(EK)), dtype=np.int64),
+                            P[EK[lo:lo + 20000]], rk[lo:lo + 20000])
+            for kind, EK, rk in ((0, T, np.asarray(tri_region, np.int64)), (1, Q, qreg))
+            for lo in range(0, len(EK), 20000)])
+    V = np.array(variation, dtype=np.float64, copy=True)
     # element node table (triangles padded with the dummy node n)
     EN_all = np.vstack([np.pad(T, ((0, 0), (0, 1)), constant_values=n), Q])
 
@@ -361,11 +444,12 @@ def smooth(
                             continue
                         ENd, rd = EN[doubt], reg[doubt]
                         gidx = ids[doubt] + (len(T) if kind else 0)
-                        v_new = _variation(model, Pn2, ENd, rd, ev)
+                        idd = ids[doubt]
+                        v_new = cache.variation(kind, idd, Pn2[ENd], rd)
                         v_old = V[gidx]
                         stale = np.isnan(v_old)
                         if stale.any():
-                            v_old[stale] = _variation(model, P, ENd[stale], rd[stale], ev)
+                            v_old[stale] = cache.variation(kind, idd[stale], P[ENd[stale]], rd[stale])
                         badel = v_new > np.maximum(alpha, v_old) + 1e-12
                         upd_e.append(gidx)
                         upd_v.append(v_new)
