@@ -77,7 +77,11 @@ def _unique_edges(pairs: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], 
 
 
 def _mean_ratio(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
-    p0, p1, p2 = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
+    return _mean_ratio_xy(P[T[:, 0]], P[T[:, 1]], P[T[:, 2]])
+
+
+def _mean_ratio_xy(p0: NDArray[np.float64], p1: NDArray[np.float64], p2: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mean ratio of the triangles with corners ``p0, p1, p2`` ``(t, 2)`` each (:func:`_mean_ratio`)."""
     u, v, w = p1 - p0, p2 - p1, p0 - p2
     area = 0.5 * (u[:, 0] * (-w[:, 1]) - u[:, 1] * (-w[:, 0]))
     l2 = (u * u).sum(1) + (v * v).sum(1) + (w * w).sum(1)
@@ -340,6 +344,11 @@ def smooth(
         return ei[ei < len(T)], ei[ei >= len(T)] - len(T)
 
     sets = [np.flatnonzero(movable & (colour == c)) for c in range(n_col)]
+    # mean ratio and smallest angle of every check triangle, kept up to date as nodes move (the same bits
+    # as recomputed: the same corners in the same order)
+    XC = P[CT.T]
+    qc = _mean_ratio_xy(XC[0], XC[1], XC[2])
+    ac = _min_angle_xy(XC[0], XC[1], XC[2])
     adj_rows: dict[int, Any] = {}
     inc_rows: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = {}
     for it in range(iterations):
@@ -366,12 +375,17 @@ def smooth(
             if c not in inc_rows:
                 cnts = starts[S + 1] - starts[S]
                 rows = np.repeat(starts[S], cnts) + (np.arange(cnts.sum()) - np.repeat(np.cumsum(cnts) - cnts, cnts))
-                inc_rows[c] = (np.repeat(np.arange(len(S)), cnts), inc_ct[rows], CT[inc_ct[rows]])
-            owner, cts, CTc = inc_rows[c]
-            q_old = np.full(len(S), np.inf)
-            np.minimum.at(q_old, owner, _mean_ratio(P, CTc))
-            a_old = np.full(len(S), np.inf)
-            np.minimum.at(a_old, owner, _min_angle(P, CTc))
+                owner_ = np.repeat(np.arange(len(S)), cnts)
+                CTc_ = CT[inc_ct[rows]]
+                # the corner of each check triangle that is its node of S (exactly one: independent set)
+                mc_ = np.argmax(CTc_ == S[owner_, None], axis=1)
+                has_ = cnts > 0
+                inc_rows[c] = (owner_, inc_ct[rows], CTc_, mc_, ((np.cumsum(cnts) - cnts)[has_], has_))
+            owner, cts, CTc, mc, seg = inc_rows[c]
+            X0 = P[CTc.T]  # (3, t, 2) corners of the check triangles
+            rq, ra = qc[cts], ac[cts]  # their mean ratios and smallest angles now
+            q_old = _seg_min(rq, seg)
+            a_old = _seg_min(ra, seg)
             a_floor = np.minimum(a_old, _ANGLE_KEEP)
             best_q = q_old.copy()
             best_pos = P[S].copy()
@@ -389,14 +403,30 @@ def smooth(
                 pj = sl & tried
                 if pj.any():
                     cand[pj] = model.project(cand[pj], curve_of[S[pj]])
-                Pn = P.copy()
-                Pn[S] = cand
-                q_new = np.full(len(S), np.inf)
-                np.minimum.at(q_new, owner, _mean_ratio(Pn, CTc))
-                a_new = np.full(len(S), np.inf)
-                np.minimum.at(a_new, owner, _min_angle(Pn, CTc))
+                # the check triangles with their node of S at the candidate (at the half step only those
+                # of the nodes still trying: the others' q_new, a_new are never used)
+                if step < 1.0:
+                    rws = np.flatnonzero(tried[owner])
+                    Xn = X0[:, rws]
+                    Xn[mc[rws], np.arange(len(rws))] = cand[owner[rws]]
+                    qv = np.full(len(owner), np.inf)
+                    qv[rws] = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
+                else:
+                    Xn = X0.copy()
+                    Xn[mc, np.arange(len(owner))] = cand[owner]
+                    qv = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
+                q_new = _seg_min(qv, seg)
+                better = (q_new > best_q + 1e-12) & tried
                 # the smallest incident angle may not drop (below 30 degrees) for a better mean ratio
-                better = (q_new > best_q + 1e-12) & tried & (a_new >= a_floor - 1e-12)
+                # (the angles only of the nodes that gained: the others' are never used)
+                av = np.full(len(owner), np.inf)
+                rwa = np.flatnonzero(better[owner])
+                if len(rwa):
+                    Xa = X0[:, rwa]
+                    Xa[mc[rwa], np.arange(len(rwa))] = cand[owner[rwa]]
+                    av[rwa] = _min_angle_xy(Xa[0], Xa[1], Xa[2])
+                a_new = _seg_min(av, seg)
+                better &= a_new >= a_floor - 1e-12
                 if sl.any() and better[sl].any():
                     # the new chords must stay within the chord tolerance of the true curve
                     Ss = S[sl]
@@ -475,7 +505,12 @@ def smooth(
                         pend_v.append(gv[hit])
                 best_q = np.where(better, q_new, best_q)
                 best_pos[better] = cand[better]
+                rb = better[owner]  # the check triangles of the accepted nodes: their new qualities
+                rq[rb] = qv[rb]
+                ra[rb] = av[rb]
             moved = np.any(best_pos != P[S], axis=1)
+            qc[cts] = rq
+            ac[cts] = ra
             if pend_e:
                 # keep the cache entries of the step finally taken (the last accepted one wins)
                 ge, gv = np.concatenate(pend_e), np.concatenate(pend_v)
@@ -493,16 +528,32 @@ def smooth(
 
 def _min_angle(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
     """Smallest interior angle (radians) of triangles ``T`` (t, 3); negative-area triangles get -1."""
-    A, B, C = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
-    out = np.full(len(T), np.inf)
+    return _min_angle_xy(P[T[:, 0]], P[T[:, 1]], P[T[:, 2]])
+
+
+def _min_angle_xy(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_min_angle` of the triangles with corners ``A, B, C`` ``(t, 2)`` each."""
+    out = np.full(len(A), np.inf)
+    area = None
     for p, q, r in ((A, B, C), (B, C, A), (C, A, B)):
         u, v = q - p, r - p
         cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+        if area is None:  # (B - A) x (C - A): the signed area (twice)
+            area = cross
         dot = (u * v).sum(1)
         out = np.minimum(out, np.arctan2(np.abs(cross), dot))
-    u, v = B - A, C - A
-    area = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
     return np.where(area > 0, out, -1.0)
+
+
+def _seg_min(vals: NDArray[np.float64], seg: tuple[NDArray[np.int64], NDArray[np.bool_]]) -> NDArray[np.float64]:
+    """Per node the smallest of its rows of ``vals`` (rows sorted by node; ``seg``: the first row of each
+    node that has rows, and which nodes have rows); ``inf`` for nodes without rows
+    (``np.minimum.at`` into ``inf``, exact, several times faster)."""
+    first, has = seg
+    out = np.full(len(has), np.inf)
+    if len(first):
+        out[has] = np.minimum.reduceat(vals, first)
+    return out
 
 
 def flip_edges(
