@@ -48,14 +48,17 @@ def independent_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray
     colour per node (deterministic: Luby rounds with a fixed-seed random priority)."""
     prio = np.random.default_rng(seed).permutation(n).astype(np.int64)
     colour = np.full(n, -1, dtype=np.int64)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     a, b = edges[:, 0], edges[:, 1]
     c = 0
     while (colour < 0).any():
         free = colour < 0
+        # only edges between two free nodes matter, now and in every later round: drop the others
         both = free[a] & free[b]
+        a, b = a[both], b[both]
         best = np.full(n, -1, dtype=np.int64)
-        np.maximum.at(best, a[both], prio[b[both]])
-        np.maximum.at(best, b[both], prio[a[both]])
+        np.maximum.at(best, a, prio[b])
+        np.maximum.at(best, b, prio[a])
         pick = free & (prio > best)
         colour[pick] = c
         c += 1
@@ -177,37 +180,61 @@ class _SampleCache:
                   reg: NDArray[np.int64]) -> NDArray[np.float64]:
         """d_max (as :func:`_variation`) of the elements ``ids`` of ``kind`` (0 triangles, 1 quads) with
         corners ``X`` ``(m, c, 2)`` and regions ``reg``; remembers their values."""
-        if len(ids) == 0:
-            return np.zeros(0)
-        W = _BARY if kind == 0 else _BIL
-        p, c = W.shape
-        pts = weighted_points(W, X)
-        if self.on is False:
-            return _comp_variation(self.ev(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(ids), p, -1))
-        Xc, Cc = self.X[kind], self.C[kind]
-        if Xc is None or Cc is None:
-            comp = self._eval(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(ids), p, -1)
-            if self.on is False:
-                return _comp_variation(comp)
-            Xc = self.X[kind] = np.full((self.sizes[kind], c, 2), np.nan)
-            Cc = self.C[kind] = np.zeros((self.sizes[kind], p, comp.shape[2]))
-        else:
-            X = np.ascontiguousarray(X)
-            # (m, c) corners whose bits changed (all of them where never sampled: NaN)
-            stale = ~(Xc[ids].view(np.int64) == X.view(np.int64)).all(axis=2)
-            need = (stale.astype(np.uint8) @ _NZ[kind]) > 0  # (m, p) points with a changed corner
-            comp = Cc[ids]
-            if need.any():
-                r, j = np.nonzero(need)
-                comp[r, j] = self._eval(pts[r, j], reg[r]).reshape(len(r), -1)
-                if self.on is False:
-                    return _comp_variation(comp)
-        Xc[ids] = X
-        Cc[ids] = comp
-        return _comp_variation(comp)
+        return self.variations([(kind, ids, X, reg)])[0]
+
+    def variations(self, reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]]
+                   ) -> list[NDArray[np.float64]]:
+        """:meth:`variation` of several requests ``(kind, ids, X, reg)`` with one evaluation of the
+        points (a costly model's calls have a fixed cost too); the cache is looked up before and
+        updated in order after (an element twice: its last corners are remembered)."""
+        out: list[NDArray[np.float64]] = []
+        todo = []  # per request: (sample points, which to evaluate or None for all)
+        pts_l, reg_l = [], []
+        for kind, ids, X, reg in reqs:
+            W = _BARY if kind == 0 else _BIL
+            p = W.shape[0]
+            pts = weighted_points(W, X)
+            Xc, Cc = self.X[kind], self.C[kind]
+            if self.on is False or Xc is None or Cc is None or len(ids) == 0:
+                need = None
+                pts_l.append(pts.reshape(-1, 2))
+                reg_l.append(np.repeat(reg, p))
+            else:
+                Xb = np.ascontiguousarray(X)
+                # (m, c) corners whose bits changed (all of them where never sampled: NaN)
+                stale = ~(Xc[ids].view(np.int64) == Xb.view(np.int64)).all(axis=2)
+                need = np.nonzero((stale.astype(np.uint8) @ _NZ[kind]) > 0)  # points with a changed corner
+                pts_l.append(pts[need])
+                reg_l.append(reg[need[0]])
+                base = Cc[ids]
+            todo.append((need, base if need is not None else None))
+        allp = np.concatenate(pts_l) if pts_l else np.zeros((0, 2))
+        vals = self._eval(allp, np.concatenate(reg_l)) if len(allp) else np.zeros((0, 1))
+        vals = vals.reshape(len(allp), -1)
+        lo = 0
+        for (kind, ids, X, reg), (need, base), pl in zip(reqs, todo, pts_l):
+            p = (_BARY if kind == 0 else _BIL).shape[0]
+            v = vals[lo:lo + len(pl)]
+            lo += len(pl)
+            if len(ids) == 0:
+                out.append(np.zeros(0))
+                continue
+            if need is None:
+                comp = v.reshape(len(ids), p, -1)
+            else:
+                comp = base
+                comp[need] = v
+            if self.on is not False:
+                if self.X[kind] is None:
+                    self.X[kind] = np.full((self.sizes[kind], X.shape[1], 2), np.nan)
+                    self.C[kind] = np.zeros((self.sizes[kind], p, comp.shape[2]))
+                self.X[kind][ids] = X  # type: ignore[index]
+                self.C[kind][ids] = comp  # type: ignore[index]
+            out.append(_comp_variation(comp))
+        return out
 
 
-_PAIRS = {p: np.triu_indices(p, 1) for p in (len(_BARY), len(_BIL))}
+_PAIRS = {p: np.triu_indices(p, 1) for p in (3, 4, len(_BARY), len(_BIL))}
 _NZ = [(_BARY != 0).T.astype(np.uint8), (_BIL != 0).T.astype(np.uint8)]  # (c, p) corner c weighs on point p
 
 
@@ -243,7 +270,8 @@ def smooth(
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """Relocate nodes to improve quality (see module docstring). Returns new points ``(n, 2)`` and
     statistics (moves accepted per iteration, refusals for fidelity, time; ``stats["variation"]`` is the
-    updated per-element variation cache, computed here when ``variation`` is not given). ``lipschitz``:
+    updated per-element variation cache, NaN where stale: entries of ``variation``, or when it is not
+    given the elements never tested, are computed on demand). ``lipschitz``:
     the regions' bounds ``(r,)`` (``inf`` where none is known) when the caller has them, else
     ``model.lipschitz`` is asked."""
     t0 = time.perf_counter()
@@ -263,15 +291,19 @@ def smooth(
     # incidences node -> check triangle
     inc_node = CT.ravel()
     inc_ct = np.repeat(np.arange(len(CT)), 3)
-    order = np.argsort(inc_node, kind="stable")
+    # np.argsort(inc_node, kind="stable") by one plain sort of the keys (node, position), all distinct
+    m3 = np.int64(max(len(inc_node), 1))
+    if n * int(m3) < 2**62:
+        order = np.sort(inc_node * m3 + np.arange(len(inc_node))) % m3
+    else:
+        order = np.argsort(inc_node, kind="stable")
     inc_node, inc_ct = inc_node[order], inc_ct[order]
     # edges (triangle edges, quad edges and quad diagonals)
-    E = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]],
-                   Q[:, [3, 0]], Q[:, [0, 2]], Q[:, [1, 3]]])
-    E = _unique_edges(E, n)[0]
-    # Laplacian neighbours: real edges only (no quad diagonals)
-    LE = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]])
-    LE = _unique_edges(LE, n)[0]
+    # (the real edges once: the Laplacian neighbours, and with the regions the boundary below)
+    key = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]])
+    uk, einv, cnt = _unique_edges(key, n)
+    LE = uk
+    E = uk if len(Q) == 0 else _unique_edges(np.vstack([uk, Q[:, [0, 2]], Q[:, [1, 3]]]), n)[0]
     deg = np.maximum(np.bincount(LE.ravel(), minlength=n).astype(np.float64), 1.0)
     from scipy.sparse import csr_matrix
 
@@ -291,9 +323,7 @@ def smooth(
             prev_n[cn[1:-1]] = cn[:-2]
             next_n[cn[1:-1]] = cn[2:]
     # nodes on the mesh boundary that no curve claims are fixed too
-    key = np.sort(np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]]), axis=1)
     ereg = np.concatenate([np.tile(tri_region, 3), np.tile(qreg, 4)]).astype(np.int64)
-    uk, einv, cnt = _unique_edges(key, n)
     rlo = np.full(len(uk), np.iinfo(np.int64).max)
     rhi = np.full(len(uk), -1)
     np.minimum.at(rlo, einv, ereg)
@@ -330,13 +360,10 @@ def smooth(
     all_E = [T, Q]
     ev = PointEvaluator(model)
     cache = _SampleCache(ev, (len(T), len(Q)))
-    if variation is None:  # element_variations, remembering the sampled values
-        variation = np.concatenate([np.zeros(0)] + [
-            cache.variation(kind, np.arange(lo, min(lo + 20000, len(EK)), dtype=np.int64),
-                            P[EK[lo:lo + 20000]], rk[lo:lo + 20000])
-            for kind, EK, rk in ((0, T, np.asarray(tri_region, np.int64)), (1, Q, qreg))
-            for lo in range(0, len(EK), 20000)])
-    V = np.array(variation, dtype=np.float64, copy=True)
+    # no cache given: every entry stale (NaN), computed when an element is first tested (the value it
+    # had from the start: an element whose node moves gets its new value then)
+    V = (np.full(len(T) + len(Q), np.nan) if variation is None
+         else np.array(variation, dtype=np.float64, copy=True))
     # element node table (triangles padded with the dummy node n)
     EN_all = np.vstack([np.pad(T, ((0, 0), (0, 1)), constant_values=n), Q])
 
@@ -350,7 +377,7 @@ def smooth(
     qc = _mean_ratio_xy(XC[0], XC[1], XC[2])
     ac = _min_angle_xy(XC[0], XC[1], XC[2])
     adj_rows: dict[int, Any] = {}
-    inc_rows: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = {}
+    inc_rows: dict[int, tuple[Any, ...]] = {}
     for it in range(iterations):
         acc_it = 0
         for c in range(n_col):
@@ -380,8 +407,11 @@ def smooth(
                 # the corner of each check triangle that is its node of S (exactly one: independent set)
                 mc_ = np.argmax(CTc_ == S[owner_, None], axis=1)
                 has_ = cnts > 0
-                inc_rows[c] = (owner_, inc_ct[rows], CTc_, mc_, ((np.cumsum(cnts) - cnts)[has_], has_))
-            owner, cts, CTc, mc, seg = inc_rows[c]
+                # the elements of the check triangles, once each (sorted), and their node of S
+                uel_, fi_ = np.unique(ct_elem[inc_ct[rows]], return_index=True)
+                inc_rows[c] = (owner_, inc_ct[rows], CTc_, mc_, ((np.cumsum(cnts) - cnts)[has_], has_),
+                               uel_, owner_[fi_])
+            owner, cts, CTc, mc, seg, uel, el_own = inc_rows[c]
             X0 = P[CTc.T]  # (3, t, 2) corners of the check triangles
             rq, ra = qc[cts], ac[cts]  # their mean ratios and smallest angles now
             q_old = _seg_min(rq, seg)
@@ -446,10 +476,14 @@ def smooth(
                     bi = np.flatnonzero(better)
                     bmask = np.zeros(len(S), bool)
                     bmask[bi] = True
-                    rsel = bmask[owner]
-                    els = np.unique(ct_elem[cts[rsel]])
+                    bsel = bmask[el_own]
+                    els = uel[bsel]  # the elements of the accepted nodes (sorted, once each)
+                    els_own = el_own[bsel]  # and their node (index in S)
                     tri_e, quad_e = elem_nodes(els)
-                    refuse_nodes: list[NDArray[np.int64]] = []
+                    own_k = (els_own[els < len(T)], els_own[els >= len(T)])
+                    refused = np.zeros(len(S), bool)
+                    reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+                    pend: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
                     upd_e: list[NDArray[np.int64]] = []
                     upd_v: list[NDArray[np.float64]] = []
                     Pn2 = P.copy()
@@ -464,7 +498,11 @@ def smooth(
                             doubt = np.ones(len(ids), bool)
                         else:
                             X = Pn2[EN]
-                            diam = np.max(np.hypot(*(X[:, :, None, :] - X[:, None, :, :]).transpose(3, 0, 1, 2)).reshape(len(ids), -1), axis=1)
+                            # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
+                            # diagonal's zeros never the largest: the same bits as over every pair)
+                            iu, ju = _PAIRS[EN.shape[1]]
+                            D = X[:, iu] - X[:, ju]
+                            diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
                             doubt = ~(Lr * diam <= alpha)
                         # certified elements: the cache entry becomes stale (NaN, recomputed on demand)
                         cert = ids[~doubt] + (len(T) if kind else 0)
@@ -475,25 +513,30 @@ def smooth(
                         ENd, rd = EN[doubt], reg[doubt]
                         gidx = ids[doubt] + (len(T) if kind else 0)
                         idd = ids[doubt]
-                        v_new = cache.variation(kind, idd, Pn2[ENd], rd)
+                        eo = own_k[kind][doubt]
                         v_old = V[gidx]
-                        stale = np.isnan(v_old)
-                        if stale.any():
-                            v_old[stale] = cache.variation(kind, idd[stale], P[ENd[stale]], rd[stale])
-                        badel = v_new > np.maximum(alpha, v_old) + 1e-12
-                        upd_e.append(gidx)
-                        upd_v.append(v_new)
-                        if badel.any():
-                            refuse_nodes.append(np.unique(ENd[badel].ravel()))
-                    if refuse_nodes:
-                        rn = np.unique(np.concatenate(refuse_nodes))
-                        pos = np.searchsorted(S, rn)
-                        ok = (pos < len(S))
-                        pos = pos[ok][S[pos[ok]] == rn[ok]]
-                        ref = np.zeros(len(S), bool)
-                        ref[pos] = True
-                        stats["refused_fidelity"] += int((better & ref).sum())
-                        better &= ~ref
+                        stale = np.flatnonzero(np.isnan(v_old))
+                        # the new values and the stale old ones by one evaluation
+                        reqs.append((kind, idd, Pn2[ENd], rd))
+                        if len(stale):
+                            reqs.append((kind, idd[stale], P[ENd[stale]], rd[stale]))
+                        pend.append((eo, gidx, v_old, stale))
+                    if reqs:
+                        vals = cache.variations(reqs)
+                        j = 0
+                        for eo, gidx, v_old, stale in pend:
+                            v_new = vals[j]
+                            j += 1
+                            if len(stale):
+                                v_old[stale] = vals[j]
+                                j += 1
+                            badel = v_new > np.maximum(alpha, v_old) + 1e-12
+                            upd_e.append(gidx)
+                            upd_v.append(v_new)
+                            refused[eo[badel]] = True
+                    if refused.any():
+                        stats["refused_fidelity"] += int((better & refused).sum())
+                        better &= ~refused
                     # refresh the cache of the elements whose nodes all stay accepted
                     if upd_e:
                         ge, gv = np.concatenate(upd_e), np.concatenate(upd_v)

@@ -61,11 +61,20 @@ def test_smooth_invariants(name):
     for ci, cn in enumerate(tri.curve_nodes):
         q = model.project(P[cn], np.full(len(cn), ci))
         assert np.hypot(*(q - P[cn]).T).max() <= ctol * 1.0001
-    # the cache returned equals a fresh computation where it is not stale (NaN)
+    # the cache returned equals a fresh computation where it is not stale (NaN); without a cache given,
+    # the entries are computed on demand: the same points as with the full cache given
     v = stats["variation"]
     ok = ~np.isnan(v)
-    assert ok.sum() > 0
     np.testing.assert_allclose(v[ok], element_variations(model, P, tri.triangles, tri.tri_region)[ok], atol=1e-12)
+    v0 = element_variations(model, P0, tri.triangles, tri.tri_region)
+    P2, stats2 = smooth(model, P0, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed,
+                        alpha=tree.alpha, chord_tolerance=tri.info["chord_tolerance"], variation=v0)
+    assert P2.tobytes() == P.tobytes() and stats2["accepted"] == stats["accepted"]
+    v2 = stats2["variation"]
+    assert (~np.isnan(v2)).sum() > 0
+    ok2 = ~np.isnan(v2)
+    np.testing.assert_allclose(v2[ok2], element_variations(model, P, tri.triangles, tri.tri_region)[ok2], atol=1e-12)
+    assert np.array_equal(v[ok], v2[ok])
 
 
 @pytest.mark.parametrize("name", sorted(ALL_FACTORIES))
