@@ -125,6 +125,20 @@ def _comp_variation(comp: NDArray[np.float64]) -> NDArray[np.float64]:
         # the k squares added one by one, as numpy's sum over a last axis shorter than 8 does, on
         # contiguous (pairs) rows per value (2.5-3.5x faster than (d * d).sum(-1) for 2-4 values)
         ct = np.ascontiguousarray(comp.transpose(2, 0, 1))  # (k, m, p)
+        if np.isfinite(ct).all():
+            # the differences comp[j] - comp[i] by a product with a (p, pairs) matrix of +1, -1 and 0:
+            # two non-zero terms, exact zeros otherwise, so each is the one rounding of cj - ci in any
+            # order of summation (finite values; a zero's sign does not survive the square)
+            D = _PAIR_DIFF[p]
+            s = None
+            for j in range(k):
+                d = ct[j] @ D
+                d *= d
+                if s is None:
+                    s = d + 0.0
+                else:
+                    s += d
+            return np.sqrt(np.maximum(0.0, s.max(axis=1)))  # type: ignore[union-attr]
         for lo in range(0, m, 512):
             d = ct[:, lo:lo + 512, ju] - ct[:, lo:lo + 512, iu]
             d *= d
@@ -235,6 +249,12 @@ class _SampleCache:
 
 
 _PAIRS = {p: np.triu_indices(p, 1) for p in (3, 4, len(_BARY), len(_BIL))}
+_PAIR_DIFF = {}
+for _p in (len(_BARY), len(_BIL)):
+    _iu, _ju = _PAIRS[_p]
+    _PAIR_DIFF[_p] = np.zeros((_p, len(_iu)))
+    _PAIR_DIFF[_p][_ju, np.arange(len(_iu))] = 1.0
+    _PAIR_DIFF[_p][_iu, np.arange(len(_iu))] = -1.0
 _NZ = [(_BARY != 0).T.astype(np.uint8), (_BIL != 0).T.astype(np.uint8)]  # (c, p) corner c weighs on point p
 
 
@@ -305,9 +325,12 @@ def smooth(
     LE = uk
     E = uk if len(Q) == 0 else _unique_edges(np.vstack([uk, Q[:, [0, 2]], Q[:, [1, 3]]]), n)[0]
     deg = np.maximum(np.bincount(LE.ravel(), minlength=n).astype(np.float64), 1.0)
-    from scipy.sparse import csr_matrix
-
-    Adj = csr_matrix((np.ones(2 * len(LE)), (np.r_[LE[:, 0], LE[:, 1]], np.r_[LE[:, 1], LE[:, 0]])), shape=(n, n))
+    # adjacency rows with their columns increasing (scipy's canonical CSR of the symmetric edge matrix)
+    W = np.int64(max(n, 1))
+    akey = np.sort(np.concatenate([LE[:, 0] * W + LE[:, 1], LE[:, 1] * W + LE[:, 0]]))
+    adj_col = akey % W
+    adj_start = np.searchsorted(akey // W, np.arange(n))
+    adj_cnt = np.bincount(akey // W, minlength=n)
     # node classes
     on_curves = np.zeros(n, dtype=np.int64)
     curve_of = np.full(n, -1, dtype=np.int64)
@@ -391,9 +414,18 @@ def smooth(
             if it_.any():
                 # mean of edge neighbours
                 Si = S[it_]
-                if c not in adj_rows:  # the same rows every iteration: slice the sparse matrix once
-                    adj_rows[c] = Adj[Si]
-                lap[it_] = (adj_rows[c] @ P) / deg[Si, None]
+                if c not in adj_rows:  # the same rows every iteration
+                    # k-th neighbours of the rows that have a k-th (rows by decreasing degree)
+                    dg = adj_cnt[Si]
+                    pm = np.argsort(-dg, kind="stable")
+                    nk = np.searchsorted(-dg[pm], -np.arange(int(dg.max(initial=0))), side="left")
+                    adj_rows[c] = [(pm[:nk[k]], adj_col[adj_start[Si[pm[:nk[k]]]] + k]) for k in range(len(nk))]
+                # the sum over each row's neighbours in column order from 0.0, as the sparse product
+                # (scipy's csr_matvecs: y += 1.0 * x per stored entry) that this replaces
+                acc = np.zeros((len(Si), 2))
+                for rk, ck in adj_rows[c]:
+                    acc[rk] += P[ck]
+                lap[it_] = acc / deg[Si, None]
             if sl.any():
                 Ss = S[sl]
                 mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
@@ -494,7 +526,7 @@ def smooth(
                         EN = all_E[kind][ids]
                         reg = elem_reg[ids + (len(T) if kind else 0)]
                         Lr = L[reg]
-                        if np.isposinf(Lr).all():  # no bound known: nothing is certified (inf x diam > alpha)
+                        if (Lr == np.inf).all():  # no bound known: nothing is certified (inf x diam > alpha)
                             doubt = np.ones(len(ids), bool)
                         else:
                             X = Pn2[EN]
