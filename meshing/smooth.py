@@ -415,17 +415,25 @@ def smooth(
                 # mean of edge neighbours
                 Si = S[it_]
                 if c not in adj_rows:  # the same rows every iteration
-                    # k-th neighbours of the rows that have a k-th (rows by decreasing degree)
+                    # rows by decreasing degree: those with a k-th neighbour are the first nk[k]; NB[k]
+                    # their k-th neighbours (columns increasing)
                     dg = adj_cnt[Si]
                     pm = np.argsort(-dg, kind="stable")
-                    nk = np.searchsorted(-dg[pm], -np.arange(int(dg.max(initial=0))), side="left")
-                    adj_rows[c] = [(pm[:nk[k]], adj_col[adj_start[Si[pm[:nk[k]]]] + k]) for k in range(len(nk))]
+                    dmax = int(dg.max(initial=0))
+                    nk = np.searchsorted(-dg[pm], -np.arange(dmax), side="left").tolist()
+                    kk = np.arange(dmax)
+                    NB = adj_col[np.minimum(adj_start[Si[pm]][None, :] + kk[:, None], max(len(adj_col) - 1, 0))] \
+                        if dmax else np.zeros((0, len(Si)), np.int64)
+                    inv = np.empty_like(pm)
+                    inv[pm] = np.arange(len(pm))
+                    adj_rows[c] = (NB, nk, inv)
                 # the sum over each row's neighbours in column order from 0.0, as the sparse product
                 # (scipy's csr_matvecs: y += 1.0 * x per stored entry) that this replaces
+                NB, nk, inv = adj_rows[c]
                 acc = np.zeros((len(Si), 2))
-                for rk, ck in adj_rows[c]:
-                    acc[rk] += P[ck]
-                lap[it_] = acc / deg[Si, None]
+                for k, m_ in enumerate(nk):
+                    acc[:m_] += P[NB[k, :m_]]
+                lap[it_] = acc[inv] / deg[Si, None]
             if sl.any():
                 Ss = S[sl]
                 mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
