@@ -569,6 +569,9 @@ def smooth(
                             j += 1
                             if len(stale):
                                 v_old[stale] = vals[j]
+                                # the elements' values now (valid until one of their nodes moves, when
+                                # the update below replaces them): not sampled again at the half step
+                                V[gidx[stale]] = vals[j]
                                 j += 1
                             badel = v_new > np.maximum(alpha, v_old) + 1e-12
                             upd_e.append(gidx)
