@@ -444,8 +444,11 @@ def smooth(
                 rows = np.repeat(starts[S], cnts) + (np.arange(cnts.sum()) - np.repeat(np.cumsum(cnts) - cnts, cnts))
                 owner_ = np.repeat(np.arange(len(S)), cnts)
                 CTc_ = CT[inc_ct[rows]]
-                # the corner of each check triangle that is its node of S (exactly one: independent set)
-                mc_ = np.argmax(CTc_ == S[owner_, None], axis=1)
+                # the corners of each check triangle that are its node of S (one node: independent set;
+                # one corner unless the triangle repeats a node)
+                mc_ = (CTc_ == S[owner_, None]).T  # (3, t)
+                if (mc_.sum(axis=0) == 1).all():  # (always, but for a degenerate triangle) its index
+                    mc_ = np.argmax(mc_, axis=0)
                 has_ = cnts > 0
                 # the elements of the check triangles, once each (sorted), and their node of S
                 uel_, fi_ = np.unique(ct_elem[inc_ct[rows]], return_index=True)
@@ -477,13 +480,11 @@ def smooth(
                 # of the nodes still trying: the others' q_new, a_new are never used)
                 if step < 1.0:
                     rws = np.flatnonzero(tried[owner])
-                    Xn = X0[:, rws]
-                    Xn[mc[rws], np.arange(len(rws))] = cand[owner[rws]]
+                    Xn = _at_candidates(X0, mc, owner, cand, rws)
                     qv = np.full(len(owner), np.inf)
                     qv[rws] = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
                 else:
-                    Xn = X0.copy()
-                    Xn[mc, np.arange(len(owner))] = cand[owner]
+                    Xn = _at_candidates(X0, mc, owner, cand, None)
                     qv = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
                 q_new = _seg_min(qv, seg)
                 better = (q_new > best_q + 1e-12) & tried
@@ -492,8 +493,7 @@ def smooth(
                 av = np.full(len(owner), np.inf)
                 rwa = np.flatnonzero(better[owner])
                 if len(rwa):
-                    Xa = X0[:, rwa]
-                    Xa[mc[rwa], np.arange(len(rwa))] = cand[owner[rwa]]
+                    Xa = _at_candidates(X0, mc, owner, cand, rwa)
                     av[rwa] = _min_angle_xy(Xa[0], Xa[1], Xa[2])
                 a_new = _seg_min(av, seg)
                 better &= a_new >= a_floor - 1e-12
@@ -629,6 +629,28 @@ def _min_angle_xy(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.
         dot = (u * v).sum(1)
         out = np.minimum(out, np.arctan2(np.abs(cross), dot))
     return np.where(area > 0, out, -1.0)
+
+
+def _at_candidates(X0: NDArray[np.float64], mc: NDArray[np.bool_], owner: NDArray[np.int64],
+                   cand: NDArray[np.float64], rows: NDArray[np.int64] | None) -> NDArray[np.float64]:
+    """Corners ``(3, t, 2)`` of the check triangles ``rows`` (None: all) with the corners ``mc`` ``(3, t)``
+    of their node of S (or ``(t,)`` the one corner) at its candidate ``cand[owner]`` (the others as in
+    ``X0``)."""
+    if mc.ndim == 1:
+        if rows is None:
+            X = X0.copy()
+            X[mc, np.arange(len(mc))] = cand[owner]
+        else:
+            X = X0[:, rows]
+            X[mc[rows], np.arange(len(rows))] = cand[owner[rows]]
+        return X
+    if rows is None:
+        X, m, o = X0.copy(), mc, owner
+    else:
+        X, m, o = X0[:, rows], mc[:, rows], owner[rows]
+    for j in range(3):
+        X[j][m[j]] = cand[o[m[j]]]
+    return X
 
 
 def _seg_min(vals: NDArray[np.float64], seg: tuple[NDArray[np.int64], NDArray[np.bool_]]) -> NDArray[np.float64]:

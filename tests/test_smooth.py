@@ -166,3 +166,57 @@ def test_template_only_nodes_stay_put():
     full = generate_mesh(model, tree, smooth=True, smooth_templates=True)
     assert full.info["smooth_templates"] is True
     assert len(full.points) == len(sm.points)
+
+
+def test_sample_cache_same_bits_as_fresh_sampling():
+    """The per-element memo of sampled values (points whose weighted corners kept their bits are not
+    evaluated again) gives the bits of a fresh :func:`_variation`, for triangles and quads, one corner
+    moved at a time, a request twice in one batch, and with the memo off."""
+    from meshing.pointmemo import PointEvaluator
+    from meshing.smooth import _SampleCache, _variation
+
+    model = unit_square_linear()
+    rng = np.random.default_rng(3)
+    P = rng.random((40, 2)) * 0.8 + 0.1
+    T = np.array([rng.choice(40, 3, replace=False) for _ in range(30)])
+    Qd = np.array([rng.choice(40, 4, replace=False) for _ in range(20)])
+    for min_cost in (0.0, 1.0):  # memo on from the start / turned off after the probe
+        cache = _SampleCache(PointEvaluator(model), (len(T), len(Qd)))
+        cache.MIN_COST = min_cost
+        cache.PROBE = 50
+        for step in range(6):
+            for kind, E in ((0, T), (1, Qd)):
+                ids = rng.choice(len(E), 8, replace=False)
+                reg = np.zeros(len(ids), np.int64)
+                Pm = P.copy()
+                Pm[E[ids, step % E.shape[1]]] += rng.normal(0, 0.01, (len(ids), 2))  # one corner each
+                got = cache.variations([(kind, ids, Pm[E[ids]], reg), (kind, ids, P[E[ids]], reg)])
+                assert got[0].tobytes() == _variation(model, Pm, E[ids], reg).tobytes()
+                assert got[1].tobytes() == _variation(model, P, E[ids], reg).tobytes()
+            P[rng.choice(40, 5, replace=False)] += 0.005  # some nodes move for good
+        assert cache.on is (min_cost == 0.0)
+
+
+def test_candidate_corners_repeated_node():
+    """The check triangles at the candidates: every corner that is the moving node takes the candidate
+    (also in a degenerate triangle repeating it), the same as moving the node in a copy of the points."""
+    from meshing.smooth import _at_candidates
+
+    rng = np.random.default_rng(0)
+    P = rng.random((6, 2))
+    S = np.array([0, 5])
+    CT = np.array([[0, 1, 2], [3, 0, 4], [0, 0, 1], [5, 2, 3], [4, 1, 5]])
+    owner = np.array([0, 0, 0, 1, 1])
+    cand = rng.random((2, 2))
+    Pn = P.copy()
+    Pn[S] = cand
+    mc = (CT == S[owner, None]).T
+    X0 = P[CT.T]
+    for rows in (None, np.array([1, 2, 4])):
+        got = _at_candidates(X0, mc, owner, cand, rows)
+        want = Pn[CT.T] if rows is None else Pn[CT[rows].T]
+        assert np.array_equal(got, want)
+    single = np.array([0, 1, 0, 0, 2])
+    keep = np.array([0, 1, 3, 4])
+    got = _at_candidates(X0[:, keep], single[keep], owner[keep], cand, None)
+    assert np.array_equal(got, Pn[CT[keep].T])
