@@ -125,20 +125,6 @@ def _comp_variation(comp: NDArray[np.float64]) -> NDArray[np.float64]:
         # the k squares added one by one, as numpy's sum over a last axis shorter than 8 does, on
         # contiguous (pairs) rows per value (2.5-3.5x faster than (d * d).sum(-1) for 2-4 values)
         ct = np.ascontiguousarray(comp.transpose(2, 0, 1))  # (k, m, p)
-        if np.isfinite(ct).all():
-            # the differences comp[j] - comp[i] by a product with a (p, pairs) matrix of +1, -1 and 0:
-            # two non-zero terms, exact zeros otherwise, so each is the one rounding of cj - ci in any
-            # order of summation (finite values; a zero's sign does not survive the square)
-            D = _PAIR_DIFF[p]
-            s = None
-            for j in range(k):
-                d = ct[j] @ D
-                d *= d
-                if s is None:
-                    s = d + 0.0
-                else:
-                    s += d
-            return np.sqrt(np.maximum(0.0, s.max(axis=1)))  # type: ignore[union-attr]
         for lo in range(0, m, 512):
             d = ct[:, lo:lo + 512, ju] - ct[:, lo:lo + 512, iu]
             d *= d
@@ -249,12 +235,6 @@ class _SampleCache:
 
 
 _PAIRS = {p: np.triu_indices(p, 1) for p in (3, 4, len(_BARY), len(_BIL))}
-_PAIR_DIFF = {}
-for _p in (len(_BARY), len(_BIL)):
-    _iu, _ju = _PAIRS[_p]
-    _PAIR_DIFF[_p] = np.zeros((_p, len(_iu)))
-    _PAIR_DIFF[_p][_ju, np.arange(len(_iu))] = 1.0
-    _PAIR_DIFF[_p][_iu, np.arange(len(_iu))] = -1.0
 _NZ = [(_BARY != 0).T.astype(np.uint8), (_BIL != 0).T.astype(np.uint8)]  # (c, p) corner c weighs on point p
 
 
