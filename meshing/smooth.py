@@ -48,14 +48,17 @@ def independent_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray
     colour per node (deterministic: Luby rounds with a fixed-seed random priority)."""
     prio = np.random.default_rng(seed).permutation(n).astype(np.int64)
     colour = np.full(n, -1, dtype=np.int64)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     a, b = edges[:, 0], edges[:, 1]
     c = 0
     while (colour < 0).any():
         free = colour < 0
+        # only edges between two free nodes matter, now and in every later round: drop the others
         both = free[a] & free[b]
+        a, b = a[both], b[both]
         best = np.full(n, -1, dtype=np.int64)
-        np.maximum.at(best, a[both], prio[b[both]])
-        np.maximum.at(best, b[both], prio[a[both]])
+        np.maximum.at(best, a, prio[b])
+        np.maximum.at(best, b, prio[a])
         pick = free & (prio > best)
         colour[pick] = c
         c += 1
@@ -77,7 +80,11 @@ def _unique_edges(pairs: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], 
 
 
 def _mean_ratio(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
-    p0, p1, p2 = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
+    return _mean_ratio_xy(P[T[:, 0]], P[T[:, 1]], P[T[:, 2]])
+
+
+def _mean_ratio_xy(p0: NDArray[np.float64], p1: NDArray[np.float64], p2: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mean ratio of the triangles with corners ``p0, p1, p2`` ``(t, 2)`` each (:func:`_mean_ratio`)."""
     u, v, w = p1 - p0, p2 - p1, p0 - p2
     area = 0.5 * (u[:, 0] * (-w[:, 1]) - u[:, 1] * (-w[:, 0]))
     l2 = (u * u).sum(1) + (v * v).sum(1) + (w * w).sum(1)
@@ -104,15 +111,21 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     # when the model is slow enough for that to pay
     ev = PointEvaluator(model) if ev is None else ev
     comp = ev(pts.reshape(-1, 2), np.repeat(reg, p)).reshape(len(E), p, -1)
+    return _comp_variation(comp)
+
+
+def _comp_variation(comp: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(m,)`` the largest distance between two of the ``p`` sampled values ``comp`` ``(m, p, k)`` of each
+    element (:func:`_variation` after the evaluation)."""
+    m, p, k = comp.shape
     # every pair j > i at once: the same differences comp[j] - comp[i] and sums over k as pair by pair
     iu, ju = _PAIRS[p]
-    best = np.zeros(len(E))
-    k = comp.shape[2]
+    best = np.zeros(m)
     if k < 8:
         # the k squares added one by one, as numpy's sum over a last axis shorter than 8 does, on
         # contiguous (pairs) rows per value (2.5-3.5x faster than (d * d).sum(-1) for 2-4 values)
         ct = np.ascontiguousarray(comp.transpose(2, 0, 1))  # (k, m, p)
-        for lo in range(0, len(E), 512):
+        for lo in range(0, m, 512):
             d = ct[:, lo:lo + 512, ju] - ct[:, lo:lo + 512, iu]
             d *= d
             s = d[0] + 0.0
@@ -120,13 +133,109 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
                 s += d[j]
             best[lo:lo + 512] = np.maximum(0.0, s.max(axis=1))
         return np.sqrt(best)
-    for lo in range(0, len(E), 512):  # (512, pairs, k) temporaries stay in the cache
+    for lo in range(0, m, 512):  # (512, pairs, k) temporaries stay in the cache
         d = comp[lo:lo + 512, ju, :] - comp[lo:lo + 512, iu, :]
         best[lo:lo + 512] = np.maximum(0.0, (d * d).sum(-1).max(axis=1))
     return np.sqrt(best)
 
 
-_PAIRS = {p: np.triu_indices(p, 1) for p in (len(_BARY), len(_BIL))}
+class _SampleCache:
+    """The sampled values of each element at its last evaluation, with the corners they were sampled
+    with: a sample point whose weighted corners (weight != 0) are all bit-identical to the cached ones is
+    the same point, its value is reused (the compositions are a function of the point and its region
+    alone). In the smoothing one corner of an element moves at a time, so the points away from it (3 of
+    10 per triangle, 7 of 16 per quad) are not evaluated again, nor on the half step after the full one."""
+
+    def __init__(self, ev: PointEvaluator, sizes: tuple[int, int]) -> None:
+        self.ev = ev
+        self.sizes = sizes
+        self.X: list[NDArray[np.float64] | None] = [None, None]
+        self.C: list[NDArray[np.float64] | None] = [None, None]
+        # the bookkeeping costs about as much as evaluating a cheap model's points: the values are
+        # reused only when the evaluation measured on the first PROBE points costs at least MIN_COST a
+        # point (the turbine blade's B-spline distances, ~1 us; not the examples' closed-form fields,
+        # 0.05-0.25 us). Both ways give the same bits.
+        self.on: bool | None = None
+        self._t = 0.0
+        self._n = 0
+
+    PROBE = 2000
+    MIN_COST = 4e-7
+
+    def _eval(self, pts: NDArray[np.float64], reg: NDArray[np.int64]) -> NDArray[np.float64]:
+        if self.on is not None:
+            return self.ev(pts, reg)
+        t = time.perf_counter()
+        out = self.ev(pts, reg)
+        self._t += time.perf_counter() - t
+        self._n += len(pts)
+        if self._n >= self.PROBE:
+            self.on = self._t >= self.MIN_COST * self._n
+            if not self.on:
+                self.X = [None, None]
+                self.C = [None, None]
+        return out
+
+    def variation(self, kind: int, ids: NDArray[np.int64], X: NDArray[np.float64],
+                  reg: NDArray[np.int64]) -> NDArray[np.float64]:
+        """d_max (as :func:`_variation`) of the elements ``ids`` of ``kind`` (0 triangles, 1 quads) with
+        corners ``X`` ``(m, c, 2)`` and regions ``reg``; remembers their values."""
+        return self.variations([(kind, ids, X, reg)])[0]
+
+    def variations(self, reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]]
+                   ) -> list[NDArray[np.float64]]:
+        """:meth:`variation` of several requests ``(kind, ids, X, reg)`` with one evaluation of the
+        points (a costly model's calls have a fixed cost too); the cache is looked up before and
+        updated in order after (an element twice: its last corners are remembered)."""
+        out: list[NDArray[np.float64]] = []
+        todo = []  # per request: (sample points, which to evaluate or None for all)
+        pts_l, reg_l = [], []
+        for kind, ids, X, reg in reqs:
+            W = _BARY if kind == 0 else _BIL
+            p = W.shape[0]
+            pts = weighted_points(W, X)
+            Xc, Cc = self.X[kind], self.C[kind]
+            if self.on is False or Xc is None or Cc is None or len(ids) == 0:
+                need = None
+                pts_l.append(pts.reshape(-1, 2))
+                reg_l.append(np.repeat(reg, p))
+            else:
+                Xb = np.ascontiguousarray(X)
+                # (m, c) corners whose bits changed (all of them where never sampled: NaN)
+                stale = ~(Xc[ids].view(np.int64) == Xb.view(np.int64)).all(axis=2)
+                need = np.nonzero((stale.astype(np.uint8) @ _NZ[kind]) > 0)  # points with a changed corner
+                pts_l.append(pts[need])
+                reg_l.append(reg[need[0]])
+                base = Cc[ids]
+            todo.append((need, base if need is not None else None))
+        allp = np.concatenate(pts_l) if pts_l else np.zeros((0, 2))
+        vals = self._eval(allp, np.concatenate(reg_l)) if len(allp) else np.zeros((0, 1))
+        vals = vals.reshape(len(allp), -1)
+        lo = 0
+        for (kind, ids, X, reg), (need, base), pl in zip(reqs, todo, pts_l):
+            p = (_BARY if kind == 0 else _BIL).shape[0]
+            v = vals[lo:lo + len(pl)]
+            lo += len(pl)
+            if len(ids) == 0:
+                out.append(np.zeros(0))
+                continue
+            if need is None:
+                comp = v.reshape(len(ids), p, -1)
+            else:
+                comp = base
+                comp[need] = v
+            if self.on is not False:
+                if self.X[kind] is None:
+                    self.X[kind] = np.full((self.sizes[kind], X.shape[1], 2), np.nan)
+                    self.C[kind] = np.zeros((self.sizes[kind], p, comp.shape[2]))
+                self.X[kind][ids] = X  # type: ignore[index]
+                self.C[kind][ids] = comp  # type: ignore[index]
+            out.append(_comp_variation(comp))
+        return out
+
+
+_PAIRS = {p: np.triu_indices(p, 1) for p in (3, 4, len(_BARY), len(_BIL))}
+_NZ = [(_BARY != 0).T.astype(np.uint8), (_BIL != 0).T.astype(np.uint8)]  # (c, p) corner c weighs on point p
 
 
 def element_variations(model: MeshableModel, points: NDArray[np.float64], triangles: NDArray[np.int64],
@@ -161,7 +270,8 @@ def smooth(
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """Relocate nodes to improve quality (see module docstring). Returns new points ``(n, 2)`` and
     statistics (moves accepted per iteration, refusals for fidelity, time; ``stats["variation"]`` is the
-    updated per-element variation cache, computed here when ``variation`` is not given). ``lipschitz``:
+    updated per-element variation cache, NaN where stale: entries of ``variation``, or when it is not
+    given the elements never tested, are computed on demand). ``lipschitz``:
     the regions' bounds ``(r,)`` (``inf`` where none is known) when the caller has them, else
     ``model.lipschitz`` is asked."""
     t0 = time.perf_counter()
@@ -181,19 +291,26 @@ def smooth(
     # incidences node -> check triangle
     inc_node = CT.ravel()
     inc_ct = np.repeat(np.arange(len(CT)), 3)
-    order = np.argsort(inc_node, kind="stable")
+    # np.argsort(inc_node, kind="stable") by one plain sort of the keys (node, position), all distinct
+    m3 = np.int64(max(len(inc_node), 1))
+    if n * int(m3) < 2**62:
+        order = np.sort(inc_node * m3 + np.arange(len(inc_node))) % m3
+    else:
+        order = np.argsort(inc_node, kind="stable")
     inc_node, inc_ct = inc_node[order], inc_ct[order]
     # edges (triangle edges, quad edges and quad diagonals)
-    E = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]],
-                   Q[:, [3, 0]], Q[:, [0, 2]], Q[:, [1, 3]]])
-    E = _unique_edges(E, n)[0]
-    # Laplacian neighbours: real edges only (no quad diagonals)
-    LE = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]])
-    LE = _unique_edges(LE, n)[0]
+    # (the real edges once: the Laplacian neighbours, and with the regions the boundary below)
+    key = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]])
+    uk, einv, cnt = _unique_edges(key, n)
+    LE = uk
+    E = uk if len(Q) == 0 else _unique_edges(np.vstack([uk, Q[:, [0, 2]], Q[:, [1, 3]]]), n)[0]
     deg = np.maximum(np.bincount(LE.ravel(), minlength=n).astype(np.float64), 1.0)
-    from scipy.sparse import csr_matrix
-
-    Adj = csr_matrix((np.ones(2 * len(LE)), (np.r_[LE[:, 0], LE[:, 1]], np.r_[LE[:, 1], LE[:, 0]])), shape=(n, n))
+    # adjacency rows with their columns increasing (scipy's canonical CSR of the symmetric edge matrix)
+    W = np.int64(max(n, 1))
+    akey = np.sort(np.concatenate([LE[:, 0] * W + LE[:, 1], LE[:, 1] * W + LE[:, 0]]))
+    adj_col = akey % W
+    adj_start = np.searchsorted(akey // W, np.arange(n))
+    adj_cnt = np.bincount(akey // W, minlength=n)
     # node classes
     on_curves = np.zeros(n, dtype=np.int64)
     curve_of = np.full(n, -1, dtype=np.int64)
@@ -209,9 +326,7 @@ def smooth(
             prev_n[cn[1:-1]] = cn[:-2]
             next_n[cn[1:-1]] = cn[2:]
     # nodes on the mesh boundary that no curve claims are fixed too
-    key = np.sort(np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]], Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]]), axis=1)
     ereg = np.concatenate([np.tile(tri_region, 3), np.tile(qreg, 4)]).astype(np.int64)
-    uk, einv, cnt = _unique_edges(key, n)
     rlo = np.full(len(uk), np.iinfo(np.int64).max)
     rhi = np.full(len(uk), -1)
     np.minimum.at(rlo, einv, ereg)
@@ -246,10 +361,12 @@ def smooth(
                              "n_fixed_off_curve": int(off.sum())}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
-    if variation is None:
-        variation = element_variations(model, P, T, tri_region, Q, qreg)
-    V = np.array(variation, dtype=np.float64, copy=True)
     ev = PointEvaluator(model)
+    cache = _SampleCache(ev, (len(T), len(Q)))
+    # no cache given: every entry stale (NaN), computed when an element is first tested (the value it
+    # had from the start: an element whose node moves gets its new value then)
+    V = (np.full(len(T) + len(Q), np.nan) if variation is None
+         else np.array(variation, dtype=np.float64, copy=True))
     # element node table (triangles padded with the dummy node n)
     EN_all = np.vstack([np.pad(T, ((0, 0), (0, 1)), constant_values=n), Q])
 
@@ -257,8 +374,13 @@ def smooth(
         return ei[ei < len(T)], ei[ei >= len(T)] - len(T)
 
     sets = [np.flatnonzero(movable & (colour == c)) for c in range(n_col)]
+    # mean ratio and smallest angle of every check triangle, kept up to date as nodes move (the same bits
+    # as recomputed: the same corners in the same order)
+    XC = P[CT.T]
+    qc = _mean_ratio_xy(XC[0], XC[1], XC[2])
+    ac = _min_angle_xy(XC[0], XC[1], XC[2])
     adj_rows: dict[int, Any] = {}
-    inc_rows: dict[int, tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = {}
+    inc_rows: dict[int, tuple[Any, ...]] = {}
     for it in range(iterations):
         acc_it = 0
         for c in range(n_col):
@@ -272,9 +394,26 @@ def smooth(
             if it_.any():
                 # mean of edge neighbours
                 Si = S[it_]
-                if c not in adj_rows:  # the same rows every iteration: slice the sparse matrix once
-                    adj_rows[c] = Adj[Si]
-                lap[it_] = (adj_rows[c] @ P) / deg[Si, None]
+                if c not in adj_rows:  # the same rows every iteration
+                    # rows by decreasing degree: those with a k-th neighbour are the first nk[k]; NB[k]
+                    # their k-th neighbours (columns increasing)
+                    dg = adj_cnt[Si]
+                    pm = np.argsort(-dg, kind="stable")
+                    dmax = int(dg.max(initial=0))
+                    nk = np.searchsorted(-dg[pm], -np.arange(dmax), side="left").tolist()
+                    kk = np.arange(dmax)
+                    NB = adj_col[np.minimum(adj_start[Si[pm]][None, :] + kk[:, None], max(len(adj_col) - 1, 0))] \
+                        if dmax else np.zeros((0, len(Si)), np.int64)
+                    inv = np.empty_like(pm)
+                    inv[pm] = np.arange(len(pm))
+                    adj_rows[c] = (NB, nk, inv)
+                # the sum over each row's neighbours in column order from 0.0, as the sparse product
+                # (scipy's csr_matvecs: y += 1.0 * x per stored entry) that this replaces
+                NB, nk, inv = adj_rows[c]
+                acc = np.zeros((len(Si), 2))
+                for k, m_ in enumerate(nk):
+                    acc[:m_] += P[NB[k, :m_]]
+                lap[it_] = acc[inv] / deg[Si, None]
             if sl.any():
                 Ss = S[sl]
                 mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
@@ -283,12 +422,23 @@ def smooth(
             if c not in inc_rows:
                 cnts = starts[S + 1] - starts[S]
                 rows = np.repeat(starts[S], cnts) + (np.arange(cnts.sum()) - np.repeat(np.cumsum(cnts) - cnts, cnts))
-                inc_rows[c] = (np.repeat(np.arange(len(S)), cnts), inc_ct[rows], CT[inc_ct[rows]])
-            owner, cts, CTc = inc_rows[c]
-            q_old = np.full(len(S), np.inf)
-            np.minimum.at(q_old, owner, _mean_ratio(P, CTc))
-            a_old = np.full(len(S), np.inf)
-            np.minimum.at(a_old, owner, _min_angle(P, CTc))
+                owner_ = np.repeat(np.arange(len(S)), cnts)
+                CTc_ = CT[inc_ct[rows]]
+                # the corners of each check triangle that are its node of S (one node: independent set;
+                # one corner unless the triangle repeats a node)
+                mc_ = (CTc_ == S[owner_, None]).T  # (3, t)
+                if (mc_.sum(axis=0) == 1).all():  # (always, but for a degenerate triangle) its index
+                    mc_ = np.argmax(mc_, axis=0)
+                has_ = cnts > 0
+                # the elements of the check triangles, once each (sorted), and their node of S
+                uel_, fi_ = np.unique(ct_elem[inc_ct[rows]], return_index=True)
+                inc_rows[c] = (owner_, inc_ct[rows], CTc_, mc_, ((np.cumsum(cnts) - cnts)[has_], has_),
+                               uel_, owner_[fi_])
+            owner, cts, CTc, mc, seg, uel, el_own = inc_rows[c]
+            X0 = P[CTc.T]  # (3, t, 2) corners of the check triangles
+            rq, ra = qc[cts], ac[cts]  # their mean ratios and smallest angles now
+            q_old = _seg_min(rq, seg)
+            a_old = _seg_min(ra, seg)
             a_floor = np.minimum(a_old, _ANGLE_KEEP)
             best_q = q_old.copy()
             best_pos = P[S].copy()
@@ -306,14 +456,27 @@ def smooth(
                 pj = sl & tried
                 if pj.any():
                     cand[pj] = model.project(cand[pj], curve_of[S[pj]])
-                Pn = P.copy()
-                Pn[S] = cand
-                q_new = np.full(len(S), np.inf)
-                np.minimum.at(q_new, owner, _mean_ratio(Pn, CTc))
-                a_new = np.full(len(S), np.inf)
-                np.minimum.at(a_new, owner, _min_angle(Pn, CTc))
+                # the check triangles with their node of S at the candidate (at the half step only those
+                # of the nodes still trying: the others' q_new, a_new are never used)
+                if step < 1.0:
+                    rws = np.flatnonzero(tried[owner])
+                    Xn = _at_candidates(X0, mc, owner, cand, rws)
+                    qv = np.full(len(owner), np.inf)
+                    qv[rws] = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
+                else:
+                    Xn = _at_candidates(X0, mc, owner, cand, None)
+                    qv = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
+                q_new = _seg_min(qv, seg)
+                better = (q_new > best_q + 1e-12) & tried
                 # the smallest incident angle may not drop (below 30 degrees) for a better mean ratio
-                better = (q_new > best_q + 1e-12) & tried & (a_new >= a_floor - 1e-12)
+                # (the angles only of the nodes that gained: the others' are never used)
+                av = np.full(len(owner), np.inf)
+                rwa = np.flatnonzero(better[owner])
+                if len(rwa):
+                    Xa = _at_candidates(X0, mc, owner, cand, rwa)
+                    av[rwa] = _min_angle_xy(Xa[0], Xa[1], Xa[2])
+                a_new = _seg_min(av, seg)
+                better &= a_new >= a_floor - 1e-12
                 if sl.any() and better[sl].any():
                     # the new chords must stay within the chord tolerance of the true curve
                     Ss = S[sl]
@@ -333,10 +496,14 @@ def smooth(
                     bi = np.flatnonzero(better)
                     bmask = np.zeros(len(S), bool)
                     bmask[bi] = True
-                    rsel = bmask[owner]
-                    els = np.unique(ct_elem[cts[rsel]])
+                    bsel = bmask[el_own]
+                    els = uel[bsel]  # the elements of the accepted nodes (sorted, once each)
+                    els_own = el_own[bsel]  # and their node (index in S)
                     tri_e, quad_e = elem_nodes(els)
-                    refuse_nodes: list[NDArray[np.int64]] = []
+                    own_k = (els_own[els < len(T)], els_own[els >= len(T)])
+                    refused = np.zeros(len(S), bool)
+                    reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+                    pend: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
                     upd_e: list[NDArray[np.int64]] = []
                     upd_v: list[NDArray[np.float64]] = []
                     Pn2 = P.copy()
@@ -347,11 +514,15 @@ def smooth(
                         EN = all_E[kind][ids]
                         reg = elem_reg[ids + (len(T) if kind else 0)]
                         Lr = L[reg]
-                        if np.isposinf(Lr).all():  # no bound known: nothing is certified (inf x diam > alpha)
+                        if (Lr == np.inf).all():  # no bound known: nothing is certified (inf x diam > alpha)
                             doubt = np.ones(len(ids), bool)
                         else:
                             X = Pn2[EN]
-                            diam = np.max(np.hypot(*(X[:, :, None, :] - X[:, None, :, :]).transpose(3, 0, 1, 2)).reshape(len(ids), -1), axis=1)
+                            # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
+                            # diagonal's zeros never the largest: the same bits as over every pair)
+                            iu, ju = _PAIRS[EN.shape[1]]
+                            D = X[:, iu] - X[:, ju]
+                            diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
                             doubt = ~(Lr * diam <= alpha)
                         # certified elements: the cache entry becomes stale (NaN, recomputed on demand)
                         cert = ids[~doubt] + (len(T) if kind else 0)
@@ -361,25 +532,34 @@ def smooth(
                             continue
                         ENd, rd = EN[doubt], reg[doubt]
                         gidx = ids[doubt] + (len(T) if kind else 0)
-                        v_new = _variation(model, Pn2, ENd, rd, ev)
+                        idd = ids[doubt]
+                        eo = own_k[kind][doubt]
                         v_old = V[gidx]
-                        stale = np.isnan(v_old)
-                        if stale.any():
-                            v_old[stale] = _variation(model, P, ENd[stale], rd[stale], ev)
-                        badel = v_new > np.maximum(alpha, v_old) + 1e-12
-                        upd_e.append(gidx)
-                        upd_v.append(v_new)
-                        if badel.any():
-                            refuse_nodes.append(np.unique(ENd[badel].ravel()))
-                    if refuse_nodes:
-                        rn = np.unique(np.concatenate(refuse_nodes))
-                        pos = np.searchsorted(S, rn)
-                        ok = (pos < len(S))
-                        pos = pos[ok][S[pos[ok]] == rn[ok]]
-                        ref = np.zeros(len(S), bool)
-                        ref[pos] = True
-                        stats["refused_fidelity"] += int((better & ref).sum())
-                        better &= ~ref
+                        stale = np.flatnonzero(np.isnan(v_old))
+                        # the new values and the stale old ones by one evaluation
+                        reqs.append((kind, idd, Pn2[ENd], rd))
+                        if len(stale):
+                            reqs.append((kind, idd[stale], P[ENd[stale]], rd[stale]))
+                        pend.append((eo, gidx, v_old, stale))
+                    if reqs:
+                        vals = cache.variations(reqs)
+                        j = 0
+                        for eo, gidx, v_old, stale in pend:
+                            v_new = vals[j]
+                            j += 1
+                            if len(stale):
+                                v_old[stale] = vals[j]
+                                # the elements' values now (valid until one of their nodes moves, when
+                                # the update below replaces them): not sampled again at the half step
+                                V[gidx[stale]] = vals[j]
+                                j += 1
+                            badel = v_new > np.maximum(alpha, v_old) + 1e-12
+                            upd_e.append(gidx)
+                            upd_v.append(v_new)
+                            refused[eo[badel]] = True
+                    if refused.any():
+                        stats["refused_fidelity"] += int((better & refused).sum())
+                        better &= ~refused
                     # refresh the cache of the elements whose nodes all stay accepted
                     if upd_e:
                         ge, gv = np.concatenate(upd_e), np.concatenate(upd_v)
@@ -391,7 +571,12 @@ def smooth(
                         pend_v.append(gv[hit])
                 best_q = np.where(better, q_new, best_q)
                 best_pos[better] = cand[better]
+                rb = better[owner]  # the check triangles of the accepted nodes: their new qualities
+                rq[rb] = qv[rb]
+                ra[rb] = av[rb]
             moved = np.any(best_pos != P[S], axis=1)
+            qc[cts] = rq
+            ac[cts] = ra
             if pend_e:
                 # keep the cache entries of the step finally taken (the last accepted one wins)
                 ge, gv = np.concatenate(pend_e), np.concatenate(pend_v)
@@ -409,16 +594,54 @@ def smooth(
 
 def _min_angle(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
     """Smallest interior angle (radians) of triangles ``T`` (t, 3); negative-area triangles get -1."""
-    A, B, C = P[T[:, 0]], P[T[:, 1]], P[T[:, 2]]
-    out = np.full(len(T), np.inf)
+    return _min_angle_xy(P[T[:, 0]], P[T[:, 1]], P[T[:, 2]])
+
+
+def _min_angle_xy(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_min_angle` of the triangles with corners ``A, B, C`` ``(t, 2)`` each."""
+    out = np.full(len(A), np.inf)
+    area = None
     for p, q, r in ((A, B, C), (B, C, A), (C, A, B)):
         u, v = q - p, r - p
         cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+        if area is None:  # (B - A) x (C - A): the signed area (twice)
+            area = cross
         dot = (u * v).sum(1)
         out = np.minimum(out, np.arctan2(np.abs(cross), dot))
-    u, v = B - A, C - A
-    area = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
     return np.where(area > 0, out, -1.0)
+
+
+def _at_candidates(X0: NDArray[np.float64], mc: NDArray[np.bool_], owner: NDArray[np.int64],
+                   cand: NDArray[np.float64], rows: NDArray[np.int64] | None) -> NDArray[np.float64]:
+    """Corners ``(3, t, 2)`` of the check triangles ``rows`` (None: all) with the corners ``mc`` ``(3, t)``
+    of their node of S (or ``(t,)`` the one corner) at its candidate ``cand[owner]`` (the others as in
+    ``X0``)."""
+    if mc.ndim == 1:
+        if rows is None:
+            X = X0.copy()
+            X[mc, np.arange(len(mc))] = cand[owner]
+        else:
+            X = X0[:, rows]
+            X[mc[rows], np.arange(len(rows))] = cand[owner[rows]]
+        return X
+    if rows is None:
+        X, m, o = X0.copy(), mc, owner
+    else:
+        X, m, o = X0[:, rows], mc[:, rows], owner[rows]
+    for j in range(3):
+        X[j][m[j]] = cand[o[m[j]]]
+    return X
+
+
+def _seg_min(vals: NDArray[np.float64], seg: tuple[NDArray[np.int64], NDArray[np.bool_]]) -> NDArray[np.float64]:
+    """Per node the smallest of its rows of ``vals`` (rows sorted by node; ``seg``: the first row of each
+    node that has rows, and which nodes have rows); ``inf`` for nodes without rows
+    (``np.minimum.at`` into ``inf``, exact, several times faster)."""
+    first, has = seg
+    out = np.full(len(has), np.inf)
+    if len(first):
+        out[has] = np.minimum.reduceat(vals, first)
+    return out
 
 
 def flip_edges(
