@@ -148,6 +148,9 @@ class CellAssembler:
         ends_xy = np.array([p for e in self._E for p in (e.a0, e.a1)], dtype=float).reshape(-1, 2)
         self._verts = np.unique(ends_xy, axis=0) if len(ends_xy) else ends_xy
         self._roots: dict[tuple[int, int, float, float], tuple[list[Any], list[Any], list[Any]]] = {}
+        self._vtree: Any = None  # a k-d tree of _verts (built when first needed)
+        self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []
+        self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
         self.tangencies = 0
         """Tangency points of curves with box sides met so far (handled: a split point)."""
 
@@ -328,6 +331,8 @@ class CellAssembler:
             allp = self._E[k].evaluate(np.concatenate(lst))
             evald[k] = iter(np.split(allp, np.cumsum([len(u) for u in lst])[:-1]))
         self._acc: list[float] = []  # per ring: its closed-form Green sum, then its total
+        self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []  # per ring: see _cell
+        self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
         self._terms: dict[int, list[tuple[float, float, float, float, float, int]]] = {}
         out: list[Any] = []
         for bx, c, ets, deflection in zip(boxes, cands, prepared, deflections):
@@ -346,6 +351,8 @@ class CellAssembler:
             v = img.green_many(T[:, 0], T[:, 1], T[:, 3], T[:, 4]) * T[:, 2]
             for ring, g in zip(T[:, 5].astype(np.int64).tolist(), v.tolist()):
                 acc[ring] += g
+        arrays = self._finish_rings()
+        self._raw, self._piece_pts = [], {}
         final: list[Any] = []
         for got in out:
             if isinstance(got, str):
@@ -358,7 +365,7 @@ class CellAssembler:
                 for ids, rings in cells:
                     if any((wi == 0) != (acc[i] > 0) for wi, i in enumerate(ids)):
                         bad = True
-                    lst.append((0.5 * sum(acc[i] for i in ids), rings))
+                    lst.append((0.5 * sum(acc[i] for i in ids), tuple(arrays[j] for j in rings)))
                 res[r] = lst
             final.append("orientation" if bad else res)
         return final
@@ -684,9 +691,12 @@ class CellAssembler:
             total += sign * img.green(lo, hi, ox, oy)
         return total
 
-    def _points(self, ring: list[Any], bx: tuple[float, ...], deflection: float) -> NDArray[np.float64]:
-        """The ring's points (before merging): each piece's start and, for a curve, its interior points."""
+    def _points(self, ring: list[Any], bx: tuple[float, ...], deflection: float) -> list[tuple[float, float]]:
+        """The ring's points (before merging): each piece's start and, for a curve, its interior points
+        (a curved piece's points are computed once per :meth:`cells_many` call: the two regions of an
+        edge share its pieces)."""
         pts: list[tuple[float, float]] = []
+        memo = self._piece_pts
         for kind, item in ring:
             if kind == "box":
                 x0, y0, x1, y1 = bx
@@ -700,22 +710,94 @@ class CellAssembler:
             if E.kind == _LINE:
                 pts.append(pa)
                 continue
-            c = self._adaptors[k]
-            closed = E.closed and lo == E.u0 and hi == E.u1
-            us = self._curve_params(c, lo, hi, deflection, closed)
-            q = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
-            if rev:
-                q.reverse()
+            key = (k, lo, hi, deflection)
+            q0 = memo.get(key)
+            if q0 is None:
+                c = self._adaptors[k]
+                closed = E.closed and lo == E.u0 and hi == E.u1
+                us = self._curve_params(c, lo, hi, deflection, closed)
+                q0 = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
+                memo[key] = q0
+            q = q0[::-1] if rev else list(q0)
             q[0] = pa
             q.pop()
             pts.extend(q)
-        return np.array(pts, dtype=float)
+        return pts
+
+    def _finish_one(self, kept: list[tuple[float, float]], bx: tuple[float, ...], outer: bool) -> NDArray[np.float64]:
+        """One ring's array from its merged points ``kept`` in box ``bx``: model vertices and orientation
+        (what :meth:`_finish_rings` does for many rings at once; this is the reference it falls back to)."""
+        merge = self._merge
+        arr = np.array(kept, dtype=float)
+        # a point within the merge tolerance of a model vertex is that vertex, bit for bit (the piece
+        # ends are snapped onto the box sides for the walk; a vertex that lies that close to a side
+        # or corner would otherwise be sampled a few ulp off it, where a material function may jump:
+        # two sources at one point), as the Splitter's faces keep their vertices
+        V = self._verts
+        vn = V[(V[:, 0] >= bx[0] - merge) & (V[:, 0] <= bx[2] + merge)
+               & (V[:, 1] >= bx[1] - merge) & (V[:, 1] <= bx[3] + merge)]
+        if len(vn):
+            for v in vn:
+                on = np.flatnonzero((np.abs(arr[:, 0] - v[0]) <= merge) & (np.abs(arr[:, 1] - v[1]) <= merge))
+                arr[on] = v
+            # (two points put on one vertex: once)
+            arr = arr[np.any(arr != np.roll(arr, 1, axis=0), axis=1) | (len(arr) == 1)]
+        # orientation of the polygon as _face_cell sets it (a tiny cell's polygon may disagree with the
+        # exact sign)
+        x, y = arr[:, 0], arr[:, 1]
+        sa = float(x[:-1] @ y[1:] - x[1:] @ y[:-1]) + float(x[-1] * y[0] - x[0] * y[-1])
+        if (outer and sa < 0) or (not outer and sa > 0):
+            arr = arr[::-1].copy()
+        return arr
+
+    def _finish_rings(self) -> list[NDArray[np.float64]]:
+        """The arrays of the rings :meth:`_cell` collected in this :meth:`cells_many` call, as
+        :meth:`_finish_one` makes them, with numpy over all rings at once: the rings with a point within
+        twice the merge tolerance of a model vertex (Chebyshev distance), and those whose polygon area
+        is too small for its sign to be certain, go through :meth:`_finish_one`; for the others no
+        vertex moves a point and the sign of the shoelace sum, summed in another order, is the same."""
+        raw = self._raw
+        if not raw:
+            return []
+        lens = np.array([len(k) for k, _b, _o in raw], dtype=np.int64)
+        P = np.array([p for k, _b, _o in raw for p in k], dtype=float).reshape(-1, 2)
+        starts = np.r_[0, np.cumsum(lens)[:-1]]
+        rid = np.repeat(np.arange(len(raw)), lens)
+        slow = np.zeros(len(raw), dtype=bool)
+        if len(self._verts):
+            if self._vtree is None:
+                from scipy.spatial import cKDTree
+
+                self._vtree = cKDTree(self._verts)
+            d, _i = self._vtree.query(P, k=1, p=np.inf, distance_upper_bound=2.0 * self._merge + 1e-300)
+            slow[rid[np.isfinite(d)]] = True
+        # the shoelace terms about each ring's first point (a bound on their rounding from the terms about
+        # the origin, as _finish_one sums them)
+        nxt = np.arange(len(P)) + 1
+        ends = starts + lens - 1
+        nxt[ends] = starts
+        x, y = P[:, 0], P[:, 1]
+        t = x * y[nxt] - x[nxt] * y
+        sa = np.add.reduceat(t, starts)
+        mag = np.add.reduceat(np.abs(x * y[nxt]) + np.abs(x[nxt] * y), starts)
+        slow |= ~(np.abs(sa) > 1e-9 * mag) | (lens < 3)
+        outer = np.array([o for _k, _b, o in raw], dtype=bool)
+        flip = np.where(outer, sa < 0, sa > 0)
+        out = []
+        for i, (k, b, o) in enumerate(raw):
+            if slow[i]:
+                out.append(self._finish_one(k, b, o))
+                continue
+            a = P[starts[i]:starts[i] + lens[i]]
+            out.append(a[::-1].copy() if flip[i] else a.copy())
+        return out
 
     def _cell(self, group: list[list[Any]], bx: tuple[float, ...], deflection: float | None,
               tol: float) -> tuple[list[int], tuple[NDArray[np.float64], ...]]:
         """One cell: its outer ring and its holes, each a list of pieces (see :meth:`_region_cells`): the
         ids of its rings' Green sums (completed, checked and added up by :meth:`cells_many`: the exact
-        area) and its rings (``()`` when ``deflection`` is None: areas only)."""
+        area) and the ids of its rings' merged points (finished by :meth:`_finish_rings`; ``()`` when
+        ``deflection`` is None: areas only)."""
         merge = self._merge
         rings = []
         ids = []
@@ -736,29 +818,11 @@ class CellAssembler:
                 self._terms.setdefault(k, []).append((lo, hi, sign, ox, oy, rid))
             if deflection is None:
                 continue
-            pts = self._points(ring, bx, deflection).tolist()
+            pts = self._points(ring, bx, deflection)
             kept = [pts[0]] + [p for o, p in zip(pts, pts[1:]) if abs(p[0] - o[0]) > merge or abs(p[1] - o[1]) > merge]
             if len(kept) > 1 and abs(kept[-1][0] - kept[0][0]) <= merge and abs(kept[-1][1] - kept[0][1]) <= merge:
                 kept.pop()
-            arr = np.array(kept, dtype=float)
-            # a point within the merge tolerance of a model vertex is that vertex, bit for bit (the piece
-            # ends are snapped onto the box sides for the walk; a vertex that lies that close to a side
-            # or corner would otherwise be sampled a few ulp off it, where a material function may jump:
-            # two sources at one point), as the Splitter's faces keep their vertices
-            V = self._verts
-            vn = V[(V[:, 0] >= bx[0] - merge) & (V[:, 0] <= bx[2] + merge)
-                   & (V[:, 1] >= bx[1] - merge) & (V[:, 1] <= bx[3] + merge)]
-            if len(vn):
-                for v in vn:
-                    on = np.flatnonzero((np.abs(arr[:, 0] - v[0]) <= merge) & (np.abs(arr[:, 1] - v[1]) <= merge))
-                    arr[on] = v
-                # (two points put on one vertex: once)
-                arr = arr[np.any(arr != np.roll(arr, 1, axis=0), axis=1) | (len(arr) == 1)]
-            # orientation of the polygon as _face_cell sets it (a tiny cell's polygon may disagree with the
-            # exact sign)
-            x, y = arr[:, 0], arr[:, 1]
-            sa = float(x[:-1] @ y[1:] - x[1:] @ y[:-1]) + float(x[-1] * y[0] - x[0] * y[-1])
-            if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
-                arr = arr[::-1].copy()
-            rings.append(arr)
+            # (the vertices and the orientation: :meth:`_finish_rings`, for all rings of the call at once)
+            rings.append(len(self._raw))
+            self._raw.append((kept, bx, wi == 0))
         return ids, tuple(rings)
