@@ -724,9 +724,10 @@ class CellAssembler:
             pts.extend(q)
         return pts
 
-    def _finish_one(self, kept: list[tuple[float, float]], bx: tuple[float, ...], outer: bool) -> NDArray[np.float64]:
-        """One ring's array from its merged points ``kept`` in box ``bx``: model vertices and orientation
-        (what :meth:`_finish_rings` does for many rings at once; this is the reference it falls back to)."""
+    def _finish_one(self, kept: NDArray[np.float64], bx: tuple[float, ...], outer: bool) -> NDArray[np.float64]:
+        """One ring's array from its merged points ``kept`` ``(p, 2)`` in box ``bx``: model vertices and
+        orientation (what :meth:`_finish_rings` does for many rings at once; the reference it falls back
+        to)."""
         merge = self._merge
         arr = np.array(kept, dtype=float)
         # a point within the merge tolerance of a model vertex is that vertex, bit for bit (the piece
@@ -751,18 +752,35 @@ class CellAssembler:
         return arr
 
     def _finish_rings(self) -> list[NDArray[np.float64]]:
-        """The arrays of the rings :meth:`_cell` collected in this :meth:`cells_many` call, as
-        :meth:`_finish_one` makes them, with numpy over all rings at once: the rings with a point within
+        """The arrays of the rings :meth:`_cell` collected in this :meth:`cells_many` call (their points
+        before merging: :meth:`_points`), as :meth:`_finish_one` makes them from the merged points, with
+        numpy over all rings at once: the rings with a point within
         twice the merge tolerance of a model vertex (Chebyshev distance), and those whose polygon area
         is too small for its sign to be certain, go through :meth:`_finish_one`; for the others no
         vertex moves a point and the sign of the shoelace sum, summed in another order, is the same."""
         raw = self._raw
         if not raw:
             return []
+        merge = self._merge
         lens = np.array([len(k) for k, _b, _o in raw], dtype=np.int64)
         P = np.array([p for k, _b, _o in raw for p in k], dtype=float).reshape(-1, 2)
         starts = np.r_[0, np.cumsum(lens)[:-1]]
         rid = np.repeat(np.arange(len(raw)), lens)
+        # consecutive points closer than the merge tolerance (either coordinate) merged: a point is kept
+        # when it is farther than that from the point before it; then a ring's last kept point when it is
+        # that close to its first
+        keep = np.ones(len(P), dtype=bool)
+        d = np.abs(P[1:] - P[:-1])
+        keep[1:] = (d[:, 0] > merge) | (d[:, 1] > merge)
+        keep[starts] = True
+        K = np.flatnonzero(keep)
+        n_kept = np.bincount(rid[K], minlength=len(raw))
+        last = K[np.cumsum(n_kept) - 1]
+        dl = np.abs(P[last] - P[starts])
+        keep[last[(n_kept > 1) & (dl[:, 0] <= merge) & (dl[:, 1] <= merge)]] = False
+        P, rid = P[keep], rid[keep]
+        lens = np.bincount(rid, minlength=len(raw))
+        starts = np.r_[0, np.cumsum(lens)[:-1]]
         slow = np.zeros(len(raw), dtype=bool)
         if len(self._verts):
             if self._vtree is None:
@@ -784,12 +802,12 @@ class CellAssembler:
         outer = np.array([o for _k, _b, o in raw], dtype=bool)
         flip = np.where(outer, sa < 0, sa > 0)
         out = []
-        for i, (k, b, o) in enumerate(raw):
-            if slow[i]:
-                out.append(self._finish_one(k, b, o))
-                continue
+        for i, (_k, b, o) in enumerate(raw):
             a = P[starts[i]:starts[i] + lens[i]]
-            out.append(a[::-1].copy() if flip[i] else a.copy())
+            if slow[i]:
+                out.append(self._finish_one(a, b, o))
+            else:
+                out.append(a[::-1].copy() if flip[i] else a.copy())
         return out
 
     def _cell(self, group: list[list[Any]], bx: tuple[float, ...], deflection: float | None,
@@ -798,7 +816,6 @@ class CellAssembler:
         ids of its rings' Green sums (completed, checked and added up by :meth:`cells_many`: the exact
         area) and the ids of its rings' merged points (finished by :meth:`_finish_rings`; ``()`` when
         ``deflection`` is None: areas only)."""
-        merge = self._merge
         rings = []
         ids = []
         first = group[0][0]
@@ -818,11 +835,8 @@ class CellAssembler:
                 self._terms.setdefault(k, []).append((lo, hi, sign, ox, oy, rid))
             if deflection is None:
                 continue
-            pts = self._points(ring, bx, deflection)
-            kept = [pts[0]] + [p for o, p in zip(pts, pts[1:]) if abs(p[0] - o[0]) > merge or abs(p[1] - o[1]) > merge]
-            if len(kept) > 1 and abs(kept[-1][0] - kept[0][0]) <= merge and abs(kept[-1][1] - kept[0][1]) <= merge:
-                kept.pop()
-            # (the vertices and the orientation: :meth:`_finish_rings`, for all rings of the call at once)
+            # (merged, put on the model's vertices and oriented by :meth:`_finish_rings`, for all rings of
+            # the call at once)
             rings.append(len(self._raw))
-            self._raw.append((kept, bx, wi == 0))
+            self._raw.append((self._points(ring, bx, deflection), bx, wi == 0))
         return ids, tuple(rings)

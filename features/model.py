@@ -877,7 +877,8 @@ class HetObject:
         asm = self._assembler_for()
         asm.prefetch(B)
         defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), self._tol.geometry) if rings else None for b in B]
-        out: list[list[Cell] | None] = []
+        # per box: its (box, region, cells) for the check, all boxes' checked at once
+        out: list[list[tuple[tuple[float, ...], int, list[Cell]]] | None] = []
         for b, c, per in zip(B, cands, asm.cells_many(B, cands, defl)):
             if isinstance(per, str):
                 self.cell_fallbacks[per] = self.cell_fallbacks.get(per, 0) + 1
@@ -885,12 +886,12 @@ class HetObject:
                           self.name, b, per)
                 out.append(None)
                 continue
-            cells: list[Cell] = []
-            for r in c:
-                got = [Cell(region=r, area=a, rings=rg) for a, rg in per[r] if a >= self._tol.area]
-                cells.extend(self._checked(b, r, got) if rings else got)
-            out.append(cells)
-        return out
+            items = [(b, r, [Cell(region=r, area=a, rings=rg) for a, rg in per[r] if a >= self._tol.area])
+                     for r in c]
+            out.append(items)
+        flat = [it for items in out if items is not None for it in items]
+        checked = iter(self._checked_many(flat) if rings else [g for _b, _r, g in flat])
+        return [None if items is None else [cl for _it in items for cl in next(checked)] for items in out]
 
     def _splitter_cells(self, B: list[tuple[float, ...]], cands: list[list[int]]) -> list[list[Cell]]:
         """:meth:`box_cells_many` by the Splitter (``cells="splitter"``, and the boxes the assembled cells
@@ -1128,16 +1129,31 @@ class HetObject:
     def _checked(self, bx: tuple[float, ...], r: int, got: list[Cell]) -> list[Cell]:
         """``got``, the cells of region ``r`` in box ``bx``, checked against the region's polygon (see
         :meth:`box_cells`): replaced by the fine polygon's cells when the areas disagree."""
-        side = max(bx[2] - bx[0], bx[3] - bx[1])
-        expected = shapely.clip_by_rect(self._check_piece(r, bx), *bx)
-        bound = 4.0 * self._check_chord * (expected.length + 4.0 * side) + self._tol.area
-        if abs(sum(c.area for c in got) - expected.area) > bound:
-            fine = shapely.clip_by_rect(self._check_polygon(r, fine=True), *bx)
-            got = self._polygon_cells(r, fine)
-            self.kernel_fallbacks.append((r, bx))
-            log.warning("model %r: OCCT Common of box %s with region %d (%s) disagrees with the region's "
-                        "polygon; using the polygon's cells", self.name, bx, r, self._region_names[r])
-        return got
+        return self._checked_many([(bx, r, got)])[0]
+
+    def _checked_many(self, items: list[tuple[tuple[float, ...], int, list[Cell]]]) -> list[list[Cell]]:
+        """:meth:`_checked` of every ``(box, region, cells)`` of ``items``, the polygon pieces clipped to
+        their boxes in one vectorised shapely call (GEOS's rectangle clip, the same polygons as one
+        ``clip_by_rect`` each)."""
+        if not items:
+            return []
+        pieces = np.array([self._check_piece(r, bx) for bx, r, _g in items], dtype=object)
+        R = np.array([bx for bx, _r, _g in items], dtype=float).reshape(-1, 4)
+        # (shapely.clip_by_rect takes one rectangle; its ufunc broadcasts them)
+        expected = shapely.lib.clip_by_rect(pieces, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
+        side = np.maximum(R[:, 2] - R[:, 0], R[:, 3] - R[:, 1])
+        ea = shapely.area(expected)
+        bound = 4.0 * self._check_chord * (shapely.length(expected) + 4.0 * side) + self._tol.area
+        out = []
+        for (bx, r, got), e, b in zip(items, ea.tolist(), bound.tolist()):
+            if abs(sum(c.area for c in got) - e) > b:
+                fine = shapely.clip_by_rect(self._check_polygon(r, fine=True), *bx)
+                got = self._polygon_cells(r, fine)
+                self.kernel_fallbacks.append((r, bx))
+                log.warning("model %r: OCCT Common of box %s with region %d (%s) disagrees with the region's "
+                            "polygon; using the polygon's cells", self.name, bx, r, self._region_names[r])
+            out.append(got)
+        return out
 
     def _check_piece(self, r: int, bx: tuple[float, ...]) -> Any:
         """The part of :meth:`_check_polygon` ``(r)`` that box ``bx`` needs: the polygon clipped to the tile
