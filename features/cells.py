@@ -316,10 +316,10 @@ class CellAssembler:
         cannot be certified as the reason (a string). The curve evaluations and the B-spline pieces'
         Green integrals of all boxes are batched: one numpy call per edge."""
         prepared: list[Any] = []
-        want: dict[int, list[NDArray[np.float64]]] = {}
-        for bx, c in zip(boxes, cands):
+        want: dict[int, list[list[float]]] = {}
+        for bx, c, near in zip(boxes, cands, self._near_edges(boxes)):
             try:
-                ets = self._split_params(bx, c)
+                ets = self._split_params(bx, c, near)
             except Degenerate as exc:
                 prepared.append(str(exc.args[0]))
                 continue
@@ -328,7 +328,7 @@ class CellAssembler:
                 want.setdefault(k, []).append(um)
         evald: dict[int, Iterator[NDArray[np.float64]]] = {}
         for k, lst in want.items():
-            allp = self._E[k].evaluate(np.concatenate(lst))
+            allp = self._E[k].evaluate(np.array([u for um in lst for u in um], dtype=float))
             evald[k] = iter(np.split(allp, np.cumsum([len(u) for u in lst])[:-1]))
         self._acc: list[float] = []  # per ring: its closed-form Green sum, then its total
         self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []  # per ring: see _cell
@@ -370,16 +370,26 @@ class CellAssembler:
             final.append("orientation" if bad else res)
         return final
 
-    def _split_params(self, bx: tuple[float, ...], cands: list[int]) -> list[Any]:
-        """Per model edge near box ``bx`` that bounds a candidate region: ``(k, ts, um)``, its split
-        parameters ``ts`` (``(u, x, y, at a tangency)``, sorted: its ends and its crossings with the box
-        sides) and the middles ``um`` of the intervals between them."""
+    def _near_edges(self, boxes: list[tuple[float, ...]], chunk: int = 512) -> Iterator[list[int]]:
+        """Per box of ``boxes``: the model edges (in order) whose grown bounds meet the box grown by its
+        snapping tolerance (as :meth:`_split_params` uses them), ``chunk`` boxes per numpy call."""
+        eb = self._eb
+        for i in range(0, len(boxes), chunk):
+            B = np.array(boxes[i:i + chunk], dtype=float).reshape(-1, 4)
+            tol = np.maximum(1e-9 * np.maximum(B[:, 2] - B[:, 0], B[:, 3] - B[:, 1]), self._merge)[:, None]
+            hit = ((eb[None, :, 0] <= B[:, 2:3] + tol) & (eb[None, :, 2] >= B[:, 0:1] - tol)
+                   & (eb[None, :, 1] <= B[:, 3:4] + tol) & (eb[None, :, 3] >= B[:, 1:2] - tol))
+            rows, cols = np.nonzero(hit)
+            cuts = np.searchsorted(rows, np.arange(1, len(B)))
+            yield from (c.tolist() for c in np.split(cols, cuts))
+
+    def _split_params(self, bx: tuple[float, ...], cands: list[int], near: list[int]) -> list[Any]:
+        """Per model edge ``near`` box ``bx`` (:meth:`_near_edges`) that bounds a candidate region:
+        ``(k, ts, um)``, its split parameters ``ts`` (``(u, x, y, at a tangency)``, sorted: its ends and
+        its crossings with the box sides) and the middles ``um`` (a list) of the intervals between them."""
         x0, y0, x1, y1 = bx
         side = max(x1 - x0, y1 - y0)
         tol = max(1e-9 * side, self._merge)
-        eb = self._eb
-        near = np.flatnonzero((eb[:, 0] <= x1 + tol) & (eb[:, 2] >= x0 - tol)
-                              & (eb[:, 1] <= y1 + tol) & (eb[:, 3] >= y0 - tol)).tolist()
         cset = set(cands)
         out = []
         for k in near:
@@ -410,8 +420,7 @@ class CellAssembler:
                 if n_in < len(tang) and any(lo_o - tol <= o <= hi_o + tol for _u, o in dropped):
                     raise Degenerate("tangency beyond a corner")
             ts.sort()
-            us = np.array([t[0] for t in ts])
-            out.append((k, ts, 0.5 * (us[:-1] + us[1:])))
+            out.append((k, ts, [0.5 * (a[0] + b[0]) for a, b in zip(ts, ts[1:])]))
         return out
 
     def _box_pieces_cells(self, bx: tuple[float, ...], cands: list[int], ets: list[Any],
