@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from OCP.BRep import BRep_Tool
 from OCP.GeomAbs import GeomAbs_BezierCurve, GeomAbs_BSplineCurve, GeomAbs_Circle, GeomAbs_Line
 
-from features.geometry import curve_image, edge_green, shape_bounds
+from features.geometry import curve_image, shape_bounds
 
 __all__ = ["CellAssembler", "Degenerate"]
 
@@ -60,7 +60,8 @@ class _Edge:
     """One model edge (FORWARD) prepared for crossings: its kind, parameter range, end points, bounds, a
     vectorised evaluator and the parameters where x' = 0 and y' = 0 (monotone pieces)."""
 
-    __slots__ = ("k", "kind", "u0", "u1", "a0", "a1", "bounds", "closed", "evaluate", "breaks", "ok", "circle")
+    __slots__ = ("k", "kind", "u0", "u1", "a0", "a1", "bounds", "closed", "evaluate", "breaks", "ok", "circle",
+                 "green_c")
 
     def __init__(self, k: int, edge: Any, adaptor: Any, ends: Any, images: dict[int, Any], grow: float) -> None:
         self.k = k
@@ -88,6 +89,9 @@ class _Edge:
             cx, cy = ctr.X(), ctr.Y()
             xx, xy, yx, yy = r * X.X(), r * X.Y(), r * Y.X(), r * Y.Y()
             self.circle = (cx, cy, xx, xy, yx, yy)
+            # (for the arcs' Green integrals: features.geometry.edge_green's constants, r * r * (X x Y)
+            # grouped as it groups them)
+            self.green_c = (cx, cy, r, X.X(), X.Y(), Y.X(), Y.Y(), r * r * (X.X() * Y.Y() - X.Y() * Y.X()))
             self.evaluate = lambda u: np.column_stack([cx + np.cos(u) * xx + np.sin(u) * yx,
                                                        cy + np.cos(u) * xy + np.sin(u) * yy])
             # x' = -sin u xx + cos u yx = 0 at u = atan2(yx, xx) (+ pi); likewise y
@@ -686,9 +690,15 @@ class CellAssembler:
                 terms.append((k, lo, hi, -1.0 if rev else 1.0))
                 continue
             (ax, ay), (bx, by) = (pb, pa) if rev else (pa, pb)
-            v = edge_green(self._edges[k], self._adaptors[k], _CIRCLE, lo, hi, ax, ay, bx, by, ox, oy, self._images)
-            if v is None:
+            if E.kind != _CIRCLE:  # pragma: no cover - other kinds are not ok (Degenerate before)
                 raise Degenerate("area")
+            # features.geometry.edge_green's closed form for an arc, its operations in its order (the same
+            # bits) on the circle's constants read once per edge
+            cX, cY, r, Xx, Xy, Yx, Yy, rrc = E.green_c  # type: ignore[misc]
+            cx, cy = cX - ox, cY - oy
+            v = (r * ((math.cos(hi) - math.cos(lo)) * (cx * Xy - cy * Xx)
+                      + (math.sin(hi) - math.sin(lo)) * (cx * Yy - cy * Yx))
+                 + rrc * (hi - lo))
             total += -v if rev else v
         return total, terms
 
