@@ -321,6 +321,7 @@ class CellAssembler:
         Green integrals of all boxes are batched: one numpy call per edge."""
         prepared: list[Any] = []
         want: dict[int, list[list[float]]] = {}
+        grown: dict[int, list[tuple[float, float, float, float]]] = {}
         for bx, c, near in zip(boxes, cands, self._near_edges(boxes)):
             try:
                 ets = self._split_params(bx, c, near)
@@ -328,12 +329,23 @@ class CellAssembler:
                 prepared.append(str(exc.args[0]))
                 continue
             prepared.append(ets)
+            x0, y0, x1, y1 = bx
+            tol = max(1e-9 * max(x1 - x0, y1 - y0), self._merge)
+            g = (x0 - tol, x1 + tol, y0 - tol, y1 + tol)
             for k, _ts, um in ets:
                 want.setdefault(k, []).append(um)
-        evald: dict[int, Iterator[NDArray[np.float64]]] = {}
+                grown.setdefault(k, []).append(g)
+        # per edge: the curve points at the middles of all its intervals in all boxes, and whether each
+        # lies in its box grown by the box's tolerance (one numpy call each)
+        evald: dict[int, Iterator[tuple[NDArray[np.float64], list[bool]]]] = {}
         for k, lst in want.items():
             allp = self._E[k].evaluate(np.array([u for um in lst for u in um], dtype=float))
-            evald[k] = iter(np.split(allp, np.cumsum([len(u) for u in lst])[:-1]))
+            sizes = [len(u) for u in lst]
+            G = np.repeat(np.array(grown[k], dtype=float).reshape(-1, 4), sizes, axis=0)
+            ins = ((allp[:, 0] >= G[:, 0]) & (allp[:, 0] <= G[:, 1])
+                   & (allp[:, 1] >= G[:, 2]) & (allp[:, 1] <= G[:, 3])).tolist()
+            cuts = np.cumsum(sizes).tolist()
+            evald[k] = iter(list(zip(np.split(allp, cuts[:-1]), [ins[a:b] for a, b in zip([0] + cuts[:-1], cuts)])))
         self._acc: list[float] = []  # per ring: its closed-form Green sum, then its total
         self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []  # per ring: see _cell
         self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
@@ -344,7 +356,7 @@ class CellAssembler:
                 out.append(ets)
                 continue
             try:
-                out.append(self._box_pieces_cells(bx, c, [(k, ts, next(evald[k])) for k, ts, _um in ets], deflection))
+                out.append(self._box_pieces_cells(bx, c, [(k, ts, *next(evald[k])) for k, ts, _um in ets], deflection))
             except Degenerate as exc:
                 out.append(str(exc.args[0]))
         # the B-spline pieces' Green integrals, one batch per edge
@@ -430,7 +442,8 @@ class CellAssembler:
     def _box_pieces_cells(self, bx: tuple[float, ...], cands: list[int], ets: list[Any],
                           deflection: float | None) -> dict[int, list[Any]]:
         """The cells of box ``bx`` from the split parameters and the curve points at the middles of each
-        edge (``(k, ts, mids)``): ``{region: [(ring ids, rings), ...]}`` (the ring ids index the Green sums
+        edge's intervals, with whether each lies in the box grown by its tolerance (``(k, ts, mids,
+        ins)``): ``{region: [(ring ids, rings), ...]}`` (the ring ids index the Green sums
         completed by :meth:`cells_many`)."""
         x0, y0, x1, y1 = bx
         side = max(x1 - x0, y1 - y0)
@@ -462,11 +475,9 @@ class CellAssembler:
                 s = None
             return x, y, s
 
-        for k, ts, mids in ets:
+        for k, ts, mids, ins in ets:
             E = self._E[k]
             left, right = self._regions[k]
-            ins = ((mids[:, 0] >= x0 - tol) & (mids[:, 0] <= x1 + tol)
-                   & (mids[:, 1] >= y0 - tol) & (mids[:, 1] <= y1 + tol)).tolist()
             # tiny sub-intervals (a crossing at a vertex, through a corner) are dropped
             pieces: list[tuple[int, int]] = []
             for i, inside in enumerate(ins):
