@@ -1145,8 +1145,17 @@ class HetObject:
         ea = shapely.area(expected)
         bound = 4.0 * self._check_chord * (shapely.length(expected) + 4.0 * side) + self._tol.area
         out = []
-        for (bx, r, got), e, b in zip(items, ea.tolist(), bound.tolist()):
-            if abs(sum(c.area for c in got) - e) > b:
+        for (bx, r, got), e, b, pc in zip(items, ea.tolist(), bound.tolist(), pieces):
+            a = sum(c.area for c in got)
+            if abs(a - e) > b:
+                # GEOS's rectangle clip can be wrong where a polygon vertex lies on a corner of the
+                # rectangle (seen at hole vertices: the hole's part instead of the rest): the general
+                # overlay decides before the polygon's cells replace these
+                ov = shapely.intersection(pc, shapely.box(*bx))
+                ov_bound = 4.0 * self._check_chord * (ov.length + 4.0 * max(bx[2] - bx[0], bx[3] - bx[1])) + self._tol.area
+                if abs(a - ov.area) <= ov_bound:
+                    out.append(got)
+                    continue
                 fine = shapely.clip_by_rect(self._check_polygon(r, fine=True), *bx)
                 got = self._polygon_cells(r, fine)
                 self.kernel_fallbacks.append((r, bx))
