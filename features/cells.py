@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 from OCP.BRep import BRep_Tool
 from OCP.GeomAbs import GeomAbs_BezierCurve, GeomAbs_BSplineCurve, GeomAbs_Circle, GeomAbs_Line
 
-from features.geometry import curve_image, edge_green, shape_bounds
+from features.geometry import curve_image, shape_bounds
 
 __all__ = ["CellAssembler", "Degenerate"]
 
@@ -60,7 +60,8 @@ class _Edge:
     """One model edge (FORWARD) prepared for crossings: its kind, parameter range, end points, bounds, a
     vectorised evaluator and the parameters where x' = 0 and y' = 0 (monotone pieces)."""
 
-    __slots__ = ("k", "kind", "u0", "u1", "a0", "a1", "bounds", "closed", "evaluate", "breaks", "ok", "circle")
+    __slots__ = ("k", "kind", "u0", "u1", "a0", "a1", "bounds", "closed", "evaluate", "breaks", "ok", "circle",
+                 "green_c")
 
     def __init__(self, k: int, edge: Any, adaptor: Any, ends: Any, images: dict[int, Any], grow: float) -> None:
         self.k = k
@@ -88,6 +89,9 @@ class _Edge:
             cx, cy = ctr.X(), ctr.Y()
             xx, xy, yx, yy = r * X.X(), r * X.Y(), r * Y.X(), r * Y.Y()
             self.circle = (cx, cy, xx, xy, yx, yy)
+            # (for the arcs' Green integrals: features.geometry.edge_green's constants, r * r * (X x Y)
+            # grouped as it groups them)
+            self.green_c = (cx, cy, r, X.X(), X.Y(), Y.X(), Y.Y(), r * r * (X.X() * Y.Y() - X.Y() * Y.X()))
             self.evaluate = lambda u: np.column_stack([cx + np.cos(u) * xx + np.sin(u) * yx,
                                                        cy + np.cos(u) * xy + np.sin(u) * yy])
             # x' = -sin u xx + cos u yx = 0 at u = atan2(yx, xx) (+ pi); likewise y
@@ -148,6 +152,9 @@ class CellAssembler:
         ends_xy = np.array([p for e in self._E for p in (e.a0, e.a1)], dtype=float).reshape(-1, 2)
         self._verts = np.unique(ends_xy, axis=0) if len(ends_xy) else ends_xy
         self._roots: dict[tuple[int, int, float, float], tuple[list[Any], list[Any], list[Any]]] = {}
+        self._vtree: Any = None  # a k-d tree of _verts (built when first needed)
+        self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []
+        self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
         self.tangencies = 0
         """Tangency points of curves with box sides met so far (handled: a split point)."""
 
@@ -313,21 +320,35 @@ class CellAssembler:
         cannot be certified as the reason (a string). The curve evaluations and the B-spline pieces'
         Green integrals of all boxes are batched: one numpy call per edge."""
         prepared: list[Any] = []
-        want: dict[int, list[NDArray[np.float64]]] = {}
-        for bx, c in zip(boxes, cands):
+        want: dict[int, list[list[float]]] = {}
+        grown: dict[int, list[tuple[float, float, float, float]]] = {}
+        for bx, c, near in zip(boxes, cands, self._near_edges(boxes)):
             try:
-                ets = self._split_params(bx, c)
+                ets = self._split_params(bx, c, near)
             except Degenerate as exc:
                 prepared.append(str(exc.args[0]))
                 continue
             prepared.append(ets)
+            x0, y0, x1, y1 = bx
+            tol = max(1e-9 * max(x1 - x0, y1 - y0), self._merge)
+            g = (x0 - tol, x1 + tol, y0 - tol, y1 + tol)
             for k, _ts, um in ets:
                 want.setdefault(k, []).append(um)
-        evald: dict[int, Iterator[NDArray[np.float64]]] = {}
+                grown.setdefault(k, []).append(g)
+        # per edge: the curve points at the middles of all its intervals in all boxes, and whether each
+        # lies in its box grown by the box's tolerance (one numpy call each)
+        evald: dict[int, Iterator[tuple[NDArray[np.float64], list[bool]]]] = {}
         for k, lst in want.items():
-            allp = self._E[k].evaluate(np.concatenate(lst))
-            evald[k] = iter(np.split(allp, np.cumsum([len(u) for u in lst])[:-1]))
+            allp = self._E[k].evaluate(np.array([u for um in lst for u in um], dtype=float))
+            sizes = [len(u) for u in lst]
+            G = np.repeat(np.array(grown[k], dtype=float).reshape(-1, 4), sizes, axis=0)
+            ins = ((allp[:, 0] >= G[:, 0]) & (allp[:, 0] <= G[:, 1])
+                   & (allp[:, 1] >= G[:, 2]) & (allp[:, 1] <= G[:, 3])).tolist()
+            cuts = np.cumsum(sizes).tolist()
+            evald[k] = iter(list(zip(np.split(allp, cuts[:-1]), [ins[a:b] for a, b in zip([0] + cuts[:-1], cuts)])))
         self._acc: list[float] = []  # per ring: its closed-form Green sum, then its total
+        self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []  # per ring: see _cell
+        self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
         self._terms: dict[int, list[tuple[float, float, float, float, float, int]]] = {}
         out: list[Any] = []
         for bx, c, ets, deflection in zip(boxes, cands, prepared, deflections):
@@ -335,7 +356,7 @@ class CellAssembler:
                 out.append(ets)
                 continue
             try:
-                out.append(self._box_pieces_cells(bx, c, [(k, ts, next(evald[k])) for k, ts, _um in ets], deflection))
+                out.append(self._box_pieces_cells(bx, c, [(k, ts, *next(evald[k])) for k, ts, _um in ets], deflection))
             except Degenerate as exc:
                 out.append(str(exc.args[0]))
         # the B-spline pieces' Green integrals, one batch per edge
@@ -346,6 +367,8 @@ class CellAssembler:
             v = img.green_many(T[:, 0], T[:, 1], T[:, 3], T[:, 4]) * T[:, 2]
             for ring, g in zip(T[:, 5].astype(np.int64).tolist(), v.tolist()):
                 acc[ring] += g
+        arrays = self._finish_rings()
+        self._raw, self._piece_pts = [], {}
         final: list[Any] = []
         for got in out:
             if isinstance(got, str):
@@ -358,21 +381,31 @@ class CellAssembler:
                 for ids, rings in cells:
                     if any((wi == 0) != (acc[i] > 0) for wi, i in enumerate(ids)):
                         bad = True
-                    lst.append((0.5 * sum(acc[i] for i in ids), rings))
+                    lst.append((0.5 * sum(acc[i] for i in ids), tuple(arrays[j] for j in rings)))
                 res[r] = lst
             final.append("orientation" if bad else res)
         return final
 
-    def _split_params(self, bx: tuple[float, ...], cands: list[int]) -> list[Any]:
-        """Per model edge near box ``bx`` that bounds a candidate region: ``(k, ts, um)``, its split
-        parameters ``ts`` (``(u, x, y, at a tangency)``, sorted: its ends and its crossings with the box
-        sides) and the middles ``um`` of the intervals between them."""
+    def _near_edges(self, boxes: list[tuple[float, ...]], chunk: int = 512) -> Iterator[list[int]]:
+        """Per box of ``boxes``: the model edges (in order) whose grown bounds meet the box grown by its
+        snapping tolerance (as :meth:`_split_params` uses them), ``chunk`` boxes per numpy call."""
+        eb = self._eb
+        for i in range(0, len(boxes), chunk):
+            B = np.array(boxes[i:i + chunk], dtype=float).reshape(-1, 4)
+            tol = np.maximum(1e-9 * np.maximum(B[:, 2] - B[:, 0], B[:, 3] - B[:, 1]), self._merge)[:, None]
+            hit = ((eb[None, :, 0] <= B[:, 2:3] + tol) & (eb[None, :, 2] >= B[:, 0:1] - tol)
+                   & (eb[None, :, 1] <= B[:, 3:4] + tol) & (eb[None, :, 3] >= B[:, 1:2] - tol))
+            rows, cols = np.nonzero(hit)
+            cuts = np.searchsorted(rows, np.arange(1, len(B)))
+            yield from (c.tolist() for c in np.split(cols, cuts))
+
+    def _split_params(self, bx: tuple[float, ...], cands: list[int], near: list[int]) -> list[Any]:
+        """Per model edge ``near`` box ``bx`` (:meth:`_near_edges`) that bounds a candidate region:
+        ``(k, ts, um)``, its split parameters ``ts`` (``(u, x, y, at a tangency)``, sorted: its ends and
+        its crossings with the box sides) and the middles ``um`` (a list) of the intervals between them."""
         x0, y0, x1, y1 = bx
         side = max(x1 - x0, y1 - y0)
         tol = max(1e-9 * side, self._merge)
-        eb = self._eb
-        near = np.flatnonzero((eb[:, 0] <= x1 + tol) & (eb[:, 2] >= x0 - tol)
-                              & (eb[:, 1] <= y1 + tol) & (eb[:, 3] >= y0 - tol)).tolist()
         cset = set(cands)
         out = []
         for k in near:
@@ -403,14 +436,14 @@ class CellAssembler:
                 if n_in < len(tang) and any(lo_o - tol <= o <= hi_o + tol for _u, o in dropped):
                     raise Degenerate("tangency beyond a corner")
             ts.sort()
-            us = np.array([t[0] for t in ts])
-            out.append((k, ts, 0.5 * (us[:-1] + us[1:])))
+            out.append((k, ts, [0.5 * (a[0] + b[0]) for a, b in zip(ts, ts[1:])]))
         return out
 
     def _box_pieces_cells(self, bx: tuple[float, ...], cands: list[int], ets: list[Any],
                           deflection: float | None) -> dict[int, list[Any]]:
         """The cells of box ``bx`` from the split parameters and the curve points at the middles of each
-        edge (``(k, ts, mids)``): ``{region: [(ring ids, rings), ...]}`` (the ring ids index the Green sums
+        edge's intervals, with whether each lies in the box grown by its tolerance (``(k, ts, mids,
+        ins)``): ``{region: [(ring ids, rings), ...]}`` (the ring ids index the Green sums
         completed by :meth:`cells_many`)."""
         x0, y0, x1, y1 = bx
         side = max(x1 - x0, y1 - y0)
@@ -442,11 +475,9 @@ class CellAssembler:
                 s = None
             return x, y, s
 
-        for k, ts, mids in ets:
+        for k, ts, mids, ins in ets:
             E = self._E[k]
             left, right = self._regions[k]
-            ins = ((mids[:, 0] >= x0 - tol) & (mids[:, 0] <= x1 + tol)
-                   & (mids[:, 1] >= y0 - tol) & (mids[:, 1] <= y1 + tol)).tolist()
             # tiny sub-intervals (a crossing at a vertex, through a corner) are dropped
             pieces: list[tuple[int, int]] = []
             for i, inside in enumerate(ins):
@@ -670,9 +701,15 @@ class CellAssembler:
                 terms.append((k, lo, hi, -1.0 if rev else 1.0))
                 continue
             (ax, ay), (bx, by) = (pb, pa) if rev else (pa, pb)
-            v = edge_green(self._edges[k], self._adaptors[k], _CIRCLE, lo, hi, ax, ay, bx, by, ox, oy, self._images)
-            if v is None:
+            if E.kind != _CIRCLE:  # pragma: no cover - other kinds are not ok (Degenerate before)
                 raise Degenerate("area")
+            # features.geometry.edge_green's closed form for an arc, its operations in its order (the same
+            # bits) on the circle's constants read once per edge
+            cX, cY, r, Xx, Xy, Yx, Yy, rrc = E.green_c  # type: ignore[misc]
+            cx, cy = cX - ox, cY - oy
+            v = (r * ((math.cos(hi) - math.cos(lo)) * (cx * Xy - cy * Xx)
+                      + (math.sin(hi) - math.sin(lo)) * (cx * Yy - cy * Yx))
+                 + rrc * (hi - lo))
             total += -v if rev else v
         return total, terms
 
@@ -684,9 +721,12 @@ class CellAssembler:
             total += sign * img.green(lo, hi, ox, oy)
         return total
 
-    def _points(self, ring: list[Any], bx: tuple[float, ...], deflection: float) -> NDArray[np.float64]:
-        """The ring's points (before merging): each piece's start and, for a curve, its interior points."""
+    def _points(self, ring: list[Any], bx: tuple[float, ...], deflection: float) -> list[tuple[float, float]]:
+        """The ring's points (before merging): each piece's start and, for a curve, its interior points
+        (a curved piece's points are computed once per :meth:`cells_many` call: the two regions of an
+        edge share its pieces)."""
         pts: list[tuple[float, float]] = []
+        memo = self._piece_pts
         for kind, item in ring:
             if kind == "box":
                 x0, y0, x1, y1 = bx
@@ -700,23 +740,112 @@ class CellAssembler:
             if E.kind == _LINE:
                 pts.append(pa)
                 continue
-            c = self._adaptors[k]
-            closed = E.closed and lo == E.u0 and hi == E.u1
-            us = self._curve_params(c, lo, hi, deflection, closed)
-            q = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
-            if rev:
-                q.reverse()
+            key = (k, lo, hi, deflection)
+            q0 = memo.get(key)
+            if q0 is None:
+                c = self._adaptors[k]
+                closed = E.closed and lo == E.u0 and hi == E.u1
+                us = self._curve_params(c, lo, hi, deflection, closed)
+                q0 = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
+                memo[key] = q0
+            q = q0[::-1] if rev else list(q0)
             q[0] = pa
             q.pop()
             pts.extend(q)
-        return np.array(pts, dtype=float)
+        return pts
+
+    def _finish_one(self, kept: NDArray[np.float64], bx: tuple[float, ...], outer: bool) -> NDArray[np.float64]:
+        """One ring's array from its merged points ``kept`` ``(p, 2)`` in box ``bx``: model vertices and
+        orientation (what :meth:`_finish_rings` does for many rings at once; the reference it falls back
+        to)."""
+        merge = self._merge
+        arr = np.array(kept, dtype=float)
+        # a point within the merge tolerance of a model vertex is that vertex, bit for bit (the piece
+        # ends are snapped onto the box sides for the walk; a vertex that lies that close to a side
+        # or corner would otherwise be sampled a few ulp off it, where a material function may jump:
+        # two sources at one point), as the Splitter's faces keep their vertices
+        V = self._verts
+        vn = V[(V[:, 0] >= bx[0] - merge) & (V[:, 0] <= bx[2] + merge)
+               & (V[:, 1] >= bx[1] - merge) & (V[:, 1] <= bx[3] + merge)]
+        if len(vn):
+            for v in vn:
+                on = np.flatnonzero((np.abs(arr[:, 0] - v[0]) <= merge) & (np.abs(arr[:, 1] - v[1]) <= merge))
+                arr[on] = v
+            # (two points put on one vertex: once)
+            arr = arr[np.any(arr != np.roll(arr, 1, axis=0), axis=1) | (len(arr) == 1)]
+        # orientation of the polygon as _face_cell sets it (a tiny cell's polygon may disagree with the
+        # exact sign)
+        x, y = arr[:, 0], arr[:, 1]
+        sa = float(x[:-1] @ y[1:] - x[1:] @ y[:-1]) + float(x[-1] * y[0] - x[0] * y[-1])
+        if (outer and sa < 0) or (not outer and sa > 0):
+            arr = arr[::-1].copy()
+        return arr
+
+    def _finish_rings(self) -> list[NDArray[np.float64]]:
+        """The arrays of the rings :meth:`_cell` collected in this :meth:`cells_many` call (their points
+        before merging: :meth:`_points`), as :meth:`_finish_one` makes them from the merged points, with
+        numpy over all rings at once: the rings with a point within
+        twice the merge tolerance of a model vertex (Chebyshev distance), and those whose polygon area
+        is too small for its sign to be certain, go through :meth:`_finish_one`; for the others no
+        vertex moves a point and the sign of the shoelace sum, summed in another order, is the same."""
+        raw = self._raw
+        if not raw:
+            return []
+        merge = self._merge
+        lens = np.array([len(k) for k, _b, _o in raw], dtype=np.int64)
+        P = np.array([p for k, _b, _o in raw for p in k], dtype=float).reshape(-1, 2)
+        starts = np.r_[0, np.cumsum(lens)[:-1]]
+        rid = np.repeat(np.arange(len(raw)), lens)
+        # consecutive points closer than the merge tolerance (either coordinate) merged: a point is kept
+        # when it is farther than that from the point before it; then a ring's last kept point when it is
+        # that close to its first
+        keep = np.ones(len(P), dtype=bool)
+        d = np.abs(P[1:] - P[:-1])
+        keep[1:] = (d[:, 0] > merge) | (d[:, 1] > merge)
+        keep[starts] = True
+        K = np.flatnonzero(keep)
+        n_kept = np.bincount(rid[K], minlength=len(raw))
+        last = K[np.cumsum(n_kept) - 1]
+        dl = np.abs(P[last] - P[starts])
+        keep[last[(n_kept > 1) & (dl[:, 0] <= merge) & (dl[:, 1] <= merge)]] = False
+        P, rid = P[keep], rid[keep]
+        lens = np.bincount(rid, minlength=len(raw))
+        starts = np.r_[0, np.cumsum(lens)[:-1]]
+        slow = np.zeros(len(raw), dtype=bool)
+        if len(self._verts):
+            if self._vtree is None:
+                from scipy.spatial import cKDTree
+
+                self._vtree = cKDTree(self._verts)
+            d, _i = self._vtree.query(P, k=1, p=np.inf, distance_upper_bound=2.0 * self._merge + 1e-300)
+            slow[rid[np.isfinite(d)]] = True
+        # the shoelace terms about each ring's first point (a bound on their rounding from the terms about
+        # the origin, as _finish_one sums them)
+        nxt = np.arange(len(P)) + 1
+        ends = starts + lens - 1
+        nxt[ends] = starts
+        x, y = P[:, 0], P[:, 1]
+        t = x * y[nxt] - x[nxt] * y
+        sa = np.add.reduceat(t, starts)
+        mag = np.add.reduceat(np.abs(x * y[nxt]) + np.abs(x[nxt] * y), starts)
+        slow |= ~(np.abs(sa) > 1e-9 * mag) | (lens < 3)
+        outer = np.array([o for _k, _b, o in raw], dtype=bool)
+        flip = np.where(outer, sa < 0, sa > 0)
+        out = []
+        for i, (_k, b, o) in enumerate(raw):
+            a = P[starts[i]:starts[i] + lens[i]]
+            if slow[i]:
+                out.append(self._finish_one(a, b, o))
+            else:
+                out.append(a[::-1].copy() if flip[i] else a.copy())
+        return out
 
     def _cell(self, group: list[list[Any]], bx: tuple[float, ...], deflection: float | None,
               tol: float) -> tuple[list[int], tuple[NDArray[np.float64], ...]]:
         """One cell: its outer ring and its holes, each a list of pieces (see :meth:`_region_cells`): the
         ids of its rings' Green sums (completed, checked and added up by :meth:`cells_many`: the exact
-        area) and its rings (``()`` when ``deflection`` is None: areas only)."""
-        merge = self._merge
+        area) and the ids of its rings' merged points (finished by :meth:`_finish_rings`; ``()`` when
+        ``deflection`` is None: areas only)."""
         rings = []
         ids = []
         first = group[0][0]
@@ -736,29 +865,8 @@ class CellAssembler:
                 self._terms.setdefault(k, []).append((lo, hi, sign, ox, oy, rid))
             if deflection is None:
                 continue
-            pts = self._points(ring, bx, deflection).tolist()
-            kept = [pts[0]] + [p for o, p in zip(pts, pts[1:]) if abs(p[0] - o[0]) > merge or abs(p[1] - o[1]) > merge]
-            if len(kept) > 1 and abs(kept[-1][0] - kept[0][0]) <= merge and abs(kept[-1][1] - kept[0][1]) <= merge:
-                kept.pop()
-            arr = np.array(kept, dtype=float)
-            # a point within the merge tolerance of a model vertex is that vertex, bit for bit (the piece
-            # ends are snapped onto the box sides for the walk; a vertex that lies that close to a side
-            # or corner would otherwise be sampled a few ulp off it, where a material function may jump:
-            # two sources at one point), as the Splitter's faces keep their vertices
-            V = self._verts
-            vn = V[(V[:, 0] >= bx[0] - merge) & (V[:, 0] <= bx[2] + merge)
-                   & (V[:, 1] >= bx[1] - merge) & (V[:, 1] <= bx[3] + merge)]
-            if len(vn):
-                for v in vn:
-                    on = np.flatnonzero((np.abs(arr[:, 0] - v[0]) <= merge) & (np.abs(arr[:, 1] - v[1]) <= merge))
-                    arr[on] = v
-                # (two points put on one vertex: once)
-                arr = arr[np.any(arr != np.roll(arr, 1, axis=0), axis=1) | (len(arr) == 1)]
-            # orientation of the polygon as _face_cell sets it (a tiny cell's polygon may disagree with the
-            # exact sign)
-            x, y = arr[:, 0], arr[:, 1]
-            sa = float(x[:-1] @ y[1:] - x[1:] @ y[:-1]) + float(x[-1] * y[0] - x[0] * y[-1])
-            if (wi == 0 and sa < 0) or (wi > 0 and sa > 0):
-                arr = arr[::-1].copy()
-            rings.append(arr)
+            # (merged, put on the model's vertices and oriented by :meth:`_finish_rings`, for all rings of
+            # the call at once)
+            rings.append(len(self._raw))
+            self._raw.append((self._points(ring, bx, deflection), bx, wi == 0))
         return ids, tuple(rings)
