@@ -56,6 +56,23 @@ class Degenerate(Exception):
     """A box whose cells this construction cannot certify; ``args[0]`` names the reason."""
 
 
+def _bisect(E: "_Edge", axis: int, lo: NDArray[np.float64], hi: NDArray[np.float64], flo: NDArray[np.float64],
+            c: NDArray[np.float64] | float) -> NDArray[np.float64]:
+    """The roots of ``E``'s ``axis`` coordinate minus ``c`` (a scalar or one per bracket) in the brackets
+    ``[lo, hi]`` ``(m,)`` (``flo`` the values at ``lo``, of the other sign than at ``hi``), bisected
+    together to the last bit of the parameter: the middles ``(m,)`` of the final brackets."""
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if np.all((mid <= lo) | (mid >= hi)):
+            break
+        fm = E.evaluate(mid)[:, axis] - c
+        left = (fm * flo) <= 0  # the root is in [lo, mid]
+        hi = np.where(left, mid, hi)
+        lo = np.where(left, lo, mid)
+        flo = np.where(left, flo, fm)
+    return 0.5 * (lo + hi)
+
+
 class _Edge:
     """One model edge (FORWARD) prepared for crossings: its kind, parameter range, end points, bounds, a
     vectorised evaluator and the parameters where x' = 0 and y' = 0 (monotone pieces)."""
@@ -220,16 +237,7 @@ class CellAssembler:
             m = (flo * fhi) < 0
             lo, hi, flo = lo[m], hi[m], flo[m]
             if lo.size:
-                for _ in range(200):  # to the last bit of the parameter
-                    mid = 0.5 * (lo + hi)
-                    if np.all((mid <= lo) | (mid >= hi)):
-                        break
-                    fm = E.evaluate(mid)[:, axis] - c
-                    left = (fm * flo) <= 0  # the root is in [lo, mid]
-                    hi = np.where(left, mid, hi)
-                    lo = np.where(left, lo, mid)
-                    flo = np.where(left, flo, fm)
-                roots = sorted((0.5 * (lo + hi)).tolist())
+                roots = sorted(_bisect(E, axis, lo, hi, flo, c).tolist())
         a = self._adaptors[E.k]
 
         def other(u: float) -> float:
@@ -254,17 +262,7 @@ class CellAssembler:
         lo, hi = nodes[pi], nodes[pi + 1]
         flo = F[ci, pi]
         cc = cv[ci]
-        if lo.size:
-            for _ in range(200):  # to the last bit of the parameter
-                mid = 0.5 * (lo + hi)
-                if np.all((mid <= lo) | (mid >= hi)):
-                    break
-                fm = E.evaluate(mid)[:, axis] - cc
-                left = (fm * flo) <= 0  # the root is in [lo, mid]
-                hi = np.where(left, mid, hi)
-                lo = np.where(left, lo, mid)
-                flo = np.where(left, flo, fm)
-        roots = 0.5 * (lo + hi)
+        roots = _bisect(E, axis, lo, hi, flo, cc) if lo.size else 0.5 * (lo + hi)
         a = self._adaptors[E.k]
 
         def other(u: float) -> float:
