@@ -1159,7 +1159,7 @@ class HetObject:
                 fine = shapely.clip_by_rect(self._check_polygon(r, fine=True), *bx)
                 got = self._polygon_cells(r, fine)
                 self.kernel_fallbacks.append((r, bx))
-                log.warning("model %r: OCCT Common of box %s with region %d (%s) disagrees with the region's "
+                log.warning("model %r: the cells of box %s with region %d (%s) disagree with the region's "
                             "polygon; using the polygon's cells", self.name, bx, r, self._region_names[r])
             out.append(got)
         return out
