@@ -11,6 +11,7 @@ one property set per element (benchmarks/RESULTS.md, "FEA error").
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import time
 from dataclasses import dataclass, field
@@ -136,6 +137,27 @@ def resolve_variation(model: Any, variation: Any) -> VariationMetric | None:
                        f"{type(variation).__name__}")
 
 
+@contextlib.contextmanager
+def long_lived_heap_frozen() -> Any:
+    """Keep the cyclic garbage collector off the objects that exist when meshing starts.
+
+    Importing build123d / OCP leaves ~370k tracked Python objects; every full collection traverses them
+    all (0.12-0.16 s on this project's machine), and a mesh of some 10^4 elements allocates enough to
+    trigger one or more: ~0.1 s of the turbine blade's 0.8 s (measured by process time, 5 interleaved
+    runs each). ``gc.freeze()`` moves those objects to the permanent generation for the duration (the
+    collector still runs on everything meshing creates) and ``gc.unfreeze()`` hands them back. Nothing is
+    frozen when the process had frozen objects already (its own ``gc.freeze()``: unfreezing would undo it)
+    or when the collector is off."""
+    if not gc.isenabled() or gc.get_freeze_count() > 0:
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def mesh_model(
     model: MeshableModel,
     resolution: int = DEFAULT_RESOLUTION,
@@ -190,10 +212,6 @@ def mesh_model(
         the zone's fidelity check and smoothing; the mesh's compositions are unchanged.
     progress : optional callback ``progress(stage, done, total)``
     """
-    from meshing.balance import balanced as balance_tree
-    from meshing.generate import generate_mesh
-    from meshing.quadtree import build_quadtree
-
     if not isinstance(model, MeshableModel):
         raise MeshingError(
             f"mesh: expected a heterogeneous object (features.HetObject), got {type(model).__name__}"
@@ -204,6 +222,22 @@ def mesh_model(
                    chord_tolerance=chord_tolerance, refine_contact=refine_contact, min_angle=min_angle,
                    triangulation=triangulation, variation=None if metric is None else metric.name)
     model = with_variation(model, metric)
+    with long_lived_heap_frozen():
+        return _mesh_model(model, resolution, alpha, options=options, metric=metric, max_level=max_level,
+                           element=element, smooth=smooth, certified=certified,
+                           balance_corners=balance_corners, chord_tolerance=chord_tolerance,
+                           refine_contact=refine_contact, min_angle=min_angle, triangulation=triangulation,
+                           progress=progress)
+
+
+def _mesh_model(model: Any, resolution: int, alpha: float, *, options: dict[str, Any],
+                metric: VariationMetric | None, max_level: int | None, element: str, smooth: bool,
+                certified: bool, balance_corners: bool, chord_tolerance: float | None, refine_contact: bool,
+                min_angle: float, triangulation: str, progress: Progress | None) -> MeshingResult:
+    from meshing.balance import balanced as balance_tree
+    from meshing.generate import generate_mesh
+    from meshing.quadtree import build_quadtree
+
     seconds: dict[str, float] = {}
     t_all = time.perf_counter()
     # a model that can reuse the faces of split boxes for their quadrants (features.HetObject.cell_cache)
