@@ -148,11 +148,14 @@ class CellAssembler:
     ``edges``, ``adaptors``, ``ends``, ``edge_regions``: the model's (curve id order); ``images``: its
     B-spline image cache; ``merge``: the snapping tolerance (``tolerances.merge``); ``curve_params``:
     ``features.model._curve_params``; ``inside(r, x, y)``: whether a point is IN region ``r`` (True), OUT
-    (False), or ON its boundary (None)."""
+    (False), or ON its boundary (None); ``inside_many([(r, x, y), ...])``: the same for many points at
+    once (optional: :meth:`cells_many` then asks it once per call for the centres of the boxes that a
+    candidate region has no piece in, instead of ``inside`` once per such box and region)."""
 
     def __init__(self, edges: Any, adaptors: Any, ends: Any, edge_regions: Any, images: dict[int, Any],
                  merge: float, size: float, curve_params: Callable[..., NDArray[np.float64]],
-                 inside: Callable[[int, float, float], bool | None]) -> None:
+                 inside: Callable[[int, float, float], bool | None],
+                 inside_many: Callable[[list[tuple[int, float, float]]], list[bool | None]] | None = None) -> None:
         self._E = [_Edge(k, e, a, en, images, 1e-9 * size + merge) for k, (e, a, en) in
                    enumerate(zip(edges, adaptors, ends))]
         self._edges = edges
@@ -163,6 +166,10 @@ class CellAssembler:
         self._size = size
         self._curve_params = curve_params
         self._inside = inside
+        self._inside_many = inside_many
+        # within cells_many (with inside_many): the centre queries of the regions without a piece in the
+        # box being assembled, ``(r, x, y)``, settled for all boxes of the call at once
+        self._pending: list[tuple[int, float, float]] | None = None
         self._eb = np.array([e.bounds for e in self._E], dtype=float).reshape(-1, 4)
         # the model's vertices (the edges' ends), exact: ring points within the merge tolerance of one are
         # put on it (see :meth:`_cell`)
@@ -349,14 +356,24 @@ class CellAssembler:
         self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
         self._terms: dict[int, list[tuple[float, float, float, float, float, int]]] = {}
         out: list[Any] = []
+        pending: list[list[tuple[int, float, float]]] = []  # per box: its regions' centre queries (in order)
+        batched = self._inside_many is not None
         for bx, c, ets, deflection in zip(boxes, cands, prepared, deflections):
             if isinstance(ets, str):
                 out.append(ets)
+                pending.append([])
                 continue
+            if batched:
+                self._pending = []
             try:
                 out.append(self._box_pieces_cells(bx, c, [(k, ts, *next(evald[k])) for k, ts, _um in ets], deflection))
             except Degenerate as exc:
                 out.append(str(exc.args[0]))
+            finally:
+                pending.append(self._pending or [])
+                self._pending = None
+        if batched:
+            self._settle_pending(boxes, deflections, out, pending)
         # the B-spline pieces' Green integrals, one batch per edge
         acc = self._acc
         for k, terms in self._terms.items():
@@ -383,6 +400,32 @@ class CellAssembler:
                 res[r] = lst
             final.append("orientation" if bad else res)
         return final
+
+    def _settle_pending(self, boxes: list[tuple[float, ...]], deflections: list[float | None], out: list[Any],
+                        pending: list[list[tuple[int, float, float]]]) -> None:
+        """Complete ``out`` (per box: its cells by region, or a reason) with the regions that have no piece
+        in their box (``pending``, per box: ``(r, centre x, centre y)`` in the order its regions were
+        assembled, up to a Degenerate raised for a later region): one ``inside_many`` call for all of them;
+        a region whose box centre is IN it is the whole box (one cell), OUT nothing; a centre ON its
+        boundary makes the box degenerate ("ON"), as when each was asked in turn (the regions before a
+        raise were asked first)."""
+        flat = [q for qs in pending for q in qs]
+        if not flat:
+            return
+        st = iter(self._inside_many(flat))  # type: ignore[misc]
+        for i, (bx, qs, deflection) in enumerate(zip(boxes, pending, deflections)):
+            if not qs:
+                continue
+            got = [next(st) for _q in qs]
+            if any(s is None for s in got):
+                out[i] = "ON"
+                continue
+            if isinstance(out[i], str):
+                continue
+            tol = max(1e-9 * max(bx[2] - bx[0], bx[3] - bx[1]), self._merge)
+            for (r, _x, _y), s in zip(qs, got):
+                if s:
+                    out[i][r] = [self._cell([[("box", None)]], bx, deflection, tol)]
 
     def _near_edges(self, boxes: list[tuple[float, ...]], chunk: int = 512) -> Iterator[list[int]]:
         """Per box of ``boxes``: the model edges (in order) whose grown bounds meet the box grown by its
@@ -532,6 +575,9 @@ class CellAssembler:
         n = len(pieces)
         if n == 0:
             cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+            if self._pending is not None:  # settled by cells_many with the other boxes' (_settle_pending)
+                self._pending.append((r, cx, cy))
+                return []
             st = self._inside(r, cx, cy)
             if st is None:
                 raise Degenerate("ON")

@@ -856,7 +856,7 @@ class HetObject:
 
             self._assembler = CellAssembler(self._edges, self._adaptors, self._ends, self._edge_regions,
                                             self._curve_images, self._tol.merge, self._tol.size, _curve_params,
-                                            self._point_in)
+                                            self._point_in, self._points_in)
         return self._assembler
 
     def _point_in(self, r: int, x: float, y: float) -> bool | None:
@@ -868,6 +868,32 @@ class HetObject:
         if st == TopAbs_ON:
             return None
         return False
+
+    def _points_in(self, queries: list[tuple[int, float, float]]) -> list[bool | None]:
+        """:meth:`_point_in` of every ``(r, x, y)`` of ``queries``, the same answers: a point farther than
+        :meth:`regions_of`'s band from every segment of the fine discretisation is IN region ``r`` exactly
+        when the region's fine polygon contains it (as :meth:`classify_boxes` settles its far boxes), one
+        shapely call per region for all of them; the points within the band are asked exactly
+        (:meth:`_point_in`, ``IntTools_FClass2d``, ~10-20 us each). The assembled cells ask it for the
+        centres of the boxes that a region has no piece in (turbine blade: ~800 a mesh, 9 of them near a
+        boundary)."""
+        if not queries:
+            return []
+        q = np.array(queries, dtype=float).reshape(-1, 3)
+        delta, polys, tree, _straight = self._fine_data()
+        band = 2.0 * delta + 10 * self._tol.geometry
+        near = np.zeros(len(q), dtype=bool)
+        near[tree.query(shapely.points(q[:, 1:]), predicate="dwithin", distance=band)[0]] = True
+        ans = np.zeros(len(q), dtype=bool)
+        rs = q[:, 0].astype(np.int64)
+        for r in np.unique(rs[~near]).tolist():
+            sel = np.flatnonzero((rs == r) & ~near)
+            ans[sel] = shapely.contains_xy(polys[r], q[sel, 1], q[sel, 2])
+        out: list[bool | None] = ans.tolist()
+        for i in np.flatnonzero(near).tolist():
+            r, x, y = queries[i]
+            out[i] = self._point_in(int(r), float(x), float(y))
+        return out
 
     def _assembled(self, B: list[tuple[float, ...]], cands: list[list[int]], rings: bool = True
                    ) -> list[list[Cell] | None]:
