@@ -35,6 +35,8 @@ sets over them, or on the fuzz models (tests/test_cells_assembled.py).
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
+from operator import itemgetter
 from typing import Any, Callable, Iterator
 
 import numpy as np
@@ -50,6 +52,7 @@ _LINE, _CIRCLE = GeomAbs_Line.value, GeomAbs_Circle.value
 _BSPLINE = -1  # (our own kind for the polynomial B-spline and Bezier curves)
 _SPLINES = (GeomAbs_BSplineCurve.value, GeomAbs_BezierCurve.value)
 _TWO_PI = 2.0 * math.pi
+_other = itemgetter(1)
 
 
 class Degenerate(Exception):
@@ -152,6 +155,10 @@ class CellAssembler:
     once (optional: :meth:`cells_many` then asks it once per call for the centres of the boxes that a
     candidate region has no piece in, instead of ``inside`` once per such box and region)."""
 
+    _one_piece = True
+    """Whether :meth:`_region_cells` walks a region's one boundary-to-boundary piece by its short path (the
+    same steps as the general walk; False: the general walk, for the tests)."""
+
     def __init__(self, edges: Any, adaptors: Any, ends: Any, edge_regions: Any, images: dict[int, Any],
                  merge: float, size: float, curve_params: Callable[..., NDArray[np.float64]],
                  inside: Callable[[int, float, float], bool | None],
@@ -176,6 +183,9 @@ class CellAssembler:
         ends_xy = np.array([p for e in self._E for p in (e.a0, e.a1)], dtype=float).reshape(-1, 2)
         self._verts = np.unique(ends_xy, axis=0) if len(ends_xy) else ends_xy
         self._roots: dict[tuple[int, int, float, float], tuple[list[Any], list[Any], list[Any]]] = {}
+        # per key of _roots: its roots sorted by their other coordinate (and those coordinates), its
+        # tangencies and dropped roots (for _split_params: the roots on a box side by two bisections)
+        self._by_other: dict[tuple[int, int, float, float], tuple[list[float], list[Any], list[Any], list[Any]]] = {}
         self._vtree: Any = None  # a k-d tree of _verts (built when first needed)
         self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []
         self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
@@ -342,7 +352,7 @@ class CellAssembler:
                 grown.setdefault(k, []).append(g)
         # per edge: the curve points at the middles of all its intervals in all boxes, and whether each
         # lies in its box grown by the box's tolerance (one numpy call each)
-        evald: dict[int, Iterator[tuple[NDArray[np.float64], list[bool]]]] = {}
+        evald: dict[int, Iterator[tuple[list[list[float]], list[bool]]]] = {}
         for k, lst in want.items():
             allp = self._E[k].evaluate(np.array([u for um in lst for u in um], dtype=float))
             sizes = [len(u) for u in lst]
@@ -350,7 +360,8 @@ class CellAssembler:
             ins = ((allp[:, 0] >= G[:, 0]) & (allp[:, 0] <= G[:, 1])
                    & (allp[:, 1] >= G[:, 2]) & (allp[:, 1] <= G[:, 3])).tolist()
             cuts = np.cumsum(sizes).tolist()
-            evald[k] = iter(list(zip(np.split(allp, cuts[:-1]), [ins[a:b] for a, b in zip([0] + cuts[:-1], cuts)])))
+            pl = allp.tolist()  # (the same floats as indexing the array, without a view per box)
+            evald[k] = iter([(pl[a:b], ins[a:b]) for a, b in zip([0] + cuts[:-1], cuts)])
         self._acc: list[float] = []  # per ring: its closed-form Green sum, then its total
         self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []  # per ring: see _cell
         self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
@@ -449,6 +460,7 @@ class CellAssembler:
         tol = max(1e-9 * side, self._merge)
         cset = set(cands)
         out = []
+        by_other = self._by_other
         for k in near:
             E = self._E[k]
             left, right = self._regions[k]
@@ -462,10 +474,17 @@ class CellAssembler:
             for axis, c, lo_o, hi_o in ((0, x0, y0, y1), (0, x1, y0, y1), (1, y0, x0, x1), (1, y1, x0, x1)):
                 if E.bounds[axis] > c or E.bounds[axis + 2] < c:
                     continue
-                roots, tang, dropped = self._crossings(E, axis, c, tol)
-                for u, o in roots:
-                    if lo_o - tol <= o <= hi_o + tol:
-                        ts.append((u, c, o, False) if axis == 0 else (u, o, c, False))
+                key = (k, axis, c, tol)
+                got = by_other.get(key)
+                if got is None:
+                    roots, tang, dropped = self._crossings(E, axis, c, tol)
+                    srt = sorted(roots, key=_other)
+                    got = ([o for _u, o in srt], srt, tang, dropped)
+                    by_other[key] = got
+                os_, srt, tang, dropped = got
+                # the roots with lo_o - tol <= o <= hi_o + tol (ts is sorted below: their order is free)
+                for u, o in srt[bisect_left(os_, lo_o - tol):bisect_right(os_, hi_o + tol)]:
+                    ts.append((u, c, o, False) if axis == 0 else (u, o, c, False))
                 if not tang:
                     continue
                 n_in = 0
@@ -525,7 +544,7 @@ class CellAssembler:
                 if not inside:
                     continue
                 a, b = ts[i], ts[i + 1]
-                mx, my = float(mids[i, 0]), float(mids[i, 1])
+                mx, my = mids[i]
                 if max(abs(a[1] - mx), abs(a[2] - my), abs(b[1] - mx), abs(b[2] - my)) <= tol:
                     continue
                 if pieces and pieces[-1][1] == i and not a[3]:
@@ -584,6 +603,25 @@ class CellAssembler:
             if not st:
                 return []
             return [self._cell([[("box", None)]], bx, deflection, tol)]
+        if n == 1 and self._one_piece and pieces[0][6] is not None and pieces[0][7] is not None:
+            # one piece from the box boundary to the box boundary (most cut boxes): the walk below with
+            # one chain, its steps in its order
+            pc = pieces[0]
+            se = pc[7]
+            bd = (pc[6] - se) % P
+            if bd > P - tol or bd <= tol:
+                bd = P if self._side_inside(pc, pc, se, W, H) else 0.0
+            one: list[Any] = [("edge", pc)]
+            p = pc[5]
+            for dc, q in sorted(((sc - se) % P, q) for sc, q in
+                                ((0.0, (x0, y0)), (W, (x1, y0)), (W + H, (x1, y1)), (2 * W + H, (x0, y1)))):
+                if tol < dc < bd - tol:
+                    one.append(("side", (p, q)))
+                    p = q
+            q = pc[4]
+            if bd > 0.0 or p != q:
+                one.append(("side", (p, q)))
+            return [self._cell([one], bx, deflection, tol)]
         # chain interior ends to interior starts
         nxt = [-1] * n
         starts = [i for i in range(n) if pieces[i][6] is None]

@@ -93,3 +93,89 @@ def test_cells_many_with_batched_centres_equals_one_by_one(name: str) -> None:
             _same_cells(a, b)
         n_asked.append(len(calls))
     assert n_asked[0] > 0  # the boxes without a piece of a region were asked about
+
+
+def _split_params_ref(asm, bx, cands, near):
+    """``CellAssembler._split_params`` as it was before the roots on a side were found by bisection (every
+    root compared with the side's range)."""
+    from features.cells import Degenerate
+
+    x0, y0, x1, y1 = bx
+    tol = max(1e-9 * max(x1 - x0, y1 - y0), asm._merge)
+    cset = set(cands)
+    out = []
+    for k in near:
+        E = asm._E[k]
+        left, right = asm._regions[k]
+        if left not in cset and right not in cset:
+            continue
+        if not E.ok:
+            raise Degenerate("curve type")
+        ts = [(E.u0, E.a0[0], E.a0[1], False), (E.u1, E.a1[0], E.a1[1], False)]
+        for axis, c, lo_o, hi_o in ((0, x0, y0, y1), (0, x1, y0, y1), (1, y0, x0, x1), (1, y1, x0, x1)):
+            if E.bounds[axis] > c or E.bounds[axis + 2] < c:
+                continue
+            roots, tang, dropped = asm._crossings(E, axis, c, tol)
+            for u, o in roots:
+                if lo_o - tol <= o <= hi_o + tol:
+                    ts.append((u, c, o, False) if axis == 0 else (u, o, c, False))
+            if not tang:
+                continue
+            n_in = 0
+            for u, o in tang:
+                if lo_o - tol <= o <= hi_o + tol:
+                    ts.append((u, c, o, True) if axis == 0 else (u, o, c, True))
+                    n_in += 1
+            if n_in < len(tang) and any(lo_o - tol <= o <= hi_o + tol for _u, o in dropped):
+                raise Degenerate("tangency beyond a corner")
+        ts.sort()
+        out.append((k, ts, [0.5 * (a[0] + b[0]) for a, b in zip(ts, ts[1:])]))
+    return out
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_split_params_equals_every_root_compared(name: str) -> None:
+    from features.cells import Degenerate
+
+    model = _model(name)
+    asm = model._assembler_for()
+    rng = np.random.default_rng(11)
+    x0, y0, x1, y1 = model.bounds
+    size = max(x1 - x0, y1 - y0)
+    B = _grid(model, 5) + _grid(model, 7)
+    # and boxes at random places and sizes
+    for _ in range(300):
+        s = size * 2.0 ** -rng.uniform(2, 8)
+        a, b = rng.uniform(x0 - s, x1), rng.uniform(y0 - s, y1)
+        B.append((a, b, a + s, b + s))
+    n_roots = 0
+    for bx, near in zip(B, asm._near_edges(B)):
+        c = model._candidates(bx)
+        try:
+            ref = _split_params_ref(asm, bx, c, near)
+        except Degenerate as exc:
+            with pytest.raises(Degenerate, match=str(exc.args[0])):
+                asm._split_params(bx, c, near)
+            continue
+        got = asm._split_params(bx, c, near)
+        assert got == ref
+        n_roots += sum(len(ts) - 2 for _k, ts, _um in got)
+    assert n_roots > 100
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_one_piece_walk_equals_the_general_walk(name: str) -> None:
+    model = _model(name)
+    asm = model._assembler_for()
+    B = _grid(model, 5) + _grid(model, 7)
+    cands = [model._candidates(b) for b in B]
+    defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), model._tol.geometry) for b in B]
+    got = asm.cells_many(B, cands, defl)
+    asm._one_piece = False
+    try:
+        ref = asm.cells_many(B, cands, defl)
+    finally:
+        del asm._one_piece
+    assert sum(not isinstance(g, str) for g in got) > 50
+    for a, b in zip(got, ref):
+        _same_cells(a, b)
