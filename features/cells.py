@@ -150,8 +150,8 @@ class CellAssembler:
 
     ``edges``, ``adaptors``, ``ends``, ``edge_regions``: the model's (curve id order); ``images``: its
     B-spline image cache; ``merge``: the snapping tolerance (``tolerances.merge``); ``curve_params``:
-    ``features.model._curve_params``; ``inside(r, x, y)``: whether a point is IN region ``r`` (True), OUT
-    (False), or ON its boundary (None); ``inside_many([(r, x, y), ...])``: the same for many points at
+    ``features.model._curve_param_list`` (a list of parameters); ``inside(r, x, y)``: whether a point is
+    IN region ``r`` (True), OUT (False), or ON its boundary (None); ``inside_many([(r, x, y), ...])``: the same for many points at
     once (optional: :meth:`cells_many` then asks it once per call for the centres of the boxes that a
     candidate region has no piece in, instead of ``inside`` once per such box and region)."""
 
@@ -827,8 +827,8 @@ class CellAssembler:
             if q0 is None:
                 c = self._adaptors[k]
                 closed = E.closed and lo == E.u0 and hi == E.u1
-                us = self._curve_params(c, lo, hi, deflection, closed)
-                q0 = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
+                # (gp_Pnt.Coord(): the same floats as (X(), Y()), one call instead of two)
+                q0 = [g.Coord()[:2] for g in map(c.Value, self._curve_params(c, lo, hi, deflection, closed))]
                 memo[key] = q0
             q = q0[::-1] if rev else list(q0)
             q[0] = pa

@@ -131,6 +131,11 @@ def _curve_params(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float,
 
     (Plain Python on the few parameters of a cell's edge piece, where numpy's clip / unique / linspace
     cost ~50 us per edge; the values are exactly numpy's.)"""
+    return np.array(_curve_param_list(c, u0, u1, deflection, closed), dtype=float)
+
+
+def _curve_param_list(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float, closed: bool) -> list[float]:
+    """:func:`_curve_params` as a list (the assembled cells' pieces, which need the floats, not an array)."""
     d = GCPnts_UniformDeflection(c, deflection, u0, u1)
     if d.IsDone() and d.NbPoints() >= 2:
         us = [min(max(d.Parameter(i), u0), u1) for i in range(1, d.NbPoints() + 1)]
@@ -142,7 +147,7 @@ def _curve_params(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float,
     minimum = 4 if closed else 2  # a closed curve needs a proper polygon
     if len(us) < minimum + 1:
         us = _linspace(u0, u1, minimum + 1)
-    return np.array(us, dtype=float)
+    return us
 
 
 def _linspace(a: float, b: float, n: int) -> list[float]:
@@ -773,7 +778,7 @@ class HetObject:
                     pts.append((bx, by) if rev else (ax, ay))
                     continue
                 us = _curve_params(c, u0, u1, deflection, BRep_Tool.IsClosed_s(e))
-                q = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
+                q = [g.Coord()[:2] for g in map(c.Value, us.tolist())]  # (the same floats as X(), Y())
                 if rev:
                     q.reverse()
                 q.pop()
@@ -855,7 +860,7 @@ class HetObject:
             from features.cells import CellAssembler
 
             self._assembler = CellAssembler(self._edges, self._adaptors, self._ends, self._edge_regions,
-                                            self._curve_images, self._tol.merge, self._tol.size, _curve_params,
+                                            self._curve_images, self._tol.merge, self._tol.size, _curve_param_list,
                                             self._point_in, self._points_in)
         return self._assembler
 
