@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_left, bisect_right
+from itertools import chain
 from operator import itemgetter
 from typing import Any, Callable, Iterator
 
@@ -405,6 +406,12 @@ class CellAssembler:
             for r, cells in got.items():
                 lst = []
                 for ids, rings in cells:
+                    if len(ids) == 1:  # (no holes: the expressions below for one ring, without generators)
+                        a = acc[ids[0]]
+                        if not a > 0:
+                            bad = True
+                        lst.append((0.5 * (0 + a), (arrays[rings[0]],) if rings else ()))
+                        continue
                     if any((wi == 0) != (acc[i] > 0) for wi, i in enumerate(ids)):
                         bad = True
                     lst.append((0.5 * sum(acc[i] for i in ids), tuple(arrays[j] for j in rings)))
@@ -875,7 +882,9 @@ class CellAssembler:
             return []
         merge = self._merge
         lens = np.array([len(k) for k, _b, _o in raw], dtype=np.int64)
-        P = np.array([p for k, _b, _o in raw for p in k], dtype=float).reshape(-1, 2)
+        # (the same floats as np.array of the point tuples, without a tuple per row to inspect)
+        P = np.fromiter(chain.from_iterable(chain.from_iterable(k for k, _b, _o in raw)), dtype=float,
+                        count=2 * int(lens.sum())).reshape(-1, 2)
         starts = np.r_[0, np.cumsum(lens)[:-1]]
         rid = np.repeat(np.arange(len(raw)), lens)
         # consecutive points closer than the merge tolerance (either coordinate) merged: a point is kept
@@ -914,12 +923,13 @@ class CellAssembler:
         outer = np.array([o for _k, _b, o in raw], dtype=bool)
         flip = np.where(outer, sa < 0, sa > 0)
         out = []
-        for i, (_k, b, o) in enumerate(raw):
-            a = P[starts[i]:starts[i] + lens[i]]
-            if slow[i]:
+        stops = (starts + lens).tolist()
+        for (_k, b, o), s0, s1, sl, fl in zip(raw, starts.tolist(), stops, slow.tolist(), flip.tolist()):
+            a = P[s0:s1]
+            if sl:
                 out.append(self._finish_one(a, b, o))
             else:
-                out.append(a[::-1].copy() if flip[i] else a.copy())
+                out.append(a[::-1].copy() if fl else a.copy())
         return out
 
     def _cell(self, group: list[list[Any]], bx: tuple[float, ...], deflection: float | None,

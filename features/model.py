@@ -1177,7 +1177,7 @@ class HetObject:
         bound = 4.0 * self._check_chord * (shapely.length(expected) + 4.0 * side) + self._tol.area
         out = []
         for (bx, r, got), e, b, pc in zip(items, ea.tolist(), bound.tolist(), pieces):
-            a = sum(c.area for c in got)
+            a = 0 + got[0].area if len(got) == 1 else sum(c.area for c in got)  # (the same sum)
             if abs(a - e) > b:
                 # GEOS's rectangle clip can be wrong where a polygon vertex lies on a corner of the
                 # rectangle (seen at hole vertices: the hole's part instead of the rest): the general
