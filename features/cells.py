@@ -35,6 +35,9 @@ sets over them, or on the fuzz models (tests/test_cells_assembled.py).
 from __future__ import annotations
 
 import math
+from bisect import bisect_left, bisect_right
+from itertools import chain
+from operator import itemgetter
 from typing import Any, Callable, Iterator
 
 import numpy as np
@@ -50,6 +53,7 @@ _LINE, _CIRCLE = GeomAbs_Line.value, GeomAbs_Circle.value
 _BSPLINE = -1  # (our own kind for the polynomial B-spline and Bezier curves)
 _SPLINES = (GeomAbs_BSplineCurve.value, GeomAbs_BezierCurve.value)
 _TWO_PI = 2.0 * math.pi
+_other = itemgetter(1)
 
 
 class Degenerate(Exception):
@@ -147,12 +151,19 @@ class CellAssembler:
 
     ``edges``, ``adaptors``, ``ends``, ``edge_regions``: the model's (curve id order); ``images``: its
     B-spline image cache; ``merge``: the snapping tolerance (``tolerances.merge``); ``curve_params``:
-    ``features.model._curve_params``; ``inside(r, x, y)``: whether a point is IN region ``r`` (True), OUT
-    (False), or ON its boundary (None)."""
+    ``features.model._curve_param_list`` (a list of parameters); ``inside(r, x, y)``: whether a point is
+    IN region ``r`` (True), OUT (False), or ON its boundary (None); ``inside_many([(r, x, y), ...])``: the same for many points at
+    once (optional: :meth:`cells_many` then asks it once per call for the centres of the boxes that a
+    candidate region has no piece in, instead of ``inside`` once per such box and region)."""
+
+    _one_piece = True
+    """Whether :meth:`_region_cells` walks a region's one boundary-to-boundary piece by its short path (the
+    same steps as the general walk; False: the general walk, for the tests)."""
 
     def __init__(self, edges: Any, adaptors: Any, ends: Any, edge_regions: Any, images: dict[int, Any],
                  merge: float, size: float, curve_params: Callable[..., NDArray[np.float64]],
-                 inside: Callable[[int, float, float], bool | None]) -> None:
+                 inside: Callable[[int, float, float], bool | None],
+                 inside_many: Callable[[list[tuple[int, float, float]]], list[bool | None]] | None = None) -> None:
         self._E = [_Edge(k, e, a, en, images, 1e-9 * size + merge) for k, (e, a, en) in
                    enumerate(zip(edges, adaptors, ends))]
         self._edges = edges
@@ -163,12 +174,19 @@ class CellAssembler:
         self._size = size
         self._curve_params = curve_params
         self._inside = inside
+        self._inside_many = inside_many
+        # within cells_many (with inside_many): the centre queries of the regions without a piece in the
+        # box being assembled, ``(r, x, y)``, settled for all boxes of the call at once
+        self._pending: list[tuple[int, float, float]] | None = None
         self._eb = np.array([e.bounds for e in self._E], dtype=float).reshape(-1, 4)
         # the model's vertices (the edges' ends), exact: ring points within the merge tolerance of one are
         # put on it (see :meth:`_cell`)
         ends_xy = np.array([p for e in self._E for p in (e.a0, e.a1)], dtype=float).reshape(-1, 2)
         self._verts = np.unique(ends_xy, axis=0) if len(ends_xy) else ends_xy
         self._roots: dict[tuple[int, int, float, float], tuple[list[Any], list[Any], list[Any]]] = {}
+        # per key of _roots: its roots sorted by their other coordinate (and those coordinates), its
+        # tangencies and dropped roots (for _split_params: the roots on a box side by two bisections)
+        self._by_other: dict[tuple[int, int, float, float], tuple[list[float], list[Any], list[Any], list[Any]]] = {}
         self._vtree: Any = None  # a k-d tree of _verts (built when first needed)
         self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []
         self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
@@ -335,7 +353,7 @@ class CellAssembler:
                 grown.setdefault(k, []).append(g)
         # per edge: the curve points at the middles of all its intervals in all boxes, and whether each
         # lies in its box grown by the box's tolerance (one numpy call each)
-        evald: dict[int, Iterator[tuple[NDArray[np.float64], list[bool]]]] = {}
+        evald: dict[int, Iterator[tuple[list[list[float]], list[bool]]]] = {}
         for k, lst in want.items():
             allp = self._E[k].evaluate(np.array([u for um in lst for u in um], dtype=float))
             sizes = [len(u) for u in lst]
@@ -343,20 +361,31 @@ class CellAssembler:
             ins = ((allp[:, 0] >= G[:, 0]) & (allp[:, 0] <= G[:, 1])
                    & (allp[:, 1] >= G[:, 2]) & (allp[:, 1] <= G[:, 3])).tolist()
             cuts = np.cumsum(sizes).tolist()
-            evald[k] = iter(list(zip(np.split(allp, cuts[:-1]), [ins[a:b] for a, b in zip([0] + cuts[:-1], cuts)])))
+            pl = allp.tolist()  # (the same floats as indexing the array, without a view per box)
+            evald[k] = iter([(pl[a:b], ins[a:b]) for a, b in zip([0] + cuts[:-1], cuts)])
         self._acc: list[float] = []  # per ring: its closed-form Green sum, then its total
         self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []  # per ring: see _cell
         self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
         self._terms: dict[int, list[tuple[float, float, float, float, float, int]]] = {}
         out: list[Any] = []
+        pending: list[list[tuple[int, float, float]]] = []  # per box: its regions' centre queries (in order)
+        batched = self._inside_many is not None
         for bx, c, ets, deflection in zip(boxes, cands, prepared, deflections):
             if isinstance(ets, str):
                 out.append(ets)
+                pending.append([])
                 continue
+            if batched:
+                self._pending = []
             try:
                 out.append(self._box_pieces_cells(bx, c, [(k, ts, *next(evald[k])) for k, ts, _um in ets], deflection))
             except Degenerate as exc:
                 out.append(str(exc.args[0]))
+            finally:
+                pending.append(self._pending or [])
+                self._pending = None
+        if batched:
+            self._settle_pending(boxes, deflections, out, pending)
         # the B-spline pieces' Green integrals, one batch per edge
         acc = self._acc
         for k, terms in self._terms.items():
@@ -377,12 +406,44 @@ class CellAssembler:
             for r, cells in got.items():
                 lst = []
                 for ids, rings in cells:
+                    if len(ids) == 1:  # (no holes: the expressions below for one ring, without generators)
+                        a = acc[ids[0]]
+                        if not a > 0:
+                            bad = True
+                        lst.append((0.5 * (0 + a), (arrays[rings[0]],) if rings else ()))
+                        continue
                     if any((wi == 0) != (acc[i] > 0) for wi, i in enumerate(ids)):
                         bad = True
                     lst.append((0.5 * sum(acc[i] for i in ids), tuple(arrays[j] for j in rings)))
                 res[r] = lst
             final.append("orientation" if bad else res)
         return final
+
+    def _settle_pending(self, boxes: list[tuple[float, ...]], deflections: list[float | None], out: list[Any],
+                        pending: list[list[tuple[int, float, float]]]) -> None:
+        """Complete ``out`` (per box: its cells by region, or a reason) with the regions that have no piece
+        in their box (``pending``, per box: ``(r, centre x, centre y)`` in the order its regions were
+        assembled, up to a Degenerate raised for a later region): one ``inside_many`` call for all of them;
+        a region whose box centre is IN it is the whole box (one cell), OUT nothing; a centre ON its
+        boundary makes the box degenerate ("ON"), as when each was asked in turn (the regions before a
+        raise were asked first)."""
+        flat = [q for qs in pending for q in qs]
+        if not flat:
+            return
+        st = iter(self._inside_many(flat))  # type: ignore[misc]
+        for i, (bx, qs, deflection) in enumerate(zip(boxes, pending, deflections)):
+            if not qs:
+                continue
+            got = [next(st) for _q in qs]
+            if any(s is None for s in got):
+                out[i] = "ON"
+                continue
+            if isinstance(out[i], str):
+                continue
+            tol = max(1e-9 * max(bx[2] - bx[0], bx[3] - bx[1]), self._merge)
+            for (r, _x, _y), s in zip(qs, got):
+                if s:
+                    out[i][r] = [self._cell([[("box", None)]], bx, deflection, tol)]
 
     def _near_edges(self, boxes: list[tuple[float, ...]], chunk: int = 512) -> Iterator[list[int]]:
         """Per box of ``boxes``: the model edges (in order) whose grown bounds meet the box grown by its
@@ -406,6 +467,7 @@ class CellAssembler:
         tol = max(1e-9 * side, self._merge)
         cset = set(cands)
         out = []
+        by_other = self._by_other
         for k in near:
             E = self._E[k]
             left, right = self._regions[k]
@@ -419,10 +481,17 @@ class CellAssembler:
             for axis, c, lo_o, hi_o in ((0, x0, y0, y1), (0, x1, y0, y1), (1, y0, x0, x1), (1, y1, x0, x1)):
                 if E.bounds[axis] > c or E.bounds[axis + 2] < c:
                     continue
-                roots, tang, dropped = self._crossings(E, axis, c, tol)
-                for u, o in roots:
-                    if lo_o - tol <= o <= hi_o + tol:
-                        ts.append((u, c, o, False) if axis == 0 else (u, o, c, False))
+                key = (k, axis, c, tol)
+                got = by_other.get(key)
+                if got is None:
+                    roots, tang, dropped = self._crossings(E, axis, c, tol)
+                    srt = sorted(roots, key=_other)
+                    got = ([o for _u, o in srt], srt, tang, dropped)
+                    by_other[key] = got
+                os_, srt, tang, dropped = got
+                # the roots with lo_o - tol <= o <= hi_o + tol (ts is sorted below: their order is free)
+                for u, o in srt[bisect_left(os_, lo_o - tol):bisect_right(os_, hi_o + tol)]:
+                    ts.append((u, c, o, False) if axis == 0 else (u, o, c, False))
                 if not tang:
                     continue
                 n_in = 0
@@ -482,7 +551,7 @@ class CellAssembler:
                 if not inside:
                     continue
                 a, b = ts[i], ts[i + 1]
-                mx, my = float(mids[i, 0]), float(mids[i, 1])
+                mx, my = mids[i]
                 if max(abs(a[1] - mx), abs(a[2] - my), abs(b[1] - mx), abs(b[2] - my)) <= tol:
                     continue
                 if pieces and pieces[-1][1] == i and not a[3]:
@@ -532,12 +601,34 @@ class CellAssembler:
         n = len(pieces)
         if n == 0:
             cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+            if self._pending is not None:  # settled by cells_many with the other boxes' (_settle_pending)
+                self._pending.append((r, cx, cy))
+                return []
             st = self._inside(r, cx, cy)
             if st is None:
                 raise Degenerate("ON")
             if not st:
                 return []
             return [self._cell([[("box", None)]], bx, deflection, tol)]
+        if n == 1 and self._one_piece and pieces[0][6] is not None and pieces[0][7] is not None:
+            # one piece from the box boundary to the box boundary (most cut boxes): the walk below with
+            # one chain, its steps in its order
+            pc = pieces[0]
+            se = pc[7]
+            bd = (pc[6] - se) % P
+            if bd > P - tol or bd <= tol:
+                bd = P if self._side_inside(pc, pc, se, W, H) else 0.0
+            one: list[Any] = [("edge", pc)]
+            p = pc[5]
+            for dc, q in sorted(((sc - se) % P, q) for sc, q in
+                                ((0.0, (x0, y0)), (W, (x1, y0)), (W + H, (x1, y1)), (2 * W + H, (x0, y1)))):
+                if tol < dc < bd - tol:
+                    one.append(("side", (p, q)))
+                    p = q
+            q = pc[4]
+            if bd > 0.0 or p != q:
+                one.append(("side", (p, q)))
+            return [self._cell([one], bx, deflection, tol)]
         # chain interior ends to interior starts
         nxt = [-1] * n
         starts = [i for i in range(n) if pieces[i][6] is None]
@@ -743,8 +834,8 @@ class CellAssembler:
             if q0 is None:
                 c = self._adaptors[k]
                 closed = E.closed and lo == E.u0 and hi == E.u1
-                us = self._curve_params(c, lo, hi, deflection, closed)
-                q0 = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
+                # (gp_Pnt.Coord(): the same floats as (X(), Y()), one call instead of two)
+                q0 = [g.Coord()[:2] for g in map(c.Value, self._curve_params(c, lo, hi, deflection, closed))]
                 memo[key] = q0
             q = q0[::-1] if rev else list(q0)
             q[0] = pa
@@ -791,7 +882,9 @@ class CellAssembler:
             return []
         merge = self._merge
         lens = np.array([len(k) for k, _b, _o in raw], dtype=np.int64)
-        P = np.array([p for k, _b, _o in raw for p in k], dtype=float).reshape(-1, 2)
+        # (the same floats as np.array of the point tuples, without a tuple per row to inspect)
+        P = np.fromiter(chain.from_iterable(chain.from_iterable(k for k, _b, _o in raw)), dtype=float,
+                        count=2 * int(lens.sum())).reshape(-1, 2)
         starts = np.r_[0, np.cumsum(lens)[:-1]]
         rid = np.repeat(np.arange(len(raw)), lens)
         # consecutive points closer than the merge tolerance (either coordinate) merged: a point is kept
@@ -830,12 +923,13 @@ class CellAssembler:
         outer = np.array([o for _k, _b, o in raw], dtype=bool)
         flip = np.where(outer, sa < 0, sa > 0)
         out = []
-        for i, (_k, b, o) in enumerate(raw):
-            a = P[starts[i]:starts[i] + lens[i]]
-            if slow[i]:
+        stops = (starts + lens).tolist()
+        for (_k, b, o), s0, s1, sl, fl in zip(raw, starts.tolist(), stops, slow.tolist(), flip.tolist()):
+            a = P[s0:s1]
+            if sl:
                 out.append(self._finish_one(a, b, o))
             else:
-                out.append(a[::-1].copy() if flip[i] else a.copy())
+                out.append(a[::-1].copy() if fl else a.copy())
         return out
 
     def _cell(self, group: list[list[Any]], bx: tuple[float, ...], deflection: float | None,

@@ -131,6 +131,11 @@ def _curve_params(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float,
 
     (Plain Python on the few parameters of a cell's edge piece, where numpy's clip / unique / linspace
     cost ~50 us per edge; the values are exactly numpy's.)"""
+    return np.array(_curve_param_list(c, u0, u1, deflection, closed), dtype=float)
+
+
+def _curve_param_list(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float, closed: bool) -> list[float]:
+    """:func:`_curve_params` as a list (the assembled cells' pieces, which need the floats, not an array)."""
     d = GCPnts_UniformDeflection(c, deflection, u0, u1)
     if d.IsDone() and d.NbPoints() >= 2:
         us = [min(max(d.Parameter(i), u0), u1) for i in range(1, d.NbPoints() + 1)]
@@ -142,7 +147,7 @@ def _curve_params(c: BRepAdaptor_Curve, u0: float, u1: float, deflection: float,
     minimum = 4 if closed else 2  # a closed curve needs a proper polygon
     if len(us) < minimum + 1:
         us = _linspace(u0, u1, minimum + 1)
-    return np.array(us, dtype=float)
+    return us
 
 
 def _linspace(a: float, b: float, n: int) -> list[float]:
@@ -773,7 +778,7 @@ class HetObject:
                     pts.append((bx, by) if rev else (ax, ay))
                     continue
                 us = _curve_params(c, u0, u1, deflection, BRep_Tool.IsClosed_s(e))
-                q = [(g.X(), g.Y()) for g in map(c.Value, us.tolist())]
+                q = [g.Coord()[:2] for g in map(c.Value, us.tolist())]  # (the same floats as X(), Y())
                 if rev:
                     q.reverse()
                 q.pop()
@@ -855,8 +860,8 @@ class HetObject:
             from features.cells import CellAssembler
 
             self._assembler = CellAssembler(self._edges, self._adaptors, self._ends, self._edge_regions,
-                                            self._curve_images, self._tol.merge, self._tol.size, _curve_params,
-                                            self._point_in)
+                                            self._curve_images, self._tol.merge, self._tol.size, _curve_param_list,
+                                            self._point_in, self._points_in)
         return self._assembler
 
     def _point_in(self, r: int, x: float, y: float) -> bool | None:
@@ -868,6 +873,32 @@ class HetObject:
         if st == TopAbs_ON:
             return None
         return False
+
+    def _points_in(self, queries: list[tuple[int, float, float]]) -> list[bool | None]:
+        """:meth:`_point_in` of every ``(r, x, y)`` of ``queries``, the same answers: a point farther than
+        :meth:`regions_of`'s band from every segment of the fine discretisation is IN region ``r`` exactly
+        when the region's fine polygon contains it (as :meth:`classify_boxes` settles its far boxes), one
+        shapely call per region for all of them; the points within the band are asked exactly
+        (:meth:`_point_in`, ``IntTools_FClass2d``, ~10-20 us each). The assembled cells ask it for the
+        centres of the boxes that a region has no piece in (turbine blade: ~800 a mesh, 9 of them near a
+        boundary)."""
+        if not queries:
+            return []
+        q = np.array(queries, dtype=float).reshape(-1, 3)
+        delta, polys, tree, _straight = self._fine_data()
+        band = 2.0 * delta + 10 * self._tol.geometry
+        near = np.zeros(len(q), dtype=bool)
+        near[tree.query(shapely.points(q[:, 1:]), predicate="dwithin", distance=band)[0]] = True
+        ans = np.zeros(len(q), dtype=bool)
+        rs = q[:, 0].astype(np.int64)
+        for r in np.unique(rs[~near]).tolist():
+            sel = np.flatnonzero((rs == r) & ~near)
+            ans[sel] = shapely.contains_xy(polys[r], q[sel, 1], q[sel, 2])
+        out: list[bool | None] = ans.tolist()
+        for i in np.flatnonzero(near).tolist():
+            r, x, y = queries[i]
+            out[i] = self._point_in(int(r), float(x), float(y))
+        return out
 
     def _assembled(self, B: list[tuple[float, ...]], cands: list[list[int]], rings: bool = True
                    ) -> list[list[Cell] | None]:
@@ -1146,7 +1177,7 @@ class HetObject:
         bound = 4.0 * self._check_chord * (shapely.length(expected) + 4.0 * side) + self._tol.area
         out = []
         for (bx, r, got), e, b, pc in zip(items, ea.tolist(), bound.tolist(), pieces):
-            a = sum(c.area for c in got)
+            a = 0 + got[0].area if len(got) == 1 else sum(c.area for c in got)  # (the same sum)
             if abs(a - e) > b:
                 # GEOS's rectangle clip can be wrong where a polygon vertex lies on a corner of the
                 # rectangle (seen at hole vertices: the hole's part instead of the rest): the general
