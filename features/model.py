@@ -313,6 +313,10 @@ class HetObject:
         self._classifiers: dict[int, Any] = {}
         self._fine: Any = None
         self._seed_polys: dict[int, Any] = {}  # curve id -> (params, points, k-d tree) for project()
+        self._proj_images: dict[int, tuple[Any, bool]] = {}  # curve id -> (polynomial image or None, wraps)
+        self.numpy_projection = True
+        """:meth:`project` on polynomial B-spline / Bezier edges by Newton on their numpy image (False:
+        Newton in OCCT, ``Extrema_LocateExtPC``, the reference path of the tests)."""
 
     # ------------------------------------------------------------------------------------------------
     # properties
@@ -1330,6 +1334,24 @@ class HetObject:
             best_u = np.where(better, us[a] + t * (us[a + 1] - us[a]), best_u)
         return best_u
 
+    def _projection_image(self, k: int) -> tuple[Any, bool]:
+        """The numpy image of curve ``k`` for :meth:`project` when it is a polynomial B-spline / Bezier curve
+        (else None), and whether the edge is a whole period of a periodic curve (parameters wrap)."""
+        if k not in self._proj_images:
+            from features.geometry import curve_image
+
+            img = curve_image(self._edges[k], self._curve_images)
+            wrap = False
+            if img is not None and img.rational:
+                img = None
+            if img is not None:
+                c = self._adaptors[k]
+                span = c.LastParameter() - c.FirstParameter()
+                wrap = bool(BRep_Tool.IsClosed_s(self._edges[k]) and img.period > 0
+                            and abs(span - img.period) <= 1e-12 * img.period)
+            self._proj_images[k] = (img, wrap)
+        return self._proj_images[k]
+
     @staticmethod
     def _located(
         c: BRepAdaptor_Curve, x: float, y: float, seed: float, u0: float, u1: float,
@@ -1352,10 +1374,12 @@ class HetObject:
     def project(self, points: NDArray[np.float64], curve_ids: NDArray[np.int64]) -> NDArray[np.float64]:
         """Closest points ``(n, 2)`` on the true edges ``curve_ids`` ``(n,)`` (clamped to the edge ends).
 
-        Straight edges and circular arcs are projected in numpy (closed form); other curves by Newton
-        (``Extrema_LocateExtPC``) from the foot on a fine polyline of the curve (a few microseconds a
-        point), with ``Extrema_ExtPC`` (the full search, about 10-20 us a point, the reference path with
-        ``_exact_projection``) where the local search fails.
+        Straight edges and circular arcs are projected in numpy (closed form); polynomial B-spline and
+        Bezier curves by a vectorised Newton on their numpy image (:meth:`features.splines.SplineImage.
+        project`, point by point, about 1 us a point) from the foot on a fine polyline of the curve;
+        other curves, and the points that Newton does not converge for, by Newton in OCCT
+        (``Extrema_LocateExtPC``, 10-20 us a point) from the same foot, with ``Extrema_ExtPC`` (the full
+        search, the reference path with ``_exact_projection``) where the local search fails.
         """
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         ids = np.asarray(curve_ids, dtype=np.int64).reshape(-1)
@@ -1380,7 +1404,22 @@ class HetObject:
                 continue
             seeds = None if self._exact_projection else self._projection_seeds(k, p)
             res = np.empty_like(p)
-            for i, (x, y) in enumerate(p):
+            todo: Any = range(len(p))
+            img, wrap = self._projection_image(k) if seeds is not None and self.numpy_projection else (None, False)
+            if img is not None:
+                # Newton on the numpy image from the same seeds, point by point (the nearer edge end when
+                # it is closer, as _located); the points it does not converge for go the OCCT way below
+                q, ok = img.project(p, seeds, u0, u1, wrap)
+                dq = np.sum((q - p) ** 2, axis=1)
+                for a in (a0, a1):
+                    da = np.sum((p - a) ** 2, axis=1)
+                    nearer = da < dq
+                    q[nearer] = a
+                    dq = np.where(nearer, da, dq)
+                res[ok] = q[ok]
+                todo = np.flatnonzero(~ok).tolist()
+            for i in todo:
+                x, y = p[i]
                 if seeds is not None:  # Newton from the seed (Extrema_LocateExtPC), else the full search
                     q = self._located(c, float(x), float(y), float(seeds[i]), u0, u1, a0, a1)
                     if q is not None:

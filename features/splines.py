@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from OCP.Geom import Geom_BezierCurve, Geom_BSplineCurve, Geom_TrimmedCurve
-from scipy.interpolate import BSpline
+from scipy.interpolate import BSpline, PPoly
 
 __all__ = ["SplineImage", "spline_image"]
 
@@ -49,7 +49,7 @@ class SplineImage:
     ``first``, ``last``: the curve's parameter range (a periodic curve's period is ``last - first`` and
     any parameter is accepted); ``breaks``: its distinct knots in ``[first, last]``."""
 
-    __slots__ = ("handle", "spline", "deriv", "rational", "breaks", "first", "last", "period", "xi", "wi")
+    __slots__ = ("handle", "spline", "deriv", "rational", "breaks", "first", "last", "period", "xi", "wi", "_pp")
 
     def __init__(self, handle: Any, t: NDArray[np.float64], c: NDArray[np.float64], k: int,
                  rational: bool, first: float, last: float, periodic: bool) -> None:
@@ -63,6 +63,7 @@ class SplineImage:
         self.breaks = np.unique(np.r_[b, b + self.period]) if periodic else b
         n = max(k, 1) + (_RATIONAL_EXTRA if rational else 0)
         self.xi, self.wi = np.polynomial.legendre.leggauss(n)
+        self._pp: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         if rational:  # more points until the whole spans agree with twice as many (once per curve)
             spans = np.unique(np.r_[first, b[(b > first) & (b < last)], last])
             ctr = c[:, :2].sum(axis=0) / c[:, 2].sum()
@@ -156,6 +157,94 @@ class SplineImage:
         out = np.zeros(n)
         np.add.at(out, term, vals)
         return out
+
+
+    def _power(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A polynomial curve's pieces in the local power basis (built once): the starts ``(m + 1,)`` of
+        its ``m`` non-empty knot spans (and the end) and the coefficients ``(k + 1, m, 2)``, highest
+        degree first (``scipy.interpolate.PPoly``'s layout, from ``PPoly.from_spline``)."""
+        if self._pp is None:
+            sp = self.spline
+            cs, x = [], None
+            for axis in range(2):
+                pp = PPoly.from_spline((sp.t, sp.c[:, axis], sp.k), extrapolate=False)
+                x = pp.x
+                cs.append(pp.c)
+            assert x is not None
+            keep = np.flatnonzero(x[1:] > x[:-1])
+            starts = np.r_[x[keep], x[keep[-1] + 1]]
+            coef = np.stack([c[:, keep] for c in cs], axis=2)
+            self._pp = (np.ascontiguousarray(starts), np.ascontiguousarray(coef))
+        return self._pp
+
+    def _derivs(self, u: NDArray[np.float64], order: int = 3) -> list[NDArray[np.float64]]:
+        """A polynomial curve's point and its first ``order`` derivatives, ``(n, 2)`` each, at ``u`` ``(n,)``
+        (inside the spline's knot range; Horner in the local power basis, point by point: the values do
+        not depend on the batch)."""
+        x, c = self._power()
+        i = np.searchsorted(x, u, "right") - 1
+        np.clip(i, 0, len(x) - 2, out=i)
+        d = (u - x[i])[:, None]
+        cc = c[:, i, :]
+        out = [cc[0]] + [np.zeros_like(cc[0]) for _ in range(order)]
+        for j in range(1, c.shape[0]):
+            for m in range(min(order, j), 0, -1):  # the m-th derivative: x d, plus m x the (m-1)-th
+                out[m] = out[m] * d + m * out[m - 1]
+            out[0] = out[0] * d + cc[j]
+        return out
+
+    def project(self, pts: NDArray[np.float64], seed: NDArray[np.float64], u0: float, u1: float,
+                closed: bool, iterations: int = 10) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """The closest points ``(n, 2)`` of ``pts`` ``(n, 2)`` on a POLYNOMIAL curve's range ``[u0, u1]``
+        by Newton on ``f(u) = C'(u) . (C(u) - p) = 0`` from the parameters ``seed`` ``(n,)`` (clamped to
+        the range, or wrapped for a ``closed`` range of a periodic curve), and which converged ``(n,)``:
+        ``f' > 0`` (a minimum of the distance), the error estimate of the last step
+        ``|f''| / (2 f') x step^2`` at most ``1e-14`` of the range, and no farther than the seed's point.
+        The others' rows are meaningless (for the caller's fallback). Point by point: the same point gives
+        the same bits in any batch."""
+        if self.rational:
+            raise ValueError("SplineImage.project: polynomial curves only")
+        p = np.asarray(pts, dtype=float).reshape(-1, 2)
+        n = len(p)
+        u = np.clip(np.asarray(seed, dtype=float).reshape(-1), u0, u1)
+        span = float(u1 - u0)
+        wrap = closed and self.period > 0.0
+        sp = self.spline
+        a, b = float(sp.t[sp.k]), float(sp.t[len(sp.t) - sp.k - 1])
+        canon = bool(self.period) and not (a <= u0 and u0 + span <= b)
+        tol = 1e-14 * max(span, 1e-300)
+        done = np.zeros(n, bool)  # converged or failed: u is frozen (so a point's bits are its own)
+        fail = np.zeros(n, bool)
+        d_seed = np.zeros(n)
+        for it in range(iterations):
+            C, D1, D2, D3 = self._derivs(a + np.mod(u - a, b - a) if canon else u)
+            r = C - p
+            if it == 0:
+                d_seed = r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]
+            f = D1[:, 0] * r[:, 0] + D1[:, 1] * r[:, 1]
+            fp = D2[:, 0] * r[:, 0] + D2[:, 1] * r[:, 1] + D1[:, 0] * D1[:, 0] + D1[:, 1] * D1[:, 1]
+            fpp = (D3[:, 0] * r[:, 0] + D3[:, 1] * r[:, 1]
+                   + 3.0 * (D1[:, 0] * D2[:, 0] + D1[:, 1] * D2[:, 1]))
+            good = fp > 0.0
+            fps = np.where(good, fp, 1.0)
+            step = np.where(good, f / fps, 0.0)
+            un = u - step
+            if wrap:
+                un = u0 + np.mod(un - u0, span)
+            else:
+                np.clip(un, u0, u1, out=un)
+            st = np.abs(step) if wrap else np.abs(un - u)
+            conv = good & (np.abs(fpp) / (2.0 * fps) * st * st <= tol) & (st <= 1e-6 * span)
+            new = ~done
+            fail |= new & ~good
+            u = np.where(new & good, un, u)
+            done |= new & (conv | ~good)
+            if done.all():
+                break
+        q = self._derivs(a + np.mod(u - a, b - a) if canon else u, 0)[0]
+        rq = q - p
+        ok = done & ~fail & (rq[:, 0] * rq[:, 0] + rq[:, 1] * rq[:, 1] <= d_seed * (1.0 + 1e-12))
+        return q, ok
 
 
 def _weights(curve: Any, n: int) -> NDArray[np.float64]:
