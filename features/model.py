@@ -1306,10 +1306,9 @@ class HetObject:
         self._disc_cache[key] = disc
         return disc
 
-    def _projection_seeds(self, k: int, p: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Parameters ``(n,)`` on curve ``k`` near the closest points of ``p`` ``(n, 2)``: the foot on a fine
-        polyline of the curve (chord error 1e-5 of the model size, built once), on the segments next to
-        its nearest vertex."""
+    def _seed_poly(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
+        """The fine polyline of curve ``k`` for :meth:`project` (chord error 1e-5 of the model size, built
+        once): its parameters ``(m,)``, points ``(m, 2)`` and their k-d tree."""
         if k not in self._seed_polys:
             from scipy.spatial import cKDTree
 
@@ -1318,7 +1317,13 @@ class HetObject:
                                BRep_Tool.IsClosed_s(self._edges[k]))
             xy = _eval(c, us)
             self._seed_polys[k] = (us, xy, cKDTree(xy))
-        us, xy, tree = self._seed_polys[k]
+        return self._seed_polys[k]
+
+    def _projection_seeds(self, k: int, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Parameters ``(n,)`` on curve ``k`` near the closest points of ``p`` ``(n, 2)``: the foot on a fine
+        polyline of the curve (chord error 1e-5 of the model size, built once), on the segments next to
+        its nearest vertex."""
+        us, xy, tree = self._seed_poly(k)
         _, j = tree.query(p)
         best_u = us[j].copy()
         best_d = np.sum((p - xy[j]) ** 2, axis=1)
@@ -1402,14 +1407,15 @@ class HetObject:
             if c.GetType() == GeomAbs_Circle and not self._exact_projection:
                 out[m] = _project_circle(c, p, a0, a1)
                 continue
-            seeds = None if self._exact_projection else self._projection_seeds(k, p)
             res = np.empty_like(p)
             todo: Any = range(len(p))
-            img, wrap = self._projection_image(k) if seeds is not None and self.numpy_projection else (None, False)
+            img, wrap = (None, False) if self._exact_projection or not self.numpy_projection else self._projection_image(k)
             if img is not None:
-                # Newton on the numpy image from the same seeds, point by point (the nearer edge end when
-                # it is closer, as _located); the points it does not converge for go the OCCT way below
-                q, ok = img.project(p, seeds, u0, u1, wrap)
+                # Newton on the numpy image from the nearest vertex of the seed polyline, point by point
+                # (the nearer edge end when it is closer, as _located); the points it does not converge
+                # for go the OCCT way below
+                us, _, tree = self._seed_poly(k)
+                q, ok = img.project(p, us[tree.query(p)[1]], u0, u1, wrap)
                 dq = np.sum((q - p) ** 2, axis=1)
                 for a in (a0, a1):
                     da = np.sum((p - a) ** 2, axis=1)
@@ -1418,6 +1424,10 @@ class HetObject:
                     dq = np.where(nearer, da, dq)
                 res[ok] = q[ok]
                 todo = np.flatnonzero(~ok).tolist()
+            seeds = None
+            if len(todo) and not self._exact_projection:
+                seeds = np.zeros(len(p))
+                seeds[todo] = self._projection_seeds(k, p[todo])
             for i in todo:
                 x, y = p[i]
                 if seeds is not None:  # Newton from the seed (Extrema_LocateExtPC), else the full search

@@ -161,8 +161,9 @@ class SplineImage:
 
     def _power(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """A polynomial curve's pieces in the local power basis (built once): the starts ``(m + 1,)`` of
-        its ``m`` non-empty knot spans (and the end) and the coefficients ``(k + 1, m, 2)``, highest
-        degree first (``scipy.interpolate.PPoly``'s layout, from ``PPoly.from_spline``)."""
+        its ``m`` non-empty knot spans (and the end) and per span the coefficients ``(m, 10, 2)`` (degree
+        ``k``: ``4k - 2``) of the point and its first three derivatives in ``d = u - start``, each lowest
+        power first, one after the other (from ``scipy.interpolate.PPoly.from_spline``)."""
         if self._pp is None:
             sp = self.spline
             cs, x = [], None
@@ -173,24 +174,34 @@ class SplineImage:
             assert x is not None
             keep = np.flatnonzero(x[1:] > x[:-1])
             starts = np.r_[x[keep], x[keep[-1] + 1]]
-            coef = np.stack([c[:, keep] for c in cs], axis=2)
-            self._pp = (np.ascontiguousarray(starts), np.ascontiguousarray(coef))
+            a = np.stack([c[::-1, keep] for c in cs], axis=2).transpose(1, 0, 2)  # (m, k + 1, 2) ascending
+            k = a.shape[1] - 1
+            blocks = []
+            for o in range(4):  # the o-th derivative: sum_i a[i + o] (i + o)! / i! d^i
+                f = np.array([math.factorial(i + o) / math.factorial(i) for i in range(max(k + 1 - o, 0))])
+                blocks.append(a[:, o:, :] * f[None, :, None] if len(f) else np.zeros((len(a), 1, 2)))
+            self._pp = (np.ascontiguousarray(starts), np.ascontiguousarray(np.concatenate(blocks, axis=1)))
         return self._pp
 
     def _derivs(self, u: NDArray[np.float64], order: int = 3) -> list[NDArray[np.float64]]:
-        """A polynomial curve's point and its first ``order`` derivatives, ``(n, 2)`` each, at ``u`` ``(n,)``
-        (inside the spline's knot range; Horner in the local power basis, point by point: the values do
-        not depend on the batch)."""
-        x, c = self._power()
+        """A polynomial curve's point and its first ``order`` (<= 3) derivatives, ``(n, 2)`` each, at ``u``
+        ``(n,)`` (inside the spline's knot range; Horner in the local power basis, point by point: the
+        values do not depend on the batch)."""
+        x, w = self._power()
         i = np.searchsorted(x, u, "right") - 1
         np.clip(i, 0, len(x) - 2, out=i)
         d = (u - x[i])[:, None]
-        cc = c[:, i, :]
-        out = [cc[0]] + [np.zeros_like(cc[0]) for _ in range(order)]
-        for j in range(1, c.shape[0]):
-            for m in range(min(order, j), 0, -1):  # the m-th derivative: x d, plus m x the (m-1)-th
-                out[m] = out[m] * d + m * out[m - 1]
-            out[0] = out[0] * d + cc[j]
+        g = w[i]  # (n, 10, 2)
+        k = self.spline.k
+        out = []
+        lo = 0
+        for o in range(order + 1):
+            nc = max(k + 1 - o, 1)
+            v = g[:, lo + nc - 1]
+            for j in range(nc - 2, -1, -1):
+                v = v * d + g[:, lo + j]
+            out.append(v)
+            lo += nc
         return out
 
     def project(self, pts: NDArray[np.float64], seed: NDArray[np.float64], u0: float, u1: float,

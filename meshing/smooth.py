@@ -485,8 +485,10 @@ def smooth(
                     m1 = 0.5 * (cand[sl][chk] + P[prev_n[s_ids]])
                     m2 = 0.5 * (cand[sl][chk] + P[next_n[s_ids]])
                     cid = curve_of[s_ids]
-                    d1 = np.hypot(*(model.project(m1, cid) - m1).T)
-                    d2 = np.hypot(*(model.project(m2, cid) - m2).T)
+                    # both chords' midpoints in one call (the projection is point by point)
+                    mm = np.vstack([m1, m2])
+                    dd = np.hypot(*(model.project(mm, np.concatenate([cid, cid])) - mm).T)
+                    d1, d2 = dd[:len(m1)], dd[len(m1):]
                     bad = (d1 > chord_tolerance) | (d2 > chord_tolerance)
                     idx_sl = np.flatnonzero(sl)[chk[bad]]
                     better[idx_sl] = False
