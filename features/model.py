@@ -153,18 +153,24 @@ def _linspace(a: float, b: float, n: int) -> list[float]:
     return [i * step + a for i in range(n - 1)] + [b]
 
 
-def _project_circle(
-    c: BRepAdaptor_Curve, p: NDArray[np.float64], a0: NDArray[np.float64], a1: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Closest points ``(n, 2)`` of ``p`` ``(n, 2)`` on a circular arc edge (clamped to its ends a0, a1)."""
+def _circle_params(c: BRepAdaptor_Curve) -> tuple[Any, ...]:
+    """A circular arc edge's centre ``(2,)``, axes X, Y ``(2,)``, radius and parameter range (read once)."""
     circ = c.Circle()
     pos = circ.Position()
     o, xd, yd = pos.Location(), pos.XDirection(), pos.YDirection()
     centre = np.array([o.X(), o.Y()])
     X = np.array([xd.X(), xd.Y()])
     Y = np.array([yd.X(), yd.Y()])
-    R = circ.Radius()
-    u0, u1 = c.FirstParameter(), c.LastParameter()
+    return centre, X, Y, circ.Radius(), c.FirstParameter(), c.LastParameter()
+
+
+def _project_circle(
+    c: BRepAdaptor_Curve, p: NDArray[np.float64], a0: NDArray[np.float64], a1: NDArray[np.float64],
+    params: tuple[Any, ...] | None = None,
+) -> NDArray[np.float64]:
+    """Closest points ``(n, 2)`` of ``p`` ``(n, 2)`` on a circular arc edge (clamped to its ends a0, a1);
+    ``params``: its :func:`_circle_params` when the caller has them."""
+    centre, X, Y, R, u0, u1 = _circle_params(c) if params is None else params
     d = p - centre
     u = np.arctan2(d @ Y, d @ X)
     u = u0 + np.mod(u - u0, 2.0 * math.pi)  # in [u0, u0 + 2 pi)
@@ -314,6 +320,7 @@ class HetObject:
         self._fine: Any = None
         self._seed_polys: dict[int, Any] = {}  # curve id -> (params, points, k-d tree) for project()
         self._proj_images: dict[int, tuple[Any, bool]] = {}  # curve id -> (polynomial image or None, wraps)
+        self._proj_data: dict[int, tuple[int, Any, Any, Any]] = {}  # curve id -> _projection_data
         self.numpy_projection = True
         """:meth:`project` on polynomial B-spline / Bezier edges by Newton on their numpy image (False:
         Newton in OCCT, ``Extrema_LocateExtPC``, the reference path of the tests)."""
@@ -1306,6 +1313,24 @@ class HetObject:
         self._disc_cache[key] = disc
         return disc
 
+    def _projection_data(self, k: int) -> tuple[int, NDArray[np.float64], NDArray[np.float64], Any]:
+        """For :meth:`project` (read once per curve): the kind of curve ``k`` (0 straight, 1 circular arc,
+        2 other), its end points ``(2,)`` each, and for a line its direction and squared length, for an
+        arc its :func:`_circle_params`."""
+        hit = self._proj_data.get(k)
+        if hit is None:
+            a0, a1 = (np.asarray(v) for v in self._ends[k])
+            c = self._adaptors[k]
+            if self._straight[k]:
+                d = a1 - a0
+                hit = (0, a0, a1, (d, float(d @ d)))
+            elif c.GetType() == GeomAbs_Circle:
+                hit = (1, a0, a1, _circle_params(c))
+            else:
+                hit = (2, a0, a1, None)
+            self._proj_data[k] = hit
+        return hit
+
     def _seed_poly(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
         """The fine polyline of curve ``k`` for :meth:`project` (chord error 1e-5 of the model size, built
         once): its parameters ``(m,)``, points ``(m, 2)`` and their k-d tree."""
@@ -1393,19 +1418,28 @@ class HetObject:
         if ids.size and (ids.min() < 0 or ids.max() >= len(self._edges)):
             raise ModelError(f"project: curve ids must be in 0..{len(self._edges) - 1}")
         out = np.empty_like(pts)
-        for k in np.unique(ids):
-            m = ids == k
-            p = pts[m]
-            a0, a1 = (np.asarray(v) for v in self._ends[k])
-            if self._straight[k]:
-                d = a1 - a0
-                t = np.clip(((p - a0) @ d) / float(d @ d), 0.0, 1.0)
+        if len(ids) == 0:
+            return out
+        k0 = int(ids[0])
+        if (ids == k0).all():  # one curve (the usual call): no grouping
+            groups: list[tuple[int, Any]] = [(k0, slice(None))]
+        else:  # the points of each curve in their order (as ``ids == k``), by one stable sort
+            order = np.argsort(ids, kind="stable")
+            si = ids[order]
+            cuts = np.flatnonzero(si[1:] != si[:-1]) + 1
+            groups = [(int(si[a]), order[a:b]) for a, b in zip(np.r_[0, cuts].tolist(), np.r_[cuts, len(si)].tolist())]
+        for k, m in groups:
+            p = pts[m].copy() if isinstance(m, slice) else pts[m]  # a fresh array either way, as ``pts[ids == k]``
+            kind, a0, a1, extra = self._projection_data(k)
+            if kind == 0:
+                d, dd = extra
+                t = np.clip(((p - a0) @ d) / dd, 0.0, 1.0)
                 out[m] = a0 + t[:, None] * d
                 continue
             c = self._adaptors[k]
             u0, u1 = c.FirstParameter(), c.LastParameter()
-            if c.GetType() == GeomAbs_Circle and not self._exact_projection:
-                out[m] = _project_circle(c, p, a0, a1)
+            if kind == 1 and not self._exact_projection:
+                out[m] = _project_circle(c, p, a0, a1, extra)
                 continue
             res = np.empty_like(p)
             todo: Any = range(len(p))
