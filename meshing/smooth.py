@@ -698,8 +698,8 @@ def flip_edges(
     variation would exceed ``max(alpha, the variation of the two old triangles)`` (Lipschitz-certified or
     sampled like :func:`smooth`). Vectorised: each pass flips an independent set of edges.
 
-    ``variation`` is the per-triangle variation cache (first ``t`` entries used; computed when None);
-    the updated cache is ``stats["variation"]``.
+    ``variation`` is the per-triangle variation cache (first ``t`` entries used; NaN or None: computed
+    where needed); the updated cache is ``stats["variation"]`` (NaN where never computed).
     Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
     """
     T = np.array(triangles, dtype=np.int64, copy=True)
@@ -711,9 +711,9 @@ def flip_edges(
     L = np.array([np.inf if l is None else float(l) for l in lips])
     stats: dict[str, Any] = {"flips": [], "refused_fidelity": 0}
     nt = len(T)
-    if variation is None:
-        variation = element_variations(model, points, T, tri_region)
-    V = np.array(variation, dtype=np.float64, copy=True)
+    # no cache given: every entry stale (NaN), computed when a flip of the triangle is tested (as in
+    # :func:`smooth`; most triangles never are)
+    V = (np.full(nt, np.nan) if variation is None else np.array(variation, dtype=np.float64, copy=True))
     for _ in range(max_passes):
         # directed edges j: (T[:, j], T[:, j+1]), opposite vertex T[:, j+2]
         a = T.ravel()
