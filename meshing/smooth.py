@@ -714,6 +714,12 @@ def flip_edges(
     # no cache given: every entry stale (NaN), computed when a flip of the triangle is tested (as in
     # :func:`smooth`; most triangles never are)
     V = (np.full(nt, np.nan) if variation is None else np.array(variation, dtype=np.float64, copy=True))
+    # the smallest angle of every triangle, and per edge (by key) its flipped pair's from the last pass:
+    # kept up to date as triangles flip (the points do not move here, so the same bits as recomputed)
+    tri_ang = _min_angle(points, T)
+    prev_key = np.zeros(0, np.int64)
+    prev_new = np.zeros(0)
+    changed = np.ones(nt, bool)  # triangles flipped in the last pass (all at the start)
     for _ in range(max_passes):
         # directed edges j: (T[:, j], T[:, j+1]), opposite vertex T[:, j+2]
         a = T.ravel()
@@ -734,8 +740,22 @@ def flip_edges(
         ea, eb, ec, ed = a[i1], b[i1], c[i1], c[i2]  # t1 = (ea, eb, ec), t2 = (eb, ea, ed)
         new1 = np.column_stack([ea, ed, ec])
         new2 = np.column_stack([ed, eb, ec])
-        old_q = np.minimum(_min_angle(points, T[t1]), _min_angle(points, T[t2]))
-        new_q = np.minimum(_min_angle(points, new1), _min_angle(points, new2))
+        old_q = np.minimum(tri_ang[t1], tri_ang[t2])
+        ekey = ks[same][ok]
+        # an edge whose two triangles did not flip has the same four corners in the same order (the same
+        # positions in T): its flipped pair's angle from the last pass
+        new_q = np.empty(len(ekey))
+        fresh = changed[t1] | changed[t2]
+        if len(prev_key):
+            keep = np.flatnonzero(~fresh)
+            new_q[keep] = prev_new[np.searchsorted(prev_key, ekey[keep])]
+        else:
+            fresh[:] = True
+        fi = np.flatnonzero(fresh)
+        na1 = _min_angle(points, new1[fi])
+        na2 = _min_angle(points, new2[fi])
+        new_q[fi] = np.minimum(na1, na2)
+        prev_key, prev_new = ekey, new_q
         gain = new_q - old_q
         cand = gain > 1e-9
         if not cand.any():
@@ -786,6 +806,11 @@ def flip_edges(
             break
         T[t1[pick]] = new1[pick]
         T[t2[pick]] = new2[pick]
+        tri_ang[t1[pick]] = _min_angle(points, new1[pick])
+        tri_ang[t2[pick]] = _min_angle(points, new2[pick])
+        changed = np.zeros(nt, bool)
+        changed[t1[pick]] = True
+        changed[t2[pick]] = True
         V[t1[cert]] = np.nan
         V[t2[cert]] = np.nan
         stats["flips"].append(int(len(pick)))
