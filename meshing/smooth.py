@@ -727,7 +727,12 @@ def flip_edges(
         c = T[:, [2, 0, 1]].ravel()
         tri = np.repeat(np.arange(nt), 3)
         key = np.minimum(a, b) * W + np.maximum(a, b)
-        order = np.argsort(key, kind="stable")
+        # np.argsort(key, kind="stable") by one plain sort of the distinct keys (key, position)
+        m3 = np.int64(max(len(key), 1))
+        if int(W) * int(W) * int(m3) < 2**62:
+            order = np.sort(key * m3 + np.arange(len(key))) % m3
+        else:
+            order = np.argsort(key, kind="stable")
         ks = key[order]
         same = np.flatnonzero(ks[1:] == ks[:-1])
         i1, i2 = order[same], order[same + 1]
