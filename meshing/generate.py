@@ -285,7 +285,9 @@ def generate_mesh(
         ck = ce[:, 0] * W + ce[:, 1]
         lo = np.searchsorted(ekey_s, ck, side="left")
         hi = np.searchsorted(ekey_s, ck, side="right")
-        rows = np.concatenate([eorder[a:b] for a, b in zip(lo, hi)]) if len(ck) else np.zeros(0, np.int64)
+        # eorder[lo:hi] of every curve edge, concatenated in order (one gather)
+        cnt = hi - lo
+        rows = eorder[np.repeat(lo - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))]
         es = owner_a[rows]
         nodes = [tri.curve_nodes[ci]]
         if element == "triangle6" and len(es):
@@ -299,7 +301,12 @@ def generate_mesh(
     edge_sets_f = {}
     for k, v in sorted(edge_sets.items()):
         rows = np.vstack(v)
-        edge_sets_f[k] = np.unique(rows, axis=0) if len(rows) else rows.reshape(0, 2)
+        if len(rows):
+            # np.unique(rows, axis=0) through one integer key per (element, side) row (sides < 4)
+            ku = np.unique(rows[:, 0] * 4 + rows[:, 1])
+            edge_sets_f[k] = np.column_stack([ku // 4, ku % 4]).astype(rows.dtype)
+        else:
+            edge_sets_f[k] = rows.reshape(0, 2)
     timings["assemble"] = time.perf_counter() - t2
     timings["total"] = time.perf_counter() - t0
     info: dict[str, Any] = {
