@@ -158,18 +158,24 @@ def _linspace(a: float, b: float, n: int) -> list[float]:
     return [i * step + a for i in range(n - 1)] + [b]
 
 
-def _project_circle(
-    c: BRepAdaptor_Curve, p: NDArray[np.float64], a0: NDArray[np.float64], a1: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Closest points ``(n, 2)`` of ``p`` ``(n, 2)`` on a circular arc edge (clamped to its ends a0, a1)."""
+def _circle_params(c: BRepAdaptor_Curve) -> tuple[Any, ...]:
+    """A circular arc edge's centre ``(2,)``, axes X, Y ``(2,)``, radius and parameter range (read once)."""
     circ = c.Circle()
     pos = circ.Position()
     o, xd, yd = pos.Location(), pos.XDirection(), pos.YDirection()
     centre = np.array([o.X(), o.Y()])
     X = np.array([xd.X(), xd.Y()])
     Y = np.array([yd.X(), yd.Y()])
-    R = circ.Radius()
-    u0, u1 = c.FirstParameter(), c.LastParameter()
+    return centre, X, Y, circ.Radius(), c.FirstParameter(), c.LastParameter()
+
+
+def _project_circle(
+    c: BRepAdaptor_Curve, p: NDArray[np.float64], a0: NDArray[np.float64], a1: NDArray[np.float64],
+    params: tuple[Any, ...] | None = None,
+) -> NDArray[np.float64]:
+    """Closest points ``(n, 2)`` of ``p`` ``(n, 2)`` on a circular arc edge (clamped to its ends a0, a1);
+    ``params``: its :func:`_circle_params` when the caller has them."""
+    centre, X, Y, R, u0, u1 = _circle_params(c) if params is None else params
     d = p - centre
     u = np.arctan2(d @ Y, d @ X)
     u = u0 + np.mod(u - u0, 2.0 * math.pi)  # in [u0, u0 + 2 pi)
@@ -318,6 +324,11 @@ class HetObject:
         self._classifiers: dict[int, Any] = {}
         self._fine: Any = None
         self._seed_polys: dict[int, Any] = {}  # curve id -> (params, points, k-d tree) for project()
+        self._proj_images: dict[int, tuple[Any, bool]] = {}  # curve id -> (polynomial image or None, wraps)
+        self._proj_data: dict[int, tuple[int, Any, Any, Any]] = {}  # curve id -> _projection_data
+        self.numpy_projection = True
+        """:meth:`project` on polynomial B-spline / Bezier edges by Newton on their numpy image (False:
+        Newton in OCCT, ``Extrema_LocateExtPC``, the reference path of the tests)."""
 
     # ------------------------------------------------------------------------------------------------
     # properties
@@ -1333,10 +1344,27 @@ class HetObject:
         self._disc_cache[key] = disc
         return disc
 
-    def _projection_seeds(self, k: int, p: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Parameters ``(n,)`` on curve ``k`` near the closest points of ``p`` ``(n, 2)``: the foot on a fine
-        polyline of the curve (chord error 1e-5 of the model size, built once), on the segments next to
-        its nearest vertex."""
+    def _projection_data(self, k: int) -> tuple[int, NDArray[np.float64], NDArray[np.float64], Any]:
+        """For :meth:`project` (read once per curve): the kind of curve ``k`` (0 straight, 1 circular arc,
+        2 other), its end points ``(2,)`` each, and for a line its direction and squared length, for an
+        arc its :func:`_circle_params`."""
+        hit = self._proj_data.get(k)
+        if hit is None:
+            a0, a1 = (np.asarray(v) for v in self._ends[k])
+            c = self._adaptors[k]
+            if self._straight[k]:
+                d = a1 - a0
+                hit = (0, a0, a1, (d, float(d @ d)))
+            elif c.GetType() == GeomAbs_Circle:
+                hit = (1, a0, a1, _circle_params(c))
+            else:
+                hit = (2, a0, a1, None)
+            self._proj_data[k] = hit
+        return hit
+
+    def _seed_poly(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64], Any]:
+        """The fine polyline of curve ``k`` for :meth:`project` (chord error 1e-5 of the model size, built
+        once): its parameters ``(m,)``, points ``(m, 2)`` and their k-d tree."""
         if k not in self._seed_polys:
             from scipy.spatial import cKDTree
 
@@ -1345,7 +1373,13 @@ class HetObject:
                                BRep_Tool.IsClosed_s(self._edges[k]))
             xy = _eval(c, us)
             self._seed_polys[k] = (us, xy, cKDTree(xy))
-        us, xy, tree = self._seed_polys[k]
+        return self._seed_polys[k]
+
+    def _projection_seeds(self, k: int, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Parameters ``(n,)`` on curve ``k`` near the closest points of ``p`` ``(n, 2)``: the foot on a fine
+        polyline of the curve (chord error 1e-5 of the model size, built once), on the segments next to
+        its nearest vertex."""
+        us, xy, tree = self._seed_poly(k)
         _, j = tree.query(p)
         best_u = us[j].copy()
         best_d = np.sum((p - xy[j]) ** 2, axis=1)
@@ -1360,6 +1394,24 @@ class HetObject:
             best_d = np.where(better, d, best_d)
             best_u = np.where(better, us[a] + t * (us[a + 1] - us[a]), best_u)
         return best_u
+
+    def _projection_image(self, k: int) -> tuple[Any, bool]:
+        """The numpy image of curve ``k`` for :meth:`project` when it is a polynomial B-spline / Bezier curve
+        (else None), and whether the edge is a whole period of a periodic curve (parameters wrap)."""
+        if k not in self._proj_images:
+            from features.geometry import curve_image
+
+            img = curve_image(self._edges[k], self._curve_images)
+            wrap = False
+            if img is not None and img.rational:
+                img = None
+            if img is not None:
+                c = self._adaptors[k]
+                span = c.LastParameter() - c.FirstParameter()
+                wrap = bool(BRep_Tool.IsClosed_s(self._edges[k]) and img.period > 0
+                            and abs(span - img.period) <= 1e-12 * img.period)
+            self._proj_images[k] = (img, wrap)
+        return self._proj_images[k]
 
     @staticmethod
     def _located(
@@ -1383,10 +1435,12 @@ class HetObject:
     def project(self, points: NDArray[np.float64], curve_ids: NDArray[np.int64]) -> NDArray[np.float64]:
         """Closest points ``(n, 2)`` on the true edges ``curve_ids`` ``(n,)`` (clamped to the edge ends).
 
-        Straight edges and circular arcs are projected in numpy (closed form); other curves by Newton
-        (``Extrema_LocateExtPC``) from the foot on a fine polyline of the curve (a few microseconds a
-        point), with ``Extrema_ExtPC`` (the full search, about 10-20 us a point, the reference path with
-        ``_exact_projection``) where the local search fails.
+        Straight edges and circular arcs are projected in numpy (closed form); polynomial B-spline and
+        Bezier curves by a vectorised Newton on their numpy image (:meth:`features.splines.SplineImage.
+        project`, point by point, about 1 us a point) from the foot on a fine polyline of the curve;
+        other curves, and the points that Newton does not converge for, by Newton in OCCT
+        (``Extrema_LocateExtPC``, 10-20 us a point) from the same foot, with ``Extrema_ExtPC`` (the full
+        search, the reference path with ``_exact_projection``) where the local search fails.
         """
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         ids = np.asarray(curve_ids, dtype=np.int64).reshape(-1)
@@ -1395,23 +1449,52 @@ class HetObject:
         if ids.size and (ids.min() < 0 or ids.max() >= len(self._edges)):
             raise ModelError(f"project: curve ids must be in 0..{len(self._edges) - 1}")
         out = np.empty_like(pts)
-        for k in np.unique(ids):
-            m = ids == k
-            p = pts[m]
-            a0, a1 = (np.asarray(v) for v in self._ends[k])
-            if self._straight[k]:
-                d = a1 - a0
-                t = np.clip(((p - a0) @ d) / float(d @ d), 0.0, 1.0)
+        if len(ids) == 0:
+            return out
+        k0 = int(ids[0])
+        if (ids == k0).all():  # one curve (the usual call): no grouping
+            groups: list[tuple[int, Any]] = [(k0, slice(None))]
+        else:  # the points of each curve in their order (as ``ids == k``), by one stable sort
+            order = np.argsort(ids, kind="stable")
+            si = ids[order]
+            cuts = np.flatnonzero(si[1:] != si[:-1]) + 1
+            groups = [(int(si[a]), order[a:b]) for a, b in zip(np.r_[0, cuts].tolist(), np.r_[cuts, len(si)].tolist())]
+        for k, m in groups:
+            p = pts[m].copy() if isinstance(m, slice) else pts[m]  # a fresh array either way, as ``pts[ids == k]``
+            kind, a0, a1, extra = self._projection_data(k)
+            if kind == 0:
+                d, dd = extra
+                t = np.clip(((p - a0) @ d) / dd, 0.0, 1.0)
                 out[m] = a0 + t[:, None] * d
                 continue
             c = self._adaptors[k]
             u0, u1 = c.FirstParameter(), c.LastParameter()
-            if c.GetType() == GeomAbs_Circle and not self._exact_projection:
-                out[m] = _project_circle(c, p, a0, a1)
+            if kind == 1 and not self._exact_projection:
+                out[m] = _project_circle(c, p, a0, a1, extra)
                 continue
-            seeds = None if self._exact_projection else self._projection_seeds(k, p)
             res = np.empty_like(p)
-            for i, (x, y) in enumerate(p):
+            todo: Any = range(len(p))
+            img, wrap = (None, False) if self._exact_projection or not self.numpy_projection else self._projection_image(k)
+            if img is not None:
+                # Newton on the numpy image from the nearest vertex of the seed polyline, point by point
+                # (the nearer edge end when it is closer, as _located); the points it does not converge
+                # for go the OCCT way below
+                us, _, tree = self._seed_poly(k)
+                q, ok = img.project(p, us[tree.query(p)[1]], u0, u1, wrap)
+                dq = np.sum((q - p) ** 2, axis=1)
+                for a in (a0, a1):
+                    da = np.sum((p - a) ** 2, axis=1)
+                    nearer = da < dq
+                    q[nearer] = a
+                    dq = np.where(nearer, da, dq)
+                res[ok] = q[ok]
+                todo = np.flatnonzero(~ok).tolist()
+            seeds = None
+            if len(todo) and not self._exact_projection:
+                seeds = np.zeros(len(p))
+                seeds[todo] = self._projection_seeds(k, p[todo])
+            for i in todo:
+                x, y = p[i]
                 if seeds is not None:  # Newton from the seed (Extrema_LocateExtPC), else the full search
                     q = self._located(c, float(x), float(y), float(seeds[i]), u0, u1, a0, a1)
                     if q is not None:

@@ -3,8 +3,9 @@ keeping every element's composition variation within alpha (the paper's stated f
 
 Algorithm (vectorised by independent sets):
 
-- nodes are coloured greedily into independent sets (deterministic Luby rounds with a fixed-seed
-  priority; quad diagonals count as adjacency, so no element ever has two nodes moving at once);
+- nodes are coloured greedily into independent sets (deterministic Jones-Plassmann rounds with a
+  fixed-seed priority, each node the smallest colour free among its neighbours, :func:`greedy_sets`;
+  quad diagonals count as adjacency, so no element ever has two nodes moving at once);
 - for each set, every movable node proposes the mean of its neighbours (interior nodes) or the mean of
   its two neighbours along its curve, projected onto the true curve with ``model.project`` (boundary
   nodes on exactly one curve); the full step and half of it are tried;
@@ -35,7 +36,7 @@ from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
 from meshing.verify import weighted_points
 
-__all__ = ["smooth", "flip_edges", "independent_sets"]
+__all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets"]
 
 log = logging.getLogger("hetcad")
 
@@ -62,6 +63,38 @@ def independent_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray
         pick = free & (prio > best)
         colour[pick] = c
         c += 1
+    return colour
+
+
+def greedy_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray[np.int64]:
+    """Colour ``n`` nodes so that no edge ``(e, 2)`` joins two nodes of one colour, with few colours:
+    Jones-Plassmann rounds (the nodes whose fixed-seed random priority beats every uncoloured neighbour's)
+    where each picked node takes the smallest colour none of its coloured neighbours has (at most the
+    largest degree + 1 colours; :func:`independent_sets` gives every round a new colour). Returns
+    ``(n,)`` colour per node (deterministic)."""
+    prio = np.random.default_rng(seed).permutation(n).astype(np.int64)
+    colour = np.full(n, -1, dtype=np.int64)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    a, b = edges[:, 0], edges[:, 1]
+    deg = np.bincount(edges.ravel(), minlength=n) if len(edges) else np.zeros(n, np.int64)
+    if n and int(deg.max()) >= 62:  # the neighbours' colours would not fit one int64 mask
+        return independent_sets(n, edges, seed)
+    used = np.zeros(n, dtype=np.int64)  # bit c: a coloured neighbour has colour c
+    while (colour < 0).any():
+        free = colour < 0
+        both = free[a] & free[b]
+        a, b = a[both], b[both]
+        best = np.full(n, -1, dtype=np.int64)
+        np.maximum.at(best, a, prio[b])
+        np.maximum.at(best, b, prio[a])
+        pick = free & (prio > best)
+        u = used[pick]
+        low = ~u & (u + 1)  # the lowest clear bit
+        colour[pick] = np.log2(low.astype(np.float64)).astype(np.int64)
+        # the picked nodes' colours reach their uncoloured neighbours
+        pa, pb = pick[a], pick[b]
+        np.bitwise_or.at(used, b[pa], np.left_shift(1, colour[a[pa]]))
+        np.bitwise_or.at(used, a[pb], np.left_shift(1, colour[b[pb]]))
     return colour
 
 
@@ -349,7 +382,9 @@ def smooth(
     movable = sliding | interior
     # only the movable nodes move, so only they need colours: the edges between two of them (a node that
     # stays put may share an element with anything), far fewer colours than colouring the whole graph
-    colour = independent_sets(n, E[movable[E[:, 0]] & movable[E[:, 1]]])
+    # (greedy colours: about half as many sets as one colour per Luby round, 7 instead of 15 on the turbine
+    # blade, so half the rounds of fixed per-set costs)
+    colour = greedy_sets(n, E[movable[E[:, 0]] & movable[E[:, 1]]])
     n_col = int(colour.max()) + 1 if n else 0
     if lipschitz is None:
         lips = [model.lipschitz(r) for r in range(model.n_regions)]
@@ -485,8 +520,10 @@ def smooth(
                     m1 = 0.5 * (cand[sl][chk] + P[prev_n[s_ids]])
                     m2 = 0.5 * (cand[sl][chk] + P[next_n[s_ids]])
                     cid = curve_of[s_ids]
-                    d1 = np.hypot(*(model.project(m1, cid) - m1).T)
-                    d2 = np.hypot(*(model.project(m2, cid) - m2).T)
+                    # both chords' midpoints in one call (the projection is point by point)
+                    mm = np.vstack([m1, m2])
+                    dd = np.hypot(*(model.project(mm, np.concatenate([cid, cid])) - mm).T)
+                    d1, d2 = dd[:len(m1)], dd[len(m1):]
                     bad = (d1 > chord_tolerance) | (d2 > chord_tolerance)
                     idx_sl = np.flatnonzero(sl)[chk[bad]]
                     better[idx_sl] = False
@@ -661,8 +698,8 @@ def flip_edges(
     variation would exceed ``max(alpha, the variation of the two old triangles)`` (Lipschitz-certified or
     sampled like :func:`smooth`). Vectorised: each pass flips an independent set of edges.
 
-    ``variation`` is the per-triangle variation cache (first ``t`` entries used; computed when None);
-    the updated cache is ``stats["variation"]``.
+    ``variation`` is the per-triangle variation cache (first ``t`` entries used; NaN or None: computed
+    where needed); the updated cache is ``stats["variation"]`` (NaN where never computed).
     Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
     """
     T = np.array(triangles, dtype=np.int64, copy=True)
@@ -674,9 +711,15 @@ def flip_edges(
     L = np.array([np.inf if l is None else float(l) for l in lips])
     stats: dict[str, Any] = {"flips": [], "refused_fidelity": 0}
     nt = len(T)
-    if variation is None:
-        variation = element_variations(model, points, T, tri_region)
-    V = np.array(variation, dtype=np.float64, copy=True)
+    # no cache given: every entry stale (NaN), computed when a flip of the triangle is tested (as in
+    # :func:`smooth`; most triangles never are)
+    V = (np.full(nt, np.nan) if variation is None else np.array(variation, dtype=np.float64, copy=True))
+    # the smallest angle of every triangle, and per edge (by key) its flipped pair's from the last pass:
+    # kept up to date as triangles flip (the points do not move here, so the same bits as recomputed)
+    tri_ang = _min_angle(points, T)
+    prev_key = np.zeros(0, np.int64)
+    prev_new = np.zeros(0)
+    changed = np.ones(nt, bool)  # triangles flipped in the last pass (all at the start)
     for _ in range(max_passes):
         # directed edges j: (T[:, j], T[:, j+1]), opposite vertex T[:, j+2]
         a = T.ravel()
@@ -684,7 +727,12 @@ def flip_edges(
         c = T[:, [2, 0, 1]].ravel()
         tri = np.repeat(np.arange(nt), 3)
         key = np.minimum(a, b) * W + np.maximum(a, b)
-        order = np.argsort(key, kind="stable")
+        # np.argsort(key, kind="stable") by one plain sort of the distinct keys (key, position)
+        m3 = np.int64(max(len(key), 1))
+        if int(W) * int(W) * int(m3) < 2**62:
+            order = np.sort(key * m3 + np.arange(len(key))) % m3
+        else:
+            order = np.argsort(key, kind="stable")
         ks = key[order]
         same = np.flatnonzero(ks[1:] == ks[:-1])
         i1, i2 = order[same], order[same + 1]
@@ -697,8 +745,22 @@ def flip_edges(
         ea, eb, ec, ed = a[i1], b[i1], c[i1], c[i2]  # t1 = (ea, eb, ec), t2 = (eb, ea, ed)
         new1 = np.column_stack([ea, ed, ec])
         new2 = np.column_stack([ed, eb, ec])
-        old_q = np.minimum(_min_angle(points, T[t1]), _min_angle(points, T[t2]))
-        new_q = np.minimum(_min_angle(points, new1), _min_angle(points, new2))
+        old_q = np.minimum(tri_ang[t1], tri_ang[t2])
+        ekey = ks[same][ok]
+        # an edge whose two triangles did not flip has the same four corners in the same order (the same
+        # positions in T): its flipped pair's angle from the last pass
+        new_q = np.empty(len(ekey))
+        fresh = changed[t1] | changed[t2]
+        if len(prev_key):
+            keep = np.flatnonzero(~fresh)
+            new_q[keep] = prev_new[np.searchsorted(prev_key, ekey[keep])]
+        else:
+            fresh[:] = True
+        fi = np.flatnonzero(fresh)
+        na1 = _min_angle(points, new1[fi])
+        na2 = _min_angle(points, new2[fi])
+        new_q[fi] = np.minimum(na1, na2)
+        prev_key, prev_new = ekey, new_q
         gain = new_q - old_q
         cand = gain > 1e-9
         if not cand.any():
@@ -749,6 +811,11 @@ def flip_edges(
             break
         T[t1[pick]] = new1[pick]
         T[t2[pick]] = new2[pick]
+        tri_ang[t1[pick]] = _min_angle(points, new1[pick])
+        tri_ang[t2[pick]] = _min_angle(points, new2[pick])
+        changed = np.zeros(nt, bool)
+        changed[t1[pick]] = True
+        changed[t2[pick]] = True
         V[t1[cert]] = np.nan
         V[t2[cert]] = np.nan
         stats["flips"].append(int(len(pick)))
