@@ -422,9 +422,23 @@ def _decimate_curves(
             v = p[i + 1:k] - a
             return bool((np.abs(v[:, 0] * d[1] - v[:, 1] * d[0]) / L).max() <= 0.75 * ctol)
 
+        # a necessary condition of ok(i, i + 2), for every i at once (with a margin over the rounding of
+        # the scalar test): where it fails, the search from i stops at i + 1 without calling ok (most
+        # points of a polyline that the discretisation already made as coarse as the local leaf side)
+        d2 = p[2:] - p[:-2]
+        L2 = np.hypot(d2[:, 0], d2[:, 1])
+        v2 = p[1:-1] - p[:-2]
+        dev2 = np.abs(v2[:, 0] * d2[:, 1] - v2[:, 1] * d2[:, 0]) / np.maximum(L2, 1e-300)
+        h3 = np.minimum(np.minimum(h[:-2], h[1:-1]), h[2:])
+        may2 = np.zeros(n, bool)
+        may2[:-2] = (L2 > 0.0) & (L2 <= h3 * (1.0 + 1e-9)) & (dev2 <= 0.75 * ctol * (1.0 + 1e-9))
         keep = [0]
         i = 0
         while i < n - 1:
+            if not may2[i]:  # ok(i, i + 2) is False (or i + 2 is past the end): the next point is kept
+                keep.append(i + 1)
+                i += 1
+                continue
             # exponential then binary search for the farthest acceptable end point
             lo, step = i + 1, 1
             while lo + step < n and ok(i, lo + step):
@@ -441,10 +455,12 @@ def _decimate_curves(
             i = lo
         keep_a = np.asarray(keep, dtype=np.int64)
         # verify the new chords against the true curve; restore the points of the bad ones
-        a, b = p[keep_a[:-1]], p[keep_a[1:]]
+        # (only the chords that skip points: the others are the discretisation's own)
+        skip = np.flatnonzero(np.diff(keep_a) > 1)
+        a, b = p[keep_a[skip]], p[keep_a[skip + 1]]
         mid = 0.5 * (a + b)
-        err = np.hypot(*(model.project(mid, np.full(len(mid), ci, dtype=np.int64)) - mid).T)
-        bad = np.flatnonzero((err > ctol) & (np.diff(keep_a) > 1))
+        err = np.hypot(*(model.project(mid, np.full(len(mid), ci, dtype=np.int64)) - mid).T) if len(skip) else np.zeros(0)
+        bad = skip[err > ctol]
         mask = np.zeros(n, bool)
         mask[keep_a] = True
         for bi in bad:
