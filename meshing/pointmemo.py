@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from meshing.protocol import MeshableModel
 from meshing.variation import variation_values
 
-__all__ = ["RowMemo", "row_hashes", "unique_rows", "point_values", "PointEvaluator", "DEDUP_MIN_COST"]
+__all__ = ["RowMemo", "row_hashes", "unique_rows", "lattice_unique", "point_values", "PointEvaluator", "DEDUP_MIN_COST"]
 
 _M1 = np.uint64(0x9E3779B97F4A7C15)
 _M2 = np.uint64(0xBF58476D1CE4E5B9)
@@ -75,6 +75,84 @@ def unique_rows(rows: NDArray) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
         rep_of = rep_of.copy()
         rep_of[bad] = bad
     is_first = np.zeros(n, bool)
+    is_first[rep_of] = True
+    rank = np.cumsum(is_first) - 1
+    return np.flatnonzero(is_first), rank[rep_of]
+
+
+def lattice_unique(
+    W: NDArray[np.float64], E: NDArray[np.int64], reg: NDArray[np.int64], pts: NDArray[np.float64],
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Exact deduplication of the lattice points of elements by the mesh's topology: ``(first, inverse)``
+    as :func:`unique_rows` gives them for the rows ``(x, y, region)`` of ``pts`` ``(m * p, 2)`` (the
+    points ``weights W (p, c)`` x corners of the elements ``E`` ``(m, c)``, element by element; regions
+    ``reg`` ``(m,)``), without hashing: a lattice point with one nonzero weight is its corner's vertex, one
+    with two lies on the side between those corners (the same side of two elements of one region: the
+    same point, at the same weight on the side's lower vertex number), the others are the element's own.
+    Points that this makes one are checked bit for bit (every point against its representative); a
+    mismatch (e.g. a -0.0) becomes its own entry, so the result is exact whatever the rounding.
+    ``first`` is the first occurrence of every distinct point; two distinct entries may still hold equal
+    bits (far apart in the mesh: never for a conforming one), which only costs an evaluation."""
+    W = np.asarray(W, dtype=np.float64)
+    E = np.asarray(E, dtype=np.int64)
+    reg = np.asarray(reg, dtype=np.int64).reshape(-1)
+    m, c = E.shape
+    p = len(W)
+    if m == 0:
+        z = np.zeros(0, np.int64)
+        return z, z
+    rmin = int(reg.min())
+    R = int(reg.max()) - rmin + 1
+    rg = (reg - rmin)[:, None]
+    NV = int(E.max()) + 1
+    nz = W != 0.0
+    cnt = nz.sum(axis=1)
+    idx = np.empty((p, m), np.int64)  # the entry of every (lattice point, element), transposed
+    n = 0
+    vrows = np.flatnonzero(cnt == 1)
+    if len(vrows):
+        vk = E[:, nz[vrows].argmax(axis=1)].T * R + rg[:, 0]
+        u, vi = np.unique(vk.ravel(), return_inverse=True)
+        idx[vrows] = vi.reshape(len(vrows), m)
+        n += len(u)
+    erows = np.flatnonzero(cnt == 2)
+    if len(erows) and NV * NV * R < 2**62:
+        ab = np.array([np.flatnonzero(nz[l]) for l in erows], dtype=np.int64)  # (e, 2) corners, a < b
+        pairs, pair_of = np.unique(ab, axis=0, return_inverse=True)
+        pair_of = pair_of.ravel()
+        ET = np.ascontiguousarray(E.T)
+        ea, eb = ET[pairs[:, 0]], ET[pairs[:, 1]]
+        ek = (np.minimum(ea, eb) * NV + np.maximum(ea, eb)) * R + rg[:, 0]
+        ue, ei = np.unique(ek.ravel(), return_inverse=True)
+        ei = ei.reshape(len(pairs), m)
+        a_lower = ea < eb  # (pairs, m)
+        uw = np.unique(W[erows][nz[erows]])
+        nw = len(uw)
+        base = n + ei * nw
+        for j, l in enumerate(erows):
+            a, b = ab[j]
+            k = pair_of[j]
+            pa, pb = np.searchsorted(uw, [W[l, a], W[l, b]])
+            idx[l] = base[k] + np.where(a_lower[k], pa, pb)
+        n += len(ue) * nw
+    else:
+        erows = np.zeros(0, np.int64)
+    orows = np.setdiff1d(np.arange(p), np.concatenate([vrows, erows]))
+    if len(orows):
+        idx[orows] = n + np.arange(m * len(orows), dtype=np.int64).reshape(m, len(orows)).T
+        n += m * len(orows)
+    inv = idx.T.ravel()
+    N = len(inv)
+    rep = np.full(n, -1, np.int64)
+    rep[inv[::-1]] = np.arange(N - 1, -1, -1)  # the first occurrence wins (the last write)
+    rep_of = rep[inv]
+    b = np.ascontiguousarray(pts, dtype=np.float64).reshape(-1, 2).view(np.uint64)
+    bx, by = b[:, 0], b[:, 1]
+    bad = np.flatnonzero((bx[rep_of] != bx) | (by[rep_of] != by))
+    if len(bad):  # not bit-identical after all: those points become their own entries
+        rep_of = rep_of.copy()
+        rep_of[bad] = bad
+    is_first = np.zeros(N, bool)
     is_first[rep_of] = True
     rank = np.cumsum(is_first) - 1
     return np.flatnonzero(is_first), rank[rep_of]
@@ -187,3 +265,19 @@ class PointEvaluator:
         if self.cost >= DEDUP_MIN_COST:
             return point_values(self.model, pts, reg)
         return self._direct(pts, reg)
+
+    def element_values(self, pts: NDArray[np.float64], E: NDArray[np.int64], reg: NDArray[np.int64],
+                       W: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(m, p, q)`` the values at the lattice points ``pts`` ``(m, p, 2)`` of the elements ``E``
+        ``(m, c)`` (``W`` ``(p, c)`` their weights, regions ``reg`` ``(m,)``): ``self(pts, regions)``
+        bit for bit; when this model deduplicates, the points shared by neighbouring elements are found
+        by the topology (:func:`lattice_unique`) instead of by hashing."""
+        m, p = pts.shape[0], pts.shape[1]
+        flat = pts.reshape(-1, 2)
+        rg = np.repeat(np.asarray(reg, dtype=np.int64).reshape(-1), p)
+        if self.cost is None or self.cost < DEDUP_MIN_COST:
+            return np.asarray(self(flat, rg)).reshape(m, p, -1)
+        first, inv = lattice_unique(W, E, reg, flat)
+        if len(first) == len(flat):
+            return self._direct(flat, rg).reshape(m, p, -1)
+        return self._direct(flat[first], rg[first]).reshape(len(first), -1)[inv].reshape(m, p, -1)

@@ -210,7 +210,11 @@ def lattice_variation(
     for b0 in range(0, m, step):
         b1 = min(b0 + step, m)
         pts = weighted_points(W, P[E[b0:b1]])
-        comp = values(pts.reshape(-1, 2), np.repeat(reg[b0:b1], p)).reshape(b1 - b0, p, -1)
+        by_elements = getattr(values, "element_values", None)  # PointEvaluator: the same bits, faster
+        if by_elements is not None:
+            comp = by_elements(pts, E[b0:b1], reg[b0:b1], W)
+        else:
+            comp = values(pts.reshape(-1, 2), np.repeat(reg[b0:b1], p)).reshape(b1 - b0, p, -1)
         todo = np.arange(b1 - b0)
         if bnd2 is not None:
             # the ranges over the p values, reduced along contiguous rows (3x faster than along axis 1)

@@ -133,3 +133,96 @@ def test_decimate_grid_tree_no_skip():
     out, removed = _decimate_curves(m, tree, SimpleNamespace(curves=[SimpleNamespace(straight=False)]), [p], 1e-4)
     assert np.array_equal(out[0], p) and len(removed[0]) == 0
     assert m.n_projected == 0
+
+
+# ------------------------------------------------------------------------ lattice points by topology
+from scipy.spatial import Delaunay  # noqa: E402
+
+from meshing.pointmemo import PointEvaluator, lattice_unique, unique_rows  # noqa: E402
+from meshing.verify import lattice_variation, lattice_weights, weighted_points  # noqa: E402
+
+
+def _random_tris(rng, n=300):
+    xy = rng.uniform(-1, 1, (n, 2))
+    xy[:5, 0] = 0.0  # some zeros (and, below, negative zeros)
+    xy[5:8, 0] = -0.0
+    T = Delaunay(xy).simplices.astype(np.int64)
+    T = T[rng.permutation(len(T))]
+    T[::3] = T[::3][:, [1, 2, 0]]  # corners in different orders
+    T[1::3] = T[1::3][:, [0, 2, 1]]  # and orientations
+    return xy, T
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_lattice_unique_same_as_unique_rows(seed):
+    """The topology's deduplication gives exactly unique_rows' (first, inverse) on random triangulations
+    with several regions (an interface side is two entries), triangles and bilinear quads."""
+    rng = np.random.default_rng(seed)
+    xy, T = _random_tris(rng)
+    reg = rng.integers(0, 3, len(T)) if seed % 2 else np.zeros(len(T), np.int64)
+    for order in (2, 6):
+        W = lattice_weights(3, order)
+        pts = weighted_points(W, xy[T]).reshape(-1, 2)
+        rows = np.column_stack([pts, np.repeat(reg, len(W)).astype(np.float64)])
+        f1, i1 = unique_rows(rows)
+        f2, i2 = lattice_unique(W, T, reg, pts)
+        assert np.array_equal(f1, f2) and np.array_equal(i1, i2)
+        assert len(f2) < len(pts)
+    # quads of a grid (shared sides and corners)
+    g = np.stack(np.meshgrid(np.linspace(0, 1, 9), np.linspace(0, 2, 7)), -1).reshape(-1, 2)
+    Q = np.array([[j * 9 + i, j * 9 + i + 1, (j + 1) * 9 + i + 1, (j + 1) * 9 + i] for j in range(6) for i in range(8)])
+    Q = np.roll(Q, seed, axis=1)
+    qreg = rng.integers(0, 2, len(Q))
+    W = lattice_weights(4, 6)
+    pts = weighted_points(W, g[Q]).reshape(-1, 2)
+    f1, i1 = unique_rows(np.column_stack([pts, np.repeat(qreg, len(W)).astype(np.float64)]))
+    f2, i2 = lattice_unique(W, Q, qreg, pts)
+    assert np.array_equal(f1, f2) and np.array_equal(i1, i2)
+
+
+def test_lattice_unique_checks_bits():
+    """Points that the topology makes one but whose bits differ (a perturbed copy) stay apart."""
+    rng = np.random.default_rng(7)
+    xy, T = _random_tris(rng, 60)
+    W = lattice_weights(3, 6)
+    pts = weighted_points(W, xy[T]).reshape(-1, 2).copy()
+    pts[5] = np.nextafter(pts[5], np.inf)  # a lattice vertex of element 0 moved by one ulp
+    pts[100, 1] = -pts[100, 1] if pts[100, 1] == 0 else pts[100, 1]
+    reg = np.zeros(len(T), np.int64)
+    f1, i1 = unique_rows(np.column_stack([pts, np.zeros(len(pts))]))
+    f2, i2 = lattice_unique(W, T, reg, pts)
+    assert np.array_equal(pts[f2][i2].view(np.uint64), pts.view(np.uint64))
+    assert len(f2) == len(f1)
+
+
+class _Counting:
+    """A model stand-in for the values: a smooth field of the point and its region, counting points."""
+
+    n_regions = 3
+    n_materials = 2
+
+    def __init__(self):
+        self.n = 0
+
+    def compositions(self, pts, reg):
+        self.n += len(pts)
+        w = 0.5 + 0.5 * np.sin(3 * pts[:, 0] + 2 * pts[:, 1] + reg)
+        return np.column_stack([w, 1 - w])
+
+
+def test_element_values_same_bits_and_fewer_points():
+    """lattice_variation with a deduplicating PointEvaluator (now by the topology) gives the bits of the
+    plain evaluation and evaluates each shared point once."""
+    rng = np.random.default_rng(3)
+    xy, T = _random_tris(rng, 400)
+    reg = (xy[T].mean(axis=1)[:, 0] > 0.3).astype(np.int64) + (xy[T].mean(axis=1)[:, 1] > 0.5)  # 3 areas
+    plain, dedup = _Counting(), _Counting()
+    ref = lattice_variation(plain, xy, T, reg)
+    pev = PointEvaluator(dedup)
+    pev.cost = 1.0  # as for a slow model: deduplicate
+    got = lattice_variation(dedup, xy, T, reg, values=pev)
+    assert np.array_equal(ref, got)
+    assert dedup.n < 0.75 * plain.n
+    bnd = np.quantile(ref, 0.5)
+    assert np.array_equal(lattice_variation(plain, xy, T, reg, bound=bnd),
+                          lattice_variation(dedup, xy, T, reg, bound=bnd, values=pev))
