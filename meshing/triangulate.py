@@ -362,6 +362,148 @@ def _boxes_near(boxes: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray
     return out
 
 
+CLIP_WINDOWS = True
+"""Clip a large region polygon with many leaf boxes window by window (:func:`_windowed_intersection`): the
+same pieces bit for bit (measured on every example), half the time on the turbine blade's larger region.
+False: every box against the whole region (the reference of the tests)."""
+
+CLIP_WINDOW_MIN_VERTICES = 1000
+CLIP_WINDOW_MIN_BOXES = 256
+"""A region polygon with at least this many vertices, clipped with at least this many boxes, goes window by
+window (below, the windows' own overlays and checks cost about what they save: measured 899 vertices x 722
+boxes on the turbine blade, 19 -> 24 ms; 1389 x 1369: 59 -> 28 ms)."""
+
+CLIP_WINDOW_CELLS = 8
+"""The windows: the boxes grouped by the cell of a ``CLIP_WINDOW_CELLS`` x ``CLIP_WINDOW_CELLS`` grid over
+the region's bounds holding their centre; a window is its boxes' bounding box grown by their largest
+side."""
+
+
+def _signed_area(c: NDArray[np.float64]) -> float:
+    """The signed area of the ring ``c`` ``(n, 2)`` (no closing point; > 0 counter-clockwise)."""
+    return 0.5 * float(np.sum(c[:, 0] * np.roll(c[:, 1], -1) - np.roll(c[:, 0], -1) * c[:, 1]))
+
+
+def _windowed_intersection(poly: Any, bxs: NDArray[Any], bx: NDArray[np.float64]) -> NDArray[Any]:
+    """``shapely.intersection(poly, bxs)`` (``bxs`` boxes, ``bx`` ``(k, 4)`` their bounds) for a region
+    polygon with many vertices, bit for bit: an overlay costs about 20 us plus 0.05 us per vertex of its
+    input, so the boxes are grouped into windows (:data:`CLIP_WINDOW_CELLS`) and each group is intersected
+    with the region clipped to its window (one overlay), rearranged so that GEOS sees what it sees in the
+    whole region near each box:
+
+    - every ring of the clipped region is oriented as the region's rings it comes from and starts at the
+      region ring's first vertex when it holds one (a ring's first vertex is a node of GEOS's overlay and
+      its result rings start from there), else at a vertex on the window's outline (outside every box);
+    - a region segment that the window cuts gets new end points: the boxes whose clip envelope (GEOS clips
+      an overlay's input to the other operand's envelope grown by 0.1 x its smaller side) such a segment's
+      bounding box meets are intersected with the whole region, as are the groups whose rearrangement is
+      ambiguous (two ring starts in one clipped ring, a ring from two region parts) and regions whose holes
+      are not oriented against their exterior.
+    """
+    out = np.empty(len(bxs), dtype=object)
+    kind = shapely.get_type_id(poly)
+    if not CLIP_WINDOWS or kind not in (3, 6):
+        out[:] = shapely.intersection(poly, bxs)
+        return out
+    # the region's rings: first vertices, every vertex (sorted, with its part), each part's orientation
+    starts, keys, part_of, ext_sign, seg = [], [], [], [], []
+    for pi, p in enumerate(shapely.get_parts(poly)):
+        rs = [p.exterior, *p.interiors]
+        for j, rg in enumerate(rs):
+            c = shapely.get_coordinates(rg)
+            seg.append(np.hstack([c[:-1], c[1:]]))
+            c = np.ascontiguousarray(c[:-1])
+            s = np.sign(_signed_area(c))
+            if j == 0:
+                ext_sign.append(s)
+            elif s != -ext_sign[-1]:
+                out[:] = shapely.intersection(poly, bxs)
+                return out
+            starts.append(complex(c[0, 0], c[0, 1]))
+            keys.append(c.view(np.complex128).ravel())
+            part_of.append(np.full(len(c), pi))
+    start_c = np.asarray(starts)
+    k_all = np.concatenate(keys)
+    o = np.argsort(k_all, kind="stable")
+    k_sorted, part_sorted = k_all[o], np.concatenate(part_of)[o]
+    S = np.vstack(seg)
+    slo, shi = np.minimum(S[:, :2], S[:, 2:]), np.maximum(S[:, :2], S[:, 2:])
+
+    def rearranged(sub: Any, W: tuple[float, float, float, float]) -> Any:
+        parts = []
+        for p in shapely.get_parts(sub):
+            if shapely.get_type_id(p) != 3:
+                return None
+            rings = []
+            for j, ring in enumerate([p.exterior, *p.interiors]):
+                c = np.ascontiguousarray(shapely.get_coordinates(ring)[:-1])
+                cc = c.view(np.complex128).ravel()
+                pos = np.minimum(np.searchsorted(k_sorted, cc), len(k_sorted) - 1)
+                isA = k_sorted[pos] == cc
+                if isA.any():
+                    po = part_sorted[pos[isA]]
+                    if np.any(po != po[0]):
+                        return None
+                    want = ext_sign[po[0]] * (1.0 if j == 0 else -1.0)
+                    if np.sign(_signed_area(c)) != want:
+                        c, cc = c[::-1], cc[::-1]
+                hit = np.flatnonzero(np.isin(cc, start_c))
+                if len(hit) > 1:
+                    return None
+                if len(hit) == 1:
+                    k = int(hit[0])
+                else:
+                    onw = np.flatnonzero((c[:, 0] == W[0]) | (c[:, 0] == W[2]) | (c[:, 1] == W[1]) | (c[:, 1] == W[3]))
+                    if len(onw) == 0:
+                        return None
+                    k = int(onw[0])
+                rings.append(np.roll(c, -k, axis=0))
+            parts.append(shapely.Polygon(rings[0], rings[1:]))
+        if shapely.get_type_id(sub) == 3 and len(parts) == 1:
+            return parts[0]
+        return shapely.MultiPolygon(parts)
+
+    X0, Y0, X1, Y1 = shapely.bounds(poly)
+    G = CLIP_WINDOW_CELLS
+    cx = np.clip(np.floor((0.5 * (bx[:, 0] + bx[:, 2]) - X0) / max(X1 - X0, 1e-300) * G), 0, G - 1).astype(np.int64)
+    cy = np.clip(np.floor((0.5 * (bx[:, 1] + bx[:, 3]) - Y0) / max(Y1 - Y0, 1e-300) * G), 0, G - 1).astype(np.int64)
+    key = cx * G + cy
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    g0 = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    g1 = np.r_[g0[1:], len(ks)]
+    for a0, a1 in zip(g0.tolist(), g1.tolist()):
+        sel = order[a0:a1]
+        b = bx[sel]
+        m = float(np.max(np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])))
+        W = (float(b[:, 0].min()) - m, float(b[:, 1].min()) - m, float(b[:, 2].max()) + m, float(b[:, 3].max()) + m)
+        # region segments that the window may cut (bounding box meets it, not strictly inside)
+        meet = ~((slo[:, 0] > W[2]) | (shi[:, 0] < W[0]) | (slo[:, 1] > W[3]) | (shi[:, 1] < W[1]))
+        inside = (slo[:, 0] > W[0]) & (shi[:, 0] < W[2]) & (slo[:, 1] > W[1]) & (shi[:, 1] < W[3])
+        cut = np.flatnonzero(meet & ~inside)
+        direct = np.zeros(len(sel), bool)
+        if len(cut):
+            e = 0.15 * np.minimum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])[:, None]
+            blo, bhi = b[:, :2] - e, b[:, 2:] + e
+            direct = ~((slo[cut, None, 0] > bhi[None, :, 0]) | (shi[cut, None, 0] < blo[None, :, 0])
+                       | (slo[cut, None, 1] > bhi[None, :, 1]) | (shi[cut, None, 1] < blo[None, :, 1]))
+            direct = direct.any(axis=0)
+        sub = None
+        if not direct.all():
+            try:
+                sub = shapely.intersection(poly, shapely.box(*W))
+                sub = sub if shapely.is_empty(sub) else rearranged(sub, W)
+            except shapely.errors.GEOSException:  # pragma: no cover
+                sub = None
+        if sub is None:
+            direct[:] = True
+        if direct.any():
+            out[sel[direct]] = shapely.intersection(poly, bxs[sel[direct]])
+        if not direct.all():
+            out[sel[~direct]] = shapely.intersection(sub, bxs[sel[~direct]])
+    return out
+
+
 def _gather(flat: NDArray[np.int64], off: NDArray[np.int64], sel: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Concatenate the rings ``sel`` of (flat, off). Returns flat ids and new offsets."""
     lens = np.diff(off)[sel]
@@ -1314,7 +1456,10 @@ def triangulate(
                 sel, bxs = sel[meet], bxs[meet]
                 if len(sel) == 0:
                     continue
-            g = shapely.intersection(region_polys[r], bxs)
+            if len(sel) >= CLIP_WINDOW_MIN_BOXES and shapely.get_num_coordinates(region_polys[r]) >= CLIP_WINDOW_MIN_VERTICES:
+                g = _windowed_intersection(region_polys[r], bxs, bx[sel])
+            else:
+                g = shapely.intersection(region_polys[r], bxs)
             dsel = deformed[sel]
             if dsel.any():
                 dpos = np.cumsum(deformed) - 1  # index into def_polys

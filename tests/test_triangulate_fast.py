@@ -226,3 +226,75 @@ def test_element_values_same_bits_and_fewer_points():
     bnd = np.quantile(ref, 0.5)
     assert np.array_equal(lattice_variation(plain, xy, T, reg, bound=bnd),
                           lattice_variation(dedup, xy, T, reg, bound=bnd, values=pev))
+
+
+# ------------------------------------------------------------------------------- windowed clipping
+import meshing.triangulate as _tri  # noqa: E402
+from meshing.triangulate import _windowed_intersection, triangulate  # noqa: E402
+
+
+def _wavy(cx, cy, r, n, amp, k, ccw=True):
+    t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    rr = r * (1 + amp * np.sin(k * t))
+    c = np.column_stack([cx + rr * np.cos(t), cy + rr * np.sin(t)])
+    return c if ccw else c[::-1]
+
+
+def _same_geoms(a, b):
+    return all(shapely.get_type_id(p) == shapely.get_type_id(q) and shapely.get_num_geometries(p) == shapely.get_num_geometries(q)
+               and np.array_equal(shapely.get_coordinates(p), shapely.get_coordinates(q)) for p, q in zip(a, b))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_windowed_intersection_bit_for_bit(seed):
+    """Wavy regions of 1500-3000 vertices (with holes, as a MultiPolygon, rotated ring starts, long
+    straight chords) clipped with a grid of boxes along their boundary: the windowed clip gives exactly
+    GEOS's pieces of the whole region, coordinates and order."""
+    rng = np.random.default_rng(seed)
+    shell = _wavy(0.5, 0.5, 0.4, int(rng.integers(1500, 3000)), 0.08, int(rng.integers(3, 9)), ccw=bool(seed % 2))
+    shell = np.roll(shell, int(rng.integers(0, len(shell))), axis=0)
+    if seed == 2:  # a few long straight chords: drop runs of vertices
+        shell = np.concatenate([shell[:200], shell[400:900], shell[1000:]])
+    hole = _wavy(0.5, 0.5, 0.15, 600, 0.1, 5, ccw=not bool(seed % 2))
+    poly = shapely.Polygon(shell, [hole])
+    if seed == 3:
+        poly = shapely.MultiPolygon([poly, shapely.Polygon(_wavy(1.3, 0.5, 0.2, 1200, 0.05, 4))])
+    # boxes of a grid of side h cut by the boundary, plus some inside
+    h = 1.0 / int(rng.integers(24, 48))
+    xs = np.arange(-0.1, 1.6, h)
+    ys = np.arange(-0.1, 1.1, h)
+    X, Y = np.meshgrid(xs, ys)
+    bx = np.column_stack([X.ravel(), Y.ravel(), X.ravel() + h, Y.ravel() + h])
+    bxs = shapely.box(bx[:, 0], bx[:, 1], bx[:, 2], bx[:, 3])
+    keep = shapely.intersects(poly, bxs)
+    bx, bxs = bx[keep], bxs[keep]
+    ref = shapely.intersection(poly, bxs)
+    got = _windowed_intersection(poly, bxs, bx)
+    assert _same_geoms(ref, got)
+    assert abs(shapely.area(got).sum() - poly.area) < 1e-9
+
+
+def test_windowed_clip_triangulation_unchanged(monkeypatch):
+    """The whole triangulation (both modes) with the windows on for every region (thresholds lowered) is
+    the one without them, bit for bit."""
+    model = disk_in_square()
+    tree = balanced(build_quadtree(model, 5, 0.1), model)
+    monkeypatch.setattr(_tri, "CLIP_WINDOW_MIN_VERTICES", 3)
+    monkeypatch.setattr(_tri, "CLIP_WINDOW_MIN_BOXES", 2)
+    monkeypatch.setattr(_tri, "CLIP_WINDOW_CELLS", 4)
+    calls = []
+    orig = _tri._windowed_intersection
+
+    def counting(*a):
+        calls.append(len(a[1]))
+        return orig(*a)
+
+    monkeypatch.setattr(_tri, "_windowed_intersection", counting)
+    for kw in ({}, {"ring_layers": None, "zone_area": float("inf")}):
+        monkeypatch.setattr(_tri, "CLIP_WINDOWS", True)
+        a = triangulate(model, tree, **kw)
+        monkeypatch.setattr(_tri, "CLIP_WINDOWS", False)
+        b = triangulate(model, tree, **kw)
+        assert np.array_equal(a.points, b.points) and np.array_equal(a.triangles, b.triangles)
+        assert np.array_equal(a.tri_region, b.tri_region)
+    assert calls and max(calls) >= 16
