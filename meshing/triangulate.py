@@ -373,10 +373,11 @@ CLIP_WINDOW_MIN_BOXES = 256
 window (below, the windows' own overlays and checks cost about what they save: measured 899 vertices x 722
 boxes on the turbine blade, 19 -> 24 ms; 1389 x 1369: 59 -> 28 ms)."""
 
-CLIP_WINDOW_CELLS = 8
+CLIP_WINDOW_CELLS = 5
 """The windows: the boxes grouped by the cell of a ``CLIP_WINDOW_CELLS`` x ``CLIP_WINDOW_CELLS`` grid over
 the region's bounds holding their centre; a window is its boxes' bounding box grown by their largest
-side."""
+side. Measured (ms CPU, the whole region / grids of 4, 6, 8, 12, 16): turbine blade 1389 vertices x 1369
+boxes 59 / 37, 33, 35, 39, 47; fibre cell 2537 x 2641 108 / 51, 53, 56, 64, 83."""
 
 
 def _signed_area(c: NDArray[np.float64]) -> float:
