@@ -12,6 +12,11 @@ the smoothing's 266k are 191k; across calls a dict of points would save 70k and 
 its lookups and inserts (about 0.3 us per point here) cost as much as those evaluations, so points are
 deduplicated per call only, and only for models slow enough for it to pay (:class:`PointEvaluator`).
 
+The lattice points of a call of :func:`meshing.verify.lattice_variation` are deduplicated by the mesh's
+topology instead (:func:`lattice_unique`, through :meth:`PointEvaluator.element_values`: corners and
+shared sides found from the element vertex numbers, every merged point checked bit for bit), 2.7x cheaper
+than hashing (121k turbine lattice points: 4.3 ms against 11.9 ms).
+
 Keys are hashed with numpy (a 64-bit multiply-xor fold of the rows' bits and a final mix), looked up in
 a dict of those hashes, and every hit is verified against the stored key row (a hash collision is a
 miss, never a wrong value).

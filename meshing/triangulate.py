@@ -19,9 +19,10 @@ Steps (all vectorised with numpy / scipy / shapely):
    none below 26.57 degrees (a fan around the centre would need 4 + midpoints). With ``quads=True``
    the leaves without midpoints are returned as one quad each.
 3. Het-Bound leaves, deformed leaves and Homo leaves with extra side points: the region polygons (built from
-   ``disc.region_rings``) are clipped with the (possibly deformed) leaf polygon (``shapely.clip_by_rect``,
-   then ``shapely.intersection`` when deformed); each piece gathers the global points on its boundary and
-   is triangulated with ``shapely.constrained_delaunay_triangles`` (no Steiner points); the triangles get
+   ``disc.region_rings``) are clipped with the (possibly deformed) leaf polygon (``shapely.intersection``
+   with the leaf's box, then with its moved ring when deformed; a large region with many boxes window by
+   window, :func:`_windowed_intersection`, the same pieces bit for bit); each piece gathers the global
+   points on its boundary and is triangulated with ``shapely.constrained_delaunay_triangles`` (no Steiner points); the triangles get
    the piece's region. A template leaf whose side gets a crossing point of a cut neighbour's piece (the
    boundary grazes its corner or side, below the quadtree's resolution, and no grid point was snapped
    onto it: small ``snap``) is clipped too (``n_grazed_leaves``), until no template side gets one.
