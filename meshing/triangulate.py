@@ -400,7 +400,13 @@ def _windowed_intersection(poly: Any, bxs: NDArray[Any], bx: NDArray[np.float64]
       an overlay's input to the other operand's envelope grown by 0.1 x its smaller side) such a segment's
       bounding box meets are intersected with the whole region, as are the groups whose rearrangement is
       ambiguous (two ring starts in one clipped ring, a ring from two region parts) and regions whose holes
-      are not oriented against their exterior.
+      are not oriented against their exterior;
+    - a box near two *portions* of the clipped region (runs of consecutive region vertices; GEOS orders the
+      segments near a box by the region's rings, the clipped region joins its portions along the window's
+      outline in another order) is intersected with the whole region.
+
+    Checked with the windows forced on every region and group (thresholds 3 vertices, 2 boxes, 4 cells):
+    the fuzz tests and the triangulation tests, 45k boxes, every piece bit for bit.
     """
     out = np.empty(len(bxs), dtype=object)
     kind = shapely.get_type_id(poly)
@@ -408,7 +414,7 @@ def _windowed_intersection(poly: Any, bxs: NDArray[Any], bx: NDArray[np.float64]
         out[:] = shapely.intersection(poly, bxs)
         return out
     # the region's rings: first vertices, every vertex (sorted, with its part), each part's orientation
-    starts, keys, part_of, ext_sign, seg = [], [], [], [], []
+    starts, keys, part_of, ring_of, vert_of, ext_sign, seg = [], [], [], [], [], [], []
     for pi, p in enumerate(shapely.get_parts(poly)):
         rs = [p.exterior, *p.interiors]
         for j, rg in enumerate(rs):
@@ -424,15 +430,22 @@ def _windowed_intersection(poly: Any, bxs: NDArray[Any], bx: NDArray[np.float64]
             starts.append(complex(c[0, 0], c[0, 1]))
             keys.append(c.view(np.complex128).ravel())
             part_of.append(np.full(len(c), pi))
+            ring_of.append(np.full(len(c), len(starts) - 1))
+            vert_of.append(np.arange(len(c)))
     start_c = np.asarray(starts)
     k_all = np.concatenate(keys)
     o = np.argsort(k_all, kind="stable")
     k_sorted, part_sorted = k_all[o], np.concatenate(part_of)[o]
+    ring_sorted, vert_sorted = np.concatenate(ring_of)[o], np.concatenate(vert_of)[o]
     S = np.vstack(seg)
     slo, shi = np.minimum(S[:, :2], S[:, 2:]), np.maximum(S[:, :2], S[:, 2:])
 
-    def rearranged(sub: Any, W: tuple[float, float, float, float]) -> Any:
+    def rearranged(sub: Any, W: tuple[float, float, float, float]) -> tuple[Any, NDArray[np.float64]] | None:
+        """The clipped region ``sub`` rearranged, and the bounds ``(q, 4)`` of its *portions*: the runs of
+        consecutive region vertices in its rings (with the points next to them)."""
         parts = []
+        portions: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
+        n_portions = [0]
         for p in shapely.get_parts(sub):
             if shapely.get_type_id(p) != 3:
                 return None
@@ -459,11 +472,33 @@ def _windowed_intersection(poly: Any, bxs: NDArray[Any], bx: NDArray[np.float64]
                     if len(onw) == 0:
                         return None
                     k = int(onw[0])
-                rings.append(np.roll(c, -k, axis=0))
+                c = np.roll(c, -k, axis=0)
+                rings.append(c)
+                cc = c.view(np.complex128).ravel()
+                pos = np.minimum(np.searchsorted(k_sorted, cc), len(k_sorted) - 1)
+                isA = k_sorted[pos] == cc
+                rg, vt = np.where(isA, ring_sorted[pos], -1), np.where(isA, vert_sorted[pos], -2)
+                # a new portion starts at every region vertex that does not follow its predecessor
+                nxt = np.r_[False, isA[1:] & isA[:-1] & (rg[1:] == rg[:-1]) & (vt[1:] == vt[:-1] + 1)]
+                head = np.flatnonzero(isA & ~nxt)
+                lab = np.cumsum(isA & ~nxt) - 1
+                # the segments of each portion (from the point before its first vertex to the point after
+                # its last one): their bounds, labelled by portion
+                if len(head):
+                    cn = np.roll(c, -1, axis=0)
+                    sb = np.hstack([np.minimum(c, cn), np.maximum(c, cn)])  # segment j: c[j] -> c[j + 1]
+                    seg_lab = np.where(isA, lab, -1)  # the portion of each segment's start vertex
+                    both = np.concatenate([seg_lab, np.roll(seg_lab, -1)])  # ... and of its end vertex
+                    sbb = np.vstack([sb, sb])
+                    okl = both >= 0
+                    portions.append((sbb[okl], both[okl] + n_portions[0]))
+                    n_portions[0] += len(head)
             parts.append(shapely.Polygon(rings[0], rings[1:]))
+        pb = (np.vstack([q[0] for q in portions]) if portions else np.zeros((0, 4)),
+              np.concatenate([q[1] for q in portions]) if portions else np.zeros(0, np.int64), n_portions[0])
         if shapely.get_type_id(sub) == 3 and len(parts) == 1:
-            return parts[0]
-        return shapely.MultiPolygon(parts)
+            return parts[0], pb
+        return shapely.MultiPolygon(parts), pb
 
     X0, Y0, X1, Y1 = shapely.bounds(poly)
     G = CLIP_WINDOW_CELLS
@@ -494,9 +529,22 @@ def _windowed_intersection(poly: Any, bxs: NDArray[Any], bx: NDArray[np.float64]
         if not direct.all():
             try:
                 sub = shapely.intersection(poly, shapely.box(*W))
-                sub = sub if shapely.is_empty(sub) else rearranged(sub, W)
+                ra = (sub, (np.zeros((0, 4)), np.zeros(0, np.int64), 0)) if shapely.is_empty(sub) else rearranged(sub, W)
             except shapely.errors.GEOSException:  # pragma: no cover
-                sub = None
+                ra = None
+            sub = None if ra is None else ra[0]
+            if ra is not None and ra[1][2] > 1:
+                # a box near two portions: GEOS orders the region's segments near it by the region ring,
+                # the clipped region by its own rings (portions joined along the window's outline): whole
+                pb, pl, n_pl = ra[1]
+                e = 0.15 * np.minimum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])[:, None]
+                blo, bhi = b[:, :2] - e, b[:, 2:] + e
+                near = ~((pb[:, None, 0] > bhi[None, :, 0]) | (pb[:, None, 2] < blo[None, :, 0])
+                         | (pb[:, None, 1] > bhi[None, :, 1]) | (pb[:, None, 3] < blo[None, :, 1]))
+                si, bi = np.nonzero(near)
+                hitp = np.zeros((n_pl, len(b)), bool)
+                hitp[pl[si], bi] = True
+                direct |= hitp.sum(axis=0) > 1
         if sub is None:
             direct[:] = True
         if direct.any():
