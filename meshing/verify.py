@@ -184,7 +184,8 @@ def lattice_variation(
 
     ``values(points (n, 2), regions (n,)) -> (n, q)``: what d_max is measured on (default
     :func:`meshing.variation.variation_values` of the model's compositions; the zone passes its
-    deduplicating :class:`meshing.pointmemo.PointEvaluator`).
+    deduplicating :class:`meshing.pointmemo.PointEvaluator`; an object with an ``element_values`` method
+    is given the elements too, :meth:`meshing.pointmemo.PointEvaluator.element_values`, the same bits).
 
     d_max is the largest ``|a|^2 + |b|^2 - 2 a.b`` over pairs of an element's values (clipped at 0,
     square root), in blocks of :data:`LATTICE_CHUNK` elements (the values in calls of ``points_chunk``
