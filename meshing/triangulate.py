@@ -19,9 +19,10 @@ Steps (all vectorised with numpy / scipy / shapely):
    none below 26.57 degrees (a fan around the centre would need 4 + midpoints). With ``quads=True``
    the leaves without midpoints are returned as one quad each.
 3. Het-Bound leaves, deformed leaves and Homo leaves with extra side points: the region polygons (built from
-   ``disc.region_rings``) are clipped with the (possibly deformed) leaf polygon (``shapely.clip_by_rect``,
-   then ``shapely.intersection`` when deformed); each piece gathers the global points on its boundary and
-   is triangulated with ``shapely.constrained_delaunay_triangles`` (no Steiner points); the triangles get
+   ``disc.region_rings``) are clipped with the (possibly deformed) leaf polygon (``shapely.intersection``
+   with the leaf's box, then with its moved ring when deformed; a large region with many boxes window by
+   window, :func:`_windowed_intersection`, the same pieces bit for bit); each piece gathers the global
+   points on its boundary and is triangulated with ``shapely.constrained_delaunay_triangles`` (no Steiner points); the triangles get
    the piece's region. A template leaf whose side gets a crossing point of a cut neighbour's piece (the
    boundary grazes its corner or side, below the quadtree's resolution, and no grid point was snapped
    onto it: small ``snap``) is clipped too (``n_grazed_leaves``), until no template side gets one.
@@ -362,6 +363,197 @@ def _boxes_near(boxes: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray
     return out
 
 
+CLIP_WINDOWS = True
+"""Clip a large region polygon with many leaf boxes window by window (:func:`_windowed_intersection`): the
+same pieces bit for bit (measured on every example), half the time on the turbine blade's larger region.
+False: every box against the whole region (the reference of the tests)."""
+
+CLIP_WINDOW_MIN_VERTICES = 1000
+CLIP_WINDOW_MIN_BOXES = 256
+"""A region polygon with at least this many vertices, clipped with at least this many boxes, goes window by
+window (below, the windows' own overlays and checks cost about what they save: measured 899 vertices x 722
+boxes on the turbine blade, 19 -> 24 ms; 1389 x 1369: 59 -> 28 ms)."""
+
+CLIP_WINDOW_CELLS = 5
+"""The windows: the boxes grouped by the cell of a ``CLIP_WINDOW_CELLS`` x ``CLIP_WINDOW_CELLS`` grid over
+the region's bounds holding their centre; a window is its boxes' bounding box grown by their largest
+side. Measured (ms CPU, the whole region / grids of 4, 6, 8, 12, 16): turbine blade 1389 vertices x 1369
+boxes 59 / 37, 33, 35, 39, 47; fibre cell 2537 x 2641 108 / 51, 53, 56, 64, 83."""
+
+
+def _signed_area(c: NDArray[np.float64]) -> float:
+    """The signed area of the ring ``c`` ``(n, 2)`` (no closing point; > 0 counter-clockwise)."""
+    return 0.5 * float(np.sum(c[:, 0] * np.roll(c[:, 1], -1) - np.roll(c[:, 0], -1) * c[:, 1]))
+
+
+def _windowed_intersection(poly: Any, bxs: NDArray[Any], bx: NDArray[np.float64]) -> NDArray[Any]:
+    """``shapely.intersection(poly, bxs)`` (``bxs`` boxes, ``bx`` ``(k, 4)`` their bounds) for a region
+    polygon with many vertices, bit for bit: an overlay costs about 20 us plus 0.05 us per vertex of its
+    input, so the boxes are grouped into windows (:data:`CLIP_WINDOW_CELLS`) and each group is intersected
+    with the region clipped to its window (one overlay), rearranged so that GEOS sees what it sees in the
+    whole region near each box:
+
+    - every ring of the clipped region is oriented as the region's rings it comes from and starts at the
+      region ring's first vertex when it holds one (a ring's first vertex is a node of GEOS's overlay and
+      its result rings start from there), else at a vertex on the window's outline (outside every box);
+    - a region segment that the window cuts gets new end points: the boxes whose clip envelope (GEOS clips
+      an overlay's input to the other operand's envelope grown by 0.1 x its smaller side) such a segment's
+      bounding box meets are intersected with the whole region, as are the groups whose rearrangement is
+      ambiguous (two ring starts in one clipped ring, a ring from two region parts) and regions whose holes
+      are not oriented against their exterior;
+    - a box near two *portions* of the clipped region (runs of consecutive region vertices; GEOS orders the
+      segments near a box by the region's rings, the clipped region joins its portions along the window's
+      outline in another order) is intersected with the whole region.
+
+    Checked with the windows forced on every region and group (thresholds 3 vertices, 2 boxes, 4 cells):
+    the fuzz tests and the triangulation tests, 45k boxes, every piece bit for bit.
+    """
+    out = np.empty(len(bxs), dtype=object)
+    kind = shapely.get_type_id(poly)
+    if not CLIP_WINDOWS or kind not in (3, 6):
+        out[:] = shapely.intersection(poly, bxs)
+        return out
+    # the region's rings: first vertices, every vertex (sorted, with its part), each part's orientation
+    starts, keys, part_of, ring_of, vert_of, ext_sign, seg = [], [], [], [], [], [], []
+    for pi, p in enumerate(shapely.get_parts(poly)):
+        rs = [p.exterior, *p.interiors]
+        for j, rg in enumerate(rs):
+            c = shapely.get_coordinates(rg)
+            seg.append(np.hstack([c[:-1], c[1:]]))
+            c = np.ascontiguousarray(c[:-1])
+            s = np.sign(_signed_area(c))
+            if j == 0:
+                ext_sign.append(s)
+            elif s != -ext_sign[-1]:
+                out[:] = shapely.intersection(poly, bxs)
+                return out
+            starts.append(complex(c[0, 0], c[0, 1]))
+            keys.append(c.view(np.complex128).ravel())
+            part_of.append(np.full(len(c), pi))
+            ring_of.append(np.full(len(c), len(starts) - 1))
+            vert_of.append(np.arange(len(c)))
+    start_c = np.asarray(starts)
+    k_all = np.concatenate(keys)
+    o = np.argsort(k_all, kind="stable")
+    k_sorted, part_sorted = k_all[o], np.concatenate(part_of)[o]
+    ring_sorted, vert_sorted = np.concatenate(ring_of)[o], np.concatenate(vert_of)[o]
+    S = np.vstack(seg)
+    slo, shi = np.minimum(S[:, :2], S[:, 2:]), np.maximum(S[:, :2], S[:, 2:])
+
+    def rearranged(sub: Any, W: tuple[float, float, float, float]) -> tuple[Any, NDArray[np.float64]] | None:
+        """The clipped region ``sub`` rearranged, and the bounds ``(q, 4)`` of its *portions*: the runs of
+        consecutive region vertices in its rings (with the points next to them)."""
+        parts = []
+        portions: list[tuple[NDArray[np.float64], NDArray[np.int64]]] = []
+        n_portions = [0]
+        for p in shapely.get_parts(sub):
+            if shapely.get_type_id(p) != 3:
+                return None
+            rings = []
+            for j, ring in enumerate([p.exterior, *p.interiors]):
+                c = np.ascontiguousarray(shapely.get_coordinates(ring)[:-1])
+                cc = c.view(np.complex128).ravel()
+                pos = np.minimum(np.searchsorted(k_sorted, cc), len(k_sorted) - 1)
+                isA = k_sorted[pos] == cc
+                if isA.any():
+                    po = part_sorted[pos[isA]]
+                    if np.any(po != po[0]):
+                        return None
+                    want = ext_sign[po[0]] * (1.0 if j == 0 else -1.0)
+                    if np.sign(_signed_area(c)) != want:
+                        c, cc = c[::-1], cc[::-1]
+                hit = np.flatnonzero(np.isin(cc, start_c))
+                if len(hit) > 1:
+                    return None
+                if len(hit) == 1:
+                    k = int(hit[0])
+                else:
+                    onw = np.flatnonzero((c[:, 0] == W[0]) | (c[:, 0] == W[2]) | (c[:, 1] == W[1]) | (c[:, 1] == W[3]))
+                    if len(onw) == 0:
+                        return None
+                    k = int(onw[0])
+                c = np.roll(c, -k, axis=0)
+                rings.append(c)
+                cc = c.view(np.complex128).ravel()
+                pos = np.minimum(np.searchsorted(k_sorted, cc), len(k_sorted) - 1)
+                isA = k_sorted[pos] == cc
+                rg, vt = np.where(isA, ring_sorted[pos], -1), np.where(isA, vert_sorted[pos], -2)
+                # a new portion starts at every region vertex that does not follow its predecessor
+                nxt = np.r_[False, isA[1:] & isA[:-1] & (rg[1:] == rg[:-1]) & (vt[1:] == vt[:-1] + 1)]
+                head = np.flatnonzero(isA & ~nxt)
+                lab = np.cumsum(isA & ~nxt) - 1
+                # the segments of each portion (from the point before its first vertex to the point after
+                # its last one): their bounds, labelled by portion
+                if len(head):
+                    cn = np.roll(c, -1, axis=0)
+                    sb = np.hstack([np.minimum(c, cn), np.maximum(c, cn)])  # segment j: c[j] -> c[j + 1]
+                    seg_lab = np.where(isA, lab, -1)  # the portion of each segment's start vertex
+                    both = np.concatenate([seg_lab, np.roll(seg_lab, -1)])  # ... and of its end vertex
+                    sbb = np.vstack([sb, sb])
+                    okl = both >= 0
+                    portions.append((sbb[okl], both[okl] + n_portions[0]))
+                    n_portions[0] += len(head)
+            parts.append(shapely.Polygon(rings[0], rings[1:]))
+        pb = (np.vstack([q[0] for q in portions]) if portions else np.zeros((0, 4)),
+              np.concatenate([q[1] for q in portions]) if portions else np.zeros(0, np.int64), n_portions[0])
+        if shapely.get_type_id(sub) == 3 and len(parts) == 1:
+            return parts[0], pb
+        return shapely.MultiPolygon(parts), pb
+
+    X0, Y0, X1, Y1 = shapely.bounds(poly)
+    G = CLIP_WINDOW_CELLS
+    cx = np.clip(np.floor((0.5 * (bx[:, 0] + bx[:, 2]) - X0) / max(X1 - X0, 1e-300) * G), 0, G - 1).astype(np.int64)
+    cy = np.clip(np.floor((0.5 * (bx[:, 1] + bx[:, 3]) - Y0) / max(Y1 - Y0, 1e-300) * G), 0, G - 1).astype(np.int64)
+    key = cx * G + cy
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    g0 = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    g1 = np.r_[g0[1:], len(ks)]
+    for a0, a1 in zip(g0.tolist(), g1.tolist()):
+        sel = order[a0:a1]
+        b = bx[sel]
+        m = float(np.max(np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])))
+        W = (float(b[:, 0].min()) - m, float(b[:, 1].min()) - m, float(b[:, 2].max()) + m, float(b[:, 3].max()) + m)
+        # region segments that the window may cut (bounding box meets it, not strictly inside)
+        meet = ~((slo[:, 0] > W[2]) | (shi[:, 0] < W[0]) | (slo[:, 1] > W[3]) | (shi[:, 1] < W[1]))
+        inside = (slo[:, 0] > W[0]) & (shi[:, 0] < W[2]) & (slo[:, 1] > W[1]) & (shi[:, 1] < W[3])
+        cut = np.flatnonzero(meet & ~inside)
+        direct = np.zeros(len(sel), bool)
+        if len(cut):
+            e = 0.15 * np.minimum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])[:, None]
+            blo, bhi = b[:, :2] - e, b[:, 2:] + e
+            direct = ~((slo[cut, None, 0] > bhi[None, :, 0]) | (shi[cut, None, 0] < blo[None, :, 0])
+                       | (slo[cut, None, 1] > bhi[None, :, 1]) | (shi[cut, None, 1] < blo[None, :, 1]))
+            direct = direct.any(axis=0)
+        sub = None
+        if not direct.all():
+            try:
+                sub = shapely.intersection(poly, shapely.box(*W))
+                ra = (sub, (np.zeros((0, 4)), np.zeros(0, np.int64), 0)) if shapely.is_empty(sub) else rearranged(sub, W)
+            except shapely.errors.GEOSException:  # pragma: no cover
+                ra = None
+            sub = None if ra is None else ra[0]
+            if ra is not None and ra[1][2] > 1:
+                # a box near two portions: GEOS orders the region's segments near it by the region ring,
+                # the clipped region by its own rings (portions joined along the window's outline): whole
+                pb, pl, n_pl = ra[1]
+                e = 0.15 * np.minimum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1])[:, None]
+                blo, bhi = b[:, :2] - e, b[:, 2:] + e
+                near = ~((pb[:, None, 0] > bhi[None, :, 0]) | (pb[:, None, 2] < blo[None, :, 0])
+                         | (pb[:, None, 1] > bhi[None, :, 1]) | (pb[:, None, 3] < blo[None, :, 1]))
+                si, bi = np.nonzero(near)
+                hitp = np.zeros((n_pl, len(b)), bool)
+                hitp[pl[si], bi] = True
+                direct |= hitp.sum(axis=0) > 1
+        if sub is None:
+            direct[:] = True
+        if direct.any():
+            out[sel[direct]] = shapely.intersection(poly, bxs[sel[direct]])
+        if not direct.all():
+            out[sel[~direct]] = shapely.intersection(sub, bxs[sel[~direct]])
+    return out
+
+
 def _gather(flat: NDArray[np.int64], off: NDArray[np.int64], sel: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Concatenate the rings ``sel`` of (flat, off). Returns flat ids and new offsets."""
     lens = np.diff(off)[sel]
@@ -422,9 +614,23 @@ def _decimate_curves(
             v = p[i + 1:k] - a
             return bool((np.abs(v[:, 0] * d[1] - v[:, 1] * d[0]) / L).max() <= 0.75 * ctol)
 
+        # a necessary condition of ok(i, i + 2), for every i at once (with a margin over the rounding of
+        # the scalar test): where it fails, the search from i stops at i + 1 without calling ok (most
+        # points of a polyline that the discretisation already made as coarse as the local leaf side)
+        d2 = p[2:] - p[:-2]
+        L2 = np.hypot(d2[:, 0], d2[:, 1])
+        v2 = p[1:-1] - p[:-2]
+        dev2 = np.abs(v2[:, 0] * d2[:, 1] - v2[:, 1] * d2[:, 0]) / np.maximum(L2, 1e-300)
+        h3 = np.minimum(np.minimum(h[:-2], h[1:-1]), h[2:])
+        may2 = np.zeros(n, bool)
+        may2[:-2] = (L2 > 0.0) & (L2 <= h3 * (1.0 + 1e-9)) & (dev2 <= 0.75 * ctol * (1.0 + 1e-9))
         keep = [0]
         i = 0
         while i < n - 1:
+            if not may2[i]:  # ok(i, i + 2) is False (or i + 2 is past the end): the next point is kept
+                keep.append(i + 1)
+                i += 1
+                continue
             # exponential then binary search for the farthest acceptable end point
             lo, step = i + 1, 1
             while lo + step < n and ok(i, lo + step):
@@ -441,10 +647,12 @@ def _decimate_curves(
             i = lo
         keep_a = np.asarray(keep, dtype=np.int64)
         # verify the new chords against the true curve; restore the points of the bad ones
-        a, b = p[keep_a[:-1]], p[keep_a[1:]]
+        # (only the chords that skip points: the others are the discretisation's own)
+        skip = np.flatnonzero(np.diff(keep_a) > 1)
+        a, b = p[keep_a[skip]], p[keep_a[skip + 1]]
         mid = 0.5 * (a + b)
-        err = np.hypot(*(model.project(mid, np.full(len(mid), ci, dtype=np.int64)) - mid).T)
-        bad = np.flatnonzero((err > ctol) & (np.diff(keep_a) > 1))
+        err = np.hypot(*(model.project(mid, np.full(len(mid), ci, dtype=np.int64)) - mid).T) if len(skip) else np.zeros(0)
+        bad = skip[err > ctol]
         mask = np.zeros(n, bool)
         mask[keep_a] = True
         for bi in bad:
@@ -1298,7 +1506,10 @@ def triangulate(
                 sel, bxs = sel[meet], bxs[meet]
                 if len(sel) == 0:
                     continue
-            g = shapely.intersection(region_polys[r], bxs)
+            if len(sel) >= CLIP_WINDOW_MIN_BOXES and shapely.get_num_coordinates(region_polys[r]) >= CLIP_WINDOW_MIN_VERTICES:
+                g = _windowed_intersection(region_polys[r], bxs, bx[sel])
+            else:
+                g = shapely.intersection(region_polys[r], bxs)
             dsel = deformed[sel]
             if dsel.any():
                 dpos = np.cumsum(deformed) - 1  # index into def_polys

@@ -184,7 +184,8 @@ def lattice_variation(
 
     ``values(points (n, 2), regions (n,)) -> (n, q)``: what d_max is measured on (default
     :func:`meshing.variation.variation_values` of the model's compositions; the zone passes its
-    deduplicating :class:`meshing.pointmemo.PointEvaluator`).
+    deduplicating :class:`meshing.pointmemo.PointEvaluator`; an object with an ``element_values`` method
+    is given the elements too, :meth:`meshing.pointmemo.PointEvaluator.element_values`, the same bits).
 
     d_max is the largest ``|a|^2 + |b|^2 - 2 a.b`` over pairs of an element's values (clipped at 0,
     square root), in blocks of :data:`LATTICE_CHUNK` elements (the values in calls of ``points_chunk``
@@ -210,7 +211,11 @@ def lattice_variation(
     for b0 in range(0, m, step):
         b1 = min(b0 + step, m)
         pts = weighted_points(W, P[E[b0:b1]])
-        comp = values(pts.reshape(-1, 2), np.repeat(reg[b0:b1], p)).reshape(b1 - b0, p, -1)
+        by_elements = getattr(values, "element_values", None)  # PointEvaluator: the same bits, faster
+        if by_elements is not None:
+            comp = by_elements(pts, E[b0:b1], reg[b0:b1], W)
+        else:
+            comp = values(pts.reshape(-1, 2), np.repeat(reg[b0:b1], p)).reshape(b1 - b0, p, -1)
         todo = np.arange(b1 - b0)
         if bnd2 is not None:
             # the ranges over the p values, reduced along contiguous rows (3x faster than along axis 1)
