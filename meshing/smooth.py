@@ -242,8 +242,8 @@ class _SampleCache:
                 base = Cc[ids]
             todo.append((need, base if need is not None else None))
         allp = np.concatenate(pts_l) if pts_l else np.zeros((0, 2))
-        vals = self._eval(allp, np.concatenate(reg_l)) if len(allp) else np.zeros((0, 1))
-        vals = vals.reshape(len(allp), -1)
+        # every point cached (no corner changed): nothing to evaluate, and no (0, -1) reshape
+        vals = self._eval(allp, np.concatenate(reg_l)).reshape(len(allp), -1) if len(allp) else np.zeros((0, 1))
         lo = 0
         for (kind, ids, X, reg), (need, base), pl in zip(reqs, todo, pts_l):
             p = (_BARY if kind == 0 else _BIL).shape[0]
