@@ -137,6 +137,64 @@ def _cand_sq(points: NDArray[np.float64], seg: "_SegmentTable", cand: NDArray[np
     return dx.min(axis=1)
 
 
+_ROW_ELEMENTS = 1 << 15  # (point, candidate) pairs per block of :func:`_rows_sq` (temporaries in cache)
+
+
+def _rows_sq(
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    seg: "_SegmentTable",
+    cand: NDArray[np.int64],
+    width: int,
+    row: NDArray[np.int64],
+) -> NDArray[np.float64]:
+    """:func:`_cand_sq` for points ``(px, py)`` ``(n,)`` whose candidates are the rows ``row`` ``(n,)`` of
+    the padded candidate table ``cand`` ``(rows x width,)`` (row-major, flat): the same operations on
+    the same floats (the same bits), on flat contiguous blocks of about ``_ROW_ELEMENTS`` pairs
+    (broadcasting a point against its few candidates runs numpy's inner loops ``width`` long; large
+    temporaries leave the cache)."""
+    n = len(row)
+    out = np.empty(n)
+    step = max(1, _ROW_ELEMENTS // width)
+    cols = np.arange(width, dtype=np.int64)
+    gax, gay, gex, gey, ginv = seg.ax, seg.ay, seg.ex, seg.ey, seg.inv_ll  # small: stay in the cache
+    for s in range(0, n, step):
+        r = row[s : s + step]
+        m = len(r)
+        fi = cand.take((r[:, None] * width + cols).reshape(-1))
+        dx = np.repeat(px[s : s + m], width)
+        dx -= gax.take(fi)
+        dy = np.repeat(py[s : s + m], width)
+        dy -= gay.take(fi)
+        ex = gex.take(fi)
+        ey = gey.take(fi)
+        t = dx * ex
+        tmp = dy * ey
+        t += tmp
+        t *= ginv.take(fi)
+        np.clip(t, 0.0, 1.0, out=t)
+        np.multiply(t, ex, out=tmp)
+        dx -= tmp
+        np.multiply(t, ey, out=tmp)
+        dy -= tmp
+        dx *= dx
+        dy *= dy
+        dx += dy
+        d = dx.reshape(m, width)
+        w = width
+        while w > 3 and w % 2 == 0:  # the minimum of the same floats, in halves, then by columns
+            w //= 2
+            d = np.minimum(d[:, :w], d[:, w:])
+        o = out[s : s + m]
+        if w == 1:
+            o[:] = d[:, 0]
+            continue
+        np.minimum(d[:, 0], d[:, 1], out=o)
+        for i in range(2, w):
+            np.minimum(o, d[:, i], out=o)
+    return out
+
+
 class _SegmentTable:
     """Segments as separate coordinate arrays ``(m,)``: start (ax, ay), direction (ex, ey), 1/length^2
     (0 for a zero-length segment)."""
@@ -462,14 +520,22 @@ class _CellGrid:
                 self._build(dense)
                 slot = np.where(valid, self.table[cell], -2)
         out = np.empty(len(p))
-        cls = slot & 15
+        # the points by class (15: the tree path; _GRID_WIDTHS has fewer than 15 classes), each class's
+        # in increasing order: one stable (radix) sort instead of a mask per class
+        key = np.where(slot >= 0, slot & 15, 15).astype(np.uint8)
+        order = np.argsort(key, kind="stable")
+        bounds = np.cumsum(np.bincount(key, minlength=16))
         row = slot >> 4
-        good = slot >= 0
+        px, py = p[:, 0], p[:, 1]
+        lo = 0
         for j, width in enumerate(_GRID_WIDTHS):
-            sel = np.flatnonzero(good & (cls == j))
-            if len(sel):
-                out[sel] = _cand_sq(p[sel], ix.seg, self._cand[j][row[sel]])
-        rest = np.flatnonzero(~good)
+            hi = int(bounds[j])
+            if hi > lo:
+                sel = order[lo:hi]
+                cand = self._cand[j].reshape(-1)
+                out[sel] = _rows_sq(px[sel], py[sel], ix.seg, cand, width, row[sel].astype(np.int64))
+            lo = hi
+        rest = order[int(bounds[14]) :]
         if len(rest):
             out[rest] = ix._tree_sq(p[rest])
         return out

@@ -448,3 +448,30 @@ def test_grid_cells_are_built_on_their_second_point() -> None:
     one_shot = polyline_distances(q, src.paths)
     np.testing.assert_array_equal(one_shot, _brute(q, idx))
     assert _PolylineIndex(src.paths, grid=False)._grid is None
+
+
+@pytest.mark.parametrize("block", [1, 7, 64, 1 << 15])
+def test_rows_kernel_equals_cand_sq_bit_for_bit(monkeypatch, block: int) -> None:
+    """``_rows_sq`` (flat blocks, minimum in halves then by columns) gives the bits of ``_cand_sq`` on
+    the same candidate rows, for every width (odd, even, powers of two, one), blocks that split the
+    points anywhere, repeated and unsorted rows, zero-length segments and no points at all."""
+    monkeypatch.setattr(_fs, "_ROW_ELEMENTS", block)
+    rng = np.random.default_rng(11)
+    src = Source(_s_curve(), [1.0, 0.0])
+    paths = [src.paths[0], np.array([[0.5, 0.25]]), np.array([[2.0, 2.0], [2.0, 2.0], [2.5, 1.0]])]
+    idx = _PolylineIndex(paths)
+    m = len(idx.A)
+    zero = np.flatnonzero(idx.seg.inv_ll == 0.0)
+    assert len(zero) >= 2
+    near = paths[0][::7]
+    pts = np.concatenate([rng.uniform(-1.0, 5.0, (300, 2)), near + rng.normal(0.0, 1e-6, near.shape)])
+    for width in (1, 2, 3, 4, 5, 6, 8, 12, 16, 24, 32, 33):
+        rows = int(rng.integers(1, 40))
+        cand = rng.integers(0, m, (rows, width))
+        cand[0, :] = zero[np.arange(width) % len(zero)]  # the zero-length segments
+        row = rng.integers(0, rows, len(pts))
+        want = _cand_sq(pts, idx.seg, cand[row])
+        got = _fs._rows_sq(pts[:, 0].copy(), pts[:, 1].copy(), idx.seg, cand.reshape(-1), width, row)
+        assert got.tobytes() == want.tobytes(), width
+        empty = _fs._rows_sq(pts[:0, 0], pts[:0, 1], idx.seg, cand.reshape(-1), width, row[:0])
+        assert empty.shape == (0,)
