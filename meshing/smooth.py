@@ -46,11 +46,30 @@ _ANGLE_KEEP = float(np.radians(30.0))
 
 def independent_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray[np.int64]:
     """Colour ``n`` nodes so that no edge ``(e, 2)`` joins two nodes of one colour. Returns ``(n,)``
-    colour per node (deterministic: Luby rounds with a fixed-seed random priority)."""
+    colour per node (deterministic: Luby rounds with a fixed-seed random priority, a new colour each)."""
+    return _priority_rounds(n, edges, seed, smallest_free=False)
+
+
+def greedy_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray[np.int64]:
+    """Colour ``n`` nodes so that no edge ``(e, 2)`` joins two nodes of one colour, with few colours:
+    Jones-Plassmann rounds (the nodes whose fixed-seed random priority beats every uncoloured neighbour's)
+    where each picked node takes the smallest colour none of its coloured neighbours has (at most the
+    largest degree + 1 colours; :func:`independent_sets` gives every round a new colour). Returns
+    ``(n,)`` colour per node (deterministic)."""
+    return _priority_rounds(n, edges, seed, smallest_free=True)
+
+
+def _priority_rounds(n: int, edges: NDArray[np.int64], seed: int, smallest_free: bool) -> NDArray[np.int64]:
+    """The rounds of :func:`independent_sets` (``smallest_free`` False: round k's nodes get colour k)
+    and :func:`greedy_sets` (True: each picked node the smallest colour its coloured neighbours lack;
+    the former's colouring when a degree is too high for the int64 masks)."""
     prio = np.random.default_rng(seed).permutation(n).astype(np.int64)
     colour = np.full(n, -1, dtype=np.int64)
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     a, b = edges[:, 0], edges[:, 1]
+    if smallest_free and n and len(edges) and int(np.bincount(edges.ravel(), minlength=n).max()) >= 62:
+        smallest_free = False  # the neighbours' colours would not fit one int64 mask
+    used = np.zeros(n, dtype=np.int64)  # bit c: a coloured neighbour has colour c
     c = 0
     while (colour < 0).any():
         free = colour < 0
@@ -61,33 +80,10 @@ def independent_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray
         np.maximum.at(best, a, prio[b])
         np.maximum.at(best, b, prio[a])
         pick = free & (prio > best)
-        colour[pick] = c
-        c += 1
-    return colour
-
-
-def greedy_sets(n: int, edges: NDArray[np.int64], seed: int = 0) -> NDArray[np.int64]:
-    """Colour ``n`` nodes so that no edge ``(e, 2)`` joins two nodes of one colour, with few colours:
-    Jones-Plassmann rounds (the nodes whose fixed-seed random priority beats every uncoloured neighbour's)
-    where each picked node takes the smallest colour none of its coloured neighbours has (at most the
-    largest degree + 1 colours; :func:`independent_sets` gives every round a new colour). Returns
-    ``(n,)`` colour per node (deterministic)."""
-    prio = np.random.default_rng(seed).permutation(n).astype(np.int64)
-    colour = np.full(n, -1, dtype=np.int64)
-    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    a, b = edges[:, 0], edges[:, 1]
-    deg = np.bincount(edges.ravel(), minlength=n) if len(edges) else np.zeros(n, np.int64)
-    if n and int(deg.max()) >= 62:  # the neighbours' colours would not fit one int64 mask
-        return independent_sets(n, edges, seed)
-    used = np.zeros(n, dtype=np.int64)  # bit c: a coloured neighbour has colour c
-    while (colour < 0).any():
-        free = colour < 0
-        both = free[a] & free[b]
-        a, b = a[both], b[both]
-        best = np.full(n, -1, dtype=np.int64)
-        np.maximum.at(best, a, prio[b])
-        np.maximum.at(best, b, prio[a])
-        pick = free & (prio > best)
+        if not smallest_free:
+            colour[pick] = c
+            c += 1
+            continue
         u = used[pick]
         low = ~u & (u + 1)  # the lowest clear bit
         colour[pick] = np.log2(low.astype(np.float64)).astype(np.int64)
