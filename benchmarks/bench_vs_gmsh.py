@@ -245,24 +245,33 @@ def hetcad_mesh(model: Any, resolution: int, alpha: float, **opts: Any) -> Any:
     return mesh_model(model, resolution, alpha, **opts).mesh
 
 
-REPEATS = 3
-"""Each mesher's measured run is the best of this many (one when a run takes over REPEAT_LIMIT s)."""
+REPEATS = 5
+"""Each mesher's measured run is the best of this many (one when a run takes over REPEAT_LIMIT s); 3
+before session 7, when two runs of the benchmark differed by up to 40 % on rows of tens of ms."""
 REPEAT_LIMIT = 5.0
 
 
 def best_of(fn: Any, repeats: int = REPEATS) -> tuple[Any, float, float | None]:
     """``(result, best wall seconds of up to ``repeats`` runs, RSS delta of the first run)``: the first
     run is measured with :func:`benchmarks.common.measure`; the others only for their time, and are
-    skipped when the first took over ``REPEAT_LIMIT`` s."""
-    with measure() as m:
+    skipped when the first took over ``REPEAT_LIMIT`` s.
+
+    Every run, of every mesher, happens with Python's cyclic collector paused
+    (:func:`hetcad.pipeline.collector_paused`, which ``mesh_model`` applies to itself): a full
+    collection of the ~370k objects left by the imports (0.12-0.16 s) then lands in no mesher's time,
+    Gmsh's included."""
+    from hetcad.pipeline import collector_paused
+
+    with collector_paused(), measure() as m:
         out = fn()
     best = m.seconds
     for _ in range(repeats - 1):
         if m.seconds > REPEAT_LIMIT:
             break
-        t = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t)
+        with collector_paused():
+            t = time.perf_counter()
+            fn()
+            best = min(best, time.perf_counter() - t)
     return out, best, m.rss_delta_mib
 
 
@@ -523,7 +532,9 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
         "larger, a second hetcad row uses it as the chord tolerance (the same guarantee and the same "
         "geometric error). "
         "Times are wall seconds, the best of " + str(REPEATS) + " runs (one run when it takes over "
-        + f"{REPEAT_LIMIT:g} s); 'mesh' = model -> Mesh with compositions (Gmsh: size field + "
+        + f"{REPEAT_LIMIT:g} s), every run of every mesher with Python's cyclic collector paused "
+        "(hetcad.pipeline.collector_paused: a full collection of the imports' ~370k objects lands in no "
+        "one's time); 'mesh' = model -> Mesh with compositions (Gmsh: size field + "
         "one Gmsh run at the tuned value + conversion), 'mesh+deck' adds writing the CalculiX .inp. "
         "'RSS delta' = process peak RSS during the mesh call minus RSS before it (peak reset through "
         "/proc/self/clear_refs; includes C/C++ memory of OCCT and Gmsh; all meshers run in one process, "

@@ -138,24 +138,27 @@ def resolve_variation(model: Any, variation: Any) -> VariationMetric | None:
 
 
 @contextlib.contextmanager
-def long_lived_heap_frozen() -> Any:
-    """Keep the cyclic garbage collector off the objects that exist when meshing starts.
+def collector_paused() -> Any:
+    """Keep Python's cyclic garbage collector from running while meshing.
 
     Importing build123d / OCP leaves ~370k tracked Python objects; every full collection traverses them
     all (0.12-0.16 s on this project's machine), and a mesh of some 10^4 elements allocates enough to
     trigger one or more: ~0.1 s of the turbine blade's 0.8 s (measured by process time, 5 interleaved
-    runs each). ``gc.freeze()`` moves those objects to the permanent generation for the duration (the
-    collector still runs on everything meshing creates) and ``gc.unfreeze()`` hands them back. Nothing is
-    frozen when the process had frozen objects already (its own ``gc.freeze()``: unfreezing would undo it)
-    or when the collector is off."""
-    if not gc.isenabled() or gc.get_freeze_count() > 0:
+    runs each). Meshing makes almost no reference cycles (numpy arrays and plain containers, freed by
+    reference counting), so nothing piles up meanwhile; the collector runs again afterwards. Left alone
+    when the collector is already off (the caller's choice, or an enclosing ``collector_paused``).
+
+    (``gc.freeze()`` would keep the collector on for the new objects, but telling whether the caller had
+    frozen objects of its own takes ``gc.get_freeze_count()``, which walks the frozen list: ~18 ms a
+    call with the imports frozen, measured.)"""
+    if not gc.isenabled():
         yield
         return
-    gc.freeze()
+    gc.disable()
     try:
         yield
     finally:
-        gc.unfreeze()
+        gc.enable()
 
 
 def mesh_model(
@@ -222,7 +225,7 @@ def mesh_model(
                    chord_tolerance=chord_tolerance, refine_contact=refine_contact, min_angle=min_angle,
                    triangulation=triangulation, variation=None if metric is None else metric.name)
     model = with_variation(model, metric)
-    with long_lived_heap_frozen():
+    with collector_paused():
         return _mesh_model(model, resolution, alpha, options=options, metric=metric, max_level=max_level,
                            element=element, smooth=smooth, certified=certified,
                            balance_corners=balance_corners, chord_tolerance=chord_tolerance,

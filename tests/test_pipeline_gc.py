@@ -1,5 +1,6 @@
-"""hetcad.pipeline.long_lived_heap_frozen: the collector skips the pre-existing heap while meshing, and
-the process's own gc state is what it was afterwards."""
+"""hetcad.pipeline.collector_paused: Python's cyclic collector does not run while meshing (a full
+collection walks the ~370k objects the imports leave), and the process's own gc state is what it was
+afterwards."""
 
 from __future__ import annotations
 
@@ -7,61 +8,59 @@ import gc
 
 import pytest
 
-from hetcad.pipeline import long_lived_heap_frozen
+from hetcad.pipeline import collector_paused
 
 
 @pytest.fixture(autouse=True)
-def _clean_gc_state():
+def _gc_restored():
     was = gc.isenabled()
-    gc.unfreeze()
     gc.enable()
     yield
-    gc.unfreeze()
     (gc.enable if was else gc.disable)()
 
 
-def test_frozen_inside_and_handed_back():
-    kept = [object() for _ in range(10)]
-    assert gc.get_freeze_count() == 0
-    with long_lived_heap_frozen():
-        assert gc.get_freeze_count() >= len(kept)
-        # objects made inside stay collectable
-        fresh = []
-        fresh.append(fresh)
-        assert gc.is_tracked(fresh)
-    assert gc.get_freeze_count() == 0
+def test_paused_inside_and_back_on_after():
+    assert gc.isenabled()
+    with collector_paused():
+        assert not gc.isenabled()
+        with collector_paused():  # nested: the outer one owns the pause
+            assert not gc.isenabled()
+        assert not gc.isenabled()
+    assert gc.isenabled()
 
 
-def test_unfrozen_after_an_exception():
+def test_back_on_after_an_exception():
     with pytest.raises(RuntimeError):
-        with long_lived_heap_frozen():
-            assert gc.get_freeze_count() > 0
+        with collector_paused():
             raise RuntimeError("boom")
-    assert gc.get_freeze_count() == 0
+    assert gc.isenabled()
 
 
-def test_a_process_freeze_is_left_alone():
-    gc.freeze()
-    n = gc.get_freeze_count()
-    assert n > 0
-    with long_lived_heap_frozen():
-        assert gc.get_freeze_count() == n
-    assert gc.get_freeze_count() == n  # not unfrozen by us
-
-
-def test_collector_off_is_left_alone():
+def test_a_collector_switched_off_by_the_caller_stays_off():
     gc.disable()
-    with long_lived_heap_frozen():
-        assert gc.get_freeze_count() == 0
+    with collector_paused():
+        assert not gc.isenabled()
     assert not gc.isenabled()
-    assert gc.get_freeze_count() == 0
 
 
-def test_mesh_model_leaves_no_frozen_objects():
+def test_frozen_objects_of_the_caller_are_left_frozen():
+    gc.freeze()
+    try:
+        n = gc.get_freeze_count()
+        with collector_paused():
+            pass
+        assert gc.get_freeze_count() == n
+    finally:
+        gc.unfreeze()
+
+
+def test_mesh_model_pauses_the_collector_and_switches_it_back_on():
     from exload import example
     from hetcad.pipeline import mesh_model
 
-    r = mesh_model(example("paper_h2", "gc").model, 3, 0.3)
+    seen = []
+    model = example("paper_h2", "gc").model
+    r = mesh_model(model, 3, 0.3, progress=lambda stage, done, total: seen.append(gc.isenabled()))
     assert r.mesh.n_elements > 0
-    assert gc.get_freeze_count() == 0
+    assert seen and not any(seen)  # off during the stages
     assert gc.isenabled()
