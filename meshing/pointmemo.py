@@ -72,14 +72,27 @@ def unique_rows(rows: NDArray) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     b = _bits(rows)
     _, inv = np.unique(row_hashes(rows), return_inverse=True)
     inv = inv.ravel()
-    rep = np.empty(int(inv.max()) + 1, np.int64)
-    rep[inv[::-1]] = np.arange(n - 1, -1, -1)  # the first occurrence wins (the last write)
+    return _first_occurrences(inv, int(inv.max()) + 1, b)  # hash collisions (practically never) split
+
+
+def _first_occurrences(inv: NDArray[np.int64], n_keys: int, bits: NDArray[np.uint64],
+                       ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """``(first, inverse)`` of rows grouped by the candidate keys ``inv`` ``(N,)`` in ``[0, n_keys)``:
+    the first row of each key represents it, and a row whose ``bits`` ``(N, w)`` differ from its
+    representative's becomes an entry of its own (the grouping is then only a candidate: a hash
+    collision, a lattice point not shared after all)."""
+    N = len(inv)
+    rep = np.empty(n_keys, np.int64)
+    rep[inv[::-1]] = np.arange(N - 1, -1, -1)  # the first occurrence wins (the last write)
     rep_of = rep[inv]
-    bad = np.flatnonzero(np.any(b[rep_of] != b, axis=1))
-    if len(bad):  # hash collisions (practically never): those rows become their own entries
+    neq = bits[rep_of, 0] != bits[:, 0]
+    for j in range(1, bits.shape[1]):
+        neq |= bits[rep_of, j] != bits[:, j]
+    bad = np.flatnonzero(neq)
+    if len(bad):
         rep_of = rep_of.copy()
         rep_of[bad] = bad
-    is_first = np.zeros(n, bool)
+    is_first = np.zeros(N, bool)
     is_first[rep_of] = True
     rank = np.cumsum(is_first) - 1
     return np.flatnonzero(is_first), rank[rep_of]
@@ -146,21 +159,9 @@ def lattice_unique(
     if len(orows):
         idx[orows] = n + np.arange(m * len(orows), dtype=np.int64).reshape(m, len(orows)).T
         n += m * len(orows)
-    inv = idx.T.ravel()
-    N = len(inv)
-    rep = np.full(n, -1, np.int64)
-    rep[inv[::-1]] = np.arange(N - 1, -1, -1)  # the first occurrence wins (the last write)
-    rep_of = rep[inv]
+    # points not bit-identical after all become their own entries
     b = np.ascontiguousarray(pts, dtype=np.float64).reshape(-1, 2).view(np.uint64)
-    bx, by = b[:, 0], b[:, 1]
-    bad = np.flatnonzero((bx[rep_of] != bx) | (by[rep_of] != by))
-    if len(bad):  # not bit-identical after all: those points become their own entries
-        rep_of = rep_of.copy()
-        rep_of[bad] = bad
-    is_first = np.zeros(N, bool)
-    is_first[rep_of] = True
-    rank = np.cumsum(is_first) - 1
-    return np.flatnonzero(is_first), rank[rep_of]
+    return _first_occurrences(idx.T.ravel(), n, b)
 
 
 class RowMemo:
