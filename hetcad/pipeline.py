@@ -185,9 +185,10 @@ def mesh_model(
     model : a heterogeneous object (``features.HetObject`` or any :class:`MeshableModel`)
     resolution : quadtree resolution (1..16): material boundaries are refined to this level
     alpha : material composition variation threshold (> 0): no element varies by more
-    max_level : depth limit for refinement by alpha past the resolution (default resolution + 4); with
-        ``triangulation="delaunay"`` the elements in leaves it left above alpha are refined by alpha
-        further, down to two levels past it (``meshing.delaunay.DELAUNAY_PAST_DEPTH``)
+    max_level : depth limit for refinement by alpha past the resolution (default resolution + 4); the
+        elements in leaves it left above alpha are refined by alpha further, down to two levels past it
+        (``meshing.delaunay.DELAUNAY_PAST_DEPTH``; with the templates those leaves join the quality
+        Delaunay zone, ``meshing.triangulate.ZONE_PAST_DEPTH``)
     element : ``"triangle"`` (3-node), ``"triangle6"`` (6-node, mid-side nodes on the true curves) or
         ``"quad"`` (quad-dominant: Homo quadrants without hanging nodes as one 4-node quad)
     smooth : relocate vertices to improve quality (refusing moves that break alpha)

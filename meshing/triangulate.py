@@ -38,8 +38,10 @@ Steps (all vectorised with numpy / scipy / shapely):
    the zone run is repeated). Split boundary chords stay
    within the chord tolerance (a point on a chord), and the smoothing slides them onto the true curve.
    Because elements may now span leaves, refinement passes (Triangle's ``r``) bound every element's area
-   by ``ZONE_AREA`` x the square of its leaf side and its composition variation (28-point lattice) by alpha (or by
-   the leaf's own d_max where the depth limit left it above alpha). When the result does not tile the
+   by ``ZONE_AREA`` x the square of its leaf side and its composition variation (28-point lattice) by alpha.
+   Template leaves that the depth limit left above alpha join the zone too (``ZONE_PAST_DEPTH``): their
+   elements are refined by alpha down to two levels past the limit, and only an element at that floor
+   keeps the leaf's own d_max as its bound. When the result does not tile the
    pieces or an element falls outside its region (crossing chords at a tangency), the per-leaf
    re-triangulation is used instead: every leaf with a CDT triangle below ``min_angle`` becomes one PSLG
    (``YY``: no Steiner points on its sides, so the neighbours conform). Licence: Triangle is free for
@@ -163,6 +165,13 @@ ZONE_FIXUP_QUALITY = True
 their ring; True: those whose CDT has an angle below the zone's bound are re-triangulated one by one with
 Triangle (quality bound, no Steiner points on their sides, ``_refine_pieces``: the zone and the templates
 around conform). False: plain CDT (turbine blade (4, 0.5) with one round: smallest angle 18.97 deg)."""
+
+ZONE_PAST_DEPTH = True
+"""Template leaves that the depth limit (``max_level``) left above alpha join the zone (with the ring of
+template leaves around them), and the zone refines their elements by alpha further, down to the area floor of
+:data:`meshing.delaunay.DELAUNAY_PAST_DEPTH`, as ``triangulation="delaunay"`` does: a template cannot split
+below its leaf, a zone element can. ``False``: those leaves keep their templates and their own d_max as
+the bound (the mesh then exceeds alpha there; the report counts the elements)."""
 
 ZONE_MAX_ANGLE = 26.5
 """The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
@@ -1072,6 +1081,13 @@ def _refine_zone(
     sides = tree.sides()
     pst = shapely.STRtree(polys)
     alpha = float(tree.alpha)
+    above = np.asarray(tree.above_alpha, bool)
+    # elements in leaves left above alpha are refined by alpha down to this area (ZONE_PAST_DEPTH)
+    past = ZONE_PAST_DEPTH and bool(above[np.unique(pleaf)].any()) if len(pleaf) else False
+    from meshing.delaunay import (DELAUNAY_GENTLE_PASSES, DELAUNAY_PAST_DEPTH, DELAUNAY_SHRINK,
+                                  DELAUNAY_TARGET)
+
+    floor_area = 0.5 * (tree.finest_size / 2.0**DELAUNAY_PAST_DEPTH) ** 2
     counts = _Passes()
     n_var_evaluated = n_var_cached = 0
     loc_memo = RowMemo(7) if var_cache is not None else None  # element -> (leaf, in a piece of its region)
@@ -1108,7 +1124,8 @@ def _refine_zone(
             return None
         if counts.done >= max_passes:
             break
-        s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area)
+        s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area,
+                                          above if past else None)
         bad_fid = np.zeros(len(tt), bool)
         fid_shrink = np.ones(len(tt))
         if len(span) and alpha > 0:
@@ -1126,13 +1143,25 @@ def _refine_zone(
                     var_cache.add(ekeys[todo], var[todo])
                 n_var_evaluated += len(todo)
             lf = leaf[span]
-            # a leaf the depth limit left above alpha cannot do better: its own d_max is the bound there
-            thr = np.where(tree.above_alpha[lf], np.maximum(alpha, tree.dmax[lf]), alpha)
+            # in a leaf the depth limit left above alpha, an element cannot do better than the leaf's own
+            # d_max once it is at the area floor (ZONE_PAST_DEPTH; without it: at once)
+            stop = above[lf] & (ar[span] <= floor_area) if past else above[lf]
+            thr = np.where(stop, np.maximum(alpha, tree.dmax[lf]), alpha)
             bad = var > thr
             bad_fid[span[bad]] = True
             # variation grows about linearly with the element's size: ask for the area that would bring it
             # to 0.8 of the bound (at most half, at least a twentieth of the present area)
             fid_shrink[span[bad]] = np.clip((0.8 * thr[bad] / var[bad]) ** 2, 0.05, 0.5)
+            if past:
+                pb = bad & above[lf]
+                if pb.any():
+                    # delaunay mode's requests there (gentle first), not below the floor
+                    if counts.done < DELAUNAY_GENTLE_PASSES:
+                        f_, lo_, hi_ = DELAUNAY_TARGET, DELAUNAY_SHRINK[0], DELAUNAY_SHRINK[1]
+                    else:
+                        f_, lo_, hi_ = 0.8, 0.05, 0.5
+                    fs = np.clip((f_ * thr[pb] / var[pb]) ** 2, lo_, hi_)
+                    fid_shrink[span[pb]] = np.maximum(fs, np.minimum(floor_area / ar[span[pb]], hi_))
         if not (too_big.any() or bad_fid.any()):
             break
         res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "zone", counts)
@@ -1625,7 +1654,11 @@ def triangulate(
         return shapely.Polygon(Pt.xy[leaf_ids[leaf_off[leaf]:leaf_off[leaf + 1]]])
 
     zone_info: dict[str, Any] = {}
-    if min_angle > 0 and (len(cdt_tri) or (all_zone and zone)):
+    # template leaves the depth limit left above alpha (ZONE_PAST_DEPTH): the zone refines them further
+    past_tpl = template & np.asarray(tree.above_alpha, bool) if (ZONE_PAST_DEPTH and not all_zone) else None
+    if past_tpl is not None and not past_tpl.any():
+        past_tpl = None
+    if min_angle > 0 and (len(cdt_tri) or (all_zone and zone) or (zone and past_tpl is not None)):
         zres = None
         if zone:
             # the zone grows by a ring of template leaves (every template leaf touching a cut leaf), and by
@@ -1648,6 +1681,8 @@ def triangulate(
                 zb = boxes[zl]
                 _, ti = tst.query(shapely.box(zb[:, 0], zb[:, 1], zb[:, 2], zb[:, 3]), predicate="intersects")
                 in_ring[ti] = True
+                if past_tpl is not None:
+                    in_ring |= past_tpl[tl_]
 
             def _neighbours(sel: NDArray[np.bool_]) -> NDArray[np.bool_]:
                 _, tj = tst.query(tpl_boxes[sel], predicate="intersects")

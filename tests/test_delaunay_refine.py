@@ -21,6 +21,7 @@ import pytest
 
 import hetcad as hc
 from meshing import delaunay as dl
+from meshing import triangulate as triangulate_mod
 from meshing.balance import balanced
 from meshing.quadtree import build_quadtree
 from meshing.quality import quality_summary
@@ -149,14 +150,23 @@ def _areas(m) -> np.ndarray:
 
 def test_elements_are_refined_by_alpha_past_the_depth_limit(monkeypatch: pytest.MonkeyPatch) -> None:
     """VM305 at resolution 3, alpha 0.2 with max_level 3: the depth limit leaves 24 leaves above alpha
-    (near x = 1, where the composition varies fastest). The templates keep elements above alpha there;
-    the delaunay run refines its elements past the depth limit until every one meets alpha (measured: 252
-    elements, largest variation 0.198). With DELAUNAY_PAST_DEPTH = 0 (the floor at the finest leaf's
-    half square) it stops where the templates do and leaves elements above alpha."""
+    (near x = 1, where the composition varies fastest). The delaunay run refines its elements past the
+    depth limit until every one meets alpha (measured: 252 elements, largest variation 0.198), and so do
+    the templates: those leaves join the zone (ZONE_PAST_DEPTH; the model has no cut leaf, so the zone runs
+    for them alone). With ZONE_PAST_DEPTH off the templates keep elements above alpha there; with
+    DELAUNAY_PAST_DEPTH = 0 (the floor at the finest leaf's half square) the delaunay run stops where the
+    templates do and leaves elements above alpha."""
     model = _example("vm305_plate").model
     tpl = hc.mesh_model(model, 3, 0.2, max_level=3)
     assert int(tpl.quadtree.above_alpha.sum()) > 0
-    assert element_variation(tpl.mesh, model).max() > 0.2
+    assert element_variation(tpl.mesh, model).max() <= 0.2 + 1e-12
+    assert meshcheck.check_conforming(tpl.mesh) == []
+    assert meshcheck.check_area(tpl.mesh, model, rel=1e-9) == []
+    with monkeypatch.context() as mp:
+        mp.setattr(triangulate_mod, "ZONE_PAST_DEPTH", False)
+        tpl0 = hc.mesh_model(model, 3, 0.2, max_level=3)
+    assert element_variation(tpl0.mesh, model).max() > 0.2
+    assert tpl0.mesh.n_elements < tpl.mesh.n_elements
     r = hc.mesh_model(model, 3, 0.2, max_level=3, triangulation="delaunay")
     assert int(r.quadtree.above_alpha.sum()) > 0
     var = element_variation(r.mesh, model)
@@ -280,3 +290,23 @@ def test_a_rejected_delaunay_run_falls_back_to_the_per_leaf_refinement(monkeypat
     assert meshcheck.triangulation_problems(model, tri, 1e-4) == []  # chords of the curves: 1e-5
     ref = triangulate(model, tree, ring_layers=None, zone_area=math.inf, zone=False)
     assert np.array_equal(_canonical(tri), _canonical(ref))
+
+
+def test_templates_refine_thin_layers_past_the_depth_limit(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The fibre cell example at its own options (5, 0.5, max_level 6): the depth limit leaves leaves of
+    the thin interphases above alpha. Their template elements exceeded alpha (measured 92 elements, up to
+    0.62); joined to the zone (ZONE_PAST_DEPTH) and refined past the limit, none does (7926 elements,
+    largest variation 0.4998), and the mesh stays conforming, area-exact and of quality."""
+    ex = _example("fibre_cell")
+    opts = dict(ex.mesh_options)
+    alpha = float(opts["alpha"])
+    r = hc.mesh_model(ex.model, **opts)
+    assert int(r.balanced.above_alpha.sum()) > 0
+    var = element_variation(r.mesh, ex.model)
+    assert var.max() <= alpha + 1e-12, var.max()
+    assert meshcheck.check_conforming(r.mesh) == []
+    assert meshcheck.check_area(r.mesh, ex.model, rel=1e-9) == []
+    assert quality_summary(r.mesh)["min_angle"]["min"] >= 26.0 - 1e-9
+    monkeypatch.setattr(triangulate_mod, "ZONE_PAST_DEPTH", False)
+    r0 = hc.mesh_model(ex.model, **opts)
+    assert element_variation(r0.mesh, ex.model).max() > alpha
