@@ -50,12 +50,10 @@ from benchmarks.gmsh_peer import (  # noqa: E402
 # reach; resolution 5, alpha 0.05 is used here instead. Models listed in PEERLESS (name -> reason) are
 # meshed by hetcad only (e.g. a composition that jumps inside a region: no mesh can meet alpha there).
 PEERLESS: dict[str, str] = {}
-# more hetcad rows per model: (mesher label, options). The turbine blade's default depth limit
-# (resolution + 4) stops leaves of its thin coating above alpha; the templates need one level more to meet
-# alpha (the delaunay run refines its elements past the depth limit and meets it at the default).
-EXTRA_HETCAD: dict[str, list[tuple[str, dict[str, Any]]]] = {
-    "turbine_blade": [("hetcad (max_level 9)", {"max_level": 9})],
-}
+# more hetcad rows per model: (mesher label, options). None now: the turbine blade's default depth limit
+# (resolution + 4) stops leaves of its thin coating above alpha, and both modes refine their elements past
+# it (the templates needed max_level 9 and 18336 elements before meshing.triangulate.ZONE_PAST_DEPTH).
+EXTRA_HETCAD: dict[str, list[tuple[str, dict[str, Any]]]] = {}
 MODELS = [
     ("vm305_plate", "VM305 plate", {"resolution": 5, "alpha": 0.05}),
     ("plate_holes_build123d", "graded plate with holes", None),
