@@ -21,6 +21,13 @@ The last two columns relate the errors to the largest elements: T'' = -beta T', 
 x-extent dx has a relative error scale (beta dx)^2 wherever it lies, and the nodal error follows the
 largest elements' scale on both meshes (the laminate rule, exact for 1D flux through a layered element,
 does not remove it: it is the mesh's, not the conductivity's).
+
+A second table asks whether any refinement criterion would let a graded quadtree mesh win on this
+problem: hetcad meshes with an *oracle* variation metric, the exact solution's interpolation-optimal
+grading for linear elements, g(x) = int_0^x |T''|^(1/2) (normalised to g(1) = 1; alpha then bounds the
+change of g inside every element, so the element size follows h ~ |T''|^(-1/2), the equidistribution of
+the linear interpolation error), in both triangulation modes, against Gmsh's uniform mesh of the same
+element count.
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ RULE_TEXT = {
                 "homogenisation of a layered medium for flux through the layers",
 }
 CASES = ((5, 0.2), (5, 0.1), (5, 0.05), (6, 0.1))
+ORACLE_CASES = ((5, 0.1), (5, 0.05), (6, 0.05))
 _N = 20  # barycentric lattice: (n + 1)(n + 2) / 2 = 231 points per element
 LATTICE = np.array([(i, j, _N - i - j) for i in range(_N + 1) for j in range(_N + 1 - i)], float) / _N
 
@@ -136,6 +144,65 @@ def model_error(dx: float) -> float:
     return (BETA * dx) ** 2
 
 
+def oracle_metric():
+    """The variation metric g(x) = int_0^x |T''|^(1/2) dx / (same to x = 1) of the heat plate's exact
+    solution (|T''| ~ exp(-beta x)), as a function of the composition (c_B = (exp(beta x) - 1) / 7)."""
+    from meshing.variation import VariationMetric
+
+    def g(c: np.ndarray) -> np.ndarray:
+        x = np.log1p(7.0 * np.clip(c[:, 1], 0.0, 1.0)) / BETA
+        return (np.expm1(-0.5 * BETA * x) / np.expm1(-0.5 * BETA))[:, None]
+
+    return VariationMetric(g, "oracle: int |T''|^(1/2)")
+
+
+def run_oracle(work: Path, log=print) -> list[list]:
+    """Rows [res, alpha, mode, hetcad elements, uniform elements, nodal error hetcad, uniform,
+    interpolation error hetcad, uniform, largest x-extent hetcad, uniform]."""
+    from hetcad.pipeline import mesh_model
+
+    model, mats = graded_unit_plate(conductivity=True)
+    brep = write_brep(model.regions, work / "heat_plate_oracle.brep")
+    metric = oracle_metric()
+    rows = []
+    for res, alpha in ORACLE_CASES:
+        for mode in ("templates", "delaunay"):
+            hm = mesh_model(model, res, alpha, variation=metric, triangulation=mode).mesh
+            um = constant_for_count(model, brep, hm.n_elements).mesh
+            tag = f"o{res}_{alpha}_{mode[0]}"
+            eh, eu = heat_error(hm, mats, "deck", work / f"{tag}_h"), heat_error(um, mats, "deck", work / f"{tag}_u")
+            rows.append([res, alpha, mode, hm.n_elements, um.n_elements, eh, eu, interpolation_error(hm),
+                         interpolation_error(um), x_extent(hm)[0], x_extent(um)[0]])
+            log(f"  oracle res {res} alpha {alpha} {mode}: {hm.n_elements} el, error {eh:.2e} vs uniform "
+                f"{um.n_elements} el {eu:.2e}", flush=True)
+    return rows
+
+
+def oracle_report(rows: list[list]) -> str:
+    head = ["res", "alpha", "triangulation", "hetcad elements", "uniform elements", "error, hetcad",
+            "error, uniform", "error ratio", "interpolation, hetcad", "interpolation, uniform",
+            "interpolation ratio", "largest x-extent, hetcad", "largest x-extent, uniform"]
+    body = [r[:7] + [r[5] / r[6]] + r[7:9] + [r[7] / r[8]] + r[9:] for r in rows]
+    er = [r[5] / r[6] for r in rows]
+    ir = [r[7] / r[8] for r in rows]
+    nh = [r[5] / r[7] for r in rows]
+    nu = [r[6] / r[8] for r in rows]
+    return "\n\n".join([
+        "Oracle grading (hetcad `variation=` the exact solution's g(x) = int |T''|^(1/2), normalised; "
+        "deck rule; uniform: Gmsh at the same element count):",
+        table(head, body),
+        f"Reading: refined where the exact solution needs it, hetcad's interpolation error is "
+        f"{min(ir):.2f}-{max(ir):.2f}x the uniform mesh's (below it in {sum(v < 1 for v in ir)} of "
+        f"{len(ir)} rows), yet its nodal error stays {min(er):.1f}-{max(er):.1f}x. On the uniform meshes the "
+        f"nodal error is {min(nu):.2f}-{max(nu):.2f} of the interpolation error, on hetcad's "
+        f"{min(nh):.2f}-{max(nh):.2f}: on a quasi-uniform mesh the linear elements' nodal errors largely "
+        "cancel (on a structured one exactly, see the FEA error section), and a quadtree mesh's grading in "
+        "powers of 2, its 2:1 transitions and its boundary strip break that cancellation. |T''| varies by "
+        "a factor 8 over the plate, so the optimal size varies by sqrt(8) = 2.8 only. The heat plate's "
+        "target (hetcad below the uniform mesh at equal count) is not reached by choosing where to refine.",
+    ])
+
+
 def run(work: Path, log=print) -> list[list]:
     from hetcad.pipeline import mesh_model
 
@@ -178,7 +245,7 @@ def reading(rows: list[list]) -> str:
             "bounds it by alpha.")
 
 
-def report(rows: list[list], command: str, seconds: float) -> str:
+def report(rows: list[list], command: str, seconds: float, oracle: list[list] | None = None) -> str:
     head = (["res", "alpha", "mesh", "elements"] + [f"error, {r}" for r in RULES]
             + ["interpolation error", "largest x-extent dx", "(beta dx)^2", "its centroid x"])
     ratios = []
@@ -200,7 +267,7 @@ def report(rows: list[list], command: str, seconds: float) -> str:
         table(["res", "alpha", "hetcad elements", "uniform elements"] + [f"{r}" for r in RULES]
               + ["interpolation"], ratios),
         reading(rows),
-    ])
+    ] + ([oracle_report(oracle)] if oracle else []))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -210,8 +277,9 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="hetcad_heat_") as tmp:
         rows = run(Path(tmp))
+        oracle = run_oracle(Path(tmp))
     seconds = time.perf_counter() - t0
-    body = report(rows, "/work/venv/bin/python benchmarks/bench_heat_averaging.py", seconds)
+    body = report(rows, "/work/venv/bin/python benchmarks/bench_heat_averaging.py", seconds, oracle)
     print(body)
     if not args.no_results:
         replace_sections({"## Heat plate: element property averaging vs the mesh": body})

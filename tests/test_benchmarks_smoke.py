@@ -248,3 +248,32 @@ def test_bench_quadtree_times_the_cells() -> None:
     row = bench_quadtree.run(model, 4, 0.1)
     assert row["box_cells"] > 1 and row["box_cells"] == model.calls["box_cells"] - row["box_cells_balance"]
     assert 0.0 < row["box_cells_s"] <= row["model_s"] <= row["build_s"] + row["balance_s"]
+
+
+def test_heat_oracle_metric_grades_towards_x0(plate):
+    """bench_heat_averaging's oracle metric g(x) = int |T''|^(1/2), normalised: 0 at x = 0, 1 at x = 1,
+    increasing, slope ratio g'(0) / g'(1) = sqrt(8); a hetcad mesh bounded on it is finer at x = 0 than at
+    x = 1 (the composition's own grading is the other way), and the report's reading comes from the rows."""
+    from benchmarks import bench_heat_averaging as H
+    from hetcad.pipeline import mesh_model
+
+    model, _ = plate
+    metric = H.oracle_metric()
+    x = np.linspace(0.0, 1.0, 101)
+    c = np.column_stack([1.0 - np.expm1(H.BETA * x) / 7.0, np.expm1(H.BETA * x) / 7.0])
+    g = metric.values(c)[:, 0]
+    assert g[0] == pytest.approx(0.0, abs=1e-12) and g[-1] == pytest.approx(1.0)
+    assert np.all(np.diff(g) > 0)
+    slope = np.diff(g) / np.diff(x)
+    assert slope[0] / slope[-1] == pytest.approx(math.sqrt(8.0), rel=0.05)
+    m = mesh_model(model, 3, 0.1, variation=metric).mesh
+    P, T = m.points, m.blocks[0].nodes[:, :3]
+    xc = P[T, 0].mean(axis=1)
+    e1, e2 = P[T[:, 1]] - P[T[:, 0]], P[T[:, 2]] - P[T[:, 0]]
+    area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    assert area[xc < 0.25].mean() < 0.5 * area[xc > 0.75].mean()
+    rows = [[5, 0.1, "templates", 100, 102, 2e-3, 1e-3, 1e-3, 2e-3, 0.125, 0.06],
+            [5, 0.1, "delaunay", 90, 92, 3e-3, 1e-3, 3e-3, 2e-3, 0.125, 0.06]]
+    text = H.oracle_report(rows)
+    assert "0.50-1.50x the uniform mesh's (below it in 1 of 2 rows)" in text
+    assert "nodal error stays 2.0-3.0x" in text and "0.50-0.50 of the interpolation error, on hetcad's 1.00-2.00" in text
