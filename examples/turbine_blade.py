@@ -159,9 +159,10 @@ COOLING_AREA = sum(math.pi * r * r for _, r in COOLING)
 
 model = build_model()
 # max_level caps the refinement by alpha (default resolution + 4) at quadrants of 0.8 mm, for a quick
-# run (measured: 4027 triangles in 1.2 s, 1028 of them above alpha in the 0.5 mm coating; with
-# triangulation="delaunay" 6681 in 1.2 s, refined two levels past the cap, 1284 above). The default depth
-# limit (max_level 8) meets alpha with the delaunay run: 10016 triangles in about 4 s.
+# run; both triangulations refine the elements in the capped leaves two levels past it (measured: 6689
+# triangles in 0.5 s, 859 of them still above alpha in the 0.5 mm coating; triangulation="delaunay" 6681,
+# 1284 above). The default depth limit (max_level 8) meets alpha in both: 10227 triangles with the
+# templates, 10016 with the delaunay run, in about 1 s and 0.6 s.
 mesh_options = {"resolution": 4, "alpha": 0.5, "max_level": 6}
 
 analysis = hc.Analysis(

@@ -1,10 +1,16 @@
-"""The whole-object quality Delaunay run of ``triangulation="delaunay"`` (``triangulate(ring_layers=None)``).
+"""The quality Delaunay run of the zone: the whole object with ``triangulation="delaunay"``
+(``triangulate(ring_layers=None)``), the cut leaves and the template leaves around them with the
+templates.
 
-:func:`meshing.triangulate.triangulate` gathers the pieces (every kept leaf: the cut leaves clipped with
-the regions, the others whole) and calls :func:`refine_delaunay` instead of the zone run
-(``_refine_zone``) when every leaf is in the zone. The PSLG is the zone's (leaf sides between two pieces
-of one region dropped, boundary and interface chords kept; crossings that only served dropped sides
-removed); what differs:
+:func:`meshing.triangulate.triangulate` gathers the pieces (with every leaf in the zone: the cut leaves
+clipped with the regions, the others whole; with the templates: the cut pieces and the zone's template
+leaves) and calls :func:`refine_delaunay`. The PSLG: leaf sides between two pieces of one region dropped,
+boundary and interface chords and the zone's outline against the remaining templates kept, crossings
+that only served dropped sides removed. Until session 8 the templates' zone had a refinement loop of its
+own (``_refine_zone``: one region seed per piece, every request 0.8 x the bound at most half the area,
+the leaf's own d_max as the bound in a depth-limited leaf); this one replaced it (turbine blade (4, 0.5):
+10956 -> 10227 elements, the zone refinement 0.35-0.53 -> 0.15 s; paper example 3054 -> 3048, plate with holes
+2311 -> 2295; smallest angles unchanged). What it does:
 
 - one region seed per set of pieces joined by dropped sides (an area of Triangle's between segments), not
   one per piece (Triangle spreads every seed over its whole area: the plain CDT that finds the hole
@@ -87,7 +93,7 @@ DELAUNAY_PASS_CACHE = True
 
 def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64], sides: NDArray[np.float64],
           Pt: Any, tol: float, protected: NDArray[np.bool_]) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, int]] | None:
-    """The zone's PSLG (as ``_refine_zone`` builds it): ``(segments (s, 2) ids of Pt, component (p,) of each
+    """The zone's PSLG: ``(segments (s, 2) ids of Pt, component (p,) of each
     piece (pieces joined by dropped sides), counts)`` or ``None`` when a piece vertex is not a global point."""
     pe = _piece_edges(polys, preg, Pt, tol)
     if pe is None:

@@ -37,19 +37,19 @@ Steps (all vectorised with numpy / scipy / shapely):
    conform exactly (with ``ZONE_ROUNDS`` > 1 such leaves first join the zone, with their neighbours, and
    the zone run is repeated). Split boundary chords stay
    within the chord tolerance (a point on a chord), and the smoothing slides them onto the true curve.
-   Because elements may now span leaves, refinement passes (Triangle's ``r``) bound every element's area
-   by ``ZONE_AREA`` x the square of its leaf side and its composition variation (28-point lattice) by alpha.
-   Template leaves that the depth limit left above alpha join the zone too (``ZONE_PAST_DEPTH``): their
-   elements are refined by alpha down to two levels past the limit, and only an element at that floor
-   keeps the leaf's own d_max as its bound. When the result does not tile the
+   Because elements may now span leaves, refinement passes (Triangle's ``r``,
+   :func:`meshing.delaunay.refine_delaunay`) bound every element's area by ``ZONE_AREA`` x the square of
+   its leaf side and its composition variation (28-point lattice) by alpha. Template leaves that the depth
+   limit left above alpha join the zone too (``ZONE_PAST_DEPTH``): their elements are refined by alpha down
+   to two levels past the limit, and only an element at that floor keeps the leaf's own d_max as its
+   bound. When the result does not tile the
    pieces or an element falls outside its region (crossing chords at a tangency), the per-leaf
    re-triangulation is used instead: every leaf with a CDT triangle below ``min_angle`` becomes one PSLG
    (``YY``: no Steiner points on its sides, so the neighbours conform). Licence: Triangle is free for
    research and non-commercial use only; commercial use needs its authors' permission.
    With ``ring_layers=None`` every leaf joins the zone (no templates; it also runs when no leaf is cut)
    and ``zone_area=math.inf`` drops the size bound: elements are refined only until each meets alpha
-   (asking Triangle for the area that brings it to 0.8 alpha) and the quality bound, so sizes grade
-   continuously (``generate_mesh(triangulation="delaunay")``).
+   and the quality bound, so sizes grade continuously (``generate_mesh(triangulation="delaunay")``).
 
 Discretisation: ``max_segment`` = the finest leaf side (``tree.finest_size``) and ``chord_tolerance``
 defaults to ``min(1e-2 * h, 5e-5 * model size)`` (``h`` the finest Het-Bound leaf side).
@@ -68,7 +68,6 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from hetcad.errors import MeshingError
-from meshing.pointmemo import PointEvaluator, RowMemo
 from meshing.protocol import Discretisation, MeshableModel
 from meshing.tree import MaterialQuadtree, QuadrantType
 
@@ -177,14 +176,6 @@ ZONE_MAX_ANGLE = 26.5
 """The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
 so a higher bound would make Triangle split every template side next to the zone."""
 """Template triangles (local node numbers, CCW) for each of the 16 hanging-midpoint configurations."""
-
-ZONE_VARIATION_CACHE = True
-"""Keep the sampled variation of every zone element across refinement passes and rounds and, within a
-round, the piece holding every element's centroid (both keyed by the element's vertices and region), and
-evaluate each distinct lattice point of a pass once (neighbours share the points of their common sides);
-same mesh, far fewer composition evaluations and point-in-piece queries. False: evaluate every pass
-afresh (the reference of the tests)."""
-
 
 @dataclass
 class Triangulation:
@@ -1004,180 +995,6 @@ def _finish_run(
     return g[newpos[tt]], att, tv[n_in:][used[n_in:]], {"n_steiner": n_new, **counts.info()}
 
 
-def _refine_zone(
-    model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
-    pleaf: NDArray[np.int64], Pt: _Points, tol: float, min_angle: float, area_tol: float,
-    protected: NDArray[np.bool_], max_passes: int = 6, zone_area: float = ZONE_AREA,
-    var_cache: RowMemo | None = None,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any]] | None:
-    """Quality triangulation of the whole cut zone (all CDT pieces) in ONE Triangle run.
-
-    The pieces' ring edges become a PSLG: an edge shared by two pieces of the same region (a leaf side
-    inside the zone) is dropped, every other edge (boundary and interface chords, leaf sides against
-    template leaves or void) is a segment. A point of ``Pt`` that is not ``protected`` (grid points,
-    curve vertices, model vertices) and joins exactly two segments (a crossing of a chord with a dropped
-    side) is removed when the merged segment is not longer than the local leaf side. Triangle may split
-    segments (the caller grows the zone when it splits a side shared with a template leaf). With the
-    leaf sides inside the zone gone, a boundary that crosses a leaf side at a shallow angle no longer
-    forces a sliver. Elements may now span
-    several leaves of the zone, so two checks drive refinement passes (Triangle's ``r`` with per-triangle
-    area limits): an element larger than ``zone_area`` (default ``ZONE_AREA``) x the square of the side of
-    the leaf holding its centroid (``math.inf``: no size limit, only fidelity and quality),
-    and an element not inside one leaf whose composition variation (sampled on the 28-point lattice of
-    :func:`meshing.verify.element_variation`) exceeds the tree's alpha. The area outside the pieces
-    (void, templates) is found by a plain CDT first: its triangles' centroids are Triangle's holes.
-
-    ``var_cache`` (kept by the caller across the zone's rounds) maps an element (its three vertices in
-    Triangle's order and its region, by their bits; a :class:`meshing.pointmemo.RowMemo` of width 7) to
-    its sampled variation: refinement passes and later rounds re-create most elements unchanged, and their
-    compositions are not evaluated again (the variation is a function of those bits only, so the result is
-    the same as without the cache). With it, each distinct lattice point of a pass is evaluated once
-    (:class:`meshing.pointmemo.PointEvaluator`: when the model is slow enough for that to pay) and the piece holding each element's centroid is remembered
-    across the passes of this call. ``None``: every pass evaluates all its elements and points.
-
-    Returns (triangles, regions, info, new points) or ``None`` when Triangle's result does not tile the pieces (the
-    caller then falls back to the per-leaf refinement).
-    """
-    import triangle as _triangle  # Shewchuk's Triangle (see the module docstring for its licence)
-
-    from meshing.verify import lattice_variation
-
-    n_p = len(polys)
-    pe = _piece_edges(polys, preg, Pt, tol)
-    if pe is None:
-        log.debug("triangulate: zone run rejected: a piece vertex is not a global point")
-        return None
-    uk, inv, drop, epiece, order = pe
-    S = uk[~drop]
-    # points that only served the dropped sides (crossings of a chord with a leaf side inside the zone)
-    # go: the two chord halves become the original chord again, when it is not longer than the local
-    # leaf side
-    eside = np.full(len(uk), np.inf)
-    np.minimum.at(eside, inv, tree.sides()[pleaf[epiece[order]]])
-    S_side = eside[~drop]
-    S, S_side, n_removed = _remove_crossings(S, S_side, protected, Pt.xy, tol)
-    uid, Sl = np.unique(S, return_inverse=True)
-    Sl = Sl.reshape(-1, 2)
-    Vx = Pt.xy[uid]
-    n_in = len(Vx)
-    seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys)), preg + 1.0, np.zeros(n_p)])
-    inp: dict[str, Any] = {"vertices": Vx, "segments": Sl.astype(np.int32), "regions": seeds}
-    try:
-        # a plain CDT first: its triangles outside every piece give the hole points (void, templates)
-        res0 = _triangle.triangulate(inp, "pYYAQ")
-        t0_ = np.asarray(res0.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
-        a0 = np.asarray(res0.get("triangle_attributes", np.zeros((len(t0_), 1)))).reshape(-1).round()
-        v0 = np.asarray(res0["vertices"], dtype=np.float64)
-        holes = v0[t0_[a0 == 0]].mean(axis=1) if (a0 == 0).any() else np.zeros((0, 2))
-        if len(holes):
-            inp["holes"] = holes
-        res = _triangle.triangulate(inp, f"pq{min_angle:.6g}AQ")
-    except Exception:  # pragma: no cover - Triangle refused the input
-        log.debug("triangulate: zone run rejected: Triangle refused the PSLG")
-        return None
-
-    # leaf lookup for the refinement criteria
-    boxes = tree.boxes()
-    sides = tree.sides()
-    pst = shapely.STRtree(polys)
-    alpha = float(tree.alpha)
-    above = np.asarray(tree.above_alpha, bool)
-    # elements in leaves left above alpha are refined by alpha down to this area (ZONE_PAST_DEPTH)
-    past = ZONE_PAST_DEPTH and bool(above[np.unique(pleaf)].any()) if len(pleaf) else False
-    from meshing.delaunay import (DELAUNAY_GENTLE_PASSES, DELAUNAY_PAST_DEPTH, DELAUNAY_SHRINK,
-                                  DELAUNAY_TARGET)
-
-    floor_area = 0.5 * (tree.finest_size / 2.0**DELAUNAY_PAST_DEPTH) ** 2
-    counts = _Passes()
-    n_var_evaluated = n_var_cached = 0
-    loc_memo = RowMemo(7) if var_cache is not None else None  # element -> (leaf, in a piece of its region)
-    pev = PointEvaluator(model) if var_cache is not None else None
-    while True:
-        run = _read_run(res, Vx, "zone")
-        if run is None:
-            return None
-        tv, tt, att, inside, ar = run
-        idx = np.flatnonzero(inside)
-        # element key rows (vertices in Triangle's order, region), by position in idx
-        ekey = np.column_stack([tv[tt[idx]].reshape(-1, 6), (att[idx] - 1).astype(np.float64)])
-        kpos = np.full(len(tt), -1, dtype=np.int64)
-        kpos[idx] = np.arange(len(idx))
-        leaf = np.full(len(tt), -1, dtype=np.int64)
-        same = np.zeros(len(tt), bool)
-        lslot = loc_memo.lookup(ekey) if loc_memo is not None else np.full(len(idx), -1, np.int64)
-        known = lslot >= 0
-        if known.any():
-            lv = loc_memo.values(lslot[known])  # type: ignore[union-attr]
-            leaf[idx[known]] = lv[:, 0].astype(np.int64)
-            same[idx[known]] = lv[:, 1] > 0
-        nidx = idx[~known]
-        c = _centroids(tv, tt[nidx])
-        qi, pj = pst.query(shapely.points(c), predicate="intersects")
-        leaf[nidx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
-        # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
-        # tangency, can let a region's attribute flood the wrong side): else the caller falls back
-        same[nidx[qi[preg[pj] == att[nidx[qi]] - 1]]] = True
-        if loc_memo is not None and len(nidx):
-            loc_memo.add(ekey[~known], np.column_stack([leaf[nidx], same[nidx]]).astype(np.float64))
-        if np.any(inside & ~same & (ar > area_tol)):
-            log.debug("triangulate: zone run rejected: an element lies outside its region's pieces")
-            return None
-        if counts.done >= max_passes:
-            break
-        s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area,
-                                          above if past else None)
-        bad_fid = np.zeros(len(tt), bool)
-        fid_shrink = np.ones(len(tt))
-        if len(span) and alpha > 0:
-            ekeys = ekey[kpos[span]]
-            var = np.full(len(span), np.nan)
-            if var_cache is not None:  # None: no cache (the reference of the tests)
-                vslot = var_cache.lookup(ekeys)
-                hit = vslot >= 0
-                var[hit] = var_cache.values(vslot[hit])[:, 0]
-            todo = np.flatnonzero(np.isnan(var))
-            n_var_cached += len(span) - len(todo)
-            if len(todo):
-                var[todo] = lattice_variation(model, tv, tt[span[todo]], att[span[todo]] - 1, values=pev)
-                if var_cache is not None:
-                    var_cache.add(ekeys[todo], var[todo])
-                n_var_evaluated += len(todo)
-            lf = leaf[span]
-            # in a leaf the depth limit left above alpha, an element cannot do better than the leaf's own
-            # d_max once it is at the area floor (ZONE_PAST_DEPTH; without it: at once)
-            stop = above[lf] & (ar[span] <= floor_area) if past else above[lf]
-            thr = np.where(stop, np.maximum(alpha, tree.dmax[lf]), alpha)
-            bad = var > thr
-            bad_fid[span[bad]] = True
-            # variation grows about linearly with the element's size: ask for the area that would bring it
-            # to 0.8 of the bound (at most half, at least a twentieth of the present area)
-            fid_shrink[span[bad]] = np.clip((0.8 * thr[bad] / var[bad]) ** 2, 0.05, 0.5)
-            if past:
-                pb = bad & above[lf]
-                if pb.any():
-                    # delaunay mode's requests there (gentle first), not below the floor
-                    if counts.done < DELAUNAY_GENTLE_PASSES:
-                        f_, lo_, hi_ = DELAUNAY_TARGET, DELAUNAY_SHRINK[0], DELAUNAY_SHRINK[1]
-                    else:
-                        f_, lo_, hi_ = 0.8, 0.05, 0.5
-                    fs = np.clip((f_ * thr[pb] / var[pb]) ** 2, lo_, hi_)
-                    fid_shrink[span[pb]] = np.maximum(fs, np.minimum(floor_area / ar[span[pb]], hi_))
-        if not (too_big.any() or bad_fid.any()):
-            break
-        res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "zone", counts)
-        if res is None:
-            return None
-    fin = _finish_run(tv, tt[inside], att[inside] - 1, ar[inside], preg, polys, model.n_regions,
-                      area_tol * n_p, n_in, uid, len(Pt.xy), "zone", counts)
-    if fin is None:
-        return None
-    elements, att, new_xy, info = fin
-    info.update({"n_segments": int(len(S)), "n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed,
-                 "n_variation_evaluated": n_var_evaluated, "n_variation_cached": n_var_cached})
-    return elements, att, info, new_xy
-
-
-# ---------------------------------------------------------------------------------------------------
 def triangulate(
     model: MeshableModel,
     tree: MaterialQuadtree,
@@ -1692,7 +1509,8 @@ def triangulate(
 
             for _ in range(0 if all_zone else ring_layers - 1):  # type: ignore[operator]
                 in_ring |= _neighbours(in_ring)
-            var_cache = RowMemo(7) if ZONE_VARIATION_CACHE else None  # shared by the rounds
+            from meshing.delaunay import refine_delaunay
+
             for _round in range(ZONE_ROUNDS):
                 ring = tl_[in_ring]
                 flat, off = _gather(leaf_ids, leaf_off, ring)
@@ -1700,14 +1518,10 @@ def triangulate(
                 zpolys = np.concatenate([polys, rpoly])
                 zreg = np.concatenate([preg, tree.region[ring].astype(np.int64)])
                 zleaf = np.concatenate([pleaf, ring.astype(np.int64)])
-                if all_zone:
-                    from meshing.delaunay import refine_delaunay
-
-                    zres = refine_delaunay(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                           model.tolerances.area, protected, zone_area=z_area)
-                else:
-                    zres = _refine_zone(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                        model.tolerances.area, protected, zone_area=z_area, var_cache=var_cache)
+                # one refinement loop for both modes (meshing.delaunay): the zone's pieces, refined for
+                # quality, by alpha and, with the templates, by ZONE_AREA x the square of the leaf side
+                zres = refine_delaunay(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
+                                       model.tolerances.area, protected, zone_area=z_area)
                 if zres is None:
                     break
                 new_xy = zres[3]

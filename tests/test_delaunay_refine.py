@@ -294,9 +294,11 @@ def test_a_rejected_delaunay_run_falls_back_to_the_per_leaf_refinement(monkeypat
 
 def test_templates_refine_thin_layers_past_the_depth_limit(monkeypatch: pytest.MonkeyPatch) -> None:
     """The fibre cell example at its own options (5, 0.5, max_level 6): the depth limit leaves leaves of
-    the thin interphases above alpha. Their template elements exceeded alpha (measured 92 elements, up to
-    0.62); joined to the zone (ZONE_PAST_DEPTH) and refined past the limit, none does (7926 elements,
-    largest variation 0.4998), and the mesh stays conforming, area-exact and of quality."""
+    the thin interphases above alpha, all of them in the templates' zone. Their elements exceeded alpha
+    before the zone used meshing.delaunay's refinement (measured 92 elements, up to 0.62); refined past the
+    limit (DELAUNAY_PAST_DEPTH), none does (largest variation 0.4998), and the mesh stays conforming,
+    area-exact and of quality. With the floor at the finest leaf (DELAUNAY_PAST_DEPTH = 0) elements stay
+    above alpha there."""
     ex = _example("fibre_cell")
     opts = dict(ex.mesh_options)
     alpha = float(opts["alpha"])
@@ -307,6 +309,6 @@ def test_templates_refine_thin_layers_past_the_depth_limit(monkeypatch: pytest.M
     assert meshcheck.check_conforming(r.mesh) == []
     assert meshcheck.check_area(r.mesh, ex.model, rel=1e-9) == []
     assert quality_summary(r.mesh)["min_angle"]["min"] >= 26.0 - 1e-9
-    monkeypatch.setattr(triangulate_mod, "ZONE_PAST_DEPTH", False)
+    monkeypatch.setattr(dl, "DELAUNAY_PAST_DEPTH", 0)
     r0 = hc.mesh_model(ex.model, **opts)
     assert element_variation(r0.mesh, ex.model).max() > alpha

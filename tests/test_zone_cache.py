@@ -1,11 +1,14 @@
-"""meshing.triangulate: the zone's element-variation cache (ZONE_VARIATION_CACHE) evaluates fewer
-compositions and gives exactly the triangulation of the uncached zone, which stays conforming."""
+"""meshing.triangulate: the templates' zone is refined by meshing.delaunay's loop, whose pass cache
+(DELAUNAY_PASS_CACHE: an element a refinement pass leaves unchanged keeps its leaf, region check and
+sampled variation) evaluates fewer compositions and gives exactly the triangulation of the uncached run,
+which stays conforming."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+import meshing.delaunay as dl
 import meshing.triangulate as tr
 from meshcheck import triangulation_problems
 from synthetic import ALL_FACTORIES, Counting
@@ -19,7 +22,7 @@ def test_cached_zone_equals_uncached(monkeypatch, name, res):
     tree = balanced(build_quadtree(model, res, 0.05, max_level=res + 2), model)
     runs = {}
     for cached in (True, False):
-        monkeypatch.setattr(tr, "ZONE_VARIATION_CACHE", cached)
+        monkeypatch.setattr(dl, "DELAUNAY_PASS_CACHE", cached)
         m = Counting(model)
         runs[cached] = (tr.triangulate(m, tree), m.points)
     (a, na), (b, nb) = runs[True], runs[False]
@@ -28,8 +31,10 @@ def test_cached_zone_equals_uncached(monkeypatch, name, res):
     assert np.array_equal(a.tri_region, b.tri_region)
     za, zb = a.info["zone"], b.info["zone"]
     assert za and zb and zb["n_variation_cached"] == 0
+    assert za["passes"] == zb["passes"]
     # the zone re-creates elements in its refinement passes: the cache must have served some of them
-    assert za["n_variation_cached"] > 0
-    assert za["n_variation_evaluated"] + za["n_variation_cached"] == zb["n_variation_evaluated"]
-    assert na < nb
+    if za["passes"] >= 2:
+        assert za["n_variation_cached"] > 0
+        assert za["n_variation_evaluated"] < zb["n_variation_evaluated"]
+        assert na < nb
     assert not triangulation_problems(model, a, 2e-2)
