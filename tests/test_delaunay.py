@@ -4,7 +4,7 @@ The same invariants as the default (templates) mesh: conforming, every element i
 object tiled, boundary chords within the chord tolerance, every element's composition variation within
 alpha (28-point lattice, :func:`meshing.verify.element_variation`) outside leaves the depth limit kept
 above alpha, smallest angle >= 20 degrees; and what the option is for: fewer elements than the templates
-for the same guarantee on the paper's example (measured: 1898 against 3054 at resolution 7, alpha 0.1).
+for the same guarantee on the paper's example (measured: 1898 against 3048 at resolution 7, alpha 0.1).
 """
 
 from __future__ import annotations
