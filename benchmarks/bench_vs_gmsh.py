@@ -438,12 +438,25 @@ def fea_study(resolution: int, alphas: list[float], work: Path, *, steps: int = 
                 meshes.append(("uniform (same count as log-properties)",
                                constant_for_count(model, brep, lm.n_elements).mesh, "element", lmodel,
                                lr.variation.name))
+                dm = hetcad_mesh(model, resolution, alpha, triangulation="delaunay")
+                meshes.append(("hetcad, delaunay", dm, "element", model, "composition"))
+                meshes.append(("uniform (same count as delaunay)",
+                               constant_for_count(model, brep, dm.n_elements).mesh, "element", model,
+                               "composition"))
                 if kind == "vm305":
                     qm = hetcad_mesh(model, resolution, alpha, element="triangle6")
                     meshes.append(("hetcad, triangle6, graded deck", qm, "graded", model, "composition"))
                     uq = quadratic_mesh(constant_for_count(model, brep, qm.n_elements).mesh, model)
                     meshes.append(("uniform triangle6, graded deck (same count)", uq, "graded", model,
                                    "composition"))
+                    qr = mesh_model(model, resolution, alpha, element="triangle6", triangulation="delaunay",
+                                    variation="log-properties")
+                    qmodel = with_variation(model, qr.variation)
+                    meshes.append(("hetcad, delaunay, log-properties, triangle6, graded deck", qr.mesh, "graded",
+                                   qmodel, qr.variation.name))
+                    uq2 = quadratic_mesh(constant_for_count(model, brep, qr.mesh.n_elements).mesh, model)
+                    meshes.append(("uniform triangle6, graded deck (same count as the row above)", uq2, "graded",
+                                   qmodel, qr.variation.name))
             for i, (mesher, mesh, mode, gmodel, var) in enumerate(meshes):
                 e = fea_errors(kind, mesh, mats, work / f"fea_{kind}_{alpha}_{i}", material_mode=mode)
                 g = guarantee(mesh, gmodel, alpha, hb)
@@ -588,6 +601,9 @@ def report_fea(rows: list[dict[str, Any]], command: str) -> str:
         "- 'triangle6, graded deck' (VM305): 6-node triangles, deck `material_mode=\"graded\"` (the "
         "composition carried as nodal temperature, E tabulated over it, so E varies inside elements); the "
         "uniform row is Gmsh's mesh of the same count with mid-side nodes added.",
+        "- 'hetcad, delaunay': `triangulation=\"delaunay\"`; 'hetcad, delaunay, log-properties, triangle6, "
+        "graded deck' (VM305): both options and 6-node triangles with the graded deck; each is followed by "
+        "its uniform mesh of the same count.",
         "- heat on a uniform structured mesh (equal squares split in two, e.g. a quadtree of one level) is "
         "nodally exact to ccx's precision for this law, whatever the element count (measured 5e-7 from 64 "
         "to 8192 elements; graded columns x -> x^1.3, 512 elements: 3.2e-4): with k = exp(beta x) every "
@@ -595,7 +611,56 @@ def report_fea(rows: list[dict[str, Any]], command: str) -> str:
         "that cancellation, not a general accuracy.",
         "",
         table(head, body),
+        "",
+        "Error against the uniform mesh of the same element count (the next 'uniform ... same count' row "
+        "of the same case, alpha and resolution): below 1 where hetcad is more accurate.",
+        "",
+        table(["case", "alpha", "res", "hetcad mesher", "elements", "uniform elements", "error ratio"],
+              [p[:7] for p in fea_pairs(rows)]),
+        "",
+        fea_reading(rows),
     ])
+
+
+FEA_CANCELLATION = 1e-5
+"""An error below this is the heat plate's structured-mesh cancellation (nodally exact, see the FEA
+section's notes), not an accuracy a graded mesh can be credited with."""
+
+
+def fea_pairs(rows: list[dict[str, Any]]) -> list[list[Any]]:
+    """``[case, alpha, res, hetcad mesher, elements, uniform elements, error ratio, hetcad's error]`` for
+    every hetcad row
+    of ``rows``, against the first later row of the same case, alpha and resolution whose mesher is a
+    uniform mesh "same count"."""
+    out = []
+    for i, r in enumerate(rows):
+        if not r["mesher"].startswith("hetcad"):
+            continue
+        for u in rows[i + 1:]:
+            if (u["case"], u["alpha"], u["resolution"]) != (r["case"], r["alpha"], r["resolution"]):
+                break
+            if u["mesher"].startswith("uniform") and "same count" in u["mesher"]:
+                out.append([r["case"], r["alpha"], r["resolution"], r["mesher"], r["elements"], u["elements"],
+                            round(float(r["max_rel_error"]) / float(u["max_rel_error"]), 3),
+                            float(r["max_rel_error"])])
+                break
+    return out
+
+
+def fea_reading(rows: list[dict[str, Any]]) -> str:
+    """How many hetcad variants beat their uniform mesh of the same count, per case and variant."""
+    pairs = fea_pairs(rows)
+    lines = ["Reading (from the ratios):"]
+    for case in ("vm305", "heat"):
+        for mesher in dict.fromkeys(p[3] for p in pairs if p[0] == case):
+            sel = [p for p in pairs if p[0] == case and p[3] == mesher]
+            rs = [p[6] for p in sel]
+            exact = sum(p[7] < FEA_CANCELLATION for p in sel)
+            lines.append(f"- {case}, {mesher}: below the uniform mesh in {sum(v < 1 for v in rs)} of {len(rs)} "
+                         f"(ratios {min(rs):.2f}-{max(rs):.2f})"
+                         + (f"; {exact} of them at the structured mesh's cancellation (error below "
+                            f"{FEA_CANCELLATION:g})" if exact else ""))
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -277,3 +277,25 @@ def test_heat_oracle_metric_grades_towards_x0(plate):
     text = H.oracle_report(rows)
     assert "0.50-1.50x the uniform mesh's (below it in 1 of 2 rows)" in text
     assert "nodal error stays 2.0-3.0x" in text and "0.50-0.50 of the interpolation error, on hetcad's 1.00-2.00" in text
+
+
+def test_fea_pairs_and_reading():
+    """bench_vs_gmsh.fea_pairs pairs each hetcad row with the next uniform 'same count' row of its case,
+    alpha and resolution (skipping Gmsh and the guarantee-uniform rows), and the reading counts the wins,
+    flagging the structured-mesh cancellation."""
+    def row(case, mesher, err, n=100):
+        return {"case": case, "alpha": 0.1, "resolution": 5, "mesher": mesher, "elements": n,
+                "max_rel_error": err}
+    rows = [row("vm305", "hetcad", 2e-2), row("vm305", "gmsh (size field)", 1e-2),
+            row("vm305", "uniform (guarantee)", 1e-3, 900), row("vm305", "uniform (same count)", 4e-2, 104),
+            row("vm305", "hetcad, delaunay", 3e-2), row("vm305", "uniform (same count as delaunay)", 1e-2),
+            row("heat", "hetcad, variation log-properties", 5e-7),
+            row("heat", "uniform (same count as log-properties)", 1e-4),
+            row("heat", "hetcad", 1e-3)]  # no partner: left out
+    pairs = bench_vs_gmsh.fea_pairs(rows)
+    assert [p[3] for p in pairs] == ["hetcad", "hetcad, delaunay", "hetcad, variation log-properties"]
+    assert pairs[0][5] == 104 and pairs[0][6] == 0.5 and pairs[1][6] == 3.0 and pairs[2][6] == 0.005
+    text = bench_vs_gmsh.fea_reading(rows)
+    assert "- vm305, hetcad: below the uniform mesh in 1 of 1 (ratios 0.50-0.50)" in text
+    assert "- vm305, hetcad, delaunay: below the uniform mesh in 0 of 1" in text
+    assert "1 of them at the structured mesh's cancellation" in text
