@@ -264,6 +264,17 @@ class _SampleCache:
 
 
 _PAIRS = {p: np.triu_indices(p, 1) for p in (3, 4, len(_BARY), len(_BIL))}
+
+
+def _move_growth() -> float:
+    """The most one corner's move by ``d`` can raise a sampled variation, over ``L * d`` (``L`` the
+    region's Lipschitz bound): sample point ``i`` moves by its weight ``w_i`` on that corner times ``d``, so
+    the distance between the values at points ``i`` and ``j`` grows by at most ``L d (w_i + w_j)``: the
+    largest sum of two of a corner's weights (1 + 2/3 for the 10 triangle and the 16 quad points)."""
+    return max(float(np.sort(W[:, c])[-2:].sum()) for W in (_BARY, _BIL) for c in range(W.shape[1]))
+
+
+_MOVE_GROWTH = _move_growth()
 _NZ = [(_BARY != 0).T.astype(np.uint8), (_BIL != 0).T.astype(np.uint8)]  # (c, p) corner c weighs on point p
 
 
@@ -296,6 +307,7 @@ def smooth(
     iterations: int = 4,
     variation: NDArray[np.float64] | None = None,
     lipschitz: NDArray[np.float64] | None = None,
+    variation_bound: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """Relocate nodes to improve quality (see module docstring). Returns new points ``(n, 2)`` and
     statistics (moves accepted per iteration, refusals for fidelity, time; ``stats["variation"]`` is the
@@ -398,6 +410,10 @@ def smooth(
     # had from the start: an element whose node moves gets its new value then)
     V = (np.full(len(T) + len(Q), np.nan) if variation is None
          else np.array(variation, dtype=np.float64, copy=True))
+    # upper bounds of the elements' sampled variations where V is stale (inf: none known): an element
+    # whose bound after a move is at most alpha is accepted without sampling (its value is not needed:
+    # the move is refused only above max(alpha, the value before))
+    U = _bounds(variation_bound, len(V))
     # element node table (triangles padded with the dummy node n)
     EN_all = np.vstack([np.pad(T, ((0, 0), (0, 1)), constant_values=n), Q])
 
@@ -475,6 +491,7 @@ def smooth(
             best_pos = P[S].copy()
             pend_e: list[NDArray[np.int64]] = []
             pend_v: list[NDArray[np.float64]] = []
+            pend_u: list[NDArray[np.float64]] = []
             tried = np.ones(len(S), bool)
             for step in (1.0, 0.5):
                 if step < 1.0:
@@ -535,20 +552,26 @@ def smooth(
                     tri_e, quad_e = elem_nodes(els)
                     own_k = (els_own[els < len(T)], els_own[els >= len(T)])
                     refused = np.zeros(len(S), bool)
+                    # how far each node of S moves (only the accepted ones' are used)
+                    dS = np.hypot(*(cand - P[S]).T)
                     reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
-                    pend: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+                    pend: list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = []
                     upd_e: list[NDArray[np.int64]] = []
                     upd_v: list[NDArray[np.float64]] = []
+                    upd_u: list[NDArray[np.float64]] = []
                     Pn2 = P.copy()
                     Pn2[S[bi]] = cand[bi]
                     for kind, ids in ((0, tri_e), (1, quad_e)):
                         if len(ids) == 0:
                             continue
                         EN = all_E[kind][ids]
-                        reg = elem_reg[ids + (len(T) if kind else 0)]
+                        gid = ids + (len(T) if kind else 0)
+                        reg = elem_reg[gid]
                         Lr = L[reg]
+                        eo = own_k[kind]
                         if (Lr == np.inf).all():  # no bound known: nothing is certified (inf x diam > alpha)
                             doubt = np.ones(len(ids), bool)
+                            ub = np.full(len(ids), np.inf)
                         else:
                             X = Pn2[EN]
                             # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
@@ -556,52 +579,65 @@ def smooth(
                             iu, ju = _PAIRS[EN.shape[1]]
                             D = X[:, iu] - X[:, ju]
                             diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
-                            doubt = ~(Lr * diam <= alpha)
-                        # certified elements: the cache entry becomes stale (NaN, recomputed on demand)
-                        cert = ids[~doubt] + (len(T) if kind else 0)
-                        upd_e.append(cert)
-                        upd_v.append(np.full(len(cert), np.nan))
+                            # two upper bounds of the new sampled variation: L x diameter, and the value
+                            # (or bound) before the move plus the most the move can add to it (see
+                            # _MOVE_GROWTH); NaN (inf x 0) is no bound
+                            base = V[gid]
+                            nb = np.isnan(base)
+                            base[nb] = U[gid[nb]]
+                            ub = np.minimum(Lr * diam, base + _MOVE_GROWTH * Lr * dS[eo])
+                            doubt = ~(ub <= alpha)
+                        # certified elements: the exact cache entry becomes stale (NaN, recomputed on
+                        # demand), the bound is kept
+                        cert = ~doubt
+                        upd_e.append(gid[cert])
+                        upd_v.append(np.full(int(cert.sum()), np.nan))
+                        upd_u.append(ub[cert])
                         if not doubt.any():
                             continue
-                        ENd, rd = EN[doubt], reg[doubt]
-                        gidx = ids[doubt] + (len(T) if kind else 0)
-                        idd = ids[doubt]
-                        eo = own_k[kind][doubt]
-                        v_old = V[gidx]
-                        stale = np.flatnonzero(np.isnan(v_old))
-                        # the new values and the stale old ones by one evaluation
-                        reqs.append((kind, idd, Pn2[ENd], rd))
-                        if len(stale):
-                            reqs.append((kind, idd[stale], P[ENd[stale]], rd[stale]))
-                        pend.append((eo, gidx, v_old, stale))
+                        reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt]))
+                        pend.append((kind, eo[doubt], gid[doubt], EN[doubt], reg[doubt]))
                     if reqs:
                         vals = cache.variations(reqs)
+                        # the value before the move decides only where the new one exceeds alpha (the
+                        # move is refused if it exceeds max(alpha, old) too): known (V), at most alpha
+                        # (U <= alpha: the threshold is alpha), else sampled now
+                        reqs_o = []
+                        olds = []
+                        for (kind, eo, gidx, ENd, rd), v_new in zip(pend, vals):
+                            v_old = V[gidx]
+                            need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
+                            olds.append((v_old, need))
+                            if len(need):
+                                reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need]))
+                        vals_o = cache.variations(reqs_o) if reqs_o else []
                         j = 0
-                        for eo, gidx, v_old, stale in pend:
-                            v_new = vals[j]
-                            j += 1
-                            if len(stale):
-                                v_old[stale] = vals[j]
+                        for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pend, vals, olds):
+                            if len(need):
+                                v_old[need] = vals_o[j]
                                 # the elements' values now (valid until one of their nodes moves, when
                                 # the update below replaces them): not sampled again at the half step
-                                V[gidx[stale]] = vals[j]
+                                V[gidx[need]] = vals_o[j]
                                 j += 1
-                            badel = v_new > np.maximum(alpha, v_old) + 1e-12
+                            # unknown old values are at most alpha here (or the new one is)
+                            badel = v_new > np.maximum(alpha, np.where(np.isnan(v_old), alpha, v_old)) + 1e-12
                             upd_e.append(gidx)
                             upd_v.append(v_new)
+                            upd_u.append(v_new)
                             refused[eo[badel]] = True
                     if refused.any():
                         stats["refused_fidelity"] += int((better & refused).sum())
                         better &= ~refused
                     # refresh the cache of the elements whose nodes all stay accepted
                     if upd_e:
-                        ge, gv = np.concatenate(upd_e), np.concatenate(upd_v)
+                        ge, gv, gu = np.concatenate(upd_e), np.concatenate(upd_v), np.concatenate(upd_u)
                         mv = np.zeros(n + 1, bool)
                         mv[S[better]] = True
                         # an element is updated if one of its nodes moves (exactly one can: independent set)
                         hit = mv[EN_all[ge]].any(axis=1)
                         pend_e.append(ge[hit])
                         pend_v.append(gv[hit])
+                        pend_u.append(gu[hit])
                 best_q = np.where(better, q_new, best_q)
                 best_pos[better] = cand[better]
                 rb = better[owner]  # the check triangles of the accepted nodes: their new qualities
@@ -614,6 +650,7 @@ def smooth(
                 # keep the cache entries of the step finally taken (the last accepted one wins)
                 ge, gv = np.concatenate(pend_e), np.concatenate(pend_v)
                 V[ge] = gv
+                U[ge] = np.concatenate(pend_u)
             P[S] = best_pos
             acc_it += int(moved.sum())
         stats["accepted"].append(acc_it)
@@ -622,7 +659,17 @@ def smooth(
     stats["time"] = time.perf_counter() - t0
     log.debug("smooth: %s", stats)
     stats["variation"] = V
+    stats["variation_bound"] = U
     return P, stats
+
+
+def _bounds(bound: NDArray[np.float64] | None, m: int) -> NDArray[np.float64]:
+    """``(m,)`` the variation bounds given (a copy; NaN, meaning none, as inf), inf when none are given."""
+    if bound is None:
+        return np.full(m, np.inf)
+    U = np.array(bound, dtype=np.float64, copy=True).reshape(m)
+    U[np.isnan(U)] = np.inf
+    return U
 
 
 def _min_angle(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
