@@ -184,21 +184,28 @@ def generate_mesh(
         treg_a = tri.tri_region[act_t]
         Q_a, qreg_a = tri.quads[act_q], tri.quad_region[act_q]
         fstats = []
-        V = None
+        # the elements' variations (exact, NaN where stale) and upper bounds where stale (inf: none),
+        # passed from stage to stage
+        V: Any = None
+        U: Any = None
         nt = len(T_)
         for rnd in range(2):
             T_, fs_ = flip_edges(model, P, T_, treg_a, cons, alpha=float(tree.alpha),
-                                 variation=None if V is None else V[:nt])
-            Vt = fs_.pop("variation")
+                                 variation=None if V is None else V[:nt],
+                                 variation_bound=None if U is None else U[:nt])
+            Vt, Ut = fs_.pop("variation"), fs_.pop("variation_bound")
             V = Vt if V is None else np.concatenate([Vt, V[nt:]])
+            U = Ut if U is None else np.concatenate([Ut, U[nt:]])
             fstats.append(fs_)
             if rnd == 1:
                 break
+            whole = len(V) == nt + len(Q_a)
             P, smooth_stats = _smooth(model, P, T_, treg_a, tri.curve_nodes, fixed,
                                       alpha=float(tree.alpha), chord_tolerance=ctol, quads=Q_a,
                                       quad_region=qreg_a, iterations=smoothing_iterations,
-                                      variation=None if len(V) != nt + len(Q_a) else V)
-            V = smooth_stats.pop("variation")
+                                      variation=V if whole else None,
+                                      variation_bound=U if whole else np.full(nt + len(Q_a), np.inf))
+            V, U = smooth_stats.pop("variation"), smooth_stats.pop("variation_bound")
         T_full = tri.triangles.copy()
         T_full[act_t] = T_
         tri.triangles = T_full

@@ -246,9 +246,12 @@ class PointEvaluator:
     is at least :data:`DEDUP_MIN_COST`. Both ways give the same bits (the deduplication is exact), so the
     measured time changes only the speed."""
 
-    def __init__(self, model: MeshableModel, probe: int = 2000) -> None:
+    def __init__(self, model: MeshableModel, probe: int = 2000, min_cost: float | None = None) -> None:
         self.model = model
         self.probe = int(probe)
+        # the cost per point from which calls deduplicate (default DEDUP_MIN_COST; a caller whose
+        # points have fewer duplicates needs a dearer model for the hashing to pay)
+        self.min_cost = DEDUP_MIN_COST if min_cost is None else float(min_cost)
         self.cost: float | None = None
 
     def _direct(self, pts: NDArray[np.float64], reg: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -268,7 +271,7 @@ class PointEvaluator:
             if len(pts) == k:
                 return head
             return np.concatenate([head, self(pts[k:], reg[k:]).reshape(len(pts) - k, -1)])
-        if self.cost >= DEDUP_MIN_COST:
+        if self.cost >= self.min_cost:
             return point_values(self.model, pts, reg)
         return self._direct(pts, reg)
 
@@ -281,7 +284,7 @@ class PointEvaluator:
         m, p = pts.shape[0], pts.shape[1]
         flat = pts.reshape(-1, 2)
         rg = np.repeat(np.asarray(reg, dtype=np.int64).reshape(-1), p)
-        if self.cost is None or self.cost < DEDUP_MIN_COST:
+        if self.cost is None or self.cost < self.min_cost:
             return np.asarray(self(flat, rg)).reshape(m, p, -1)
         first, inv = lattice_unique(W, E, reg, flat)
         if len(first) == len(flat):

@@ -41,6 +41,9 @@ __all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets"]
 log = logging.getLogger("hetcad")
 
 _S3 = float(np.sqrt(3.0))
+SMOOTH_DEDUP_MIN_COST = 6e-7
+"""Seconds per point of the model's values from which :func:`smooth` deduplicates its sample points
+(:class:`~meshing.pointmemo.PointEvaluator`'s ``min_cost``)."""
 _ANGLE_KEEP = float(np.radians(30.0))
 
 
@@ -106,6 +109,14 @@ def _unique_edges(pairs: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], 
         return uk, inv.ravel(), cnt
     k, inv, cnt = np.unique(lo * W + hi, return_inverse=True, return_counts=True)
     return np.column_stack([k // W, k % W]), inv.ravel(), cnt
+
+
+def _in_sorted(x: NDArray[np.int64], keys: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """``np.isin(x, keys)`` for ``keys`` sorted increasing (one binary search per entry of ``x``)."""
+    if len(keys) == 0:
+        return np.zeros(len(x), bool)
+    pos = np.minimum(np.searchsorted(keys, x), len(keys) - 1)
+    return keys[pos] == x
 
 
 def _mean_ratio(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -216,10 +227,10 @@ class _SampleCache:
         """:meth:`variation` of several requests ``(kind, ids, X, reg)`` with one evaluation of the
         points (a costly model's calls have a fixed cost too); the cache is looked up before and
         updated in order after (an element twice: its last corners are remembered)."""
-        out: list[NDArray[np.float64]] = []
+        out = []
         todo = []  # per request: (sample points, which to evaluate or None for all)
         pts_l, reg_l = [], []
-        for kind, ids, X, reg in reqs:
+        for kind, ids, X, reg, *_ in reqs:
             W = _BARY if kind == 0 else _BIL
             p = W.shape[0]
             pts = weighted_points(W, X)
@@ -241,7 +252,7 @@ class _SampleCache:
         # every point cached (no corner changed): nothing to evaluate, and no (0, -1) reshape
         vals = self._eval(allp, np.concatenate(reg_l)).reshape(len(allp), -1) if len(allp) else np.zeros((0, 1))
         lo = 0
-        for (kind, ids, X, reg), (need, base), pl in zip(reqs, todo, pts_l):
+        for (kind, ids, X, reg, *_), (need, base), pl in zip(reqs, todo, pts_l):
             p = (_BARY if kind == 0 else _BIL).shape[0]
             v = vals[lo:lo + len(pl)]
             lo += len(pl)
@@ -314,7 +325,9 @@ def smooth(
     updated per-element variation cache, NaN where stale: entries of ``variation``, or when it is not
     given the elements never tested, are computed on demand). ``lipschitz``:
     the regions' bounds ``(r,)`` (``inf`` where none is known) when the caller has them, else
-    ``model.lipschitz`` is asked."""
+    ``model.lipschitz`` is asked. ``variation_bound``: upper bounds ``(t + q,)`` of the elements'
+    variations where ``variation`` is stale (NaN or inf: none); when given, the updated bounds are
+    ``stats["variation_bound"]`` (an element whose bound after a move is at most alpha is not sampled)."""
     t0 = time.perf_counter()
     if iterations < 0:
         raise MeshingError(f"smooth: iterations must be >= 0, got {iterations}")
@@ -379,8 +392,8 @@ def smooth(
     # piece lost at a corner) is not on a curve that its nodes could slide along: its nodes stay put
     ckey = [np.sort(np.column_stack([cn[:-1], cn[1:]]), axis=1) for cn in curve_nodes if len(cn) >= 2]
     W = np.int64(max(n, 1))
-    on_chord = np.isin(uk[:, 0] * W + uk[:, 1], np.concatenate([c[:, 0] * W + c[:, 1] for c in ckey])
-                       if ckey else np.zeros(0, np.int64))
+    on_chord = _in_sorted(uk[:, 0] * W + uk[:, 1], np.sort(np.concatenate([c[:, 0] * W + c[:, 1] for c in ckey]))
+                          if ckey else np.zeros(0, np.int64))
     off = np.zeros(n, bool)
     off[uk[bedge & ~on_chord].ravel()] = True
     fix = np.asarray(fixed, bool).copy() | (on_curves >= 2) | (bnd & (on_curves == 0)) | off
@@ -404,7 +417,10 @@ def smooth(
                              "n_fixed_off_curve": int(off.sum())}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
-    ev = PointEvaluator(model)
+    # a smoothing call's sample points are ~25 % duplicates (the moving node's fan shares its vertex and
+    # spokes; 31 % before the bounds spared the certified elements), so hashing them (0.1-0.15 us a
+    # point) pays only from ~0.6 us a point (the turbine blade's 0.35-0.4 us: 4 % faster without)
+    ev = PointEvaluator(model, min_cost=SMOOTH_DEDUP_MIN_COST)
     cache = _SampleCache(ev, (len(T), len(Q)))
     # no cache given: every entry stale (NaN), computed when an element is first tested (the value it
     # had from the start: an element whose node moves gets its new value then)
@@ -595,7 +611,7 @@ def smooth(
                         upd_u.append(ub[cert])
                         if not doubt.any():
                             continue
-                        reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt]))
+                        reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt], EN[doubt]))
                         pend.append((kind, eo[doubt], gid[doubt], EN[doubt], reg[doubt]))
                     if reqs:
                         vals = cache.variations(reqs)
@@ -609,7 +625,8 @@ def smooth(
                             need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
                             olds.append((v_old, need))
                             if len(need):
-                                reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need]))
+                                reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need],
+                                               ENd[need]))
                         vals_o = cache.variations(reqs_o) if reqs_o else []
                         j = 0
                         for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pend, vals, olds):
@@ -659,7 +676,8 @@ def smooth(
     stats["time"] = time.perf_counter() - t0
     log.debug("smooth: %s", stats)
     stats["variation"] = V
-    stats["variation_bound"] = U
+    if variation_bound is not None:
+        stats["variation_bound"] = U
     return P, stats
 
 
@@ -734,6 +752,7 @@ def flip_edges(
     alpha: float,
     max_passes: int = 30,
     variation: NDArray[np.float64] | None = None,
+    variation_bound: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Edge flips that raise the smaller minimum angle of the two triangles of an edge (a local
     max-min-angle / Delaunay criterion), never across a ``constrained`` edge ``(c, 2)`` (the curves) nor
@@ -743,6 +762,9 @@ def flip_edges(
 
     ``variation`` is the per-triangle variation cache (first ``t`` entries used; NaN or None: computed
     where needed); the updated cache is ``stats["variation"]`` (NaN where never computed).
+    ``variation_bound``: upper bounds of the triangles' variations where the cache is stale (NaN or inf:
+    none; as :func:`smooth` returns them): a triangle whose bound is at most alpha needs no sampling (the
+    refusal threshold is alpha there); the updated bounds are ``stats["variation_bound"]``.
     Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
     """
     T = np.array(triangles, dtype=np.int64, copy=True)
@@ -757,6 +779,7 @@ def flip_edges(
     # no cache given: every entry stale (NaN), computed when a flip of the triangle is tested (as in
     # :func:`smooth`; most triangles never are)
     V = (np.full(nt, np.nan) if variation is None else np.array(variation, dtype=np.float64, copy=True))
+    U = _bounds(variation_bound, nt)
     # the smallest angle of every triangle, and per edge (by key) its flipped pair's from the last pass:
     # kept up to date as triangles flip (the points do not move here, so the same bits as recomputed)
     tri_ang = _min_angle(points, T)
@@ -780,7 +803,7 @@ def flip_edges(
         same = np.flatnonzero(ks[1:] == ks[:-1])
         i1, i2 = order[same], order[same + 1]
         t1, t2 = tri[i1], tri[i2]
-        ok = (tri_region[t1] == tri_region[t2]) & ~np.isin(ks[same], ckey)
+        ok = (tri_region[t1] == tri_region[t2]) & ~_in_sorted(ks[same], ckey)
         i1, i2, t1, t2 = i1[ok], i2[ok], t1[ok], t2[ok]
         if len(i1) == 0:
             stats["flips"].append(0)
@@ -836,12 +859,17 @@ def flip_edges(
             vn1 = _variation(model, points, new1[dp], rd)
             vn2 = _variation(model, points, new2[dp], rd)
             vnew = np.maximum(vn1, vn2)
-            for tt in (t1[dp], t2[dp]):
-                st = np.flatnonzero(np.isnan(V[tt]))
+            # the old triangles' values decide only where a new one exceeds alpha: known (V), at most
+            # alpha (U <= alpha: the threshold is alpha), else sampled now
+            hi = np.flatnonzero(vnew > alpha + 1e-12)
+            for tt in (t1[dp[hi]], t2[dp[hi]]):
+                st = np.flatnonzero(np.isnan(V[tt]) & ~(U[tt] <= alpha))
                 if len(st):
                     V[tt[st]] = _variation(model, points, T[tt[st]], tri_region[tt[st]])
-            vold = np.maximum(V[t1[dp]], V[t2[dp]])
-            badf = vnew > np.maximum(alpha, vold) + 1e-12
+            # max(alpha, the old pair's values), those still unknown (NaN) at most alpha
+            thr = np.full(len(dp), alpha)
+            thr[hi] = np.fmax(np.fmax(thr[hi], V[t1[dp[hi]]]), V[t2[dp[hi]]])
+            badf = vnew > thr + 1e-12
             okf = ~badf
             V[t1[dp[okf]]] = vn1[okf]
             V[t2[dp[okf]]] = vn2[okf]
@@ -861,6 +889,11 @@ def flip_edges(
         changed[t2[pick]] = True
         V[t1[cert]] = np.nan
         V[t2[cert]] = np.nan
+        # the certified pairs' bound: L x the larger diameter
+        ub = L[reg[~doubt]] * diam[~doubt]
+        U[t1[cert]] = ub
+        U[t2[cert]] = ub
         stats["flips"].append(int(len(pick)))
     stats["variation"] = V
+    stats["variation_bound"] = U
     return T, stats
