@@ -188,12 +188,13 @@ def generate_mesh(
         # passed from stage to stage
         V: Any = None
         U: Any = None
+        A: Any = None  # the triangles' smallest angles, kept up to date by each stage
         nt = len(T_)
         for rnd in range(2):
             T_, fs_ = flip_edges(model, P, T_, treg_a, cons, alpha=float(tree.alpha),
                                  variation=None if V is None else V[:nt],
-                                 variation_bound=None if U is None else U[:nt])
-            Vt, Ut = fs_.pop("variation"), fs_.pop("variation_bound")
+                                 variation_bound=None if U is None else U[:nt], angles=A)
+            Vt, Ut, A = fs_.pop("variation"), fs_.pop("variation_bound"), fs_.pop("angles")
             V = Vt if V is None else np.concatenate([Vt, V[nt:]])
             U = Ut if U is None else np.concatenate([Ut, U[nt:]])
             fstats.append(fs_)
@@ -204,8 +205,9 @@ def generate_mesh(
                                       alpha=float(tree.alpha), chord_tolerance=ctol, quads=Q_a,
                                       quad_region=qreg_a, iterations=smoothing_iterations,
                                       variation=V if whole else None,
-                                      variation_bound=U if whole else np.full(nt + len(Q_a), np.inf))
-            V, U = smooth_stats.pop("variation"), smooth_stats.pop("variation_bound")
+                                      variation_bound=U if whole else np.full(nt + len(Q_a), np.inf),
+                                      tri_angles=A)
+            V, U, A = smooth_stats.pop("variation"), smooth_stats.pop("variation_bound"), smooth_stats.pop("tri_angles")
         T_full = tri.triangles.copy()
         T_full[act_t] = T_
         tri.triangles = T_full

@@ -319,6 +319,7 @@ def smooth(
     variation: NDArray[np.float64] | None = None,
     lipschitz: NDArray[np.float64] | None = None,
     variation_bound: NDArray[np.float64] | None = None,
+    tri_angles: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """Relocate nodes to improve quality (see module docstring). Returns new points ``(n, 2)`` and
     statistics (moves accepted per iteration, refusals for fidelity, time; ``stats["variation"]`` is the
@@ -327,7 +328,9 @@ def smooth(
     the regions' bounds ``(r,)`` (``inf`` where none is known) when the caller has them, else
     ``model.lipschitz`` is asked. ``variation_bound``: upper bounds ``(t + q,)`` of the elements'
     variations where ``variation`` is stale (NaN or inf: none); when given, the updated bounds are
-    ``stats["variation_bound"]`` (an element whose bound after a move is at most alpha is not sampled)."""
+    ``stats["variation_bound"]`` (an element whose bound after a move is at most alpha is not sampled).
+    ``tri_angles``: the triangles' smallest angles (as :func:`flip_edges` returns them, ``(t,)``); when
+    given, those after the moves are ``stats["tri_angles"]``."""
     t0 = time.perf_counter()
     if iterations < 0:
         raise MeshingError(f"smooth: iterations must be >= 0, got {iterations}")
@@ -441,7 +444,11 @@ def smooth(
     # as recomputed: the same corners in the same order)
     XC = P[CT.T]
     qc = _mean_ratio_xy(XC[0], XC[1], XC[2])
-    ac = _min_angle_xy(XC[0], XC[1], XC[2])
+    if tri_angles is None:
+        ac = _min_angle_xy(XC[0], XC[1], XC[2])
+    else:  # the triangles' given, the quads' corner triangles' computed
+        ac = np.concatenate([np.asarray(tri_angles, dtype=np.float64).reshape(len(T)),
+                             _min_angle_xy(XC[0, len(T):], XC[1, len(T):], XC[2, len(T):])])
     adj_rows: dict[int, Any] = {}
     inc_rows: dict[int, tuple[Any, ...]] = {}
     for it in range(iterations):
@@ -678,6 +685,8 @@ def smooth(
     stats["variation"] = V
     if variation_bound is not None:
         stats["variation_bound"] = U
+    if tri_angles is not None:
+        stats["tri_angles"] = ac[:len(T)]
     return P, stats
 
 
@@ -731,6 +740,25 @@ def _at_candidates(X0: NDArray[np.float64], mc: NDArray[np.bool_], owner: NDArra
     return X
 
 
+def _locally_delaunay(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64],
+                      D: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """``(e,)`` whether ``D`` lies outside the circumcircle of the counter-clockwise triangles ``(A, B, C)``
+    (corners ``(e, 2)`` each) by more than the incircle determinant's rounding (``1e-12`` of the sum of
+    its terms' magnitudes, Shewchuk's bound being ~1e-15): then the edge ``AB`` of the quadrilateral
+    ``A D B C`` is locally Delaunay, so flipping it cannot raise the smaller minimum angle of its two
+    triangles (Lawson: of the two triangulations of a convex quadrilateral the Delaunay one has the
+    larger minimum angle; a non-convex one's flip inverts a triangle)."""
+    ax, ay = A[:, 0] - D[:, 0], A[:, 1] - D[:, 1]
+    bx, by = B[:, 0] - D[:, 0], B[:, 1] - D[:, 1]
+    cx, cy = C[:, 0] - D[:, 0], C[:, 1] - D[:, 1]
+    la, lb, lc = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    t1, t2, t3, t4, t5, t6 = by * lc, lb * cy, bx * lc, lb * cx, bx * cy, by * cx
+    det = ax * (t1 - t2) - ay * (t3 - t4) + la * (t5 - t6)
+    mag = (np.abs(ax) * (np.abs(t1) + np.abs(t2)) + np.abs(ay) * (np.abs(t3) + np.abs(t4))
+           + la * (np.abs(t5) + np.abs(t6)))
+    return det < -1e-12 * mag
+
+
 def _seg_min(vals: NDArray[np.float64], seg: tuple[NDArray[np.int64], NDArray[np.bool_]]) -> NDArray[np.float64]:
     """Per node the smallest of its rows of ``vals`` (rows sorted by node; ``seg``: the first row of each
     node that has rows, and which nodes have rows); ``inf`` for nodes without rows
@@ -753,6 +781,7 @@ def flip_edges(
     max_passes: int = 30,
     variation: NDArray[np.float64] | None = None,
     variation_bound: NDArray[np.float64] | None = None,
+    angles: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Edge flips that raise the smaller minimum angle of the two triangles of an edge (a local
     max-min-angle / Delaunay criterion), never across a ``constrained`` edge ``(c, 2)`` (the curves) nor
@@ -765,6 +794,8 @@ def flip_edges(
     ``variation_bound``: upper bounds of the triangles' variations where the cache is stale (NaN or inf:
     none; as :func:`smooth` returns them): a triangle whose bound is at most alpha needs no sampling (the
     refusal threshold is alpha there); the updated bounds are ``stats["variation_bound"]``.
+    ``angles``: the triangles' smallest angles (:func:`_min_angle` of ``points`` and ``triangles``, e.g.
+    :func:`smooth`'s ``stats["tri_angles"]``; None: computed); those of the result are ``stats["angles"]``.
     Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
     """
     T = np.array(triangles, dtype=np.int64, copy=True)
@@ -782,7 +813,7 @@ def flip_edges(
     U = _bounds(variation_bound, nt)
     # the smallest angle of every triangle, and per edge (by key) its flipped pair's from the last pass:
     # kept up to date as triangles flip (the points do not move here, so the same bits as recomputed)
-    tri_ang = _min_angle(points, T)
+    tri_ang = _min_angle(points, T) if angles is None else np.array(angles, dtype=np.float64, copy=True)
     prev_key = np.zeros(0, np.int64)
     prev_new = np.zeros(0)
     changed = np.ones(nt, bool)  # triangles flipped in the last pass (all at the start)
@@ -823,6 +854,12 @@ def flip_edges(
         else:
             fresh[:] = True
         fi = np.flatnonzero(fresh)
+        # the locally Delaunay edges between two counter-clockwise triangles cannot gain (their gain is
+        # at most 0, never above the 1e-9 below): no angles computed, -inf kept for the next pass
+        dl = (tri_ang[t1[fi]] > 0) & (tri_ang[t2[fi]] > 0)
+        dl[dl] = _locally_delaunay(points[ea[fi[dl]]], points[eb[fi[dl]]], points[ec[fi[dl]]], points[ed[fi[dl]]])
+        new_q[fi[dl]] = -np.inf
+        fi = fi[~dl]
         na1 = _min_angle(points, new1[fi])
         na2 = _min_angle(points, new2[fi])
         new_q[fi] = np.minimum(na1, na2)
@@ -896,4 +933,5 @@ def flip_edges(
         stats["flips"].append(int(len(pick)))
     stats["variation"] = V
     stats["variation_bound"] = U
+    stats["angles"] = tri_ang
     return T, stats
