@@ -516,6 +516,10 @@ def smooth(
             pend_v: list[NDArray[np.float64]] = []
             pend_u: list[NDArray[np.float64]] = []
             tried = np.ones(len(S), bool)
+            # the half step's projected candidates of the sliding nodes the full step's mean ratio or angle
+            # already refused, projected with the full step's chords (one call less per set)
+            pre = np.zeros(len(S), bool)
+            pre_q = np.zeros((len(S), 2))
             for step in (1.0, 0.5):
                 if step < 1.0:
                     tried = best_q == q_old  # the half step only for nodes the full step did not move
@@ -525,6 +529,9 @@ def smooth(
                 # project only the sliding nodes still trying (the others' candidates are never used:
                 # ``better`` needs ``tried``, and no other node of S shares an element with them)
                 pj = sl & tried
+                if step < 1.0 and pre.any():
+                    cand[pre] = pre_q[pre]  # (pre: refused at the full step, so still trying)
+                    pj &= ~pre
                 if pj.any():
                     cand[pj] = model.project(cand[pj], curve_of[S[pj]])
                 # the check triangles with their node of S at the candidate (at the half step only those
@@ -556,9 +563,19 @@ def smooth(
                     m1 = 0.5 * (cand[sl][chk] + P[prev_n[s_ids]])
                     m2 = 0.5 * (cand[sl][chk] + P[next_n[s_ids]])
                     cid = curve_of[s_ids]
-                    # both chords' midpoints in one call (the projection is point by point)
+                    # both chords' midpoints in one call (the projection is point by point), at the full
+                    # step with the half step's candidates of the sliding nodes refused already
                     mm = np.vstack([m1, m2])
-                    dd = np.hypot(*(model.project(mm, np.concatenate([cid, cid])) - mm).T)
+                    ids = np.concatenate([cid, cid])
+                    if step == 1.0:
+                        pre = sl & ~better
+                        hq = P[S[pre]] + 0.5 * (lap[pre] - P[S[pre]])  # the half step's cand, as below
+                        pr = model.project(np.vstack([mm, hq]), np.concatenate([ids, curve_of[S[pre]]]))
+                        pre_q[pre] = pr[len(mm):]
+                        pr = pr[:len(mm)]
+                    else:
+                        pr = model.project(mm, ids)
+                    dd = np.hypot(*(pr - mm).T)
                     d1, d2 = dd[:len(m1)], dd[len(m1):]
                     bad = (d1 > chord_tolerance) | (d2 > chord_tolerance)
                     idx_sl = np.flatnonzero(sl)[chk[bad]]
