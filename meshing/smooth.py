@@ -41,6 +41,9 @@ __all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets"]
 log = logging.getLogger("hetcad")
 
 _S3 = float(np.sqrt(3.0))
+_PRE_PROJECT = True
+"""Project the half step's candidates of the nodes the full step refused already in the full step's chord
+call (False: in a call of their own, as before; the same bits either way)."""
 SMOOTH_DEDUP_MIN_COST = 6e-7
 """Seconds per point of the model's values from which :func:`smooth` deduplicates its sample points
 (:class:`~meshing.pointmemo.PointEvaluator`'s ``min_cost``)."""
@@ -567,7 +570,7 @@ def smooth(
                     # step with the half step's candidates of the sliding nodes refused already
                     mm = np.vstack([m1, m2])
                     ids = np.concatenate([cid, cid])
-                    if step == 1.0:
+                    if step == 1.0 and _PRE_PROJECT:
                         pre = sl & ~better
                         hq = P[S[pre]] + 0.5 * (lap[pre] - P[S[pre]])  # the half step's cand, as below
                         pr = model.project(np.vstack([mm, hq]), np.concatenate([ids, curve_of[S[pre]]]))
@@ -621,11 +624,12 @@ def smooth(
                             diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
                             # two upper bounds of the new sampled variation: L x diameter, and the value
                             # (or bound) before the move plus the most the move can add to it (see
-                            # _MOVE_GROWTH); NaN (inf x 0) is no bound
+                            # _MOVE_GROWTH)
                             base = V[gid]
                             nb = np.isnan(base)
                             base[nb] = U[gid[nb]]
-                            ub = np.minimum(Lr * diam, base + _MOVE_GROWTH * Lr * dS[eo])
+                            with np.errstate(invalid="ignore"):  # inf x 0: no bound (NaN, ignored)
+                                ub = np.fmin(Lr * diam, base + _MOVE_GROWTH * Lr * dS[eo])
                             doubt = ~(ub <= alpha)
                         # certified elements: the exact cache entry becomes stale (NaN, recomputed on
                         # demand), the bound is kept
