@@ -230,10 +230,10 @@ class _SampleCache:
         """:meth:`variation` of several requests ``(kind, ids, X, reg)`` with one evaluation of the
         points (a costly model's calls have a fixed cost too); the cache is looked up before and
         updated in order after (an element twice: its last corners are remembered)."""
-        out = []
+        out: list[NDArray[np.float64]] = []
         todo = []  # per request: (sample points, which to evaluate or None for all)
         pts_l, reg_l = [], []
-        for kind, ids, X, reg, *_ in reqs:
+        for kind, ids, X, reg in reqs:
             W = _BARY if kind == 0 else _BIL
             p = W.shape[0]
             pts = weighted_points(W, X)
@@ -255,7 +255,7 @@ class _SampleCache:
         # every point cached (no corner changed): nothing to evaluate, and no (0, -1) reshape
         vals = self._eval(allp, np.concatenate(reg_l)).reshape(len(allp), -1) if len(allp) else np.zeros((0, 1))
         lo = 0
-        for (kind, ids, X, reg, *_), (need, base), pl in zip(reqs, todo, pts_l):
+        for (kind, ids, X, reg), (need, base), pl in zip(reqs, todo, pts_l):
             p = (_BARY if kind == 0 else _BIL).shape[0]
             v = vals[lo:lo + len(pl)]
             lo += len(pl)
@@ -639,22 +639,21 @@ def smooth(
                         upd_u.append(ub[cert])
                         if not doubt.any():
                             continue
-                        reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt], EN[doubt]))
+                        reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt]))
                         pend.append((kind, eo[doubt], gid[doubt], EN[doubt], reg[doubt]))
                     if reqs:
                         vals = cache.variations(reqs)
                         # the value before the move decides only where the new one exceeds alpha (the
                         # move is refused if it exceeds max(alpha, old) too): known (V), at most alpha
                         # (U <= alpha: the threshold is alpha), else sampled now
-                        reqs_o = []
+                        reqs_o: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
                         olds = []
                         for (kind, eo, gidx, ENd, rd), v_new in zip(pend, vals):
                             v_old = V[gidx]
                             need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
                             olds.append((v_old, need))
                             if len(need):
-                                reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need],
-                                               ENd[need]))
+                                reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need]))
                         vals_o = cache.variations(reqs_o) if reqs_o else []
                         j = 0
                         for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pend, vals, olds):
