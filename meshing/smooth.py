@@ -41,6 +41,12 @@ __all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets"]
 log = logging.getLogger("hetcad")
 
 _S3 = float(np.sqrt(3.0))
+_PRE_PROJECT = True
+"""Project the half step's candidates of the nodes the full step refused already in the full step's chord
+call (False: in a call of their own, as before; the same bits either way)."""
+SMOOTH_DEDUP_MIN_COST = 6e-7
+"""Seconds per point of the model's values from which :func:`smooth` deduplicates its sample points
+(:class:`~meshing.pointmemo.PointEvaluator`'s ``min_cost``)."""
 _ANGLE_KEEP = float(np.radians(30.0))
 
 
@@ -106,6 +112,14 @@ def _unique_edges(pairs: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], 
         return uk, inv.ravel(), cnt
     k, inv, cnt = np.unique(lo * W + hi, return_inverse=True, return_counts=True)
     return np.column_stack([k // W, k % W]), inv.ravel(), cnt
+
+
+def _in_sorted(x: NDArray[np.int64], keys: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """``np.isin(x, keys)`` for ``keys`` sorted increasing (one binary search per entry of ``x``)."""
+    if len(keys) == 0:
+        return np.zeros(len(x), bool)
+    pos = np.minimum(np.searchsorted(keys, x), len(keys) - 1)
+    return keys[pos] == x
 
 
 def _mean_ratio(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -264,6 +278,17 @@ class _SampleCache:
 
 
 _PAIRS = {p: np.triu_indices(p, 1) for p in (3, 4, len(_BARY), len(_BIL))}
+
+
+def _move_growth() -> float:
+    """The most one corner's move by ``d`` can raise a sampled variation, over ``L * d`` (``L`` the
+    region's Lipschitz bound): sample point ``i`` moves by its weight ``w_i`` on that corner times ``d``, so
+    the distance between the values at points ``i`` and ``j`` grows by at most ``L d (w_i + w_j)``: the
+    largest sum of two of a corner's weights (1 + 2/3 for the 10 triangle and the 16 quad points)."""
+    return max(float(np.sort(W[:, c])[-2:].sum()) for W in (_BARY, _BIL) for c in range(W.shape[1]))
+
+
+_MOVE_GROWTH = _move_growth()
 _NZ = [(_BARY != 0).T.astype(np.uint8), (_BIL != 0).T.astype(np.uint8)]  # (c, p) corner c weighs on point p
 
 
@@ -296,13 +321,19 @@ def smooth(
     iterations: int = 4,
     variation: NDArray[np.float64] | None = None,
     lipschitz: NDArray[np.float64] | None = None,
+    variation_bound: NDArray[np.float64] | None = None,
+    tri_angles: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
     """Relocate nodes to improve quality (see module docstring). Returns new points ``(n, 2)`` and
     statistics (moves accepted per iteration, refusals for fidelity, time; ``stats["variation"]`` is the
     updated per-element variation cache, NaN where stale: entries of ``variation``, or when it is not
     given the elements never tested, are computed on demand). ``lipschitz``:
     the regions' bounds ``(r,)`` (``inf`` where none is known) when the caller has them, else
-    ``model.lipschitz`` is asked."""
+    ``model.lipschitz`` is asked. ``variation_bound``: upper bounds ``(t + q,)`` of the elements'
+    variations where ``variation`` is stale (NaN or inf: none); when given, the updated bounds are
+    ``stats["variation_bound"]`` (an element whose bound after a move is at most alpha is not sampled).
+    ``tri_angles``: the triangles' smallest angles (as :func:`flip_edges` returns them, ``(t,)``); when
+    given, those after the moves are ``stats["tri_angles"]``."""
     t0 = time.perf_counter()
     if iterations < 0:
         raise MeshingError(f"smooth: iterations must be >= 0, got {iterations}")
@@ -367,8 +398,8 @@ def smooth(
     # piece lost at a corner) is not on a curve that its nodes could slide along: its nodes stay put
     ckey = [np.sort(np.column_stack([cn[:-1], cn[1:]]), axis=1) for cn in curve_nodes if len(cn) >= 2]
     W = np.int64(max(n, 1))
-    on_chord = np.isin(uk[:, 0] * W + uk[:, 1], np.concatenate([c[:, 0] * W + c[:, 1] for c in ckey])
-                       if ckey else np.zeros(0, np.int64))
+    on_chord = _in_sorted(uk[:, 0] * W + uk[:, 1], np.sort(np.concatenate([c[:, 0] * W + c[:, 1] for c in ckey]))
+                          if ckey else np.zeros(0, np.int64))
     off = np.zeros(n, bool)
     off[uk[bedge & ~on_chord].ravel()] = True
     fix = np.asarray(fixed, bool).copy() | (on_curves >= 2) | (bnd & (on_curves == 0)) | off
@@ -392,12 +423,19 @@ def smooth(
                              "n_fixed_off_curve": int(off.sum())}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
-    ev = PointEvaluator(model)
+    # a smoothing call's sample points are ~25 % duplicates (the moving node's fan shares its vertex and
+    # spokes; 31 % before the bounds spared the certified elements), so hashing them (0.1-0.15 us a
+    # point) pays only from ~0.6 us a point (the turbine blade's 0.35-0.4 us: 4 % faster without)
+    ev = PointEvaluator(model, min_cost=SMOOTH_DEDUP_MIN_COST)
     cache = _SampleCache(ev, (len(T), len(Q)))
     # no cache given: every entry stale (NaN), computed when an element is first tested (the value it
     # had from the start: an element whose node moves gets its new value then)
     V = (np.full(len(T) + len(Q), np.nan) if variation is None
          else np.array(variation, dtype=np.float64, copy=True))
+    # upper bounds of the elements' sampled variations where V is stale (inf: none known): an element
+    # whose bound after a move is at most alpha is accepted without sampling (its value is not needed:
+    # the move is refused only above max(alpha, the value before))
+    U = _bounds(variation_bound, len(V))
     # element node table (triangles padded with the dummy node n)
     EN_all = np.vstack([np.pad(T, ((0, 0), (0, 1)), constant_values=n), Q])
 
@@ -409,7 +447,11 @@ def smooth(
     # as recomputed: the same corners in the same order)
     XC = P[CT.T]
     qc = _mean_ratio_xy(XC[0], XC[1], XC[2])
-    ac = _min_angle_xy(XC[0], XC[1], XC[2])
+    if tri_angles is None:
+        ac = _min_angle_xy(XC[0], XC[1], XC[2])
+    else:  # the triangles' given, the quads' corner triangles' computed
+        ac = np.concatenate([np.asarray(tri_angles, dtype=np.float64).reshape(len(T)),
+                             _min_angle_xy(XC[0, len(T):], XC[1, len(T):], XC[2, len(T):])])
     adj_rows: dict[int, Any] = {}
     inc_rows: dict[int, tuple[Any, ...]] = {}
     for it in range(iterations):
@@ -475,7 +517,12 @@ def smooth(
             best_pos = P[S].copy()
             pend_e: list[NDArray[np.int64]] = []
             pend_v: list[NDArray[np.float64]] = []
+            pend_u: list[NDArray[np.float64]] = []
             tried = np.ones(len(S), bool)
+            # the half step's projected candidates of the sliding nodes the full step's mean ratio or angle
+            # already refused, projected with the full step's chords (one call less per set)
+            pre = np.zeros(len(S), bool)
+            pre_q = np.zeros((len(S), 2))
             for step in (1.0, 0.5):
                 if step < 1.0:
                     tried = best_q == q_old  # the half step only for nodes the full step did not move
@@ -485,6 +532,9 @@ def smooth(
                 # project only the sliding nodes still trying (the others' candidates are never used:
                 # ``better`` needs ``tried``, and no other node of S shares an element with them)
                 pj = sl & tried
+                if step < 1.0 and pre.any():
+                    cand[pre] = pre_q[pre]  # (pre: refused at the full step, so still trying)
+                    pj &= ~pre
                 if pj.any():
                     cand[pj] = model.project(cand[pj], curve_of[S[pj]])
                 # the check triangles with their node of S at the candidate (at the half step only those
@@ -516,9 +566,19 @@ def smooth(
                     m1 = 0.5 * (cand[sl][chk] + P[prev_n[s_ids]])
                     m2 = 0.5 * (cand[sl][chk] + P[next_n[s_ids]])
                     cid = curve_of[s_ids]
-                    # both chords' midpoints in one call (the projection is point by point)
+                    # both chords' midpoints in one call (the projection is point by point), at the full
+                    # step with the half step's candidates of the sliding nodes refused already
                     mm = np.vstack([m1, m2])
-                    dd = np.hypot(*(model.project(mm, np.concatenate([cid, cid])) - mm).T)
+                    ids = np.concatenate([cid, cid])
+                    if step == 1.0 and _PRE_PROJECT:
+                        pre = sl & ~better
+                        hq = P[S[pre]] + 0.5 * (lap[pre] - P[S[pre]])  # the half step's cand, as below
+                        pr = model.project(np.vstack([mm, hq]), np.concatenate([ids, curve_of[S[pre]]]))
+                        pre_q[pre] = pr[len(mm):]
+                        pr = pr[:len(mm)]
+                    else:
+                        pr = model.project(mm, ids)
+                    dd = np.hypot(*(pr - mm).T)
                     d1, d2 = dd[:len(m1)], dd[len(m1):]
                     bad = (d1 > chord_tolerance) | (d2 > chord_tolerance)
                     idx_sl = np.flatnonzero(sl)[chk[bad]]
@@ -535,20 +595,26 @@ def smooth(
                     tri_e, quad_e = elem_nodes(els)
                     own_k = (els_own[els < len(T)], els_own[els >= len(T)])
                     refused = np.zeros(len(S), bool)
+                    # how far each node of S moves (only the accepted ones' are used)
+                    dS = np.hypot(*(cand - P[S]).T)
                     reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
-                    pend: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+                    pend: list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = []
                     upd_e: list[NDArray[np.int64]] = []
                     upd_v: list[NDArray[np.float64]] = []
+                    upd_u: list[NDArray[np.float64]] = []
                     Pn2 = P.copy()
                     Pn2[S[bi]] = cand[bi]
                     for kind, ids in ((0, tri_e), (1, quad_e)):
                         if len(ids) == 0:
                             continue
                         EN = all_E[kind][ids]
-                        reg = elem_reg[ids + (len(T) if kind else 0)]
+                        gid = ids + (len(T) if kind else 0)
+                        reg = elem_reg[gid]
                         Lr = L[reg]
+                        eo = own_k[kind]
                         if (Lr == np.inf).all():  # no bound known: nothing is certified (inf x diam > alpha)
                             doubt = np.ones(len(ids), bool)
+                            ub = np.full(len(ids), np.inf)
                         else:
                             X = Pn2[EN]
                             # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
@@ -556,52 +622,66 @@ def smooth(
                             iu, ju = _PAIRS[EN.shape[1]]
                             D = X[:, iu] - X[:, ju]
                             diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
-                            doubt = ~(Lr * diam <= alpha)
-                        # certified elements: the cache entry becomes stale (NaN, recomputed on demand)
-                        cert = ids[~doubt] + (len(T) if kind else 0)
-                        upd_e.append(cert)
-                        upd_v.append(np.full(len(cert), np.nan))
+                            # two upper bounds of the new sampled variation: L x diameter, and the value
+                            # (or bound) before the move plus the most the move can add to it (see
+                            # _MOVE_GROWTH)
+                            base = V[gid]
+                            nb = np.isnan(base)
+                            base[nb] = U[gid[nb]]
+                            with np.errstate(invalid="ignore"):  # inf x 0: no bound (NaN, ignored)
+                                ub = np.fmin(Lr * diam, base + _MOVE_GROWTH * Lr * dS[eo])
+                            doubt = ~(ub <= alpha)
+                        # certified elements: the exact cache entry becomes stale (NaN, recomputed on
+                        # demand), the bound is kept
+                        cert = ~doubt
+                        upd_e.append(gid[cert])
+                        upd_v.append(np.full(int(cert.sum()), np.nan))
+                        upd_u.append(ub[cert])
                         if not doubt.any():
                             continue
-                        ENd, rd = EN[doubt], reg[doubt]
-                        gidx = ids[doubt] + (len(T) if kind else 0)
-                        idd = ids[doubt]
-                        eo = own_k[kind][doubt]
-                        v_old = V[gidx]
-                        stale = np.flatnonzero(np.isnan(v_old))
-                        # the new values and the stale old ones by one evaluation
-                        reqs.append((kind, idd, Pn2[ENd], rd))
-                        if len(stale):
-                            reqs.append((kind, idd[stale], P[ENd[stale]], rd[stale]))
-                        pend.append((eo, gidx, v_old, stale))
+                        reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt]))
+                        pend.append((kind, eo[doubt], gid[doubt], EN[doubt], reg[doubt]))
                     if reqs:
                         vals = cache.variations(reqs)
+                        # the value before the move decides only where the new one exceeds alpha (the
+                        # move is refused if it exceeds max(alpha, old) too): known (V), at most alpha
+                        # (U <= alpha: the threshold is alpha), else sampled now
+                        reqs_o: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+                        olds = []
+                        for (kind, eo, gidx, ENd, rd), v_new in zip(pend, vals):
+                            v_old = V[gidx]
+                            need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
+                            olds.append((v_old, need))
+                            if len(need):
+                                reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need]))
+                        vals_o = cache.variations(reqs_o) if reqs_o else []
                         j = 0
-                        for eo, gidx, v_old, stale in pend:
-                            v_new = vals[j]
-                            j += 1
-                            if len(stale):
-                                v_old[stale] = vals[j]
+                        for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pend, vals, olds):
+                            if len(need):
+                                v_old[need] = vals_o[j]
                                 # the elements' values now (valid until one of their nodes moves, when
                                 # the update below replaces them): not sampled again at the half step
-                                V[gidx[stale]] = vals[j]
+                                V[gidx[need]] = vals_o[j]
                                 j += 1
-                            badel = v_new > np.maximum(alpha, v_old) + 1e-12
+                            # unknown old values are at most alpha here (or the new one is)
+                            badel = v_new > np.maximum(alpha, np.where(np.isnan(v_old), alpha, v_old)) + 1e-12
                             upd_e.append(gidx)
                             upd_v.append(v_new)
+                            upd_u.append(v_new)
                             refused[eo[badel]] = True
                     if refused.any():
                         stats["refused_fidelity"] += int((better & refused).sum())
                         better &= ~refused
                     # refresh the cache of the elements whose nodes all stay accepted
                     if upd_e:
-                        ge, gv = np.concatenate(upd_e), np.concatenate(upd_v)
+                        ge, gv, gu = np.concatenate(upd_e), np.concatenate(upd_v), np.concatenate(upd_u)
                         mv = np.zeros(n + 1, bool)
                         mv[S[better]] = True
                         # an element is updated if one of its nodes moves (exactly one can: independent set)
                         hit = mv[EN_all[ge]].any(axis=1)
                         pend_e.append(ge[hit])
                         pend_v.append(gv[hit])
+                        pend_u.append(gu[hit])
                 best_q = np.where(better, q_new, best_q)
                 best_pos[better] = cand[better]
                 rb = better[owner]  # the check triangles of the accepted nodes: their new qualities
@@ -614,6 +694,7 @@ def smooth(
                 # keep the cache entries of the step finally taken (the last accepted one wins)
                 ge, gv = np.concatenate(pend_e), np.concatenate(pend_v)
                 V[ge] = gv
+                U[ge] = np.concatenate(pend_u)
             P[S] = best_pos
             acc_it += int(moved.sum())
         stats["accepted"].append(acc_it)
@@ -622,7 +703,20 @@ def smooth(
     stats["time"] = time.perf_counter() - t0
     log.debug("smooth: %s", stats)
     stats["variation"] = V
+    if variation_bound is not None:
+        stats["variation_bound"] = U
+    if tri_angles is not None:
+        stats["tri_angles"] = ac[:len(T)]
     return P, stats
+
+
+def _bounds(bound: NDArray[np.float64] | None, m: int) -> NDArray[np.float64]:
+    """``(m,)`` the variation bounds given (a copy; NaN, meaning none, as inf), inf when none are given."""
+    if bound is None:
+        return np.full(m, np.inf)
+    U = np.array(bound, dtype=np.float64, copy=True).reshape(m)
+    U[np.isnan(U)] = np.inf
+    return U
 
 
 def _min_angle(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
@@ -666,6 +760,25 @@ def _at_candidates(X0: NDArray[np.float64], mc: NDArray[np.bool_], owner: NDArra
     return X
 
 
+def _locally_delaunay(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64],
+                      D: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """``(e,)`` whether ``D`` lies outside the circumcircle of the counter-clockwise triangles ``(A, B, C)``
+    (corners ``(e, 2)`` each) by more than the incircle determinant's rounding (``1e-12`` of the sum of
+    its terms' magnitudes, Shewchuk's bound being ~1e-15): then the edge ``AB`` of the quadrilateral
+    ``A D B C`` is locally Delaunay, so flipping it cannot raise the smaller minimum angle of its two
+    triangles (Lawson: of the two triangulations of a convex quadrilateral the Delaunay one has the
+    larger minimum angle; a non-convex one's flip inverts a triangle)."""
+    ax, ay = A[:, 0] - D[:, 0], A[:, 1] - D[:, 1]
+    bx, by = B[:, 0] - D[:, 0], B[:, 1] - D[:, 1]
+    cx, cy = C[:, 0] - D[:, 0], C[:, 1] - D[:, 1]
+    la, lb, lc = ax * ax + ay * ay, bx * bx + by * by, cx * cx + cy * cy
+    t1, t2, t3, t4, t5, t6 = by * lc, lb * cy, bx * lc, lb * cx, bx * cy, by * cx
+    det = ax * (t1 - t2) - ay * (t3 - t4) + la * (t5 - t6)
+    mag = (np.abs(ax) * (np.abs(t1) + np.abs(t2)) + np.abs(ay) * (np.abs(t3) + np.abs(t4))
+           + la * (np.abs(t5) + np.abs(t6)))
+    return det < -1e-12 * mag
+
+
 def _seg_min(vals: NDArray[np.float64], seg: tuple[NDArray[np.int64], NDArray[np.bool_]]) -> NDArray[np.float64]:
     """Per node the smallest of its rows of ``vals`` (rows sorted by node; ``seg``: the first row of each
     node that has rows, and which nodes have rows); ``inf`` for nodes without rows
@@ -687,6 +800,8 @@ def flip_edges(
     alpha: float,
     max_passes: int = 30,
     variation: NDArray[np.float64] | None = None,
+    variation_bound: NDArray[np.float64] | None = None,
+    angles: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Edge flips that raise the smaller minimum angle of the two triangles of an edge (a local
     max-min-angle / Delaunay criterion), never across a ``constrained`` edge ``(c, 2)`` (the curves) nor
@@ -696,6 +811,11 @@ def flip_edges(
 
     ``variation`` is the per-triangle variation cache (first ``t`` entries used; NaN or None: computed
     where needed); the updated cache is ``stats["variation"]`` (NaN where never computed).
+    ``variation_bound``: upper bounds of the triangles' variations where the cache is stale (NaN or inf:
+    none; as :func:`smooth` returns them): a triangle whose bound is at most alpha needs no sampling (the
+    refusal threshold is alpha there); the updated bounds are ``stats["variation_bound"]``.
+    ``angles``: the triangles' smallest angles (:func:`_min_angle` of ``points`` and ``triangles``, e.g.
+    :func:`smooth`'s ``stats["tri_angles"]``; None: computed); those of the result are ``stats["angles"]``.
     Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
     """
     T = np.array(triangles, dtype=np.int64, copy=True)
@@ -710,9 +830,10 @@ def flip_edges(
     # no cache given: every entry stale (NaN), computed when a flip of the triangle is tested (as in
     # :func:`smooth`; most triangles never are)
     V = (np.full(nt, np.nan) if variation is None else np.array(variation, dtype=np.float64, copy=True))
+    U = _bounds(variation_bound, nt)
     # the smallest angle of every triangle, and per edge (by key) its flipped pair's from the last pass:
     # kept up to date as triangles flip (the points do not move here, so the same bits as recomputed)
-    tri_ang = _min_angle(points, T)
+    tri_ang = _min_angle(points, T) if angles is None else np.array(angles, dtype=np.float64, copy=True)
     prev_key = np.zeros(0, np.int64)
     prev_new = np.zeros(0)
     changed = np.ones(nt, bool)  # triangles flipped in the last pass (all at the start)
@@ -733,7 +854,7 @@ def flip_edges(
         same = np.flatnonzero(ks[1:] == ks[:-1])
         i1, i2 = order[same], order[same + 1]
         t1, t2 = tri[i1], tri[i2]
-        ok = (tri_region[t1] == tri_region[t2]) & ~np.isin(ks[same], ckey)
+        ok = (tri_region[t1] == tri_region[t2]) & ~_in_sorted(ks[same], ckey)
         i1, i2, t1, t2 = i1[ok], i2[ok], t1[ok], t2[ok]
         if len(i1) == 0:
             stats["flips"].append(0)
@@ -753,6 +874,12 @@ def flip_edges(
         else:
             fresh[:] = True
         fi = np.flatnonzero(fresh)
+        # the locally Delaunay edges between two counter-clockwise triangles cannot gain (their gain is
+        # at most 0, never above the 1e-9 below): no angles computed, -inf kept for the next pass
+        dl = (tri_ang[t1[fi]] > 0) & (tri_ang[t2[fi]] > 0)
+        dl[dl] = _locally_delaunay(points[ea[fi[dl]]], points[eb[fi[dl]]], points[ec[fi[dl]]], points[ed[fi[dl]]])
+        new_q[fi[dl]] = -np.inf
+        fi = fi[~dl]
         na1 = _min_angle(points, new1[fi])
         na2 = _min_angle(points, new2[fi])
         new_q[fi] = np.minimum(na1, na2)
@@ -789,12 +916,17 @@ def flip_edges(
             vn1 = _variation(model, points, new1[dp], rd)
             vn2 = _variation(model, points, new2[dp], rd)
             vnew = np.maximum(vn1, vn2)
-            for tt in (t1[dp], t2[dp]):
-                st = np.flatnonzero(np.isnan(V[tt]))
+            # the old triangles' values decide only where a new one exceeds alpha: known (V), at most
+            # alpha (U <= alpha: the threshold is alpha), else sampled now
+            hi = np.flatnonzero(vnew > alpha + 1e-12)
+            for tt in (t1[dp[hi]], t2[dp[hi]]):
+                st = np.flatnonzero(np.isnan(V[tt]) & ~(U[tt] <= alpha))
                 if len(st):
                     V[tt[st]] = _variation(model, points, T[tt[st]], tri_region[tt[st]])
-            vold = np.maximum(V[t1[dp]], V[t2[dp]])
-            badf = vnew > np.maximum(alpha, vold) + 1e-12
+            # max(alpha, the old pair's values), those still unknown (NaN) at most alpha
+            thr = np.full(len(dp), alpha)
+            thr[hi] = np.fmax(np.fmax(thr[hi], V[t1[dp[hi]]]), V[t2[dp[hi]]])
+            badf = vnew > thr + 1e-12
             okf = ~badf
             V[t1[dp[okf]]] = vn1[okf]
             V[t2[dp[okf]]] = vn2[okf]
@@ -814,6 +946,12 @@ def flip_edges(
         changed[t2[pick]] = True
         V[t1[cert]] = np.nan
         V[t2[cert]] = np.nan
+        # the certified pairs' bound: L x the larger diameter
+        ub = L[reg[~doubt]] * diam[~doubt]
+        U[t1[cert]] = ub
+        U[t2[cert]] = ub
         stats["flips"].append(int(len(pick)))
     stats["variation"] = V
+    stats["variation_bound"] = U
+    stats["angles"] = tri_ang
     return T, stats
