@@ -469,7 +469,12 @@ def build_quadtree(
         ins = state == BoxState.INSIDE
         contact = np.zeros(state.shape[0], dtype=bool)
         if opts.refine_contact and level < opts.resolution:
-            contact[ins] = _touching(model, boxes[ins])
+            # only the quadrants that would be Homo need the contact test: a Het-In one is split anyway
+            # (plate with holes (6, 0.1): 102 of the 522 INSIDE quadrants above the resolution skipped, one
+            # classify call of three; paper example (7, 0.1): 181 of 873)
+            cand = np.flatnonzero(ins & (ev.qdmax <= opts.alpha))
+            if cand.size:
+                contact[cand] = _touching(model, boxes[cand])
             st.counts["contact"] = st.counts.get("contact", 0) + int(contact.sum())
         homo = ins & (ev.qdmax <= opts.alpha) & ~contact
         het_in = ins & ~homo  # split: d_max > alpha (Het-In), or Homo but touched by a boundary
