@@ -1331,6 +1331,10 @@ def triangulate(
                 shapely.prepare(obj)
                 lb = tree.boxes()[bs_leaf]
                 obj_leaf = shapely.intersection(obj, shapely.box(lb[:, 0], lb[:, 1], lb[:, 2], lb[:, 3]))
+        # per border side: whether its sweep was measured, with which moved ends (ta, tb), and the answer
+        sw_seen = np.zeros(len(bs), bool)
+        sw_ab = np.zeros((len(bs), 4))
+        sw_lost = np.zeros(len(bs), bool)
         for _round in range(4 * len(gkeys) + 1):  # each round switches or stops a point: it terminates
             changed = False
             # two points never share a target: the farther one falls back to its chord target, or stays
@@ -1356,9 +1360,18 @@ def triangulate(
                 e0, e1 = bs[chk, 0], bs[chk, 1]
                 ta = np.where(has[e0][:, None], tgt[e0], gxy0[e0])
                 tb = np.where(has[e1][:, None], tgt[e1], gxy0[e1])
-                quad = np.stack([gxy0[e0], gxy0[e1], tb, ta], axis=1)
-                sw_ = shapely.make_valid(shapely.polygons(quad))
-                lost = shapely.area(shapely.intersection(sw_, obj_leaf[chk])) > model.tolerances.area
+                # a side whose ends are where they were when its sweep was last measured keeps its answer
+                # (the sweep is the same quadrilateral; the rounds after the first change a few points)
+                new_q = ~(sw_seen[chk] & np.all(sw_ab[chk] == np.hstack([ta, tb]), axis=1))
+                lost = sw_lost[chk]
+                if new_q.any():
+                    cq = chk[new_q]
+                    quad = np.stack([gxy0[e0[new_q]], gxy0[e1[new_q]], tb[new_q], ta[new_q]], axis=1)
+                    sw_ = shapely.make_valid(shapely.polygons(quad))
+                    lost[new_q] = shapely.area(shapely.intersection(sw_, obj_leaf[cq])) > model.tolerances.area
+                    sw_seen[cq] = True
+                    sw_ab[cq] = np.hstack([ta[new_q], tb[new_q]])
+                    sw_lost[cq] = lost[new_q]
                 if lost.any():
                     bad = np.unique(bs[chk[lost]].ravel())
                     bad = bad[mv_b[bad]]
