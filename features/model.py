@@ -120,6 +120,23 @@ _FALLBACK_REL = 1e-10
 """Chord error (relative to the model size) of the polygons whose cells replace a failed OCCT Common."""
 
 
+def _box_areas_in(geoms: NDArray[Any], full: NDArray[np.float64], poly: Any) -> NDArray[np.float64]:
+    """``(f,)`` the area of each box ``geoms`` (shapely boxes, areas ``full``) inside the prepared polygon
+    ``poly``, for :meth:`HetObject._polygon_box_state`'s tests: a box the polygon covers gets its own area
+    ``full``, a box it does not meet 0 (two fast prepared predicates), the others the overlay's area
+    (``shapely.area(shapely.intersection(geoms, poly))``, ~20-30 us a box). The same states: the overlay
+    of a covered box is the box (its area within rounding of ``full``, far inside the ``1e-9 x full``
+    test) and of a box it does not meet is empty (0)."""
+    out = np.zeros(len(geoms))
+    meet = shapely.intersects(poly, geoms)
+    cov = meet & shapely.covers(poly, geoms)
+    out[cov] = full[cov]
+    rest = np.flatnonzero(meet & ~cov)
+    if len(rest):
+        out[rest] = shapely.area(shapely.intersection(geoms[rest], poly))
+    return out
+
+
 def _box_face(box: Sequence[float]) -> TopoDS_Face:
     """The planar face of box ``[x0, y0, x1, y1]`` (on ``gp_Pln()``: u = x, v = y; normal +Z)."""
     x0, y0, x1, y1 = (float(v) for v in box)
@@ -645,7 +662,7 @@ class HetObject:
         """Exact state of boxes whose nearby boundary is straight (exact polygon edges), with shapely."""
         full = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
         tiny = self._tol.area
-        areas = np.stack([shapely.area(shapely.intersection(geoms, p)) for p in polys], axis=1)  # (f, R)
+        areas = np.stack([_box_areas_in(geoms, full, p) for p in polys], axis=1)  # (f, R)
         hit = areas > tiny
         nhit = hit.sum(axis=1)
         state = np.full(len(b), CUT, dtype=np.int8)

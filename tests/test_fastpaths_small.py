@@ -1,0 +1,82 @@
+"""The session-8 fast paths of the small models' per-call overhead, against the general paths they skip."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+
+from features.model import _box_areas_in
+
+
+def _plain(geoms, poly):
+    return shapely.area(shapely.intersection(geoms, poly))
+
+
+def _rect_polygon(rng: np.random.Generator):
+    """A rectilinear polygon with a hole, its vertices on the integer grid (box sides lie on its edges)."""
+    cells = rng.random((8, 8)) < 0.55
+    cells[3:5, 3:5] = True
+    squares = [shapely.box(i, j, i + 1, j + 1) for i, j in zip(*np.nonzero(cells))]
+    poly = shapely.union_all(squares)
+    if poly.geom_type == "MultiPolygon":
+        poly = max(poly.geoms, key=lambda g: g.area)
+    hole = shapely.box(3.25, 3.25, 3.75, 3.75)
+    return shapely.difference(poly, hole)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_box_areas_in_matches_the_overlay(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    poly = _rect_polygon(rng) if seed % 2 == 0 else shapely.Point(4, 4).buffer(3.0, 64).difference(
+        shapely.Point(4.5, 4).buffer(1.0, 32))
+    shapely.prepare(poly)
+    # grid-aligned boxes (sides on the polygon's edges: covered, touching from outside, cut) and random ones
+    g = rng.integers(-1, 9, size=(150, 2)).astype(float)
+    s = rng.choice([0.25, 0.5, 1.0, 2.0], size=150)
+    xy = rng.uniform(-1, 9, size=(150, 2))
+    w = rng.uniform(0.01, 2.0, size=150)
+    b = np.vstack([np.column_stack([g, g + s[:, None]]), np.column_stack([xy, xy + w[:, None]])])
+    geoms = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
+    full = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    got = _box_areas_in(geoms, full, poly)
+    ref = _plain(geoms, poly)
+    cov = shapely.covers(poly, geoms)
+    meet = shapely.intersects(poly, geoms)
+    assert cov.any() and (meet & ~cov).any() and (~meet).any()  # every branch is exercised
+    # the overlay's own areas where it is computed, the box's where covered (the overlay's within rounding)
+    assert np.array_equal(got[meet & ~cov], ref[meet & ~cov])
+    assert np.array_equal(got[~meet], np.zeros(int((~meet).sum())))
+    assert np.allclose(ref[cov], full[cov], rtol=1e-13, atol=0)
+    # the states of HetObject._polygon_box_state's tests are the same
+    tiny = 1e-9
+    for a in (got, ref):
+        assert a.shape == full.shape
+    st = lambda a: np.where(a <= tiny, 0, np.where(np.abs(a - full) <= np.maximum(tiny, 1e-9 * full), 1, 2))
+    assert np.array_equal(st(got), st(ref))
+
+
+@pytest.mark.parametrize("name", ["plate_holes_build123d", "paper_h2"])
+def test_classify_boxes_same_states_as_the_plain_overlay(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Grid boxes of several levels (sides on the plate's straight edges), grown and shrunk a little: the
+    states and regions with the prefilter are those of the overlay for every box."""
+    import features.model as fm
+    from tests.exload import example
+
+    model = example(name, "fastpaths_small").model
+    x0, y0, x1, y1 = model.bounds
+    size = max(x1 - x0, y1 - y0)
+    rows = []
+    for level in (3, 4, 5, 6):
+        n = 2**level
+        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        lo = np.column_stack([x0 + i.ravel() * size / n, y0 + j.ravel() * size / n])
+        for g in (0.0, 1e-3, -1e-3):
+            d = g * size / n
+            rows.append(np.column_stack([lo - d, lo + size / n + d]))
+    boxes = np.vstack(rows)
+    s_new, r_new = model.classify_boxes(boxes)
+    monkeypatch.setattr(fm, "_box_areas_in", lambda geoms, full, poly: _plain(geoms, poly))
+    s_ref, r_ref = model.classify_boxes(boxes)
+    assert np.array_equal(s_new, s_ref) and np.array_equal(r_new, r_ref)
+    assert len(np.unique(s_new)) == 3
