@@ -684,6 +684,55 @@ class HetObject:
         by a segment are CUT; the rest (a boundary on or tangent to a side, through a corner) pay for an
         OCCT Common with the candidate regions.
         """
+        return self._classify(boxes, False)
+
+    def inside_boxes(self, boxes: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """``(m,)`` whether each box ``(m, 4)`` is INSIDE one region: ``classify_boxes(boxes)[0] ==
+        INSIDE``, the same answers (the quadtree's contact test asks only this, of grown boxes). A
+        doubtful box (near a boundary, not surely cut) with a side in the void is settled without its
+        overlay or Common: a side at distance ``d`` from every boundary segment, its midpoint outside
+        every region, bounds a strip of the box of width ``d`` (less the fine discretisation's band where
+        a curve is near) outside every region; when that strip's area exceeds twice the area tolerance
+        (and ``2e-9`` of the box's area) no region can hold the box within them (:meth:`_void_side`)."""
+        return self._classify(boxes, True)[0] == INSIDE
+
+    def _void_side(self, b: NDArray[np.float64], curved: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """``(f,)`` whether box ``b[i]`` ``(f, 4)`` has a side whose strip (see :meth:`inside_boxes`) is
+        certainly outside every region by more than twice the tolerances of the INSIDE test
+        (``curved[i]``: a curved segment is near the box, where the fine polygons are exact only to
+        their band)."""
+        delta, _polys, tree, _straight = self._fine_data()
+        band = 2.0 * delta + 10 * self._tol.geometry
+        x0, y0, x1, y1 = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+        W, H = x1 - x0, y1 - y0
+        # the four sides (bottom, right, top, left), their lengths and the box's extent across them
+        a = np.stack([np.column_stack([x0, y0]), np.column_stack([x1, y0]), np.column_stack([x1, y1]),
+                      np.column_stack([x0, y1])], axis=1)  # (f, 4, 2)
+        e = np.roll(a, -1, axis=1)
+        L = np.column_stack([W, H, W, H])
+        across = np.column_stack([H, W, H, W])
+        sides = shapely.linestrings(np.stack([a, e], axis=2).reshape(-1, 2, 2))
+        (qi, _si), dist = tree.query_nearest(sides, return_distance=True, all_matches=False)
+        d = np.zeros(len(sides))
+        d[qi] = dist
+        d = d.reshape(-1, 4)
+        shrink = np.where(curved, band, 10 * self._tol.geometry)[:, None]
+        width = np.minimum(d - shrink, across)
+        full = W * H
+        big = width * L > 2.0 * np.maximum(self._tol.area, 1e-9 * full)[:, None]
+        big &= d > shrink  # (the midpoint farther than the band: the fine polygons settle it)
+        big &= width > 100 * self._tol.geometry  # (a strip far wider than the kernel's fuzzy tolerance)
+        out = np.zeros(len(b), dtype=bool)
+        fi, si = np.nonzero(big)
+        if len(fi):
+            mid = 0.5 * (a[fi, si] + e[fi, si])
+            void = self._polygon_regions(mid) < 0
+            out[fi[void]] = True
+        return out
+
+    def _classify(self, boxes: NDArray[np.float64], inside_only: bool) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
+        """:meth:`classify_boxes`; with ``inside_only`` a box :meth:`_void_side` settles is reported CUT
+        (only whether it is INSIDE is meant: it may be OUTSIDE)."""
         b = np.asarray(boxes, dtype=float).reshape(-1, 4)
         m = b.shape[0]
         bad = ~((b[:, 2] > b[:, 0]) & (b[:, 3] > b[:, 1]))
@@ -724,6 +773,11 @@ class HetObject:
         # doubtful boxes near straight edges only: the polygons are exact there, shapely decides exactly
         curved_near = np.zeros(m, dtype=bool)
         curved_near[near_pairs[0][~seg_straight[near_pairs[1]]]] = True
+        if inside_only and doubtful.any():
+            dl = np.flatnonzero(doubtful)
+            vs = dl[self._void_side(b[dl], curved_near[dl])]
+            state[vs] = CUT  # not INSIDE (see inside_boxes)
+            doubtful[vs] = False
         flat = np.nonzero(doubtful & ~curved_near)[0]
         if flat.size:
             fs, fr = self._polygon_box_state(b[flat], geoms[flat], polys)

@@ -85,11 +85,16 @@ CONTACT_GAP = 1e-3
 
 def _touching(model: MeshableModel, boxes: NDArray[np.float64]) -> NDArray[np.bool_]:
     """``(m,)`` True where a material boundary touches the closed box (the box grown by CONTACT_GAP of
-    its side is no longer INSIDE one region)."""
+    its side is no longer INSIDE one region). A model with ``inside_boxes(boxes) -> (m,) bool`` (the
+    same answers as ``classify_boxes(boxes)[0] == INSIDE``, e.g. ``features.HetObject``'s, which settles
+    a grown box with a side in the void without an overlay) is asked that instead."""
     if boxes.shape[0] == 0:
         return np.zeros(0, dtype=bool)
     gap = CONTACT_GAP * (boxes[:, 2] - boxes[:, 0])
     grown = boxes + np.column_stack([-gap, -gap, gap, gap])
+    inside = getattr(model, "inside_boxes", None)
+    if inside is not None:
+        return ~np.asarray(inside(grown), dtype=bool)
     state, _ = model.classify_boxes(grown)
     return np.asarray(state) != BoxState.INSIDE
 

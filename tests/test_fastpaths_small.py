@@ -80,3 +80,46 @@ def test_classify_boxes_same_states_as_the_plain_overlay(name: str, monkeypatch:
     s_ref, r_ref = model.classify_boxes(boxes)
     assert np.array_equal(s_new, s_ref) and np.array_equal(r_new, r_ref)
     assert len(np.unique(s_new)) == 3
+
+
+@pytest.mark.parametrize("name", ["plate_holes_build123d", "paper_h2", "turbine_blade"])
+def test_inside_boxes_is_classify_inside(name: str) -> None:
+    """``inside_boxes`` (the contact test's question, with the void-side certificate) answers as
+    ``classify_boxes(...)[0] == INSIDE`` on the grown grid boxes the quadtree asks about, on boxes grown
+    more and on random boxes; the certificate settles some of them."""
+    from meshing.protocol import BoxState
+    from tests.exload import example
+
+    model = example(name, "fastpaths_small").model
+    x0, y0, x1, y1 = model.bounds
+    size = max(x1 - x0, y1 - y0)
+    rng = np.random.default_rng(7)
+    rows = []
+    for level in (3, 4, 5, 6, 7):
+        n = 2**level
+        i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+        lo = np.column_stack([x0 + i.ravel() * size / n, y0 + j.ravel() * size / n])
+        for g in (1e-3, 1e-2, 3e-2):
+            d = g * size / n
+            rows.append(np.column_stack([lo - d, lo + size / n + d]))
+    c = rng.uniform([x0, y0], [x1, y1], size=(500, 2))
+    w = rng.uniform(1e-3, 0.2, size=(500, 2)) * size
+    rows.append(np.column_stack([c - w / 2, c + w / 2]))
+    boxes = np.vstack(rows)
+    calls = []
+    orig = model._void_side
+
+    def counted(b, curved):
+        out = orig(b, curved)
+        calls.append(int(out.sum()))
+        return out
+
+    model._void_side = counted
+    try:
+        got = model.inside_boxes(boxes)
+    finally:
+        del model._void_side
+    want = np.asarray(model.classify_boxes(boxes)[0]) == BoxState.INSIDE
+    assert np.array_equal(got, want)
+    assert want.any() and (~want).any()
+    assert sum(calls) > 0, calls  # the certificate answered for some boxes
