@@ -340,6 +340,7 @@ class HetObject:
         """Inside :meth:`cell_cache`: the faces of every box split so far, by box (else None)."""
         self._classifiers: dict[int, Any] = {}
         self._fine: Any = None
+        self._fine_segs: NDArray[np.float64] | None = None  # (s, 2, 2) the fine segments' ends
         self._seed_polys: dict[int, Any] = {}  # curve id -> (params, points, k-d tree) for project()
         self._proj_images: dict[int, tuple[Any, bool]] = {}  # curve id -> (polynomial image or None, wraps)
         self._proj_data: dict[int, tuple[int, Any, Any, Any]] = {}  # curve id -> _projection_data
@@ -696,37 +697,67 @@ class HetObject:
         (and ``2e-9`` of the box's area) no region can hold the box within them (:meth:`_void_side`)."""
         return self._classify(boxes, True)[0] == INSIDE
 
-    def _void_side(self, b: NDArray[np.float64], curved: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    def _void_side(self, b: NDArray[np.float64], curved: NDArray[np.bool_], pairs: NDArray[np.int64],
+                   margin: float) -> NDArray[np.bool_]:
         """``(f,)`` whether box ``b[i]`` ``(f, 4)`` has a side whose strip (see :meth:`inside_boxes`) is
         certainly outside every region by more than twice the tolerances of the INSIDE test
         (``curved[i]``: a curved segment is near the box, where the fine polygons are exact only to
-        their band)."""
+        their band). ``pairs`` ``(2, q)``: (box, fine segment) within ``margin`` of the box (the others
+        are farther: a side's distance is taken as at most ``margin``)."""
         delta, _polys, tree, _straight = self._fine_data()
+        if self._fine_segs is None:
+            self._fine_segs = shapely.get_coordinates(tree.geometries).reshape(-1, 2, 2)
         band = 2.0 * delta + 10 * self._tol.geometry
         x0, y0, x1, y1 = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
         W, H = x1 - x0, y1 - y0
-        # the four sides (bottom, right, top, left), their lengths and the box's extent across them
-        a = np.stack([np.column_stack([x0, y0]), np.column_stack([x1, y0]), np.column_stack([x1, y1]),
-                      np.column_stack([x0, y1])], axis=1)  # (f, 4, 2)
-        e = np.roll(a, -1, axis=1)
+        d = np.full((len(b), 4), np.inf)  # sides: bottom, right, top, left
+        bi, si = pairs
+        if len(bi):
+            S = self._fine_segs[si]
+            px, py, qx, qy = S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1]
+            for k in range(4):
+                horizontal = k in (0, 2)
+                c = (y0, x1, y1, x0)[k][bi]  # the side's line (y = c or x = c)
+                lo = (x0, y0, x0, y0)[k][bi]  # its extent along the line
+                hi = (x1, y1, x1, y1)[k][bi]
+                # in the side's frame: u along it, v across (v = 0 on the side)
+                pu, pv, qu, qv = (px, py - c, qx, qy - c) if horizontal else (py, px - c, qy, qx - c)
+                # a segment reaching the side's line within its extent may meet it: distance 0 (the signs
+                # of the differences are exact; the extents compared exactly: never missed)
+                meet = (np.sign(pv) != np.sign(qv)) | (pv == 0) | (qv == 0)
+                meet &= (np.minimum(pu, qu) <= hi) & (np.maximum(pu, qu) >= lo)
+                # else the segments are disjoint: the least of the four end point distances
+                du, dv = qu - pu, qv - pv
+                ll = np.maximum(du * du + dv * dv, 1e-300)
+                e1 = np.hypot(np.clip(pu, lo, hi) - pu, pv)
+                e2 = np.hypot(np.clip(qu, lo, hi) - qu, qv)
+                t = np.clip(((lo - pu) * du + (0.0 - pv) * dv) / ll, 0.0, 1.0)
+                e3 = np.hypot(pu + t * du - lo, pv + t * dv)
+                t = np.clip(((hi - pu) * du + (0.0 - pv) * dv) / ll, 0.0, 1.0)
+                e4 = np.hypot(pu + t * du - hi, pv + t * dv)
+                dist = np.where(meet, 0.0, np.minimum(np.minimum(e1, e2), np.minimum(e3, e4)))
+                np.minimum.at(d[:, k], bi, dist)
+        # (the segments not within margin of the box are farther than margin (>= band) from its sides)
+        farther = d > band  # the side is farther than the band from every segment
+        d = np.minimum(d, float(margin))  # a lower bound of the side's distance
         L = np.column_stack([W, H, W, H])
         across = np.column_stack([H, W, H, W])
-        sides = shapely.linestrings(np.stack([a, e], axis=2).reshape(-1, 2, 2))
-        (qi, _si), dist = tree.query_nearest(sides, return_distance=True, all_matches=False)
-        d = np.zeros(len(sides))
-        d[qi] = dist
-        d = d.reshape(-1, 4)
-        shrink = np.where(curved, band, 10 * self._tol.geometry)[:, None]
-        width = np.minimum(d - shrink, across)
+        g10 = 10 * self._tol.geometry
+        # the strip: the side's distance less how far the true boundary may lie from the fine segments
+        # (the deflection where a curve is near; the straight edges are exact)
+        width = np.minimum(d - np.where(curved, delta + g10, g10)[:, None], across)
         full = W * H
         big = width * L > 2.0 * np.maximum(self._tol.area, 1e-9 * full)[:, None]
-        big &= d > shrink  # (the midpoint farther than the band: the fine polygons settle it)
+        # the midpoint farther than the band from every segment (the fine polygons settle it), or near
+        # straight edges only (exact polygons) farther than 10 x the geometric tolerance
+        big &= np.where(curved[:, None], farther, d > g10)
         big &= width > 100 * self._tol.geometry  # (a strip far wider than the kernel's fuzzy tolerance)
         out = np.zeros(len(b), dtype=bool)
-        fi, si = np.nonzero(big)
+        fi, sk = np.nonzero(big)
         if len(fi):
-            mid = 0.5 * (a[fi, si] + e[fi, si])
-            void = self._polygon_regions(mid) < 0
+            mx = np.where(sk == 1, x1[fi], np.where(sk == 3, x0[fi], 0.5 * (x0[fi] + x1[fi])))
+            my = np.where(sk == 0, y0[fi], np.where(sk == 2, y1[fi], 0.5 * (y0[fi] + y1[fi])))
+            void = self._polygon_regions(np.column_stack([mx, my])) < 0
             out[fi[void]] = True
         return out
 
@@ -775,7 +806,11 @@ class HetObject:
         curved_near[near_pairs[0][~seg_straight[near_pairs[1]]]] = True
         if inside_only and doubtful.any():
             dl = np.flatnonzero(doubtful)
-            vs = dl[self._void_side(b[dl], curved_near[dl])]
+            pos = np.full(m, -1, dtype=np.int64)
+            pos[dl] = np.arange(len(dl))
+            sel = pos[near_pairs[0]] >= 0
+            pairs = np.stack([pos[near_pairs[0][sel]], near_pairs[1][sel]])
+            vs = dl[self._void_side(b[dl], curved_near[dl], pairs, margin)]
             state[vs] = CUT  # not INSIDE (see inside_boxes)
             doubtful[vs] = False
         flat = np.nonzero(doubtful & ~curved_near)[0]

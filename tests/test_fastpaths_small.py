@@ -109,8 +109,8 @@ def test_inside_boxes_is_classify_inside(name: str) -> None:
     calls = []
     orig = model._void_side
 
-    def counted(b, curved):
-        out = orig(b, curved)
+    def counted(*a):
+        out = orig(*a)
         calls.append(int(out.sum()))
         return out
 
