@@ -188,6 +188,10 @@ def refine_delaunay(
     prev_leaf = np.zeros(0, np.int64)
     prev_same = np.zeros(0, bool)
     prev_var = np.zeros(0)
+    # and its size test (inside, area, leaf side, too big, sampled: see _size_and_span)
+    prev_in = np.zeros(0, bool)
+    prev_ar = prev_s = np.zeros(0)
+    prev_big = prev_span = np.zeros(0, bool)
     while True:
         run = _read_run(res, Vx, "delaunay")
         if run is None:
@@ -225,7 +229,25 @@ def refine_delaunay(
             prev_key, prev_leaf, prev_same = key[o], leaf[o], same[o]
         if counts.done >= max_passes:
             break
-        s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area, tree.above_alpha)
+        # the size test of an element the pass left as it was (same vertices, leaf, inside and area) is
+        # the one it had: only the new elements are tested (the same arrays as testing them all)
+        kept = known & (inside == prev_in[pos]) & (ar == prev_ar[pos]) if len(prev_in) else np.zeros(len(tt), bool)
+        if kept.any():
+            sub = np.flatnonzero(~kept)
+            s = np.empty(len(tt))
+            too_big = np.zeros(len(tt), bool)
+            in_span = np.zeros(len(tt), bool)
+            pk = pos[kept]
+            s[kept], too_big[kept], in_span[kept] = prev_s[pk], prev_big[pk], prev_span[pk]
+            s_n, big_n, span_n = _size_and_span(tv, tt[sub], inside[sub], leaf[sub], ar[sub], sides, boxes,
+                                                zone_area, tree.above_alpha)
+            s[sub], too_big[sub] = s_n, big_n
+            in_span[sub[span_n]] = True
+            span = np.flatnonzero(in_span)
+        else:
+            s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area, tree.above_alpha)
+            in_span = np.zeros(len(tt), bool)
+            in_span[span] = True
         bad_fid = np.zeros(len(tt), bool)
         fid_shrink = np.ones(len(tt))
         if len(span) and alpha > 0:
@@ -261,6 +283,7 @@ def refine_delaunay(
                                                     np.minimum(floor_area / ar[span[past]], hi))
         if key is not None:
             prev_var = var_all[o]
+            prev_in, prev_ar, prev_s, prev_big, prev_span = inside[o], ar[o], s[o], too_big[o], in_span[o]
         if not (too_big.any() or bad_fid.any()):
             break
         res = _refine_pass(res, too_big, bad_fid, fid_shrink, ar, s, zone_area, min_angle, "delaunay", counts)

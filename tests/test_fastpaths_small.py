@@ -123,3 +123,37 @@ def test_inside_boxes_is_classify_inside(name: str) -> None:
     assert np.array_equal(got, want)
     assert want.any() and (~want).any()
     assert sum(calls) > 0, calls  # the certificate answered for some boxes
+
+
+def test_delaunay_size_test_kept_for_unchanged_elements(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The delaunay run tests the size of the new elements of a pass only (the unchanged ones keep their
+    result): the same mesh as testing every element of every pass (``DELAUNAY_PASS_CACHE = False``)."""
+    from meshing import delaunay as dl
+    from meshing.balance import balanced
+    from meshing.quadtree import build_quadtree
+    from meshing.triangulate import triangulate
+    from tests.exload import example
+
+    model = example("plate_holes_build123d", "fastpaths_small").model
+    tree = balanced(build_quadtree(model, 5, 0.1), model)
+    sizes: list[tuple[int, int]] = []
+    orig = dl._size_and_span
+
+    def counted(tv, tt, *a, **k):
+        sizes.append((len(tt), len(a[0])))
+        return orig(tv, tt, *a, **k)
+
+    monkeypatch.setattr(dl, "_size_and_span", counted)
+    run = dict(ring_layers=None, zone_area=float("inf"))
+    cached = triangulate(model, tree, **run)
+    n_cached = list(sizes)
+    sizes.clear()
+    monkeypatch.setattr(dl, "DELAUNAY_PASS_CACHE", False)
+    fresh = triangulate(model, tree, **run)
+    assert cached.info["zone"]["passes"] == fresh.info["zone"]["passes"] >= 2
+    assert len(n_cached) == len(sizes) >= 2
+    # later passes: fewer elements tested than the pass has; afresh: all of them
+    assert any(a < b for a, b in zip([n for n, _ in n_cached[1:]], [n for n, _ in sizes[1:]]))
+    assert np.array_equal(cached.points, fresh.points)
+    assert np.array_equal(cached.triangles, fresh.triangles)
+    assert np.array_equal(cached.tri_region, fresh.tri_region)
