@@ -1330,7 +1330,8 @@ def triangulate(
                 obj = shapely.union_all([shapely.Polygon(rr[0], list(rr[1:])) for rr in disc.region_rings if len(rr)])
                 shapely.prepare(obj)
                 lb = tree.boxes()[bs_leaf]
-                obj_leaf = shapely.intersection(obj, shapely.box(lb[:, 0], lb[:, 1], lb[:, 2], lb[:, 3]))
+                # the material in each side's leaf: made when a sweep's interior meets the material
+                obj_leaf = np.full(len(bs), None, dtype=object)
         # per border side: whether its sweep was measured, with which moved ends (ta, tb), and the answer
         sw_seen = np.zeros(len(bs), bool)
         sw_ab = np.zeros((len(bs), 4))
@@ -1368,7 +1369,19 @@ def triangulate(
                     cq = chk[new_q]
                     quad = np.stack([gxy0[e0[new_q]], gxy0[e1[new_q]], tb[new_q], ta[new_q]], axis=1)
                     sw_ = shapely.make_valid(shapely.polygons(quad))
-                    lost[new_q] = shapely.area(shapely.intersection(sw_, obj_leaf[cq])) > model.tolerances.area
+                    # a sweep whose interior misses the material's (an exact predicate, ~3 us against ~20 us
+                    # for an overlay, and the material of its leaf is then not needed) loses none: the
+                    # overlay's area would be 0
+                    meet = shapely.relate_pattern(obj, sw_, "T********")
+                    lq = np.zeros(len(cq), bool)
+                    if meet.any():
+                        cm = cq[meet]
+                        todo = cm[np.array([g is None for g in obj_leaf[cm]], dtype=bool)]
+                        if len(todo):
+                            b_ = lb[todo]
+                            obj_leaf[todo] = shapely.intersection(obj, shapely.box(b_[:, 0], b_[:, 1], b_[:, 2], b_[:, 3]))
+                        lq[meet] = shapely.area(shapely.intersection(sw_[meet], obj_leaf[cm])) > model.tolerances.area
+                    lost[new_q] = lq
                     sw_seen[cq] = True
                     sw_ab[cq] = np.hstack([ta[new_q], tb[new_q]])
                     sw_lost[cq] = lost[new_q]
