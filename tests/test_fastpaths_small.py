@@ -157,3 +157,83 @@ def test_delaunay_size_test_kept_for_unchanged_elements(monkeypatch: pytest.Monk
     assert np.array_equal(cached.points, fresh.points)
     assert np.array_equal(cached.triangles, fresh.triangles)
     assert np.array_equal(cached.tri_region, fresh.tri_region)
+
+
+def test_random_models_same_quadtree_without_the_fast_paths(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Random models (tests/strategies.py: star polygons and circles, unions, differences, offsets and
+    sizes): the quadtree built with the contact test's void-side certificate and the covered / disjoint
+    prefilter of the exact polygons equals the one built through classify_boxes and the plain overlay."""
+    pytest.importorskip("build123d")
+    import sys
+    from pathlib import Path
+
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    import features.model as fm
+    from hetcad.errors import HetcadError
+    from meshing.quadtree import build_quadtree
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from strategies import build, function_specs, model_specs
+
+    def plain_areas(geoms, full, poly):
+        return _plain(geoms, poly)
+
+    def same(a, b) -> bool:
+        return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in
+                   ("level", "anchor", "type", "region", "dmax", "above_alpha", "cell_offsets", "cell_area"))
+
+    @st.composite
+    def on_grid(draw):
+        """A rectilinear polygon on a 16 x 16 grid over its square bounds (a histogram: columns of random
+        heights, one full), so its edges lie on quadrant sides (the contact test's touching boxes), maybe
+        with a circular hole in the middle."""
+        h = draw(st.lists(st.integers(1, 16), min_size=16, max_size=16))
+        h[draw(st.integers(0, 15))] = 16
+        hole = None
+        if draw(st.booleans()):
+            for i in range(5, 11):
+                h[i] = max(h[i], 12)
+            hole = (0.0, 0.0, 0.25)
+        poly = shapely.union_all([shapely.box(i, 0, i + 1, hi) for i, hi in enumerate(h)])
+        pts = tuple((round(x / 8.0 - 1.0, 12), round(y / 8.0 - 1.0, 12)) for x, y in
+                    shapely.get_coordinates(shapely.simplify(poly, 0).exterior)[:-1])
+        spec = draw(model_specs(ops=("single",)))
+        sh = {"kind": "polygon", "pts": pts, "hole": hole}
+        return {**spec, "shapes": [sh], "materials": [draw(function_specs(sh, spec["n_materials"]))]}
+
+    @settings(max_examples=20, deadline=None, derandomize=True,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    # (the grid-aligned models at resolution 6: a grown box of level >= 5 crosses a side by less than
+    # classify_boxes' margin, so it is doubtful, where the certificate answers)
+    @given(st.one_of(st.tuples(model_specs(), st.integers(3, 5)), st.tuples(on_grid(), st.just(6))),
+           st.sampled_from([0.1, 0.3]))
+    def one(case, alpha):
+        spec, res = case
+        try:
+            model, _ref, _straight = build(spec)
+            fast = build_quadtree(model, res, alpha)
+        except HetcadError:
+            return
+        cls = type(model)
+        saved = (cls.inside_boxes, fm._box_areas_in)
+        try:
+            del cls.inside_boxes  # _touching falls back to classify_boxes
+            fm._box_areas_in = plain_areas
+            ref = build_quadtree(model, res, alpha)
+        finally:
+            cls.inside_boxes, fm._box_areas_in = saved
+        assert same(fast, ref), spec
+
+    certified = [0]
+    void_side = fm.HetObject._void_side
+
+    def counted(self, *a):
+        out = void_side(self, *a)
+        certified[0] += int(out.sum())
+        return out
+
+    monkeypatch.setattr(fm.HetObject, "_void_side", counted)
+    one()
+    assert certified[0] > 0  # the certificate answered (on the grid-aligned models)
