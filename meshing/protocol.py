@@ -132,6 +132,10 @@ class MeshableModel(Protocol):
         Returns ``state`` ``(m,)`` (:class:`BoxState` values) and ``region`` ``(m,)`` (the region of
         INSIDE boxes, ``-1`` otherwise). Exact: a conservative vectorised test settles boxes far from
         every boundary; only the doubtful ones pay for an exact OCCT test.
+
+        Optional companion: ``inside_boxes(boxes (m, 4)) -> (m,) bool``, the same answers as
+        ``classify_boxes(boxes)[0] == INSIDE`` (the quadtree's contact test asks only this, of grown
+        boxes, and uses it when the model has it).
         """
 
     def box_cells(self, box: NDArray[np.float64]) -> list[Cell]:
