@@ -49,7 +49,7 @@ class SplineImage:
     ``first``, ``last``: the curve's parameter range (a periodic curve's period is ``last - first`` and
     any parameter is accepted); ``breaks``: its distinct knots in ``[first, last]``."""
 
-    __slots__ = ("handle", "spline", "deriv", "rational", "breaks", "first", "last", "period", "xi", "wi", "_pp")
+    __slots__ = ("handle", "spline", "deriv", "rational", "breaks", "first", "last", "period", "xi", "wi", "_pp", "_hn")
 
     def __init__(self, handle: Any, t: NDArray[np.float64], c: NDArray[np.float64], k: int,
                  rational: bool, first: float, last: float, periodic: bool) -> None:
@@ -64,6 +64,7 @@ class SplineImage:
         n = max(k, 1) + (_RATIONAL_EXTRA if rational else 0)
         self.xi, self.wi = np.polynomial.legendre.leggauss(n)
         self._pp: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._hn: Any = None
         if rational:  # more points until the whole spans agree with twice as many (once per curve)
             spans = np.unique(np.r_[first, b[(b > first) & (b < last)], last])
             ctr = c[:, :2].sum(axis=0) / c[:, 2].sum()
@@ -204,6 +205,46 @@ class SplineImage:
             lo += nc
         return out
 
+    def _horner(self) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[int, ...]]:
+        """:meth:`_power`'s coefficients arranged for one Horner pass over the point and its first three
+        derivatives together (built once): the span starts ``(m + 1,)``, ``(m, k + 1, 4, 2)`` with
+        ``[:, s, o]`` the coefficient of derivative ``o`` used at Horner step ``s`` (0: the highest power),
+        and per step ``s >= 1`` how many derivatives (a prefix, the lower orders) still take a step."""
+        x, w = self._power()
+        k = self.spline.k
+        ncs = [max(k + 1 - o, 1) for o in range(4)]
+        h = np.zeros((len(w), ncs[0], 4, 2))
+        lo = 0
+        for o, nc in enumerate(ncs):
+            for s in range(nc):
+                h[:, s, o] = w[:, lo + nc - 1 - s]
+            lo += nc
+        steps = tuple(sum(nc > s for nc in ncs) for s in range(1, ncs[0]))
+        return x, h, steps
+
+    def _derivs4(self, u: NDArray[np.float64], order: int = 3) -> NDArray[np.float64]:
+        """:meth:`_derivs` as one array ``(n, order + 1, 2)`` (``order`` 0 or 3): the same operations
+        point by point (Horner from the highest power, each derivative its own coefficients), so the same
+        bits, in fewer numpy calls."""
+        hit = self._hn
+        if hit is None:
+            hit = self._hn = self._horner()
+        x, h, steps = hit
+        i = np.searchsorted(x, u, "right") - 1
+        np.minimum(np.maximum(i, 0, out=i), len(x) - 2, out=i)  # np.clip's values, without its overhead
+        d = (u - x.take(i))[:, None, None]
+        if order == 0:
+            g = h.take(i, axis=0)[:, :, :1]  # (n, k + 1, 1, 2)
+            v = g[:, 0].copy()
+            for s in range(1, g.shape[1]):
+                v = v * d + g[:, s]
+            return v
+        g = h.take(i, axis=0)  # (n, k + 1, 4, 2)
+        v = g[:, 0].copy()
+        for s, no in enumerate(steps, 1):
+            v[:, :no] = v[:, :no] * d + g[:, s, :no]
+        return v
+
     def project(self, pts: NDArray[np.float64], seed: NDArray[np.float64], u0: float, u1: float,
                 closed: bool, iterations: int = 10) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """The closest points ``(n, 2)`` of ``pts`` ``(n, 2)`` on a POLYNOMIAL curve's range ``[u0, u1]``
@@ -212,7 +253,9 @@ class SplineImage:
         ``f' > 0`` (a minimum of the distance), the error estimate of the last step
         ``|f''| / (2 f') x step^2`` at most ``1e-14`` of the range, and no farther than the seed's point.
         The others' rows are meaningless (for the caller's fallback). Point by point: the same point gives
-        the same bits in any batch."""
+        the same bits in any batch. Each iteration evaluates only the points still iterating (and, for
+        their final point, those that converged at the previous one): the same bits as iterating every
+        point until all have converged (the previous form, the reference of tests/test_project_newton.py)."""
         if self.rational:
             raise ValueError("SplineImage.project: polynomial curves only")
         p = np.asarray(pts, dtype=float).reshape(-1, 2)
@@ -224,39 +267,63 @@ class SplineImage:
         a, b = float(sp.t[sp.k]), float(sp.t[len(sp.t) - sp.k - 1])
         canon = bool(self.period) and not (a <= u0 and u0 + span <= b)
         tol = 1e-14 * max(span, 1e-300)
-        done = np.zeros(n, bool)  # converged or failed: u is frozen (so a point's bits are its own)
+        q = np.empty((n, 2))
         fail = np.zeros(n, bool)
+        act = np.arange(n)  # still iterating
+        pend = act[:0]  # converged at the last iteration: their point at the new parameter is pending
         d_seed = np.zeros(n)
         for it in range(iterations):
-            C, D1, D2, D3 = self._derivs(a + np.mod(u - a, b - a) if canon else u)
-            r = C - p
+            na = len(act)
+            ev = np.concatenate([act, pend]) if len(pend) else act
+            ue = u[ev]
+            V = self._derivs4(a + np.mod(ue - a, b - a) if canon else ue)
+            if len(pend):
+                q[pend] = V[na:, 0]
+                V, ue = V[:na], ue[:na]
+            r = V[:, 0] - p[act]
             if it == 0:
                 d_seed = r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]
-            f = D1[:, 0] * r[:, 0] + D1[:, 1] * r[:, 1]
-            fp = D2[:, 0] * r[:, 0] + D2[:, 1] * r[:, 1] + D1[:, 0] * D1[:, 0] + D1[:, 1] * D1[:, 1]
-            fpp = (D3[:, 0] * r[:, 0] + D3[:, 1] * r[:, 1]
-                   + 3.0 * (D1[:, 0] * D2[:, 0] + D1[:, 1] * D2[:, 1]))
+            rd = V[:, 1:] * r[:, None, :]  # D1 r, D2 r, D3 r componentwise
+            dr = rd[:, :, 0] + rd[:, :, 1]
+            d11 = V[:, 1] * V[:, 1]
+            d12 = V[:, 1] * V[:, 2]
+            f = dr[:, 0]
+            fp = dr[:, 1] + d11[:, 0] + d11[:, 1]
+            fpp = dr[:, 2] + 3.0 * (d12[:, 0] + d12[:, 1])
             good = fp > 0.0
-            fps = np.where(good, fp, 1.0)
-            step = np.where(good, f / fps, 0.0)
-            un = u - step
+            allgood = bool(good.all())  # the usual case: the masks below are no-ops (the same values)
+            fps = fp if allgood else np.where(good, fp, 1.0)
+            step = f / fps if allgood else np.where(good, f / fps, 0.0)
+            un = ue - step
             if wrap:
                 un = u0 + np.mod(un - u0, span)
             else:
                 np.clip(un, u0, u1, out=un)
-            st = np.abs(step) if wrap else np.abs(un - u)
-            conv = good & (np.abs(fpp) / (2.0 * fps) * st * st <= tol) & (st <= 1e-6 * span)
-            new = ~done
-            fail |= new & ~good
-            u = np.where(new & good, un, u)
-            done |= new & (conv | ~good)
-            if done.all():
+            st = np.abs(step) if wrap else np.abs(un - ue)
+            conv = (np.abs(fpp) / (2.0 * fps) * st * st <= tol) & (st <= 1e-6 * span)
+            if allgood:
+                u[act] = un
+                pend = act[conv]
+                act = act[~conv]
+            else:  # frozen where it failed: its point is the one just evaluated
+                bad = ~good
+                fail[act[bad]] = True
+                q[act[bad]] = V[bad, 0]
+                u[act] = np.where(good, un, ue)
+                conv &= good
+                pend = act[conv]
+                act = act[good & ~conv]
+            if not len(act):
                 break
-        q = self._derivs(a + np.mod(u - a, b - a) if canon else u, 0)[0]
+        rest = np.concatenate([act, pend]) if len(act) else pend
+        if len(rest):
+            ur = u[rest]
+            q[rest] = self._derivs4(a + np.mod(ur - a, b - a) if canon else ur, 0)[:, 0]
         rq = q - p
-        ok = done & ~fail & (rq[:, 0] * rq[:, 0] + rq[:, 1] * rq[:, 1] <= d_seed * (1.0 + 1e-12))
+        ok = ~fail & (rq[:, 0] * rq[:, 0] + rq[:, 1] * rq[:, 1] <= d_seed * (1.0 + 1e-12))
+        if len(act):
+            ok[act] = False
         return q, ok
-
 
 def _weights(curve: Any, n: int) -> NDArray[np.float64]:
     """The weights of a rational curve, one by one: ``Weights()`` returns OCCT's own array by pointer on OCP
