@@ -189,6 +189,11 @@ def _project_circle(
     return q
 
 
+_CLOSED_FORMS_TOGETHER = 3
+"""Straight / circular groups in one :meth:`HetObject.project` call from which their closed forms run on
+all their points at once (fewer: curve by curve; the same bits either way)."""
+
+
 def _eval(c: BRepAdaptor_Curve, us: np.ndarray) -> np.ndarray:
     """Points ``(n, 2)`` of curve ``c`` at parameters ``us`` ``(n,)``."""
     return np.array([(p.X(), p.Y()) for p in map(c.Value, us.tolist())], dtype=float).reshape(-1, 2)
@@ -326,6 +331,8 @@ class HetObject:
         self._seed_polys: dict[int, Any] = {}  # curve id -> (params, points, k-d tree) for project()
         self._proj_images: dict[int, tuple[Any, bool]] = {}  # curve id -> (polynomial image or None, wraps)
         self._proj_data: dict[int, tuple[int, Any, Any, Any]] = {}  # curve id -> _projection_data
+        self._cf_tables: tuple[NDArray[Any], ...] | None = None  # _closed_form_tables
+        self._proj_ranges: dict[int, tuple[float, float]] = {}  # curve id -> its parameter range
         self.numpy_projection = True
         """:meth:`project` on polynomial B-spline / Bezier edges by Newton on their numpy image (False:
         Newton in OCCT, ``Extrema_LocateExtPC``, the reference path of the tests)."""
@@ -1432,6 +1439,70 @@ class HetObject:
                 d2, best = da, (float(a[0]), float(a[1]))
         return best
 
+    def _closed_form_tables(self) -> tuple[NDArray[Any], ...]:
+        """For :meth:`project`'s calls on several curves (built once, every edge): per edge its kind (0
+        straight, 1 circular arc, 2 other, as :meth:`_projection_data`), the base point of the closed
+        form ``(E, 2)`` (a line's start, an arc's centre), the first direction ``(E, 2)`` (a line's
+        vector, an arc's X axis), the arc's Y axis ``(E, 2)``, a line's squared length ``(E,)``, the arc's
+        radius, first and last parameter ``(E,)`` each and the edge's end points ``(E, 2)`` each."""
+        if self._cf_tables is None:
+            ne = len(self._edges)
+            kind = np.zeros(ne, np.int64)
+            base, dir1, dir2, a0s, a1s = (np.zeros((ne, 2)) for _ in range(5))
+            dd, rad, u0s, u1s = (np.zeros(ne) for _ in range(4))
+            for k in range(ne):
+                kd, a0, a1, extra = self._projection_data(k)
+                kind[k], a0s[k], a1s[k] = kd, a0, a1
+                if kd == 0:
+                    base[k], dir1[k], dd[k] = a0, extra[0], extra[1]
+                elif kd == 1:
+                    base[k], dir1[k], dir2[k], rad[k], u0s[k], u1s[k] = extra
+            self._cf_tables = (kind, base, dir1, dir2, dd, rad, u0s, u1s, a0s, a1s)
+        return self._cf_tables
+
+    def _project_closed_forms(
+        self, ps: NDArray[np.float64], si: NDArray[np.int64], rows: list[tuple[int, int, int, int]],
+        res: NDArray[np.float64],
+    ) -> None:
+        """:meth:`project` on the straight and circular groups ``rows`` (``(curve, kind, start, end)``,
+        the rows ``start:end`` of ``ps`` ``(n, 2)``, sorted by curve ``si`` ``(n,)``) at once, into
+        ``res``: the arithmetic of the per-curve closed forms (:func:`_project_circle`) row by row, with
+        the products by the curve's directions (``@``, BLAS: its bits depend on the batch) per curve on
+        exactly the curve's rows, as the per-curve form."""
+        kind, base, dir1, dir2, dd, rad, u0s, u1s, a0s, a1s = self._closed_form_tables()
+        d = ps - base[si]
+        v1 = np.empty(len(ps))
+        v2 = np.empty(len(ps))
+        for k, kd, a, b in rows:
+            da = d[a:b]
+            if kd == 0:
+                v1[a:b] = da @ dir1[k]
+            else:
+                v2[a:b] = da @ dir2[k]
+                v1[a:b] = da @ dir1[k]
+        rk = kind[si]
+        lr = np.flatnonzero(rk == 0)
+        if len(lr):
+            sl = si[lr]
+            t = np.clip(v1[lr] / dd[sl], 0.0, 1.0)
+            res[lr] = a0s[sl] + t[:, None] * dir1[sl]
+        cr = np.flatnonzero(rk == 1)
+        if len(cr):
+            sc = si[cr]
+            u0 = u0s[sc]
+            u = np.arctan2(v2[cr], v1[cr])
+            u = u0 + np.mod(u - u0, 2.0 * math.pi)  # in [u0, u0 + 2 pi)
+            q = base[sc] + rad[sc][:, None] * (np.cos(u)[:, None] * dir1[sc] + np.sin(u)[:, None] * dir2[sc])
+            outside = u > u1s[sc]
+            if outside.any():
+                so = sc[outside]
+                po = ps[cr[outside]]
+                e0, e1 = a0s[so], a1s[so]
+                d0 = np.sum((po - e0) ** 2, axis=1)
+                d1 = np.sum((po - e1) ** 2, axis=1)
+                q[outside] = np.where((d0 <= d1)[:, None], e0, e1)
+            res[cr] = q
+
     def project(self, points: NDArray[np.float64], curve_ids: NDArray[np.int64]) -> NDArray[np.float64]:
         """Closest points ``(n, 2)`` on the true edges ``curve_ids`` ``(n,)`` (clamped to the edge ends).
 
@@ -1440,7 +1511,10 @@ class HetObject:
         project`, point by point, about 1 us a point) from the foot on a fine polyline of the curve;
         other curves, and the points that Newton does not converge for, by Newton in OCCT
         (``Extrema_LocateExtPC``, 10-20 us a point) from the same foot, with ``Extrema_ExtPC`` (the full
-        search, the reference path with ``_exact_projection``) where the local search fails.
+        search, the reference path with ``_exact_projection``) where the local search fails. The points
+        are grouped by curve with one stable sort; with ``_CLOSED_FORMS_TOGETHER`` or more straight /
+        circular curves in the call their closed forms run on all their points at once
+        (:meth:`_project_closed_forms`), each curve's points giving the bits of a call on that curve alone.
         """
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         ids = np.asarray(curve_ids, dtype=np.int64).reshape(-1)
@@ -1453,65 +1527,86 @@ class HetObject:
             return out
         k0 = int(ids[0])
         if (ids == k0).all():  # one curve (the usual call): no grouping
-            groups: list[tuple[int, Any]] = [(k0, slice(None))]
-        else:  # the points of each curve in their order (as ``ids == k``), by one stable sort
-            order = np.argsort(ids, kind="stable")
-            si = ids[order]
-            cuts = np.flatnonzero(si[1:] != si[:-1]) + 1
-            groups = [(int(si[a]), order[a:b]) for a, b in zip(np.r_[0, cuts].tolist(), np.r_[cuts, len(si)].tolist())]
-        for k, m in groups:
-            p = pts[m].copy() if isinstance(m, slice) else pts[m]  # a fresh array either way, as ``pts[ids == k]``
-            kind, a0, a1, extra = self._projection_data(k)
-            if kind == 0:
-                d, dd = extra
-                t = np.clip(((p - a0) @ d) / dd, 0.0, 1.0)
-                out[m] = a0 + t[:, None] * d
-                continue
-            c = self._adaptors[k]
-            u0, u1 = c.FirstParameter(), c.LastParameter()
-            if kind == 1 and not self._exact_projection:
-                out[m] = _project_circle(c, p, a0, a1, extra)
-                continue
-            res = np.empty_like(p)
-            todo: Any = range(len(p))
-            img, wrap = (None, False) if self._exact_projection or not self.numpy_projection else self._projection_image(k)
-            if img is not None:
-                # Newton on the numpy image from the nearest vertex of the seed polyline, point by point
-                # (the nearer edge end when it is closer, as _located); the points it does not converge
-                # for go the OCCT way below
-                us, _, tree = self._seed_poly(k)
-                q, ok = img.project(p, us[tree.query(p)[1]], u0, u1, wrap)
-                dq = np.sum((q - p) ** 2, axis=1)
-                for a in (a0, a1):
-                    da = np.sum((p - a) ** 2, axis=1)
-                    nearer = da < dq
-                    q[nearer] = a
-                    dq = np.where(nearer, da, dq)
-                res[ok] = q[ok]
-                todo = np.flatnonzero(~ok).tolist()
-            seeds = None
-            if len(todo) and not self._exact_projection:
-                seeds = np.zeros(len(p))
-                seeds[todo] = self._projection_seeds(k, p[todo])
-            for i in todo:
-                x, y = p[i]
-                if seeds is not None:  # Newton from the seed (Extrema_LocateExtPC), else the full search
-                    q = self._located(c, float(x), float(y), float(seeds[i]), u0, u1, a0, a1)
-                    if q is not None:
-                        res[i] = q
-                        continue
-                g = gp_Pnt(float(x), float(y), 0.0)
-                best = a0 if (x - a0[0]) ** 2 + (y - a0[1]) ** 2 <= (x - a1[0]) ** 2 + (y - a1[1]) ** 2 else a1
-                bd2 = (x - best[0]) ** 2 + (y - best[1]) ** 2
-                bp = (float(best[0]), float(best[1]))
-                ext = Extrema_ExtPC(g, c, u0, u1)
-                if ext.IsDone():
-                    for j in range(1, ext.NbExt() + 1):
-                        if ext.SquareDistance(j) < bd2:
-                            bd2 = ext.SquareDistance(j)
-                            q = ext.Point(j).Value()
-                            bp = (q.X(), q.Y())
-                res[i] = bp
-            out[m] = res
+            self._project_curve(k0, pts.copy(), out)
+            return out
+        # the points of each curve in their order (as ``ids == k``), by one stable sort
+        order = np.argsort(ids, kind="stable")
+        si = ids[order]
+        ps = pts[order]
+        cuts = np.flatnonzero(si[1:] != si[:-1]) + 1
+        starts, ends = np.r_[0, cuts].tolist(), np.r_[cuts, len(si)].tolist()
+        res = np.empty_like(ps)
+        closed, other = [], []
+        for a, b in zip(starts, ends):
+            k = int(si[a])
+            kd = self._projection_data(k)[0]
+            if kd == 0 or (kd == 1 and not self._exact_projection):
+                closed.append((k, kd, a, b))
+            else:
+                other.append((k, a, b))
+        if len(closed) >= _CLOSED_FORMS_TOGETHER:
+            self._project_closed_forms(ps, si, closed, res)
+        else:
+            other = [(k, a, b) for k, _, a, b in closed] + other
+        for k, a, b in other:
+            self._project_curve(k, ps[a:b], res[a:b])
+        out[order] = res
         return out
+
+    def _project_curve(self, k: int, p: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+        """:meth:`project` of the points ``p`` ``(n, 2)`` on curve ``k`` alone, into ``out`` ``(n, 2)``."""
+        kind, a0, a1, extra = self._projection_data(k)
+        if kind == 0:
+            d, dd = extra
+            t = np.clip(((p - a0) @ d) / dd, 0.0, 1.0)
+            out[:] = a0 + t[:, None] * d
+            return
+        if kind == 1 and not self._exact_projection:
+            out[:] = _project_circle(self._adaptors[k], p, a0, a1, extra)
+            return
+        c = self._adaptors[k]
+        rng = self._proj_ranges.get(k)
+        if rng is None:
+            rng = self._proj_ranges[k] = (c.FirstParameter(), c.LastParameter())
+        u0, u1 = rng
+        res = out  # (a view of) the caller's rows
+        todo: Any = range(len(p))
+        img, wrap = (None, False) if self._exact_projection or not self.numpy_projection else self._projection_image(k)
+        if img is not None:
+            # Newton on the numpy image from the nearest vertex of the seed polyline, point by point
+            # (the nearer edge end when it is closer, as _located); the points it does not converge
+            # for go the OCCT way below
+            us, _, tree = self._seed_poly(k)
+            q, ok = img.project(p, us[tree.query(p)[1]], u0, u1, wrap)
+            dq = np.sum((q - p) ** 2, axis=1)
+            for a in (a0, a1):
+                da = np.sum((p - a) ** 2, axis=1)
+                nearer = da < dq
+                q[nearer] = a
+                dq = np.where(nearer, da, dq)
+            res[ok] = q[ok]
+            todo = np.flatnonzero(~ok).tolist()
+        seeds = None
+        if len(todo) and not self._exact_projection:
+            seeds = np.zeros(len(p))
+            seeds[todo] = self._projection_seeds(k, p[todo])
+        for i in todo:
+            x, y = p[i]
+            if seeds is not None:  # Newton from the seed (Extrema_LocateExtPC), else the full search
+                q = self._located(c, float(x), float(y), float(seeds[i]), u0, u1, a0, a1)
+                if q is not None:
+                    res[i] = q
+                    continue
+            g = gp_Pnt(float(x), float(y), 0.0)
+            best = a0 if (x - a0[0]) ** 2 + (y - a0[1]) ** 2 <= (x - a1[0]) ** 2 + (y - a1[1]) ** 2 else a1
+            bd2 = (x - best[0]) ** 2 + (y - best[1]) ** 2
+            bp = (float(best[0]), float(best[1]))
+            ext = Extrema_ExtPC(g, c, u0, u1)
+            if ext.IsDone():
+                for j in range(1, ext.NbExt() + 1):
+                    if ext.SquareDistance(j) < bd2:
+                        bd2 = ext.SquareDistance(j)
+                        q = ext.Point(j).Value()
+                        bp = (q.X(), q.Y())
+            res[i] = bp
 
