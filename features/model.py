@@ -189,7 +189,7 @@ def _project_circle(
     return q
 
 
-_CLOSED_FORMS_TOGETHER = 3
+_CLOSED_FORMS_TOGETHER = 4
 """Straight / circular groups in one :meth:`HetObject.project` call from which their closed forms run on
 all their points at once (fewer: curve by curve; the same bits either way)."""
 
@@ -1584,6 +1584,9 @@ class HetObject:
                 nearer = da < dq
                 q[nearer] = a
                 dq = np.where(nearer, da, dq)
+            if ok.all():
+                res[:] = q
+                return
             res[ok] = q[ok]
             todo = np.flatnonzero(~ok).tolist()
         seeds = None

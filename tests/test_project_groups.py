@@ -44,7 +44,8 @@ def _check(model, ks, rng, n: int) -> None:
     together = model.project(x, ids)
     assert together.tobytes() == _per_curve(model, x, ids).tobytes()
     # fewer closed-form curves than _CLOSED_FORMS_TOGETHER: curve by curve, the same bits
-    for sub in (ks[:1], ks[:2]):
+    t = fm._CLOSED_FORMS_TOGETHER
+    for sub in (ks[:1], ks[:2], ks[:t - 1], ks[:t], ks[:t + 1]):
         m = np.isin(ids, sub)
         assert model.project(x[m], ids[m]).tobytes() == together[m].tobytes()
 
@@ -58,9 +59,9 @@ def test_closed_forms_together_equal_each_curve_alone(name: str) -> None:
     assert kinds.count(0) + kinds.count(1) >= fm._CLOSED_FORMS_TOGETHER
     _check(model, ks, rng, 25)
     lines, arcs = [k for k in ks if kinds[k] == 0], [k for k in ks if kinds[k] == 1]
-    if len(arcs) >= 3:
+    if len(arcs) >= fm._CLOSED_FORMS_TOGETHER:
         _check(model, arcs, rng, 40)
-    if len(lines) >= 3:
+    if len(lines) >= fm._CLOSED_FORMS_TOGETHER:
         _check(model, lines, rng, 40)
 
 
