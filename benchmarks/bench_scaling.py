@@ -40,8 +40,10 @@ PNG = HERE / "scaling.png"
 SWEEP_MODEL = "paper_h2"
 ALPHAS = (0.2, 0.1, 0.05)
 RESOLUTIONS = (6, 7, 8, 9, 10)
-# the large point: VM305 plate graded along x, alpha 0.002 (fine grading), depth limit 10, default smoothing
-BIG = {"model": "vm305_plate", "resolution": 4, "alpha": 0.002, "max_level": 10, "smooth": True}
+# the large point: VM305 plate graded along x, alpha 0.003 (fine grading), depth limit 11 (every leaf meets
+# alpha within it: the templates alone; with alpha 0.002 and depth limit 10, the leaves the limit leaves above
+# alpha are refined past it in the zone, measured 2,424,779 elements in 60 s), default smoothing
+BIG = {"model": "vm305_plate", "resolution": 4, "alpha": 0.003, "max_level": 11, "smooth": True}
 
 
 def run_point(model: str, resolution: int, alpha: float, *, max_level: int | None = None,
