@@ -42,6 +42,7 @@ Measured (resolution / alpha of the benchmark, elements before -> after): paper 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -51,8 +52,6 @@ from numpy.typing import NDArray
 from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
-from meshing.triangulate import (_centroids, _finish_run, _Passes, _piece_edges, _read_run, _refine_pass,
-                                 _remove_crossings, _size_and_span)
 
 __all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
            "DELAUNAY_PASSES", "DELAUNAY_PAST_DEPTH", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
@@ -89,6 +88,216 @@ as the bound everywhere in those leaves): 8481 elements, 859 above alpha, larges
 DELAUNAY_PASS_CACHE = True
 """An element that a refinement pass leaves unchanged keeps its leaf, region check and sampled variation
 (the same result as evaluating every pass afresh, which ``False`` does)."""
+
+
+# the zone's PSLG, Triangle runs and refinement passes (in meshing.triangulate until session 8, when the
+# templates' zone began to use refine_delaunay too)
+def _piece_edges(
+    polys: NDArray[Any], preg: NDArray[np.int64], Pt: Any, tol: float,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64]] | None:
+    """The edges of the pieces ``polys`` (regions ``preg``) as global point ids of ``Pt`` (shared by the
+    zone and ``triangulation="delaunay"``): the unique sorted edges ``uk``, the unique edge of every ring
+    edge (``inv``, in ``order``), which unique edges are dropped (two pieces of one region share them:
+    leaf sides inside a region), the piece of every ring edge ``epiece`` and the sort ``order``.
+    ``None`` when a piece vertex is not a global point (within ``tol``)."""
+    rings, ring_piece = shapely.get_rings(polys, return_index=True)
+    coords, cidx = shapely.get_coordinates(rings, return_index=True)
+    last = np.r_[cidx[1:] != cidx[:-1], True]
+    coords, cidx = coords[~last], cidx[~last]
+    gid = Pt.ids_of(coords, tol)
+    if gid is None:
+        return None
+    nxt = np.arange(len(gid)) + 1
+    ends = np.r_[cidx[1:] != cidx[:-1], True]
+    starts = np.flatnonzero(np.r_[True, cidx[1:] != cidx[:-1]])
+    nxt[ends] = starts
+    a, b = gid, gid[nxt]
+    epiece = ring_piece[cidx]
+    ok = a != b
+    a, b, epiece = a[ok], b[ok], epiece[ok]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    ereg = preg[epiece]
+    # sorted by (lo, hi, region), stable: one integer key when it fits (the same order as the lexsort)
+    n_pt = int(max(len(Pt.xy), 1))
+    n_rg = int(ereg.max()) + 1 if len(ereg) else 1
+    if len(ereg) and int(ereg.min()) >= 0 and n_pt * n_pt * n_rg < 2**62:
+        order = np.argsort((lo * n_pt + hi) * n_rg + ereg, kind="stable")
+    else:
+        order = np.lexsort((ereg, hi, lo))
+    lo, hi, ereg = lo[order], hi[order], ereg[order]
+    # unique edges of the sorted rows: the runs of equal (lo, hi); the region range of a run is its first
+    # and last region (sorted within the run)
+    new = np.r_[True, (lo[1:] != lo[:-1]) | (hi[1:] != hi[:-1])] if len(lo) else np.zeros(0, bool)
+    run0 = np.flatnonzero(new)
+    uk = np.column_stack([lo[run0], hi[run0]])
+    inv = np.cumsum(new) - 1
+    cnt = np.diff(np.r_[run0, len(lo)])
+    run1 = np.r_[run0[1:], len(lo)] - 1
+    drop = (cnt == 2) & (ereg[run0] == ereg[run1])
+    return uk, inv, drop, epiece, order
+
+
+def _remove_crossings(
+    S: NDArray[np.int64], S_side: NDArray[np.float64], protected: NDArray[np.bool_], xy: NDArray[np.float64],
+    tol: float,
+) -> tuple[NDArray[np.int64], NDArray[np.float64], int]:
+    """Drop the crossing points that only served dropped leaf sides (shared by the zone and
+    ``triangulation="delaunay"``): a vertex of exactly two segments ``S`` (vertex ids into ``xy``), not
+    ``protected``, whose neighbours' chord is no longer than the local leaf side (``S_side`` per segment)
+    and within ``4 tol`` of it, is removed and its two segments merged; an independent set per round, at
+    most 16 rounds. Returns the segments, their sides and the number of points removed."""
+    prot = protected if len(protected) >= len(xy) else np.pad(protected, (0, len(xy) - len(protected)))
+    n_removed = 0
+    for _ in range(16):
+        if len(S) == 0:
+            break
+        deg = np.bincount(S.ravel(), minlength=len(xy))
+        cand = (deg == 2) & ~prot[: len(deg)]
+        ends_ = np.column_stack([S.ravel(), np.repeat(np.arange(len(S)), 2)])  # (vertex, segment)
+        ends_ = ends_[cand[ends_[:, 0]]]
+        if len(ends_) == 0:
+            break
+        o = np.argsort(ends_[:, 0], kind="stable")
+        ends_ = ends_[o]
+        B = ends_[0::2, 0]
+        s1, s2 = ends_[0::2, 1], ends_[1::2, 1]
+        A = np.where(S[s1, 0] == B, S[s1, 1], S[s1, 0])
+        C = np.where(S[s2, 0] == B, S[s2, 1], S[s2, 0])
+        AC = xy[C] - xy[A]
+        L = np.hypot(AC[:, 0], AC[:, 1])
+        AB = xy[B] - xy[A]
+        off = np.abs(AC[:, 0] * AB[:, 1] - AC[:, 1] * AB[:, 0]) / np.maximum(L, 1e-300)
+        sl = np.minimum(S_side[s1], S_side[s2])
+        ok = (A != C) & (L <= sl) & (off <= 4 * tol)
+        # an independent set: no two removed points share a segment
+        okv = np.zeros(len(xy), bool)
+        okv[B[ok]] = True
+        ok &= ~(okv[A] & (A < B)) & ~(okv[C] & (C < B))
+        if not ok.any():
+            break
+        rm = np.zeros(len(S), bool)
+        rm[s1[ok]] = True
+        rm[s2[ok]] = True
+        S = np.vstack([S[~rm], np.sort(np.column_stack([A[ok], C[ok]]), axis=1)])
+        S_side = np.concatenate([S_side[~rm], sl[ok]])
+        n_removed += int(ok.sum())
+    return S, S_side, n_removed
+
+
+def _size_and_span(
+    tv: NDArray[np.float64], tt: NDArray[np.int64], inside: NDArray[np.bool_], leaf: NDArray[np.int64],
+    ar: NDArray[np.float64], sides: NDArray[np.float64], boxes: NDArray[np.float64], zone_area: float,
+    unbounded: NDArray[np.bool_] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.int64]]:
+    """One refinement pass's size test (shared by the zone and ``triangulation="delaunay"``): the side
+    ``s`` of each element's leaf (inf without one), the elements larger than ``zone_area * s**2``, and the
+    elements to sample for their variation (``span``: inside, not too big, not of negligible area, and
+    not inside the leaf holding their centroid, whose d_max bounds them otherwise, unless that leaf is
+    flagged in ``unbounded`` (per leaf))."""
+    has = leaf >= 0
+    s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
+    too_big = inside & has & (ar > zone_area * s * s)
+    bx = boxes[np.maximum(leaf, 0)]
+    slack = (1e-9 * np.where(has, s, 0.0))[:, None]
+    XY = tv[tt]
+    X, Y = XY[:, :, 0], XY[:, :, 1]
+    inleaf = has & np.all((X >= bx[:, None, 0] - slack) & (X <= bx[:, None, 2] + slack)
+                          & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
+    if unbounded is not None:
+        inleaf &= ~unbounded[np.maximum(leaf, 0)]
+    span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
+    return s, too_big, span
+
+
+def _centroids(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``(t, 2)`` centroids of triangles ``T`` ``(t, 3)``: ``P[T].mean(axis=1)`` bit for bit (the same sum
+    in the same order, divided by 3), 2.5x faster."""
+    return (P[T[:, 0]] + P[T[:, 1]] + P[T[:, 2]]) / 3.0
+
+
+def _read_run(
+    res: dict[str, Any], Vx: NDArray[np.float64], what: str,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]] | None:
+    """The arrays of a Triangle run ``res`` over the input vertices ``Vx`` (shared by the zone and
+    ``triangulation="delaunay"``): vertices ``(v, 2)``, triangles ``(t, 3)``, region attributes ``(t,)``
+    (0 outside every piece), which are inside, areas ``(t,)``. ``None`` (logged) when Triangle made no
+    triangle or changed or dropped an input vertex."""
+    tv = np.asarray(res["vertices"], dtype=np.float64)
+    tt = np.asarray(res.get("triangles", np.zeros((0, 3))), dtype=np.int64).reshape(-1, 3)
+    att = np.asarray(res.get("triangle_attributes", np.zeros((len(tt), 1)))).reshape(-1).round().astype(np.int64)
+    n_in = len(Vx)
+    if len(tt) == 0 or len(tv) < n_in or not np.array_equal(tv[:n_in], Vx):
+        log.debug("triangulate: %s run rejected: Triangle changed or dropped input vertices", what)
+        return None
+    e1, e2 = tv[tt[:, 1]] - tv[tt[:, 0]], tv[tt[:, 2]] - tv[tt[:, 0]]
+    ar = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    return tv, tt, att, att > 0, ar
+
+
+@dataclass
+class _Passes:
+    """The counts of one refinement run (the zone's or the delaunay run's): passes made, elements refined
+    for their size and for their variation (shared by both runs: :func:`_refine_pass` counts,
+    :func:`_finish_run` reports)."""
+
+    done: int = 0
+    n_size: int = 0
+    n_fid: int = 0
+
+    def info(self) -> dict[str, int]:
+        return {"passes": self.done, "n_size_refined": self.n_size, "n_fidelity_refined": self.n_fid}
+
+
+def _refine_pass(
+    res: dict[str, Any], too_big: NDArray[np.bool_], bad_fid: NDArray[np.bool_], fid_shrink: NDArray[np.float64],
+    ar: NDArray[np.float64], s: NDArray[np.float64], zone_area: float, min_angle: float, what: str,
+    counts: _Passes,
+) -> dict[str, Any] | None:
+    """One Triangle refinement pass (``r``) of the run ``res``: element area limits 0.9 ``zone_area s**2``
+    for the too big ones and ``fid_shrink`` x their area for the ones above their variation bound, counted
+    in ``counts``. ``None`` (logged) when Triangle refuses."""
+    import triangle as _triangle  # Shewchuk's Triangle (see meshing.triangulate for its licence)
+
+    counts.n_size += int(too_big.sum())
+    counts.n_fid += int(bad_fid.sum())
+    lim = np.full(len(ar), -1.0)
+    lim[too_big] = 0.9 * zone_area * s[too_big] ** 2
+    lim[bad_fid] = fid_shrink[bad_fid] * ar[bad_fid]
+    res = dict(res)
+    res["triangle_max_area"] = lim
+    res.pop("regions", None)
+    try:
+        out = _triangle.triangulate(res, f"rpq{min_angle:.6g}AaQ")
+    except Exception:  # pragma: no cover
+        log.debug("triangulate: %s run rejected: Triangle refused a refinement pass", what)
+        return None
+    counts.done += 1
+    return out
+
+
+def _finish_run(
+    tv: NDArray[np.float64], tt: NDArray[np.int64], att: NDArray[np.int64], ar: NDArray[np.float64],
+    preg: NDArray[np.int64], polys: NDArray[Any], n_regions: int, area_tol: float, n_in: int,
+    uid: NDArray[np.int64], n_points: int, what: str, counts: _Passes,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], dict[str, Any]] | None:
+    """The end of a Triangle run over pieces ``polys`` (regions ``preg``): its inside elements ``tt``
+    (regions ``att``, areas ``ar``) must tile the pieces region by region (within ``area_tol``, or 1e-9
+    relative), else ``None`` (logged). Returns the elements as global point ids (the ``n_in`` input
+    vertices are ``uid``, the new ones used by an element are numbered from ``n_points`` on), their
+    regions, the new vertices' coordinates, and the run's info so far (``n_steiner`` and the pass
+    ``counts``)."""
+    got = np.bincount(att, weights=ar, minlength=n_regions)
+    want = np.bincount(preg, weights=shapely.area(polys), minlength=n_regions)
+    if not np.all(np.abs(got - want) <= np.maximum(area_tol, 1e-9 * want)):
+        log.debug("triangulate: %s run rejected: the result does not tile the pieces (area per region)", what)
+        return None
+    used = np.zeros(len(tv), bool)
+    used[tt.ravel()] = True
+    used[:n_in] = True
+    newpos = np.cumsum(used) - 1
+    n_new = int(used[n_in:].sum())
+    g = np.concatenate([uid.astype(np.int64), n_points + np.arange(n_new, dtype=np.int64)])
+    return g[newpos[tt]], att, tv[n_in:][used[n_in:]], {"n_steiner": n_new, **counts.info()}
 
 
 def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64], sides: NDArray[np.float64],
