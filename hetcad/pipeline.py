@@ -188,7 +188,8 @@ def mesh_model(
     max_level : depth limit for refinement by alpha past the resolution (default resolution + 4); the
         elements in leaves it left above alpha are refined by alpha further, down to two levels past it
         (``meshing.delaunay.DELAUNAY_PAST_DEPTH``; with the templates those leaves join the quality
-        Delaunay zone, ``meshing.triangulate.ZONE_PAST_DEPTH``)
+        Delaunay zone, ``meshing.triangulate.ZONE_PAST_DEPTH``, except with ``element="quad"``, whose
+        leaves keep their quads and report their elements above alpha)
     element : ``"triangle"`` (3-node), ``"triangle6"`` (6-node, mid-side nodes on the true curves) or
         ``"quad"`` (quad-dominant: Homo quadrants without hanging nodes as one 4-node quad)
     smooth : relocate vertices to improve quality (refusing moves that break alpha)

@@ -169,8 +169,11 @@ ZONE_PAST_DEPTH = True
 """Template leaves that the depth limit (``max_level``) left above alpha join the zone (with the ring of
 template leaves around them), and the zone refines their elements by alpha further, down to the area floor of
 :data:`meshing.delaunay.DELAUNAY_PAST_DEPTH`, as ``triangulation="delaunay"`` does: a template cannot split
-below its leaf, a zone element can. ``False``: those leaves keep their templates and their own d_max as
-the bound (the mesh then exceeds alpha there; the report counts the elements)."""
+below its leaf, a zone element can. ``False``, and always with ``quads=True`` (a quad-dominant mesh keeps
+its quads there; the zone's elements are triangles): those leaves keep their templates and their own d_max
+as the bound (the mesh then exceeds alpha there; the report counts the elements). Measured on VM305 at
+(3, 0.005, element="quad"), whose depth limit leaves most of the plate above alpha: 16384 quads without,
+313,176 elements (309,976 of them triangles) with it."""
 
 ZONE_MAX_ANGLE = 26.5
 """The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
@@ -1290,7 +1293,7 @@ def triangulate(
 
     zone_info: dict[str, Any] = {}
     # template leaves the depth limit left above alpha (ZONE_PAST_DEPTH): the zone refines them further
-    past_tpl = template & np.asarray(tree.above_alpha, bool) if (ZONE_PAST_DEPTH and not all_zone) else None
+    past_tpl = template & np.asarray(tree.above_alpha, bool) if (ZONE_PAST_DEPTH and not all_zone and not quads) else None
     if past_tpl is not None and not past_tpl.any():
         past_tpl = None
     if min_angle > 0 and (len(cdt_tri) or (all_zone and zone) or (zone and past_tpl is not None)):

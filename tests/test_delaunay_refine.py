@@ -167,6 +167,10 @@ def test_elements_are_refined_by_alpha_past_the_depth_limit(monkeypatch: pytest.
         tpl0 = hc.mesh_model(model, 3, 0.2, max_level=3)
     assert element_variation(tpl0.mesh, model).max() > 0.2
     assert tpl0.mesh.n_elements < tpl.mesh.n_elements
+    # a quad-dominant mesh keeps its quads in those leaves (the zone's elements would be triangles)
+    q = hc.mesh_model(model, 3, 0.2, max_level=3, element="quad")
+    assert {b.kind for b in q.mesh.blocks} == {"quad"}
+    assert element_variation(q.mesh, model).max() > 0.2
     r = hc.mesh_model(model, 3, 0.2, max_level=3, triangulation="delaunay")
     assert int(r.quadtree.above_alpha.sum()) > 0
     var = element_variation(r.mesh, model)
