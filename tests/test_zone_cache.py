@@ -32,9 +32,10 @@ def test_cached_zone_equals_uncached(monkeypatch, name, res):
     za, zb = a.info["zone"], b.info["zone"]
     assert za and zb and zb["n_variation_cached"] == 0
     assert za["passes"] == zb["passes"]
-    # the zone re-creates elements in its refinement passes: the cache must have served some of them
-    if za["passes"] >= 2:
-        assert za["n_variation_cached"] > 0
-        assert za["n_variation_evaluated"] < zb["n_variation_evaluated"]
-        assert na < nb
+    # the zone re-creates elements in its refinement passes (2 on each of these models): the cache must
+    # have served some of them
+    assert za["passes"] >= 2
+    assert za["n_variation_cached"] > 0
+    assert za["n_variation_evaluated"] < zb["n_variation_evaluated"]
+    assert na < nb
     assert not triangulation_problems(model, a, 2e-2)
