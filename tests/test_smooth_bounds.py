@@ -76,6 +76,10 @@ def test_bounds_change_no_decision(factory, alpha, monkeypatch):
         return direct(self, pts, reg)
 
     monkeypatch.setattr(pm.PointEvaluator, "_direct", counting)
+    # the point counts must not depend on the timing probes (the sample cache and the deduplication
+    # switch on by the measured cost per point: under load they could decide differently in the two runs)
+    monkeypatch.setattr(sm._SampleCache, "MIN_COST", 0.0)  # the cache always on
+    monkeypatch.setattr(sm, "SMOOTH_DEDUP_MIN_COST", math.inf)  # no deduplication: every point counted
     args = (model, tri.points, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed)
     P1, s1 = smooth(*args, variation_bound=np.full(len(tri.triangles), np.inf), **kw)
     n1 = n_pts[0]
