@@ -137,35 +137,39 @@ def _cand_sq(points: NDArray[np.float64], seg: "_SegmentTable", cand: NDArray[np
     return dx.min(axis=1)
 
 
-_ROW_ELEMENTS = 1 << 15  # (point, candidate) pairs per block of :func:`_rows_sq` (temporaries in cache)
+_ROW_ELEMENTS = 1 << 15  # (point, candidate) pairs per block of :func:`_cols_sq` (temporaries in cache)
 
 
-def _rows_sq(
+def _cols_sq(
     px: NDArray[np.float64],
     py: NDArray[np.float64],
     seg: "_SegmentTable",
     cand: NDArray[np.int64],
-    width: int,
     row: NDArray[np.int64],
 ) -> NDArray[np.float64]:
-    """:func:`_cand_sq` for points ``(px, py)`` ``(n,)`` whose candidates are the rows ``row`` ``(n,)`` of
-    the padded candidate table ``cand`` ``(rows x width,)`` (row-major, flat): the same operations on
-    the same floats (the same bits), on flat contiguous blocks of about ``_ROW_ELEMENTS`` pairs
-    (broadcasting a point against its few candidates runs numpy's inner loops ``width`` long; large
-    temporaries leave the cache)."""
+    """:func:`_cand_sq` for points ``(px, py)`` ``(n,)`` whose candidates are the columns ``row``
+    ``(n,)`` of the padded candidate table ``cand`` ``(width, rows)`` (a cell's candidates down one
+    column): the same operations on the same floats (the same bits), in blocks of about
+    ``_ROW_ELEMENTS`` pairs (temporaries in the cache).
+
+    A block's pairs are ``(width, m)`` arrays, candidate by candidate: the gather of the block's
+    columns is one ``take`` along axis 1, the points broadcast along the leading axis and the minimum
+    runs down the columns, every inner loop ``m`` long (a point's few candidates side by side, row-major,
+    made numpy run loops ``width`` long: the broadcast index, the row-wise minimum; measured 1.3-1.5x
+    slower on the turbine blade). The minimum of the same floats does not depend on its order."""
+    width = cand.shape[0]
     n = len(row)
     out = np.empty(n)
     step = max(1, _ROW_ELEMENTS // width)
-    cols = np.arange(width, dtype=np.int64)
     gax, gay, gex, gey, ginv = seg.ax, seg.ay, seg.ex, seg.ey, seg.inv_ll  # small: stay in the cache
     for s in range(0, n, step):
         r = row[s : s + step]
         m = len(r)
-        fi = cand.take((r[:, None] * width + cols).reshape(-1))
-        dx = np.repeat(px[s : s + m], width)
-        dx -= gax.take(fi)
-        dy = np.repeat(py[s : s + m], width)
-        dy -= gay.take(fi)
+        fi = cand.take(r, axis=1)  # (width, m)
+        dx = gax.take(fi)
+        np.subtract(px[s : s + m], dx, out=dx)
+        dy = gay.take(fi)
+        np.subtract(py[s : s + m], dy, out=dy)
         ex = gex.take(fi)
         ey = gey.take(fi)
         t = dx * ex
@@ -180,18 +184,13 @@ def _rows_sq(
         dx *= dx
         dy *= dy
         dx += dy
-        d = dx.reshape(m, width)
-        w = width
-        while w > 3 and w % 2 == 0:  # the minimum of the same floats, in halves, then by columns
-            w //= 2
-            d = np.minimum(d[:, :w], d[:, w:])
         o = out[s : s + m]
-        if w == 1:
-            o[:] = d[:, 0]
+        if width == 1:
+            o[:] = dx[0]
             continue
-        np.minimum(d[:, 0], d[:, 1], out=o)
-        for i in range(2, w):
-            np.minimum(o, d[:, i], out=o)
+        np.minimum(dx[0], dx[1], out=o)
+        for i in range(2, width):
+            np.minimum(o, dx[i], out=o)
     return out
 
 
@@ -333,8 +332,8 @@ class _CellGrid:
     from the tree each); 115-145 ms when the cells are built already (a second mesh of the model).
 
     Dense table ``(ny * nx,)`` int32: ``-1`` not built, ``-2`` tree path, else ``row * 16 + class``:
-    the cell's candidates are ``self._cand[class][row]``, padded with repeats to
-    ``_GRID_WIDTHS[class]``.
+    the cell's candidates are the column ``self._cand[class][:, row]``, padded with repeats to
+    ``_GRID_WIDTHS[class]`` (tables ``(width, rows)``: see :func:`_cols_sq`).
     """
 
     def __init__(self, index: "_PolylineIndex") -> None:
@@ -356,7 +355,7 @@ class _CellGrid:
         self.r = 0.5 * math.sqrt(2.0) * w * (1.0 + 1e-6) + self.abs_eps
         self.table = np.full(self.nx * self.ny, -1, dtype=np.int32)
         self._hits = np.zeros(self.nx * self.ny, dtype=np.uint8)  # points asked for in unbuilt cells
-        self._cand = [np.zeros((0, k), dtype=np.int64) for k in _GRID_WIDTHS]
+        self._cand = [np.zeros((k, 0), dtype=np.int64) for k in _GRID_WIDTHS]  # (width, rows) each
         self._n = [0] * len(_GRID_WIDTHS)
         self.ncx = -(-self.nx // _GRID_COARSE)
         self.ncy = -(-self.ny // _GRID_COARSE)
@@ -490,11 +489,11 @@ class _CellGrid:
             sel = local[row] >= 0
             tab[local[row[sel]], pos[sel]] = sg[sel]
             n0 = self._n[j]
-            if n0 + len(mine) > len(self._cand[j]):
-                grown = np.empty((max(2 * len(self._cand[j]), n0 + len(mine), 256), width), dtype=np.int64)
-                grown[:n0] = self._cand[j][:n0]
+            if n0 + len(mine) > self._cand[j].shape[1]:
+                grown = np.empty((width, max(2 * self._cand[j].shape[1], n0 + len(mine), 256)), dtype=np.int64)
+                grown[:, :n0] = self._cand[j][:, :n0]
                 self._cand[j] = grown
-            self._cand[j][n0 : n0 + len(mine)] = tab
+            self._cand[j][:, n0 : n0 + len(mine)] = tab.T
             self._n[j] = n0 + len(mine)
             slot[mine] = ((n0 + np.arange(len(mine))) * 16 + j).astype(np.int32)
         self.table[cells] = slot
@@ -532,8 +531,7 @@ class _CellGrid:
             hi = int(bounds[j])
             if hi > lo:
                 sel = order[lo:hi]
-                cand = self._cand[j].reshape(-1)
-                out[sel] = _rows_sq(px[sel], py[sel], ix.seg, cand, width, row[sel].astype(np.int64))
+                out[sel] = _cols_sq(px[sel], py[sel], ix.seg, self._cand[j], row[sel].astype(np.int64))
             lo = hi
         rest = order[int(bounds[14]) :]
         if len(rest):

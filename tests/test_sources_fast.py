@@ -272,7 +272,7 @@ def test_grid_cells_hold_the_nearest_segment_of_every_point() -> None:
         slot = g.table[cell[j]]
         if slot < 0:
             continue
-        cand = g._cand[slot & 15][slot >> 4]
+        cand = g._cand[slot & 15][:, slot >> 4]
         assert ties[j, cand].any(), (j, owner[j], cell[j])
     np.testing.assert_array_equal(idx.distances(pts), np.sqrt(best))
 
@@ -452,7 +452,7 @@ def test_grid_cells_are_built_on_their_second_point() -> None:
 
 @pytest.mark.parametrize("block", [1, 7, 64, 1 << 15])
 def test_rows_kernel_equals_cand_sq_bit_for_bit(monkeypatch, block: int) -> None:
-    """``_rows_sq`` (flat blocks, minimum in halves then by columns) gives the bits of ``_cand_sq`` on
+    """``_cols_sq`` (blocks of candidate-major pairs, minimum down the columns) gives the bits of ``_cand_sq`` on
     the same candidate rows, for every width (odd, even, powers of two, one), blocks that split the
     points anywhere, repeated and unsorted rows, zero-length segments and no points at all."""
     monkeypatch.setattr(_fs, "_ROW_ELEMENTS", block)
@@ -471,7 +471,7 @@ def test_rows_kernel_equals_cand_sq_bit_for_bit(monkeypatch, block: int) -> None
         cand[0, :] = zero[np.arange(width) % len(zero)]  # the zero-length segments
         row = rng.integers(0, rows, len(pts))
         want = _cand_sq(pts, idx.seg, cand[row])
-        got = _fs._rows_sq(pts[:, 0].copy(), pts[:, 1].copy(), idx.seg, cand.reshape(-1), width, row)
+        got = _fs._cols_sq(pts[:, 0].copy(), pts[:, 1].copy(), idx.seg, np.ascontiguousarray(cand.T), row)
         assert got.tobytes() == want.tobytes(), width
-        empty = _fs._rows_sq(pts[:0, 0], pts[:0, 1], idx.seg, cand.reshape(-1), width, row[:0])
+        empty = _fs._cols_sq(pts[:0, 0], pts[:0, 1], idx.seg, np.ascontiguousarray(cand.T), row[:0])
         assert empty.shape == (0,)
