@@ -485,12 +485,21 @@ class HetObject:
             if r0 >= 0 and (rg == r0).all():  # one region: no masks, no copies
                 o[:] = self._functions[r0].compositions(p, scale=size)
                 continue
-            o[:] = np.nan
-            for r in np.unique(rg):
-                if r < 0:
-                    continue
-                m = rg == r
-                o[m] = np.asarray(self._functions[int(r)].compositions(p[m], scale=size), dtype=float)
+            # several regions: the points by region with one stable sort (outside first), each region's
+            # function on its points in their order (the rows a mask ``rg == r`` would give, the same
+            # bits), one gather and one scatter (masks cost a pass per region and a slow masked write)
+            key = np.maximum(rg, -1) + 1
+            key = key.astype(np.uint8 if self.n_regions < 255 else np.int64)
+            order = np.argsort(key, kind="stable")  # radix sort for small keys
+            bounds = np.cumsum(np.bincount(key, minlength=self.n_regions + 1)).tolist()
+            o[order[: bounds[0]]] = np.nan
+            ps = p[order[bounds[0] :]]
+            res = np.empty((len(ps), self.n_materials))
+            for r in range(self.n_regions):
+                a, b = bounds[r] - bounds[0], bounds[r + 1] - bounds[0]
+                if b > a:
+                    res[a:b] = self._functions[r].compositions(ps[a:b], scale=size)
+            o[order[bounds[0] :]] = res
         return out
 
     def _fine_data(self) -> Any:
