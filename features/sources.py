@@ -67,6 +67,7 @@ _GRID_COARSE = 4  # a coarse cell is this many cells wide
 _GRID_K_COARSE = 128  # nearest sites examined at a coarse cell's centre
 _GRID_COARSE_MAX = 256  # at most this many candidates in a coarse cell's list
 _GRID_MIN_POINTS = 2  # a cell is built once this many points have been asked for in it (one call or more)
+_GRID_BUILD_UNDER_COARSE = True  # ... or on its first point if its coarse cell has its list already
 _GRID_FREEZE_AFTER = 4096  # no more cells once this many are built and more than
 _GRID_FREEZE_FAILED = 0.5  # ... this fraction of them failed
 _GRID_WIDTHS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # candidate lists padded to these lengths; longer: tree
@@ -514,7 +515,13 @@ class _CellGrid:
             cells, count = np.unique(cell[new], return_counts=True)
             hits = np.minimum(self._hits[cells] + count, 255)
             self._hits[cells] = hits
-            dense = cells[hits >= _GRID_MIN_POINTS]
+            build = hits >= _GRID_MIN_POINTS
+            if _GRID_BUILD_UNDER_COARSE and not build.all():
+                # a cell whose coarse cell has its list costs a filter of that list (about a tree query
+                # of one point): built on its first point
+                cy, cx = np.divmod(cells, self.nx)
+                build |= self._ctable[(cy // _GRID_COARSE) * self.ncx + cx // _GRID_COARSE] >= 0
+            dense = cells[build]
             if len(dense):
                 self._build(dense)
                 slot = np.where(valid, self.table[cell], -2)

@@ -450,6 +450,33 @@ def test_grid_cells_are_built_on_their_second_point() -> None:
     assert _PolylineIndex(src.paths, grid=False)._grid is None
 
 
+@pytest.mark.parametrize("under_coarse", [True, False])
+def test_grid_cells_under_a_built_coarse_cell_are_built_on_their_first_point(monkeypatch, under_coarse) -> None:
+    """Once a coarse cell has its list, a cell in it is built on its first point (a filter of that
+    list); a cell whose coarse cell has none waits for its second point, as before."""
+    monkeypatch.setattr(_fs, "_GRID_BUILD_UNDER_COARSE", under_coarse)
+    src = Source(_s_curve(), [1.0, 0.0])
+    idx = _PolylineIndex(src.paths)
+    v = src.paths[0]
+    p = np.repeat(v[100:101] + 1e-3, 2, axis=0)  # two points: the cell and its coarse cell are built
+    np.testing.assert_array_equal(idx.distances(p), _brute(p, idx))
+    g = idx._grid
+    cell = int(g._cells(p)[0][0])
+    cy, cx = divmod(cell, g.nx)
+    assert g.table[cell] >= 0 and g._ctable[(cy // _fs._GRID_COARSE) * g.ncx + cx // _fs._GRID_COARSE] >= 0
+    nx2 = cx ^ 1  # the neighbour in the same coarse cell (_GRID_COARSE is even)
+    assert nx2 // _fs._GRID_COARSE == cx // _fs._GRID_COARSE
+    q = np.array([[g.x0 + (nx2 + 0.5) * g.w, g.y0 + (cy + 0.5) * g.w]])
+    assert int(g._cells(q)[0][0]) == cy * g.nx + nx2 and g.table[cy * g.nx + nx2] == -1
+    np.testing.assert_array_equal(idx.distances(q), _brute(q, idx))
+    assert (g.table[cy * g.nx + nx2] != -1) == under_coarse
+    far = np.array([[g.x0 + 0.5 * g.w, g.y0 + 0.5 * g.w]])  # a corner cell: its coarse cell has no list
+    corner = (0 // _fs._GRID_COARSE) * g.ncx
+    assert g._ctable[corner] == -1
+    np.testing.assert_array_equal(idx.distances(far), _brute(far, idx))
+    assert g.table[0] == -1 and g._ctable[corner] == -1
+
+
 @pytest.mark.parametrize("block", [1, 7, 64, 1 << 15])
 def test_rows_kernel_equals_cand_sq_bit_for_bit(monkeypatch, block: int) -> None:
     """``_cols_sq`` (blocks of candidate-major pairs, minimum down the columns) gives the bits of ``_cand_sq`` on
