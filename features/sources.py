@@ -139,6 +139,7 @@ def _cand_sq(points: NDArray[np.float64], seg: "_SegmentTable", cand: NDArray[np
 
 
 _ROW_ELEMENTS = 1 << 15  # (point, candidate) pairs per block of :func:`_cols_sq` (temporaries in cache)
+_KERNEL_PAIRS = 1024  # a kernel call costs about as much as this many pairs: classes smaller share one
 
 
 def _cols_sq(
@@ -162,37 +163,46 @@ def _cols_sq(
     n = len(row)
     out = np.empty(n)
     step = max(1, _ROW_ELEMENTS // width)
-    gax, gay, gex, gey, ginv = seg.ax, seg.ay, seg.ex, seg.ey, seg.inv_ll  # small: stay in the cache
     for s in range(0, n, step):
         r = row[s : s + step]
-        m = len(r)
-        fi = cand.take(r, axis=1)  # (width, m)
-        dx = gax.take(fi)
-        np.subtract(px[s : s + m], dx, out=dx)
-        dy = gay.take(fi)
-        np.subtract(py[s : s + m], dy, out=dy)
-        ex = gex.take(fi)
-        ey = gey.take(fi)
-        t = dx * ex
-        tmp = dy * ey
-        t += tmp
-        t *= ginv.take(fi)
-        np.clip(t, 0.0, 1.0, out=t)
-        np.multiply(t, ex, out=tmp)
-        dx -= tmp
-        np.multiply(t, ey, out=tmp)
-        dy -= tmp
-        dx *= dx
-        dy *= dy
-        dx += dy
-        o = out[s : s + m]
-        if width == 1:
-            o[:] = dx[0]
-            continue
-        np.minimum(dx[0], dx[1], out=o)
-        for i in range(2, width):
-            np.minimum(o, dx[i], out=o)
+        _pairs_min(px[s : s + len(r)], py[s : s + len(r)], seg, cand.take(r, axis=1), out[s : s + len(r)])
     return out
+
+
+def _pairs_min(
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    seg: "_SegmentTable",
+    fi: NDArray[np.int64],
+    out: NDArray[np.float64],
+) -> None:
+    """The kernel of :func:`_cols_sq`: into ``out`` ``(m,)`` the smallest squared distance from each
+    point ``(px, py)`` ``(m,)`` to its segments ``fi[:, i]`` (``fi`` ``(w, m)``, ``w >= 1``), with the
+    arithmetic of :func:`_brute_sq`."""
+    dx = seg.ax.take(fi)
+    np.subtract(px, dx, out=dx)
+    dy = seg.ay.take(fi)
+    np.subtract(py, dy, out=dy)
+    ex = seg.ex.take(fi)
+    ey = seg.ey.take(fi)
+    t = dx * ex
+    tmp = dy * ey
+    t += tmp
+    t *= seg.inv_ll.take(fi)
+    np.clip(t, 0.0, 1.0, out=t)
+    np.multiply(t, ex, out=tmp)
+    dx -= tmp
+    np.multiply(t, ey, out=tmp)
+    dy -= tmp
+    dx *= dx
+    dy *= dy
+    dx += dy
+    if len(fi) == 1:
+        out[:] = dx[0]
+        return
+    np.minimum(dx[0], dx[1], out=out)
+    for i in range(2, len(fi)):
+        np.minimum(out, dx[i], out=out)
 
 
 class _SegmentTable:
@@ -533,10 +543,44 @@ class _CellGrid:
         bounds = np.cumsum(np.bincount(key, minlength=16))
         row = slot >> 4
         px, py = p[:, 0], p[:, 1]
+        nb = np.diff(bounds[:15], prepend=0)
+        present = np.flatnonzero(nb[: len(_GRID_WIDTHS)])
+        if len(present) > 1:
+            # one kernel for the classes whose points are few (each class's kernel call costs about
+            # _KERNEL_PAIRS pairs): their candidates padded to the widest of them (repeats of a cell's
+            # first candidate: the same minimum)
+            few = present[nb[present] * np.asarray(_GRID_WIDTHS)[present] < _KERNEL_PAIRS]
+            if len(few) > 1:
+                # the narrowest of them, as many as save more kernel calls than they add padded pairs
+                w_few = np.asarray(_GRID_WIDTHS)[few]
+                pts = np.cumsum(nb[few])
+                pairs = np.cumsum(nb[few] * w_few)
+                gain = np.arange(len(few)) * _KERNEL_PAIRS - (pts * w_few - pairs)
+                best = int(np.argmax(gain))
+                few = few[: best + 1] if gain[best] > 0 else few[:0]
+            if len(few) > 1:
+                wmax = _GRID_WIDTHS[int(few[-1])]
+                m = int(nb[few].sum())
+                fi = np.empty((wmax, m), dtype=np.int64)
+                sel_all = []
+                at = 0
+                for j in few.tolist():
+                    sel = order[int(bounds[j]) - int(nb[j]) : int(bounds[j])]
+                    c = self._cand[j].take(row[sel], axis=1)
+                    w = len(c)
+                    fi[:w, at : at + len(sel)] = c
+                    fi[w:, at : at + len(sel)] = c[0]
+                    at += len(sel)
+                    sel_all.append(sel)
+                sel = np.concatenate(sel_all)
+                o = np.empty(m)
+                _pairs_min(px[sel], py[sel], ix.seg, fi, o)
+                out[sel] = o
+                nb[few] = 0
         lo = 0
         for j, width in enumerate(_GRID_WIDTHS):
             hi = int(bounds[j])
-            if hi > lo:
+            if hi > lo and nb[j]:
                 sel = order[lo:hi]
                 out[sel] = _cols_sq(px[sel], py[sel], ix.seg, self._cand[j], row[sel].astype(np.int64))
             lo = hi

@@ -502,3 +502,34 @@ def test_rows_kernel_equals_cand_sq_bit_for_bit(monkeypatch, block: int) -> None
         assert got.tobytes() == want.tobytes(), width
         empty = _fs._cols_sq(pts[:0, 0], pts[:0, 1], idx.seg, np.ascontiguousarray(cand.T), row[:0])
         assert empty.shape == (0,)
+
+
+@pytest.mark.parametrize("kernel_pairs", [0, 1024, 1 << 30])
+def test_small_classes_share_one_kernel_bit_for_bit(monkeypatch, kernel_pairs: int) -> None:
+    """The candidate classes with few points in a call share one kernel, their candidates padded to the
+    widest of them (never, by default, everything): the brute force's bits, on calls of 1 to 3000
+    points of many classes (points on vertices, on segments, a hair off them, far outside the grid),
+    warm and cold; a zero-length segment and a one-point path among the polylines."""
+    monkeypatch.setattr(_fs, "_KERNEL_PAIRS", kernel_pairs)
+    src = Source(_blade_like_spline(), [1.0, 0.0], tolerance=1e-4)
+    v = src.paths[0]
+    paths = [v, np.array([[10.0, 1.0]]), np.array([[12.0, 0.0], [12.0, 0.0], [13.0, 0.5]])]
+    idx = _PolylineIndex(paths)
+    size = float(np.ptp(v, axis=0).max())
+    rng = np.random.default_rng(17)
+    pts = _query_points(v, size, 5)
+    t = rng.uniform(0.0, 1.0, (300, 1))
+    i = rng.integers(0, len(idx.A), 300)
+    on_seg = idx.A[i] + t * (idx.B[i] - idx.A[i])  # on segments (within rounding)
+    pts = np.concatenate([pts, on_seg, v[::5], v[::7] + 1e-12, [[12.0, 0.0], [10.0, 1.0], [1e6, -1e6]]])
+    pts = pts[rng.permutation(len(pts))]
+    ref = _brute(pts, idx)
+    for size_call, n in ((1, 200), (3, 600), (17, len(pts)), (120, len(pts)), (3000, len(pts))):
+        out = np.empty(n)
+        for s in range(0, n, size_call):
+            out[s : s + size_call] = idx.distances(pts[s : min(s + size_call, n)])
+        assert out.tobytes() == ref[:n].tobytes(), size_call
+    g = idx._grid
+    cell, valid = g._cells(pts)
+    slot = np.where(valid, g.table[cell], -2)
+    assert len(np.unique(slot[slot >= 0] & 15)) >= 6  # many classes were mixed in the calls
