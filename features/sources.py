@@ -37,6 +37,7 @@ in cells that fail the certificate or have many candidates go to the tree as abo
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any, Mapping, Sequence
 
@@ -64,7 +65,6 @@ _GRID_MARGIN = 0.1  # the grid covers the vertices' bounding box grown by this x
 _GRID_MAX_CELLS = 1 << 20  # ... in at most about this many cells (coarser cells if needed)
 _GRID_K = 32  # nearest sites examined at a new cell's centre (where its coarse cell has no list)
 _GRID_COARSE = 4  # a coarse cell is this many cells wide
-_GRID_K_COARSE = 128  # nearest sites examined at a coarse cell's centre
 _GRID_COARSE_MAX = 256  # at most this many candidates in a coarse cell's list
 _GRID_MIN_POINTS = 2  # a cell is built once this many points have been asked for in it (one call or more)
 _GRID_BUILD_UNDER_COARSE = True  # ... or on its first point if its coarse cell has its list already
@@ -333,8 +333,8 @@ class _CellGrid:
     built (a curve whose cells mostly hold too many candidates).
 
     Cells are built from COARSE cells (``_GRID_COARSE`` cells wide, the same test with their larger
-    half diagonal ``R`` and ``_GRID_K_COARSE`` sites): a coarse cell's list holds every segment that can
-    be nearest to a point within ``R`` of its centre, so it holds a cell's (the cell lies in it), and the
+    half diagonal ``R``, the sites from a ball query: :meth:`_coarse`): a coarse cell's list holds every
+    segment that can be nearest to a point within ``R`` of its centre, so it holds a cell's (the cell lies in it), and the
     cell's list is that list filtered by the cell's own test, without a tree query. A coarse cell that
     fails its test (or has more than ``_GRID_COARSE_MAX`` candidates) leaves its cells to the tree query
     above. Measured on the turbine blade's two B-spline profiles, the 754k distance evaluations of one
@@ -434,14 +434,32 @@ class _CellGrid:
 
     def _coarse(self, parents: NDArray[np.int64]) -> None:
         """Candidates (``_cstart``, ``_ccount`` into ``_cseg``) of the distinct, not yet built coarse
-        cells ``parents`` (side ``_GRID_COARSE`` x ``w``), from the tree."""
+        cells ``parents`` (side ``_GRID_COARSE`` x ``w``), from the tree.
+
+        By a ball query, not a fixed number of nearest sites: the nearest site of the centre ``c``, at
+        ``r1 >= d(c)``, bounds the test's ``T = d_c + 2 R`` by ``T_up = r1 + 2 R``; every segment with
+        ``d(c, s) <= T`` has a site within ``sqrt(T^2 + h^2 / 4) <= rho`` (``rho`` the same with
+        ``T_up``), so the sites within ``rho`` hold them all (certified when :meth:`_filter`'s bound
+        is within ``rho``, i.e. unless rounding made ``d_c > r1``). The same lists as the ``k``
+        nearest sites gave where those were enough (the segments with ``d(c, s) <= T``), in a third of
+        the time on the turbine blade (about 37 sites a coarse cell against 128)."""
+        ix = self.index
+        assert ix._tree is not None and ix._site_adj is not None
         f = _GRID_COARSE * self.w
         cy, cx = np.divmod(parents, self.ncx)
         c = np.stack([self.x0 + (cx + 0.5) * f, self.y0 + (cy + 0.5) * f], axis=1)
-        row, sg, far = self._tree_pairs(c, _GRID_K_COARSE)
+        r1, _ = ix._tree.query(c, k=1, workers=1)
+        t_up = (r1 + 2.0 * self.R) * (1.0 + 1e-9) + self.abs_eps
+        rho = np.sqrt(t_up * t_up + 0.25 * ix.h * ix.h) * (1.0 + 1e-9) + self.abs_eps
+        near = ix._tree.query_ball_point(c, rho, workers=1, return_sorted=False)
+        lens = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+        site = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(lens.sum()))
+        m = len(ix.A)
+        key = np.unique(np.repeat(np.arange(len(c), dtype=np.int64), 2 * lens) * m + ix._site_adj[site].reshape(-1))
+        row, sg = np.divmod(key, m)  # distinct (centre, segment) pairs, rows in order
         row, sg, need = self._filter(c, row, sg, self.R)
         cnt = np.bincount(row, minlength=len(c))
-        ok = (far > need) & (cnt <= _GRID_COARSE_MAX)
+        ok = (need <= rho) & (cnt <= _GRID_COARSE_MAX)
         keep = ok[row]
         row, sg = row[keep], sg[keep]
         cnt = np.where(ok, cnt, 0)

@@ -286,13 +286,13 @@ def test_grid_fallbacks_keep_the_bits(monkeypatch) -> None:
     pts = _query_points(v, 4.0, 13)
     ref = _brute(pts, _PolylineIndex(src.paths))
     cases = (
-        {"_GRID_K": 2, "_GRID_K_COARSE": 2},  # certificates fail: the tree path
+        {"_GRID_K": 2, "_GRID_COARSE_MAX": 1},  # certificates fail: the tree path
         {"_GRID_K": 2},  # coarse lists only
         {"_GRID_COARSE_MAX": 1},  # coarse lists fail: every cell from the tree
         {"_GRID_WIDTHS": (2,)},  # long lists: the tree path
         {"_GRID_MAX_CELLS": 64},  # coarse cells
         {"_GRID_COARSE": 1},  # coarse cells as fine as the cells
-        {"_GRID_K": 2, "_GRID_K_COARSE": 2, "_GRID_FREEZE_AFTER": 16},  # most fail: no more builds
+        {"_GRID_K": 2, "_GRID_COARSE_MAX": 1, "_GRID_FREEZE_AFTER": 16},  # most fail: no more builds
         {"_GRID_MIN_POINTS": 1},  # every cell asked for is built
     )
     for case in cases:
@@ -303,9 +303,9 @@ def test_grid_fallbacks_keep_the_bits(monkeypatch) -> None:
             np.testing.assert_array_equal(idx.distances(pts), ref)
             np.testing.assert_array_equal(idx.distances(pts[::-1]), ref[::-1])
             g = idx._grid
-            if "_GRID_K_COARSE" in case or "_GRID_WIDTHS" in case:
+            if "_GRID_K" in case and "_GRID_COARSE_MAX" in case or "_GRID_WIDTHS" in case:
                 assert (g.table == -2).any()  # some cells went to the tree path
-            if "_GRID_COARSE_MAX" in case:
+            if "_GRID_COARSE_MAX" in case and "_GRID_K" not in case:
                 assert (g._ctable == -2).any() and (g.table >= 0).any()
             if "_GRID_K" in case and len(case) == 1:
                 assert (g._ctable >= 0).any() and (g.table >= 0).any()
