@@ -176,7 +176,8 @@ class Graded(MaterialFunction):
         if len(self.sources) == 1:
             return np.tile(self._C[0], (len(_points(points, self._label)), 1))
         U, S = self._unnormalised(points, scale)
-        M = (self._C.T @ U) / S  # (k, n)
+        M = self._C.T @ U  # (k, n)
+        M /= S
         np.clip(M, 0.0, 1.0, out=M)
         return np.ascontiguousarray(M.T)
 

@@ -558,10 +558,10 @@ class _CellGrid:
         # in increasing order: one stable (radix) sort instead of a mask per class
         key = np.where(slot >= 0, slot & 15, 15).astype(np.uint8)
         order = np.argsort(key, kind="stable")
-        bounds = np.cumsum(np.bincount(key, minlength=16))
+        nb = np.bincount(key, minlength=16)  # points per class
+        bounds = np.cumsum(nb)
         row = slot >> 4
         px, py = p[:, 0], p[:, 1]
-        nb = np.diff(bounds[:15], prepend=0)
         present = np.flatnonzero(nb[: len(_GRID_WIDTHS)])
         if len(present) > 1:
             # one kernel for the classes whose points are few (each class's kernel call costs about
@@ -595,14 +595,12 @@ class _CellGrid:
                 _pairs_min(px[sel], py[sel], ix.seg, fi, o)
                 out[sel] = o
                 nb[few] = 0
-        lo = 0
-        for j, width in enumerate(_GRID_WIDTHS):
-            hi = int(bounds[j])
-            if hi > lo and nb[j]:
-                sel = order[lo:hi]
+        hi = bounds.tolist()
+        for j in present.tolist():
+            if nb[j]:
+                sel = order[hi[j] - int(nb[j]) : hi[j]]
                 out[sel] = _cols_sq(px[sel], py[sel], ix.seg, self._cand[j], row[sel].astype(np.int64))
-            lo = hi
-        rest = order[int(bounds[14]) :]
+        rest = order[hi[14] :]
         if len(rest):
             out[rest] = ix._tree_sq(p[rest])
         return out
