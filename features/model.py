@@ -475,6 +475,7 @@ class HetObject:
             bad = int(reg[reg >= self.n_regions].min())
             raise ModelError(f"compositions: region index {bad} out of range 0..{self.n_regions - 1}")
         size = self._tol.size
+        n_mat = self.n_materials
         # in chunks of _COMPOSITION_CHUNK points: the functions are pointwise, and chunks that fit in the
         # cache are several times faster than one pass over millions of points (same values, bit for bit)
         for s in range(0, pts.shape[0], _COMPOSITION_CHUNK):
@@ -487,19 +488,22 @@ class HetObject:
                 continue
             # several regions: the points by region with one stable sort (outside first), each region's
             # function on its points in their order (the rows a mask ``rg == r`` would give, the same
-            # bits), one gather and one scatter (masks cost a pass per region and a slow masked write)
+            # bits), one gather and one gather back by the inverse permutation (``take`` along axis 0:
+            # numpy's 2-D fancy indexing and masks, read or write, cost several times more)
             key = np.maximum(rg, -1) + 1
             key = key.astype(np.uint8 if self.n_regions < 255 else np.int64)
             order = np.argsort(key, kind="stable")  # radix sort for small keys
             bounds = np.cumsum(np.bincount(key, minlength=self.n_regions + 1)).tolist()
-            o[order[: bounds[0]]] = np.nan
-            ps = p[order[bounds[0] :]]
-            res = np.empty((len(ps), self.n_materials))
+            ps = p.take(order, axis=0)
+            res = np.empty((len(ps), n_mat))
+            res[: bounds[0]] = np.nan
             for r in range(self.n_regions):
-                a, b = bounds[r] - bounds[0], bounds[r + 1] - bounds[0]
+                a, b = bounds[r], bounds[r + 1]
                 if b > a:
                     res[a:b] = self._functions[r].compositions(ps[a:b], scale=size)
-            o[order[bounds[0] :]] = res
+            inv = np.empty_like(order)
+            inv[order] = np.arange(len(order))
+            res.take(inv, axis=0, out=o)
         return out
 
     def _fine_data(self) -> Any:
