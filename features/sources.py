@@ -341,6 +341,12 @@ class _CellGrid:
     mesh (in-process A/B, best of 3, on a shared 2-core machine): 550-640 ms by the tree alone;
     175-220 ms with the grid, its cells built on the way (coarse cells: 20 ms less than cells built
     from the tree each); 115-145 ms when the cells are built already (a second mesh of the model).
+    Since then (598k evaluations a delaunay mesh): 75 -> 57-60 ms warm with the candidate-major kernel
+    (:func:`_cols_sq`), about 105-110 ms cold with ball-query coarse lists and cells built on their
+    first point under a built coarse cell. Smaller cells would need fewer candidates (5.2 padded a
+    point at side 2 h; 4.5 at 1.5 h, 3.7 at h) but cost more to build than they save in one mesh (side
+    h: 7 ms less warm, 25-30 ms more cold; side 1.5 h: 5 ms less warm, 3-7 ms more cold); sub-cells in
+    the cells with many candidates saved no time (the extra look-up of their points).
 
     Dense table ``(ny * nx,)`` int32: ``-1`` not built, ``-2`` tree path, else ``row * 16 + class``:
     the cell's candidates are the column ``self._cand[class][:, row]``, padded with repeats to
