@@ -37,6 +37,7 @@ in cells that fail the certificate or have many candidates go to the tree as abo
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Any, Mapping, Sequence
 
@@ -64,9 +65,9 @@ _GRID_MARGIN = 0.1  # the grid covers the vertices' bounding box grown by this x
 _GRID_MAX_CELLS = 1 << 20  # ... in at most about this many cells (coarser cells if needed)
 _GRID_K = 32  # nearest sites examined at a new cell's centre (where its coarse cell has no list)
 _GRID_COARSE = 4  # a coarse cell is this many cells wide
-_GRID_K_COARSE = 128  # nearest sites examined at a coarse cell's centre
 _GRID_COARSE_MAX = 256  # at most this many candidates in a coarse cell's list
 _GRID_MIN_POINTS = 2  # a cell is built once this many points have been asked for in it (one call or more)
+_GRID_BUILD_UNDER_COARSE = True  # ... or on its first point if its coarse cell has its list already
 _GRID_FREEZE_AFTER = 4096  # no more cells once this many are built and more than
 _GRID_FREEZE_FAILED = 0.5  # ... this fraction of them failed
 _GRID_WIDTHS = (2, 3, 4, 6, 8, 12, 16, 24, 32)  # candidate lists padded to these lengths; longer: tree
@@ -137,62 +138,71 @@ def _cand_sq(points: NDArray[np.float64], seg: "_SegmentTable", cand: NDArray[np
     return dx.min(axis=1)
 
 
-_ROW_ELEMENTS = 1 << 15  # (point, candidate) pairs per block of :func:`_rows_sq` (temporaries in cache)
+_ROW_ELEMENTS = 1 << 15  # (point, candidate) pairs per block of :func:`_cols_sq` (temporaries in cache)
+_KERNEL_PAIRS = 1024  # a kernel call costs about as much as this many pairs: classes smaller share one
 
 
-def _rows_sq(
+def _cols_sq(
     px: NDArray[np.float64],
     py: NDArray[np.float64],
     seg: "_SegmentTable",
     cand: NDArray[np.int64],
-    width: int,
     row: NDArray[np.int64],
 ) -> NDArray[np.float64]:
-    """:func:`_cand_sq` for points ``(px, py)`` ``(n,)`` whose candidates are the rows ``row`` ``(n,)`` of
-    the padded candidate table ``cand`` ``(rows x width,)`` (row-major, flat): the same operations on
-    the same floats (the same bits), on flat contiguous blocks of about ``_ROW_ELEMENTS`` pairs
-    (broadcasting a point against its few candidates runs numpy's inner loops ``width`` long; large
-    temporaries leave the cache)."""
+    """:func:`_cand_sq` for points ``(px, py)`` ``(n,)`` whose candidates are the columns ``row``
+    ``(n,)`` of the padded candidate table ``cand`` ``(width, rows)`` (a cell's candidates down one
+    column): the same operations on the same floats (the same bits), in blocks of about
+    ``_ROW_ELEMENTS`` pairs (temporaries in the cache).
+
+    A block's pairs are ``(width, m)`` arrays, candidate by candidate: the gather of the block's
+    columns is one ``take`` along axis 1, the points broadcast along the leading axis and the minimum
+    runs down the columns, every inner loop ``m`` long (a point's few candidates side by side, row-major,
+    made numpy run loops ``width`` long: the broadcast index, the row-wise minimum; measured 1.3-1.5x
+    slower on the turbine blade). The minimum of the same floats does not depend on its order."""
+    width = cand.shape[0]
     n = len(row)
     out = np.empty(n)
     step = max(1, _ROW_ELEMENTS // width)
-    cols = np.arange(width, dtype=np.int64)
-    gax, gay, gex, gey, ginv = seg.ax, seg.ay, seg.ex, seg.ey, seg.inv_ll  # small: stay in the cache
     for s in range(0, n, step):
         r = row[s : s + step]
-        m = len(r)
-        fi = cand.take((r[:, None] * width + cols).reshape(-1))
-        dx = np.repeat(px[s : s + m], width)
-        dx -= gax.take(fi)
-        dy = np.repeat(py[s : s + m], width)
-        dy -= gay.take(fi)
-        ex = gex.take(fi)
-        ey = gey.take(fi)
-        t = dx * ex
-        tmp = dy * ey
-        t += tmp
-        t *= ginv.take(fi)
-        np.clip(t, 0.0, 1.0, out=t)
-        np.multiply(t, ex, out=tmp)
-        dx -= tmp
-        np.multiply(t, ey, out=tmp)
-        dy -= tmp
-        dx *= dx
-        dy *= dy
-        dx += dy
-        d = dx.reshape(m, width)
-        w = width
-        while w > 3 and w % 2 == 0:  # the minimum of the same floats, in halves, then by columns
-            w //= 2
-            d = np.minimum(d[:, :w], d[:, w:])
-        o = out[s : s + m]
-        if w == 1:
-            o[:] = d[:, 0]
-            continue
-        np.minimum(d[:, 0], d[:, 1], out=o)
-        for i in range(2, w):
-            np.minimum(o, d[:, i], out=o)
+        _pairs_min(px[s : s + len(r)], py[s : s + len(r)], seg, cand.take(r, axis=1), out[s : s + len(r)])
     return out
+
+
+def _pairs_min(
+    px: NDArray[np.float64],
+    py: NDArray[np.float64],
+    seg: "_SegmentTable",
+    fi: NDArray[np.int64],
+    out: NDArray[np.float64],
+) -> None:
+    """The kernel of :func:`_cols_sq`: into ``out`` ``(m,)`` the smallest squared distance from each
+    point ``(px, py)`` ``(m,)`` to its segments ``fi[:, i]`` (``fi`` ``(w, m)``, ``w >= 1``), with the
+    arithmetic of :func:`_brute_sq`."""
+    dx = seg.ax.take(fi)
+    np.subtract(px, dx, out=dx)
+    dy = seg.ay.take(fi)
+    np.subtract(py, dy, out=dy)
+    ex = seg.ex.take(fi)
+    ey = seg.ey.take(fi)
+    t = dx * ex
+    tmp = dy * ey
+    t += tmp
+    t *= seg.inv_ll.take(fi)
+    np.clip(t, 0.0, 1.0, out=t)
+    np.multiply(t, ex, out=tmp)
+    dx -= tmp
+    np.multiply(t, ey, out=tmp)
+    dy -= tmp
+    dx *= dx
+    dy *= dy
+    dx += dy
+    if len(fi) == 1:
+        out[:] = dx[0]
+        return
+    np.minimum(dx[0], dx[1], out=out)
+    for i in range(2, len(fi)):
+        np.minimum(out, dx[i], out=out)
 
 
 class _SegmentTable:
@@ -323,18 +333,24 @@ class _CellGrid:
     built (a curve whose cells mostly hold too many candidates).
 
     Cells are built from COARSE cells (``_GRID_COARSE`` cells wide, the same test with their larger
-    half diagonal ``R`` and ``_GRID_K_COARSE`` sites): a coarse cell's list holds every segment that can
-    be nearest to a point within ``R`` of its centre, so it holds a cell's (the cell lies in it), and the
+    half diagonal ``R``, the sites from a ball query: :meth:`_coarse`): a coarse cell's list holds every
+    segment that can be nearest to a point within ``R`` of its centre, so it holds a cell's (the cell lies in it), and the
     cell's list is that list filtered by the cell's own test, without a tree query. A coarse cell that
     fails its test (or has more than ``_GRID_COARSE_MAX`` candidates) leaves its cells to the tree query
     above. Measured on the turbine blade's two B-spline profiles, the 754k distance evaluations of one
     mesh (in-process A/B, best of 3, on a shared 2-core machine): 550-640 ms by the tree alone;
     175-220 ms with the grid, its cells built on the way (coarse cells: 20 ms less than cells built
     from the tree each); 115-145 ms when the cells are built already (a second mesh of the model).
+    Since then (598k evaluations a delaunay mesh): 75 -> 57-60 ms warm with the candidate-major kernel
+    (:func:`_cols_sq`), about 105-110 ms cold with ball-query coarse lists and cells built on their
+    first point under a built coarse cell. Smaller cells would need fewer candidates (5.2 padded a
+    point at side 2 h; 4.5 at 1.5 h, 3.7 at h) but cost more to build than they save in one mesh (side
+    h: 7 ms less warm, 25-30 ms more cold; side 1.5 h: 5 ms less warm, 3-7 ms more cold); sub-cells in
+    the cells with many candidates saved no time (the extra look-up of their points).
 
     Dense table ``(ny * nx,)`` int32: ``-1`` not built, ``-2`` tree path, else ``row * 16 + class``:
-    the cell's candidates are ``self._cand[class][row]``, padded with repeats to
-    ``_GRID_WIDTHS[class]``.
+    the cell's candidates are the column ``self._cand[class][:, row]``, padded with repeats to
+    ``_GRID_WIDTHS[class]`` (tables ``(width, rows)``: see :func:`_cols_sq`).
     """
 
     def __init__(self, index: "_PolylineIndex") -> None:
@@ -356,7 +372,7 @@ class _CellGrid:
         self.r = 0.5 * math.sqrt(2.0) * w * (1.0 + 1e-6) + self.abs_eps
         self.table = np.full(self.nx * self.ny, -1, dtype=np.int32)
         self._hits = np.zeros(self.nx * self.ny, dtype=np.uint8)  # points asked for in unbuilt cells
-        self._cand = [np.zeros((0, k), dtype=np.int64) for k in _GRID_WIDTHS]
+        self._cand = [np.zeros((k, 0), dtype=np.int64) for k in _GRID_WIDTHS]  # (width, rows) each
         self._n = [0] * len(_GRID_WIDTHS)
         self.ncx = -(-self.nx // _GRID_COARSE)
         self.ncy = -(-self.ny // _GRID_COARSE)
@@ -424,14 +440,32 @@ class _CellGrid:
 
     def _coarse(self, parents: NDArray[np.int64]) -> None:
         """Candidates (``_cstart``, ``_ccount`` into ``_cseg``) of the distinct, not yet built coarse
-        cells ``parents`` (side ``_GRID_COARSE`` x ``w``), from the tree."""
+        cells ``parents`` (side ``_GRID_COARSE`` x ``w``), from the tree.
+
+        By a ball query, not a fixed number of nearest sites: the nearest site of the centre ``c``, at
+        ``r1 >= d(c)``, bounds the test's ``T = d_c + 2 R`` by ``T_up = r1 + 2 R``; every segment with
+        ``d(c, s) <= T`` has a site within ``sqrt(T^2 + h^2 / 4) <= rho`` (``rho`` the same with
+        ``T_up``), so the sites within ``rho`` hold them all (certified when :meth:`_filter`'s bound
+        is within ``rho``, i.e. unless rounding made ``d_c > r1``). The same lists as the ``k``
+        nearest sites gave where those were enough (the segments with ``d(c, s) <= T``), in a third of
+        the time on the turbine blade (about 37 sites a coarse cell against 128)."""
+        ix = self.index
+        assert ix._tree is not None and ix._site_adj is not None
         f = _GRID_COARSE * self.w
         cy, cx = np.divmod(parents, self.ncx)
         c = np.stack([self.x0 + (cx + 0.5) * f, self.y0 + (cy + 0.5) * f], axis=1)
-        row, sg, far = self._tree_pairs(c, _GRID_K_COARSE)
+        r1, _ = ix._tree.query(c, k=1, workers=1)
+        t_up = (r1 + 2.0 * self.R) * (1.0 + 1e-9) + self.abs_eps
+        rho = np.sqrt(t_up * t_up + 0.25 * ix.h * ix.h) * (1.0 + 1e-9) + self.abs_eps
+        near = ix._tree.query_ball_point(c, rho, workers=1, return_sorted=False)
+        lens = np.fromiter(map(len, near), dtype=np.int64, count=len(near))
+        site = np.fromiter(itertools.chain.from_iterable(near), dtype=np.int64, count=int(lens.sum()))
+        m = len(ix.A)
+        key = np.unique(np.repeat(np.arange(len(c), dtype=np.int64), 2 * lens) * m + ix._site_adj[site].reshape(-1))
+        row, sg = np.divmod(key, m)  # distinct (centre, segment) pairs, rows in order
         row, sg, need = self._filter(c, row, sg, self.R)
         cnt = np.bincount(row, minlength=len(c))
-        ok = (far > need) & (cnt <= _GRID_COARSE_MAX)
+        ok = (need <= rho) & (cnt <= _GRID_COARSE_MAX)
         keep = ok[row]
         row, sg = row[keep], sg[keep]
         cnt = np.where(ok, cnt, 0)
@@ -490,11 +524,11 @@ class _CellGrid:
             sel = local[row] >= 0
             tab[local[row[sel]], pos[sel]] = sg[sel]
             n0 = self._n[j]
-            if n0 + len(mine) > len(self._cand[j]):
-                grown = np.empty((max(2 * len(self._cand[j]), n0 + len(mine), 256), width), dtype=np.int64)
-                grown[:n0] = self._cand[j][:n0]
+            if n0 + len(mine) > self._cand[j].shape[1]:
+                grown = np.empty((width, max(2 * self._cand[j].shape[1], n0 + len(mine), 256)), dtype=np.int64)
+                grown[:, :n0] = self._cand[j][:, :n0]
                 self._cand[j] = grown
-            self._cand[j][n0 : n0 + len(mine)] = tab
+            self._cand[j][:, n0 : n0 + len(mine)] = tab.T
             self._n[j] = n0 + len(mine)
             slot[mine] = ((n0 + np.arange(len(mine))) * 16 + j).astype(np.int32)
         self.table[cells] = slot
@@ -515,7 +549,13 @@ class _CellGrid:
             cells, count = np.unique(cell[new], return_counts=True)
             hits = np.minimum(self._hits[cells] + count, 255)
             self._hits[cells] = hits
-            dense = cells[hits >= _GRID_MIN_POINTS]
+            build = hits >= _GRID_MIN_POINTS
+            if _GRID_BUILD_UNDER_COARSE and not build.all():
+                # a cell whose coarse cell has its list costs a filter of that list (about a tree query
+                # of one point): built on its first point
+                cy, cx = np.divmod(cells, self.nx)
+                build |= self._ctable[(cy // _GRID_COARSE) * self.ncx + cx // _GRID_COARSE] >= 0
+            dense = cells[build]
             if len(dense):
                 self._build(dense)
                 slot = np.where(valid, self.table[cell], -2)
@@ -524,18 +564,49 @@ class _CellGrid:
         # in increasing order: one stable (radix) sort instead of a mask per class
         key = np.where(slot >= 0, slot & 15, 15).astype(np.uint8)
         order = np.argsort(key, kind="stable")
-        bounds = np.cumsum(np.bincount(key, minlength=16))
+        nb = np.bincount(key, minlength=16)  # points per class
+        bounds = np.cumsum(nb)
         row = slot >> 4
         px, py = p[:, 0], p[:, 1]
-        lo = 0
-        for j, width in enumerate(_GRID_WIDTHS):
-            hi = int(bounds[j])
-            if hi > lo:
-                sel = order[lo:hi]
-                cand = self._cand[j].reshape(-1)
-                out[sel] = _rows_sq(px[sel], py[sel], ix.seg, cand, width, row[sel].astype(np.int64))
-            lo = hi
-        rest = order[int(bounds[14]) :]
+        present = np.flatnonzero(nb[: len(_GRID_WIDTHS)])
+        if len(present) > 1:
+            # one kernel for the classes whose points are few (each class's kernel call costs about
+            # _KERNEL_PAIRS pairs): their candidates padded to the widest of them (repeats of a cell's
+            # first candidate: the same minimum)
+            few = present[nb[present] * np.asarray(_GRID_WIDTHS)[present] < _KERNEL_PAIRS]
+            if len(few) > 1:
+                # the narrowest of them, as many as save more kernel calls than they add padded pairs
+                w_few = np.asarray(_GRID_WIDTHS)[few]
+                pts = np.cumsum(nb[few])
+                pairs = np.cumsum(nb[few] * w_few)
+                gain = np.arange(len(few)) * _KERNEL_PAIRS - (pts * w_few - pairs)
+                best = int(np.argmax(gain))
+                few = few[: best + 1] if gain[best] > 0 else few[:0]
+            if len(few) > 1:
+                wmax = _GRID_WIDTHS[int(few[-1])]
+                m = int(nb[few].sum())
+                fi = np.empty((wmax, m), dtype=np.int64)
+                sel_all = []
+                at = 0
+                for j in few.tolist():
+                    sel = order[int(bounds[j]) - int(nb[j]) : int(bounds[j])]
+                    c = self._cand[j].take(row[sel], axis=1)
+                    w = len(c)
+                    fi[:w, at : at + len(sel)] = c
+                    fi[w:, at : at + len(sel)] = c[0]
+                    at += len(sel)
+                    sel_all.append(sel)
+                sel = np.concatenate(sel_all)
+                o = np.empty(m)
+                _pairs_min(px[sel], py[sel], ix.seg, fi, o)
+                out[sel] = o
+                nb[few] = 0
+        hi = bounds.tolist()
+        for j in present.tolist():
+            if nb[j]:
+                sel = order[hi[j] - int(nb[j]) : hi[j]]
+                out[sel] = _cols_sq(px[sel], py[sel], ix.seg, self._cand[j], row[sel].astype(np.int64))
+        rest = order[hi[14] :]
         if len(rest):
             out[rest] = ix._tree_sq(p[rest])
         return out

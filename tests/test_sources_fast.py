@@ -272,7 +272,7 @@ def test_grid_cells_hold_the_nearest_segment_of_every_point() -> None:
         slot = g.table[cell[j]]
         if slot < 0:
             continue
-        cand = g._cand[slot & 15][slot >> 4]
+        cand = g._cand[slot & 15][:, slot >> 4]
         assert ties[j, cand].any(), (j, owner[j], cell[j])
     np.testing.assert_array_equal(idx.distances(pts), np.sqrt(best))
 
@@ -286,13 +286,13 @@ def test_grid_fallbacks_keep_the_bits(monkeypatch) -> None:
     pts = _query_points(v, 4.0, 13)
     ref = _brute(pts, _PolylineIndex(src.paths))
     cases = (
-        {"_GRID_K": 2, "_GRID_K_COARSE": 2},  # certificates fail: the tree path
+        {"_GRID_K": 2, "_GRID_COARSE_MAX": 1},  # certificates fail: the tree path
         {"_GRID_K": 2},  # coarse lists only
         {"_GRID_COARSE_MAX": 1},  # coarse lists fail: every cell from the tree
         {"_GRID_WIDTHS": (2,)},  # long lists: the tree path
         {"_GRID_MAX_CELLS": 64},  # coarse cells
         {"_GRID_COARSE": 1},  # coarse cells as fine as the cells
-        {"_GRID_K": 2, "_GRID_K_COARSE": 2, "_GRID_FREEZE_AFTER": 16},  # most fail: no more builds
+        {"_GRID_K": 2, "_GRID_COARSE_MAX": 1, "_GRID_FREEZE_AFTER": 16},  # most fail: no more builds
         {"_GRID_MIN_POINTS": 1},  # every cell asked for is built
     )
     for case in cases:
@@ -303,9 +303,9 @@ def test_grid_fallbacks_keep_the_bits(monkeypatch) -> None:
             np.testing.assert_array_equal(idx.distances(pts), ref)
             np.testing.assert_array_equal(idx.distances(pts[::-1]), ref[::-1])
             g = idx._grid
-            if "_GRID_K_COARSE" in case or "_GRID_WIDTHS" in case:
+            if "_GRID_K" in case and "_GRID_COARSE_MAX" in case or "_GRID_WIDTHS" in case:
                 assert (g.table == -2).any()  # some cells went to the tree path
-            if "_GRID_COARSE_MAX" in case:
+            if "_GRID_COARSE_MAX" in case and "_GRID_K" not in case:
                 assert (g._ctable == -2).any() and (g.table >= 0).any()
             if "_GRID_K" in case and len(case) == 1:
                 assert (g._ctable >= 0).any() and (g.table >= 0).any()
@@ -450,9 +450,36 @@ def test_grid_cells_are_built_on_their_second_point() -> None:
     assert _PolylineIndex(src.paths, grid=False)._grid is None
 
 
+@pytest.mark.parametrize("under_coarse", [True, False])
+def test_grid_cells_under_a_built_coarse_cell_are_built_on_their_first_point(monkeypatch, under_coarse) -> None:
+    """Once a coarse cell has its list, a cell in it is built on its first point (a filter of that
+    list); a cell whose coarse cell has none waits for its second point, as before."""
+    monkeypatch.setattr(_fs, "_GRID_BUILD_UNDER_COARSE", under_coarse)
+    src = Source(_s_curve(), [1.0, 0.0])
+    idx = _PolylineIndex(src.paths)
+    v = src.paths[0]
+    p = np.repeat(v[100:101] + 1e-3, 2, axis=0)  # two points: the cell and its coarse cell are built
+    np.testing.assert_array_equal(idx.distances(p), _brute(p, idx))
+    g = idx._grid
+    cell = int(g._cells(p)[0][0])
+    cy, cx = divmod(cell, g.nx)
+    assert g.table[cell] >= 0 and g._ctable[(cy // _fs._GRID_COARSE) * g.ncx + cx // _fs._GRID_COARSE] >= 0
+    nx2 = cx ^ 1  # the neighbour in the same coarse cell (_GRID_COARSE is even)
+    assert nx2 // _fs._GRID_COARSE == cx // _fs._GRID_COARSE
+    q = np.array([[g.x0 + (nx2 + 0.5) * g.w, g.y0 + (cy + 0.5) * g.w]])
+    assert int(g._cells(q)[0][0]) == cy * g.nx + nx2 and g.table[cy * g.nx + nx2] == -1
+    np.testing.assert_array_equal(idx.distances(q), _brute(q, idx))
+    assert (g.table[cy * g.nx + nx2] != -1) == under_coarse
+    far = np.array([[g.x0 + 0.5 * g.w, g.y0 + 0.5 * g.w]])  # a corner cell: its coarse cell has no list
+    corner = (0 // _fs._GRID_COARSE) * g.ncx
+    assert g._ctable[corner] == -1
+    np.testing.assert_array_equal(idx.distances(far), _brute(far, idx))
+    assert g.table[0] == -1 and g._ctable[corner] == -1
+
+
 @pytest.mark.parametrize("block", [1, 7, 64, 1 << 15])
 def test_rows_kernel_equals_cand_sq_bit_for_bit(monkeypatch, block: int) -> None:
-    """``_rows_sq`` (flat blocks, minimum in halves then by columns) gives the bits of ``_cand_sq`` on
+    """``_cols_sq`` (blocks of candidate-major pairs, minimum down the columns) gives the bits of ``_cand_sq`` on
     the same candidate rows, for every width (odd, even, powers of two, one), blocks that split the
     points anywhere, repeated and unsorted rows, zero-length segments and no points at all."""
     monkeypatch.setattr(_fs, "_ROW_ELEMENTS", block)
@@ -471,7 +498,38 @@ def test_rows_kernel_equals_cand_sq_bit_for_bit(monkeypatch, block: int) -> None
         cand[0, :] = zero[np.arange(width) % len(zero)]  # the zero-length segments
         row = rng.integers(0, rows, len(pts))
         want = _cand_sq(pts, idx.seg, cand[row])
-        got = _fs._rows_sq(pts[:, 0].copy(), pts[:, 1].copy(), idx.seg, cand.reshape(-1), width, row)
+        got = _fs._cols_sq(pts[:, 0].copy(), pts[:, 1].copy(), idx.seg, np.ascontiguousarray(cand.T), row)
         assert got.tobytes() == want.tobytes(), width
-        empty = _fs._rows_sq(pts[:0, 0], pts[:0, 1], idx.seg, cand.reshape(-1), width, row[:0])
+        empty = _fs._cols_sq(pts[:0, 0], pts[:0, 1], idx.seg, np.ascontiguousarray(cand.T), row[:0])
         assert empty.shape == (0,)
+
+
+@pytest.mark.parametrize("kernel_pairs", [0, 1024, 1 << 30])
+def test_small_classes_share_one_kernel_bit_for_bit(monkeypatch, kernel_pairs: int) -> None:
+    """The candidate classes with few points in a call share one kernel, their candidates padded to the
+    widest of them (never, by default, everything): the brute force's bits, on calls of 1 to 3000
+    points of many classes (points on vertices, on segments, a hair off them, far outside the grid),
+    warm and cold; a zero-length segment and a one-point path among the polylines."""
+    monkeypatch.setattr(_fs, "_KERNEL_PAIRS", kernel_pairs)
+    src = Source(_blade_like_spline(), [1.0, 0.0], tolerance=1e-4)
+    v = src.paths[0]
+    paths = [v, np.array([[10.0, 1.0]]), np.array([[12.0, 0.0], [12.0, 0.0], [13.0, 0.5]])]
+    idx = _PolylineIndex(paths)
+    size = float(np.ptp(v, axis=0).max())
+    rng = np.random.default_rng(17)
+    pts = _query_points(v, size, 5)
+    t = rng.uniform(0.0, 1.0, (300, 1))
+    i = rng.integers(0, len(idx.A), 300)
+    on_seg = idx.A[i] + t * (idx.B[i] - idx.A[i])  # on segments (within rounding)
+    pts = np.concatenate([pts, on_seg, v[::5], v[::7] + 1e-12, [[12.0, 0.0], [10.0, 1.0], [1e6, -1e6]]])
+    pts = pts[rng.permutation(len(pts))]
+    ref = _brute(pts, idx)
+    for size_call, n in ((1, 200), (3, 600), (17, len(pts)), (120, len(pts)), (3000, len(pts))):
+        out = np.empty(n)
+        for s in range(0, n, size_call):
+            out[s : s + size_call] = idx.distances(pts[s : min(s + size_call, n)])
+        assert out.tobytes() == ref[:n].tobytes(), size_call
+    g = idx._grid
+    cell, valid = g._cells(pts)
+    slot = np.where(valid, g.table[cell], -2)
+    assert len(np.unique(slot[slot >= 0] & 15)) >= 6  # many classes were mixed in the calls
