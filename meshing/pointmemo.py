@@ -284,6 +284,18 @@ class PointEvaluator:
         m, p = pts.shape[0], pts.shape[1]
         flat = pts.reshape(-1, 2)
         rg = np.repeat(np.asarray(reg, dtype=np.int64).reshape(-1), p)
+        if self.cost is None and m * p >= self.probe and p > 0:
+            # the probe on the points of the first elements (at least ``probe`` points, evaluated directly),
+            # the other elements by the chosen way (by the topology rather than by hashing, as __call__
+            # would: the first call of a refinement run is its largest, turbine blade 2859 elements)
+            k = -(-self.probe // p)
+            t = time.perf_counter()
+            head = self._direct(flat[: k * p], rg[: k * p])
+            self.cost = (time.perf_counter() - t) / (k * p)
+            if k >= m:
+                return head.reshape(m, p, -1)
+            rest = self.element_values(pts[k:], E[k:], np.asarray(reg).reshape(-1)[k:], W)
+            return np.concatenate([head.reshape(k, p, -1), rest])
         if self.cost is None or self.cost < self.min_cost:
             return np.asarray(self(flat, rg)).reshape(m, p, -1)
         first, inv = lattice_unique(W, E, reg, flat)

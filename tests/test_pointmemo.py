@@ -126,3 +126,35 @@ def test_point_evaluator_probes_then_chooses(monkeypatch, min_cost, deduplicates
     assert m.points - 50 - n_first == (len(np.unique(np.column_stack([pts, reg]), axis=0)) if deduplicates else 900)
     for got, w in ((small, want[:50]), (first, want), (again, want)):
         assert np.array_equal(got, w, equal_nan=True)
+
+
+@pytest.mark.parametrize("min_cost,deduplicates", [(0.0, True), (float("inf"), False)])
+def test_element_values_first_call_probes_then_uses_the_topology(min_cost, deduplicates):
+    """The first element_values call of >= probe points evaluates the points of its first elements
+    directly (the probe, timed) and the other elements by the chosen way: by the topology
+    (lattice_unique) when the model is slow enough, else directly. The values are the model's bits."""
+    from scipy.spatial import Delaunay
+
+    from meshing.verify import lattice_weights, weighted_points
+
+    model = ALL_FACTORIES["disk_in_square"]()
+    rng = np.random.default_rng(11)
+    xy = rng.uniform(0.05, 0.95, (120, 2))
+    E = Delaunay(xy).simplices.astype(np.int64)
+    reg = np.maximum(model.regions_of(xy[E].mean(axis=1)), 0)
+    W = lattice_weights(3)
+    p = len(W)
+    pts = weighted_points(W, xy[E])
+    want = variation_values(model, model.compositions(pts.reshape(-1, 2), np.repeat(reg, p))).reshape(len(E), p, -1)
+    m = Counting(model)
+    ev = pm.PointEvaluator(m, probe=100, min_cost=min_cost)
+    got = ev.element_values(pts, E, reg, W)
+    assert ev.cost is not None and ev.cost > 0
+    assert np.array_equal(got, want, equal_nan=True)
+    k = -(-100 // p)  # the probe's elements
+    rest = pm.lattice_unique(W, E[k:], reg[k:], pts[k:].reshape(-1, 2))[0]
+    assert m.points == k * p + (len(rest) if deduplicates else (len(E) - k) * p)
+    assert len(rest) < (len(E) - k) * p  # neighbours share lattice points
+    # below the probe: direct, not timed
+    ev2 = pm.PointEvaluator(Counting(model), probe=10**6, min_cost=0.0)
+    assert np.array_equal(ev2.element_values(pts, E, reg, W), want, equal_nan=True) and ev2.cost is None
