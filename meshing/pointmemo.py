@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import itertools
 import time
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -98,6 +100,43 @@ def _first_occurrences(inv: NDArray[np.int64], n_keys: int, bits: NDArray[np.uin
     return np.flatnonzero(is_first), rank[rep_of]
 
 
+_LATTICE_ROWS: dict[tuple[bytes, tuple[int, ...]], tuple[NDArray[np.int64], ...]] = {}
+
+
+def _lattice_rows(W: NDArray[np.float64]) -> tuple[Any, ...]:
+    """What :func:`lattice_unique` needs of the weights ``W`` ``(p, c)`` alone (computed once per
+    lattice): the vertex rows and their corner, the side rows, the distinct corner pairs of the sides
+    and each side row's pair, the position of each side row's weight on its first and second corner
+    among the distinct side weights, how many those are, and the other (interior) rows."""
+    key = (W.tobytes(), W.shape)
+    got = _LATTICE_ROWS.get(key)
+    if got is not None:
+        return got
+    p = len(W)
+    nz = W != 0.0
+    cnt = nz.sum(axis=1)
+    vrows = np.flatnonzero(cnt == 1)
+    vcol = nz[vrows].argmax(axis=1)
+    erows = np.flatnonzero(cnt == 2)
+    if len(erows):
+        ab = np.array([np.flatnonzero(nz[l]) for l in erows], dtype=np.int64)  # (e, 2) corners, a < b
+        pairs, pair_of = np.unique(ab, axis=0, return_inverse=True)
+        pair_of = pair_of.ravel()
+        uw = np.unique(W[erows][nz[erows]])
+        pa = np.searchsorted(uw, W[erows, ab[:, 0]])
+        pb = np.searchsorted(uw, W[erows, ab[:, 1]])
+        nw = len(uw)
+    else:
+        pairs = np.zeros((0, 2), np.int64)
+        pair_of = pa = pb = np.zeros(0, np.int64)
+        nw = 0
+    orows = np.setdiff1d(np.arange(p), np.concatenate([vrows, erows]))
+    got = (vrows, vcol, erows, pairs, pair_of, pa, pb, nw, orows)
+    if len(_LATTICE_ROWS) < 64:
+        _LATTICE_ROWS[key] = got
+    return got
+
+
 def lattice_unique(
     W: NDArray[np.float64], E: NDArray[np.int64], reg: NDArray[np.int64], pts: NDArray[np.float64],
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -123,39 +162,35 @@ def lattice_unique(
     R = int(reg.max()) - rmin + 1
     rg = (reg - rmin)[:, None]
     NV = int(E.max()) + 1
-    nz = W != 0.0
-    cnt = nz.sum(axis=1)
+    vrows, vcol, erows, pairs, pair_of, pa, pb, nw, orows = _lattice_rows(W)
     idx = np.empty((p, m), np.int64)  # the entry of every (lattice point, element), transposed
     n = 0
-    vrows = np.flatnonzero(cnt == 1)
     if len(vrows):
-        vk = E[:, nz[vrows].argmax(axis=1)].T * R + rg[:, 0]
-        u, vi = np.unique(vk.ravel(), return_inverse=True)
-        idx[vrows] = vi.reshape(len(vrows), m)
-        n += len(u)
-    erows = np.flatnonzero(cnt == 2)
+        vk = E[:, vcol].T * R + rg[:, 0]
+        if NV * R <= 4 * vk.size + 65536:
+            # the vertex keys are dense: marks and a running count instead of a sort (the entries' numbers
+            # only group the points: first and inverse come from the positions)
+            mark = np.zeros(NV * R, bool)
+            mark[vk] = True
+            lab = np.cumsum(mark) - 1
+            idx[vrows] = lab[vk]
+            n += int(lab[-1]) + 1
+        else:
+            u, vi = np.unique(vk.ravel(), return_inverse=True)
+            idx[vrows] = vi.reshape(len(vrows), m)
+            n += len(u)
     if len(erows) and NV * NV * R < 2**62:
-        ab = np.array([np.flatnonzero(nz[l]) for l in erows], dtype=np.int64)  # (e, 2) corners, a < b
-        pairs, pair_of = np.unique(ab, axis=0, return_inverse=True)
-        pair_of = pair_of.ravel()
         ET = np.ascontiguousarray(E.T)
         ea, eb = ET[pairs[:, 0]], ET[pairs[:, 1]]
         ek = (np.minimum(ea, eb) * NV + np.maximum(ea, eb)) * R + rg[:, 0]
         ue, ei = np.unique(ek.ravel(), return_inverse=True)
         ei = ei.reshape(len(pairs), m)
         a_lower = ea < eb  # (pairs, m)
-        uw = np.unique(W[erows][nz[erows]])
-        nw = len(uw)
-        base = n + ei * nw
-        for j, l in enumerate(erows):
-            a, b = ab[j]
-            k = pair_of[j]
-            pa, pb = np.searchsorted(uw, [W[l, a], W[l, b]])
-            idx[l] = base[k] + np.where(a_lower[k], pa, pb)
+        # every side row: its side's entry, at the weight on the side's lower vertex number
+        idx[erows] = n + ei[pair_of] * nw + np.where(a_lower[pair_of], pa[:, None], pb[:, None])
         n += len(ue) * nw
     else:
-        erows = np.zeros(0, np.int64)
-    orows = np.setdiff1d(np.arange(p), np.concatenate([vrows, erows]))
+        orows = np.setdiff1d(np.arange(p), vrows)
     if len(orows):
         idx[orows] = n + np.arange(m * len(orows), dtype=np.int64).reshape(m, len(orows)).T
         n += m * len(orows)
