@@ -53,7 +53,7 @@ from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
 
-__all__ = ["refine_delaunay", "smooth_delaunay", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
+__all__ = ["refine_delaunay", "smooth_delaunay", "leaf_locator", "DELAUNAY_TARGET", "DELAUNAY_SHRINK", "DELAUNAY_GENTLE_PASSES",
            "DELAUNAY_PASSES", "DELAUNAY_PAST_DEPTH", "DELAUNAY_PASS_CACHE", "DELAUNAY_SMOOTH_MARGIN"]
 
 log = logging.getLogger("hetcad")
@@ -334,13 +334,17 @@ def refine_delaunay(
     model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
     pleaf: NDArray[np.int64], Pt: Any, tol: float, min_angle: float, area_tol: float,
     protected: NDArray[np.bool_], zone_area: float = float("inf"),
-    max_passes: int = DELAUNAY_PASSES,
+    max_passes: int = DELAUNAY_PASSES, locate: Any = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any], NDArray[np.float64]] | None:
     """One quality Triangle run over all ``polys`` (pieces: shapely polygons whose vertices are points of
     ``Pt``; ``preg`` / ``pleaf`` (p,) their region and leaf), refined until every element meets alpha (see
     the module docstring) and, for a finite ``zone_area``, is not larger than ``zone_area`` x the square of
     the side of the leaf holding its centroid. An element that a refinement pass leaves as it was (the same three vertex numbers: Triangle
     keeps the numbers of its vertices) keeps its leaf, region check and sampled variation.
+
+    ``locate``: ``points (n, 2) -> leaf (n,)`` (-1 outside the kept leaves), the leaf of an element's
+    centroid when the pieces are not leaf pieces (``pleaf`` -1: the regions themselves,
+    ``meshing.triangulate.DELAUNAY_WITHOUT_PIECES``).
 
     Returns (triangles (t, 3) ids (Steiner points numbered from ``len(Pt.xy)``), regions (t,), info, new
     points (n, 2)) or ``None`` when Triangle's result does not tile the pieces (the caller then uses the
@@ -364,6 +368,7 @@ def refine_delaunay(
                              np.zeros(len(first))])
     inp: dict[str, Any] = {"vertices": Vx, "segments": Sl.astype(np.int32), "regions": seeds}
     pst = shapely.STRtree(polys)
+    shapely.prepare(polys)
     try:
         # a plain CDT first: its triangles outside every piece give the hole points (the object's holes,
         # and the gaps the pieces leave where a sliver was dropped: a gap without a hole point would be
@@ -429,8 +434,18 @@ def refine_delaunay(
         same[known] = prev_same[pos[known]]
         idx = np.flatnonzero(inside & ~known)
         c = _centroids(tv, tt[idx])
-        qi, pj = pst.query(shapely.points(c), predicate="intersects")
-        leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
+        # the pieces each centroid meets: the tree's candidates by envelope, then the exact predicate on the
+        # prepared pieces (the pairs and their order of ``pst.query(points, predicate="intersects")``, which
+        # tests every candidate against the unprepared piece: 1.5x the time on the turbine blade's leaf
+        # pieces, far more on large pieces)
+        qi, pj = pst.query(shapely.points(c))
+        if len(qi):
+            hit = shapely.intersects_xy(polys[pj], c[qi, 0], c[qi, 1])
+            qi, pj = qi[hit], pj[hit]
+        if locate is None:
+            leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
+        else:
+            leaf[idx] = locate(c)
         # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
         # tangency, can let a region's attribute flood the wrong side): else the caller falls back
         same[idx[qi[preg[pj] == att[idx[qi]] - 1]]] = True
@@ -522,6 +537,45 @@ elements are Delaunay with angles >= the bound already. Measured (paper example 
 holes (6, 0.1); smallest angle, 1st percentile of the elements' smallest angles, smoothing seconds):
 no smoothing 26.1 / 26.0, 26.8 / 26.2; margin 1: 26.2 / 26.1, 27.3 / 26.7, 0.018 / 0.026; margin 4:
 26.6 / 26.1, 28.5 / 27.0, 0.057 / 0.059; every node (margin inf): 26.6 / 26.1, 28.4 / 27.3, 0.084 / 0.11."""
+
+
+def _morton(ix: NDArray[np.int64], iy: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The Morton (Z-order) codes of cells ``(ix, iy)`` (each below 2**31)."""
+    def part(v: NDArray[np.int64]) -> NDArray[np.uint64]:
+        v = v.astype(np.uint64) & np.uint64(0xFFFFFFFF)
+        for sh, mask in ((16, 0x0000FFFF0000FFFF), (8, 0x00FF00FF00FF00FF), (4, 0x0F0F0F0F0F0F0F0F),
+                         (2, 0x3333333333333333), (1, 0x5555555555555555)):
+            v = (v | (v << np.uint64(sh))) & np.uint64(mask)
+        return v
+    return (part(ix) | (part(iy) << np.uint64(1))).astype(np.int64)
+
+
+def leaf_locator(tree: MaterialQuadtree) -> Any:
+    """``points (n, 2) -> (n,)`` the kept leaf holding each point (-1 outside them and outside the root
+    square; a point on a side: one of the leaves on either side, the one above / right of it but for
+    rounding), by the Morton codes of the leaves' finest-grid cells."""
+    M = 2 ** int(tree.max_level)
+    fs = float(tree.finest_size)
+    ox, oy = (float(v) for v in np.asarray(tree.origin, dtype=np.float64))
+    side = (2 ** (int(tree.max_level) - tree.level.astype(np.int64))).astype(np.int64)
+    code = _morton(tree.anchor[:, 0].astype(np.int64), tree.anchor[:, 1].astype(np.int64))
+    order = np.argsort(code, kind="stable")
+    codes, span = code[order], (side * side)[order]
+
+    def locate(xy: NDArray[np.float64]) -> NDArray[np.int64]:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if len(codes) == 0 or len(xy) == 0:
+            return np.full(len(xy), -1, np.int64)
+        fx, fy = np.floor((xy[:, 0] - ox) / fs), np.floor((xy[:, 1] - oy) / fs)
+        out = ~((fx >= 0) & (fx < M) & (fy >= 0) & (fy < M))  # outside the root square (or NaN)
+        ix = np.where(out, 0, fx).astype(np.int64)
+        iy = np.where(out, 0, fy).astype(np.int64)
+        pc = _morton(ix, iy)
+        pos = np.searchsorted(codes, pc, side="right") - 1
+        ok = ~out & (pos >= 0) & (pc < codes[np.maximum(pos, 0)] + span[np.maximum(pos, 0)])
+        return np.where(ok, order[np.maximum(pos, 0)], -1).astype(np.int64)
+
+    return locate
 
 
 def _lipschitz(model: MeshableModel) -> NDArray[np.float64]:

@@ -49,7 +49,9 @@ Steps (all vectorised with numpy / scipy / shapely):
    research and non-commercial use only; commercial use needs its authors' permission.
    With ``ring_layers=None`` every leaf joins the zone (no templates; it also runs when no leaf is cut)
    and ``zone_area=math.inf`` drops the size bound: elements are refined only until each meets alpha
-   and the quality bound, so sizes grade continuously (``generate_mesh(triangulation="delaunay")``).
+   and the quality bound, so sizes grade continuously (``generate_mesh(triangulation="delaunay")``);
+   the pieces of that run are then the regions themselves, not clipped with the leaves
+   (:data:`DELAUNAY_WITHOUT_PIECES`).
 
 Discretisation: ``max_segment`` = the finest leaf side (``tree.finest_size``) and ``chord_tolerance``
 defaults to ``min(1e-2 * h, 5e-5 * model size)`` (``h`` the finest Het-Bound leaf side).
@@ -365,6 +367,21 @@ def _boxes_near(boxes: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray
     out[bi] = True
     return out
 
+
+DELAUNAY_WITHOUT_PIECES = True
+"""With ``ring_layers=None`` and no size bound (``triangulation="delaunay"``): the pieces of the Triangle
+run are the region polygons themselves instead of the regions clipped with every cut leaf (an overlay
+per cut leaf and region and one more per deformed leaf, about 3600 on the turbine blade (4, 0.5), 0.09
+of its 0.27 s: the PSLG then dropped every side the pieces of a region share). The region rings get
+the global points on them (grid points on a boundary along a leaf side, snapped grid points) and their
+segments longer than the leaf sides along them are split into the fewest parts no longer than the
+local side (what the crossings with the leaf sides did); an element's leaf is the leaf holding its
+centroid (:func:`meshing.delaunay.leaf_locator`). A run that Triangle's result rejects is made again
+with the leaf pieces (and their fallback). Measured (triangulate, interleaved best of 9-15, this
+option off / on): turbine blade (4, 0.5) 276 / 181 ms, paper example (7, 0.1) 51 / 43, plate with
+holes (6, 0.1) 32 / 27, VM305 (5, 0.05) 60 / 51; the same meshes for the plate, VM305, fibre cell and
+twin part (bit for bit), turbine 10016 -> 10011 elements, paper 1898 -> 1910 (the leaf of an element
+in a deformed leaf), smallest angles and largest variations unchanged (see the commit)."""
 
 CLIP_WINDOWS = True
 """Clip a large region polygon with many leaf boxes window by window (:func:`_windowed_intersection`): the
@@ -802,6 +819,7 @@ def triangulate(
     zone: bool = True,
     ring_layers: int | None = 2,
     zone_area: float | None = None,
+    _without_pieces: bool | None = None,
 ) -> Triangulation:
     """Triangulate the kept leaves of a BALANCED material quadtree into a conforming mesh.
 
@@ -1072,19 +1090,23 @@ def triangulate(
     timings["snap"] = time.perf_counter() - t0
 
     # ---- region polygons ---------------------------------------------------------------------------
-    region_polys = []
-    for r in range(model.n_regions):
-        rings = np.flatnonzero(ring_reg == r)
-        shells = [Pt.xy[r_ids[r_off[i]:r_off[i + 1]]] for i in rings if not ring_hole[i] and r_valid[i]]
-        holes = [Pt.xy[r_ids[r_off[i]:r_off[i + 1]]] for i in rings if ring_hole[i] and r_valid[i]]
-        if not shells:
-            region_polys.append(shapely.Polygon())
-            continue
-        shell_polys = [shapely.Polygon(s) for s in shells]
-        poly = shapely.union_all(shell_polys) if len(shell_polys) > 1 else shell_polys[0]
-        if holes:
-            poly = shapely.difference(poly, shapely.union_all([shapely.Polygon(h) for h in holes]))
-        region_polys.append(poly)
+    def _region_polygons(r_ids: NDArray[np.int64], r_off: NDArray[np.int64], r_valid: NDArray[np.bool_]) -> list[Any]:
+        out = []
+        for r in range(model.n_regions):
+            rings = np.flatnonzero(ring_reg == r)
+            shells = [Pt.xy[r_ids[r_off[i]:r_off[i + 1]]] for i in rings if not ring_hole[i] and r_valid[i]]
+            holes = [Pt.xy[r_ids[r_off[i]:r_off[i + 1]]] for i in rings if ring_hole[i] and r_valid[i]]
+            if not shells:
+                out.append(shapely.Polygon())
+                continue
+            shell_polys = [shapely.Polygon(s) for s in shells]
+            poly = shapely.union_all(shell_polys) if len(shell_polys) > 1 else shell_polys[0]
+            if holes:
+                poly = shapely.difference(poly, shapely.union_all([shapely.Polygon(h) for h in holes]))
+            out.append(poly)
+        return out
+
+    region_polys = _region_polygons(r_ids, r_off, r_valid)
     for p in region_polys:
         shapely.prepare(p)
 
@@ -1120,118 +1142,176 @@ def triangulate(
     to_cdt_homo = cand[extra]
     timings["leaf_rings"] = time.perf_counter() - t0
 
-    # ---- pieces: clip region polygons with the leaf polygons ---------------------------------------
-    clip = np.flatnonzero(~template)
+    # with every leaf in the zone and no size bound (triangulation="delaunay"), the pieces can be the regions
+    # themselves (DELAUNAY_WITHOUT_PIECES): the leaf sides would be dropped from the PSLG anyway
+    no_pieces = bool((DELAUNAY_WITHOUT_PIECES if _without_pieces is None else _without_pieces) and all_zone and zone and min_angle > 0 and not quads
+                     and not np.isfinite(z_area))
     boxes = tree.boxes()
-    piece_geoms: list[Any] = []
-    piece_reg: list[NDArray[np.int64]] = []
-    piece_leaf: list[NDArray[np.int64]] = []
-    # (a) Homo leaves with extra side points and no deformation: the leaf polygon itself is the piece
-    homo_extra = np.zeros(n_leaves, bool)
-    homo_extra[to_cdt_homo] = True
-    clip = clip[~homo_extra[clip]]
-    if len(to_cdt_homo):
-        flat, off = _gather(leaf_ids, leaf_off, to_cdt_homo)
-        rings = shapely.linearrings(Pt.xy[flat], indices=np.repeat(np.arange(len(to_cdt_homo)), np.diff(off)))
-        piece_geoms.append(shapely.polygons(rings))
-        piece_reg.append(tree.region[to_cdt_homo].astype(np.int64))
-        piece_leaf.append(to_cdt_homo.astype(np.int64))
-    # (b) the others: clip with every region whose bbox meets the leaf
-    rb = np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf) for p in region_polys])
+    n_grazed = 0
+    split_ids = np.zeros(0, np.int64)
+    if no_pieces:
+        from meshing.delaunay import leaf_locator
 
-    def _clip_pieces(clip: NDArray[np.int64]) -> None:
-        """Append to piece_geoms/piece_reg/piece_leaf the region polygons clipped with the leaves ``clip``
-        (their moved ring when deformed, else their box)."""
-        if len(clip) == 0:
-            return
-        deformed = g_moved_leaf[clip]
-        # bounding boxes of deformed leaves (of their moved ring)
-        bx = boxes[clip].copy()
-        if deformed.any():
-            dl = clip[deformed]
-            flat, off = _gather(leaf_ids, leaf_off, dl)
-            owner = np.repeat(np.arange(len(dl)), np.diff(off))
-            xy = Pt.xy[flat]
-            lo = np.full((len(dl), 2), np.inf)
-            hi = np.full((len(dl), 2), -np.inf)
-            np.minimum.at(lo, owner, xy)
-            np.maximum.at(hi, owner, xy)
-            bx[deformed] = np.hstack([lo, hi])
-            def_polys = shapely.polygons(shapely.linearrings(xy, indices=owner))
-        for r in range(model.n_regions):
-            if region_polys[r].is_empty:
-                continue
-            hit = ~((bx[:, 0] >= rb[r, 2]) | (bx[:, 2] <= rb[r, 0]) | (bx[:, 1] >= rb[r, 3]) | (bx[:, 3] <= rb[r, 1]))
-            sel = np.flatnonzero(hit)
-            if len(sel) == 0:
-                continue
-            bxs = shapely.box(bx[sel, 0], bx[sel, 1], bx[sel, 2], bx[sel, 3])
-            # the boxes that meet the (prepared) region only: the others' intersections are empty (the
-            # pieces drop them), and the predicate costs ~1 us a box against ~25-45 us for an overlay
-            meet = shapely.intersects(region_polys[r], bxs)
-            if not meet.all():
-                sel, bxs = sel[meet], bxs[meet]
+        locate = leaf_locator(tree)
+        # the region rings get the global points on them (grid points on a boundary along a leaf side)
+        r_ids, r_off, _ = _densify(r_ids, r_off, True, Pt.xy, Pt.tree, tol)
+        # then their segments longer than the leaf sides along them are split (the crossings with the leaf
+        # sides did it with the pieces; a straight edge keeps only its end points): into the fewest parts no
+        # longer than the local leaf side (the smaller of the leaves on either side, sampled every finest side)
+        ri, roff = r_ids, r_off
+        nxt = np.arange(len(ri)) + 1
+        nxt[roff[1:] - 1] = roff[:-1]
+        a_id, b_id = np.minimum(ri, ri[nxt]), np.maximum(ri, ri[nxt])
+        segs = np.unique(np.column_stack([a_id, b_id]), axis=0)
+        A, B = Pt.xy[segs[:, 0]], Pt.xy[segs[:, 1]]
+        D_ = B - A
+        L = np.hypot(D_[:, 0], D_[:, 1])
+        long_ = np.flatnonzero(L > fs * (1 + 1e-9))
+        new_pts = []
+        if len(long_):
+            # samples at the middles of ns equal intervals (not at the ends: a neighbour there is not along it)
+            ns = np.ceil(L[long_] / fs * (1 - 1e-9)).astype(np.int64)
+            own = np.repeat(np.arange(len(long_)), ns)
+            tt_ = (np.arange(len(own)) - np.repeat(np.cumsum(ns) - ns, ns) + 0.5) / np.repeat(ns, ns)
+            sa, sd, sl = A[long_][own], D_[long_][own], L[long_][own]
+            nrm = np.column_stack([-sd[:, 1], sd[:, 0]]) / sl[:, None] * (1e-6 * fs)
+            base_ = sa + tt_[:, None] * sd
+            hs = np.full(len(own), np.inf)
+            for off_ in (nrm, -nrm):
+                lf = locate(base_ + off_)
+                hs = np.minimum(hs, np.where(lf >= 0, sides_all[np.maximum(lf, 0)], np.inf))
+            hs = np.where(np.isfinite(hs), hs, fs)
+            starts_ = np.cumsum(ns) - ns
+            for q, si in enumerate(long_.tolist()):
+                h_ = hs[starts_[q]:starts_[q] + ns[q]]
+                F = np.concatenate([[0.0], np.cumsum(L[si] / h_ / ns[q])])  # parts needed up to each interval end
+                k = int(np.ceil(F[-1] - 1e-9))
+                if k > 1:
+                    tk = np.interp(np.arange(1, k) * (F[-1] / k), F, np.linspace(0.0, 1.0, ns[q] + 1))
+                    new_pts.append(A[si] + tk[:, None] * D_[si])
+        if new_pts:
+            split_ids = np.unique(Pt.add(np.vstack(new_pts)))
+            r_ids, r_off, _ = _densify(r_ids, r_off, True, Pt.xy, cKDTree(Pt.xy[split_ids]), tol, split_ids)
+        region_polys = _region_polygons(r_ids, r_off, r_valid)
+        parts, pidx = shapely.get_parts(np.asarray(region_polys, dtype=object), return_index=True)
+        okp_ = (shapely.get_type_id(parts) == 3) & ~shapely.is_empty(parts)
+        parts, preg = parts[okp_], pidx[okp_].astype(np.int64)
+        pleaf = np.full(len(parts), -1, np.int64)
+        template[:] = False
+    else:
+        locate = None
+        # ---- pieces: clip region polygons with the leaf polygons ---------------------------------------
+        clip = np.flatnonzero(~template)
+        boxes = tree.boxes()
+        piece_geoms: list[Any] = []
+        piece_reg: list[NDArray[np.int64]] = []
+        piece_leaf: list[NDArray[np.int64]] = []
+        # (a) Homo leaves with extra side points and no deformation: the leaf polygon itself is the piece
+        homo_extra = np.zeros(n_leaves, bool)
+        homo_extra[to_cdt_homo] = True
+        clip = clip[~homo_extra[clip]]
+        if len(to_cdt_homo):
+            flat, off = _gather(leaf_ids, leaf_off, to_cdt_homo)
+            rings = shapely.linearrings(Pt.xy[flat], indices=np.repeat(np.arange(len(to_cdt_homo)), np.diff(off)))
+            piece_geoms.append(shapely.polygons(rings))
+            piece_reg.append(tree.region[to_cdt_homo].astype(np.int64))
+            piece_leaf.append(to_cdt_homo.astype(np.int64))
+        # (b) the others: clip with every region whose bbox meets the leaf
+        rb = np.array([p.bounds if not p.is_empty else (np.inf, np.inf, -np.inf, -np.inf) for p in region_polys])
+
+        def _clip_pieces(clip: NDArray[np.int64]) -> None:
+            """Append to piece_geoms/piece_reg/piece_leaf the region polygons clipped with the leaves ``clip``
+            (their moved ring when deformed, else their box)."""
+            if len(clip) == 0:
+                return
+            deformed = g_moved_leaf[clip]
+            # bounding boxes of deformed leaves (of their moved ring)
+            bx = boxes[clip].copy()
+            if deformed.any():
+                dl = clip[deformed]
+                flat, off = _gather(leaf_ids, leaf_off, dl)
+                owner = np.repeat(np.arange(len(dl)), np.diff(off))
+                xy = Pt.xy[flat]
+                lo = np.full((len(dl), 2), np.inf)
+                hi = np.full((len(dl), 2), -np.inf)
+                np.minimum.at(lo, owner, xy)
+                np.maximum.at(hi, owner, xy)
+                bx[deformed] = np.hstack([lo, hi])
+                def_polys = shapely.polygons(shapely.linearrings(xy, indices=owner))
+            for r in range(model.n_regions):
+                if region_polys[r].is_empty:
+                    continue
+                hit = ~((bx[:, 0] >= rb[r, 2]) | (bx[:, 2] <= rb[r, 0]) | (bx[:, 1] >= rb[r, 3]) | (bx[:, 3] <= rb[r, 1]))
+                sel = np.flatnonzero(hit)
                 if len(sel) == 0:
                     continue
-            if len(sel) >= CLIP_WINDOW_MIN_BOXES and shapely.get_num_coordinates(region_polys[r]) >= CLIP_WINDOW_MIN_VERTICES:
-                g = _windowed_intersection(region_polys[r], bxs, bx[sel])
-            else:
-                g = shapely.intersection(region_polys[r], bxs)
-            dsel = deformed[sel]
-            if dsel.any():
-                dpos = np.cumsum(deformed) - 1  # index into def_polys
-                g[dsel] = shapely.intersection(g[dsel], def_polys[dpos[sel[dsel]]])
-            piece_geoms.append(g)
-            piece_reg.append(np.full(len(sel), r, dtype=np.int64))
-            piece_leaf.append(clip[sel].astype(np.int64))
+                bxs = shapely.box(bx[sel, 0], bx[sel, 1], bx[sel, 2], bx[sel, 3])
+                # the boxes that meet the (prepared) region only: the others' intersections are empty (the
+                # pieces drop them), and the predicate costs ~1 us a box against ~25-45 us for an overlay
+                meet = shapely.intersects(region_polys[r], bxs)
+                if not meet.all():
+                    sel, bxs = sel[meet], bxs[meet]
+                    if len(sel) == 0:
+                        continue
+                if len(sel) >= CLIP_WINDOW_MIN_BOXES and shapely.get_num_coordinates(region_polys[r]) >= CLIP_WINDOW_MIN_VERTICES:
+                    g = _windowed_intersection(region_polys[r], bxs, bx[sel])
+                else:
+                    g = shapely.intersection(region_polys[r], bxs)
+                dsel = deformed[sel]
+                if dsel.any():
+                    dpos = np.cumsum(deformed) - 1  # index into def_polys
+                    g[dsel] = shapely.intersection(g[dsel], def_polys[dpos[sel[dsel]]])
+                piece_geoms.append(g)
+                piece_reg.append(np.full(len(sel), r, dtype=np.int64))
+                piece_leaf.append(clip[sel].astype(np.int64))
 
-    def _pieces() -> tuple[NDArray[Any], NDArray[np.int64], NDArray[np.int64]]:
-        """The polygon parts of the pieces so far (parts, region, leaf), slivers dropped."""
-        if not piece_geoms:
-            return np.zeros(0, dtype=object), np.zeros(0, np.int64), np.zeros(0, np.int64)
-        geoms = np.concatenate(piece_geoms)
-        regs = np.concatenate(piece_reg)
-        leafs = np.concatenate(piece_leaf)
-        parts, pidx = shapely.get_parts(geoms, return_index=True)
-        ispoly = shapely.get_type_id(parts) == 3
-        parts, preg, pleaf = parts[ispoly], regs[pidx[ispoly]], leafs[pidx[ispoly]]
-        # drop the slivers that clipping leaves along a leaf side (mean width below the geometric
-        # tolerance); a small piece that is not thin is material (e.g. the tip of a corner between two
-        # curves cut off by a leaf side) and is kept, else the mesh would have a hole there
-        pa = shapely.area(parts)
-        big = (pa > model.tolerances.area) | (pa > 0.5 * model.tolerances.geometry * shapely.length(parts))
-        return parts[big], preg[big], pleaf[big]
+        def _pieces() -> tuple[NDArray[Any], NDArray[np.int64], NDArray[np.int64]]:
+            """The polygon parts of the pieces so far (parts, region, leaf), slivers dropped."""
+            if not piece_geoms:
+                return np.zeros(0, dtype=object), np.zeros(0, np.int64), np.zeros(0, np.int64)
+            geoms = np.concatenate(piece_geoms)
+            regs = np.concatenate(piece_reg)
+            leafs = np.concatenate(piece_leaf)
+            parts, pidx = shapely.get_parts(geoms, return_index=True)
+            ispoly = shapely.get_type_id(parts) == 3
+            parts, preg, pleaf = parts[ispoly], regs[pidx[ispoly]], leafs[pidx[ispoly]]
+            # drop the slivers that clipping leaves along a leaf side (mean width below the geometric
+            # tolerance); a small piece that is not thin is material (e.g. the tip of a corner between two
+            # curves cut off by a leaf side) and is kept, else the mesh would have a hole there
+            pa = shapely.area(parts)
+            big = (pa > model.tolerances.area) | (pa > 0.5 * model.tolerances.geometry * shapely.length(parts))
+            return parts[big], preg[big], pleaf[big]
 
-    _clip_pieces(clip)
-    parts, preg, pleaf = _pieces()
-    # a Homo leaf whose corner or side the boundary only grazes (material below the quadtree's resolution
-    # on the other side) was taken as a template above, but its cut neighbours' pieces have the crossing
-    # points on the shared sides: such leaves are clipped too (else the crossings are hanging nodes on
-    # their template sides; without snapping nothing moves a grid point onto such a boundary). Clipping
-    # them can put crossings on further template sides: repeat until none gets one.
-    n_grazed = 0
-    for _ in range(n_leaves):
-        tl_g = np.flatnonzero(template)
-        if len(tl_g) == 0 or len(parts) == 0:
-            break
-        # only the template leaves near a piece can have one of its points on a side
-        pb = shapely.bounds(parts)
-        tl_g = tl_g[_boxes_near(boxes[tl_g], pb[:, :2], pb[:, 2:], 4 * tol)]
-        if len(tl_g) == 0:
-            break
-        pxy = shapely.get_coordinates(shapely.get_rings(parts))
-        tflat, toff = _gather(leaf_ids, leaf_off, tl_g)
-        tnxt = np.arange(len(tflat)) + 1
-        tnxt[toff[1:] - 1] = toff[:-1]
-        seg_g, _, _ = _segments_points(Pt.xy[tflat], Pt.xy[tflat[tnxt]], pxy, cKDTree(pxy), tol)
-        if len(seg_g) == 0:
-            break
-        owner_g = np.repeat(np.arange(len(tl_g)), np.diff(toff))
-        grazed = tl_g[np.unique(owner_g[seg_g])]
-        template[grazed] = False
-        n_grazed += len(grazed)
-        _clip_pieces(grazed)
+        _clip_pieces(clip)
         parts, preg, pleaf = _pieces()
+        # a Homo leaf whose corner or side the boundary only grazes (material below the quadtree's resolution
+        # on the other side) was taken as a template above, but its cut neighbours' pieces have the crossing
+        # points on the shared sides: such leaves are clipped too (else the crossings are hanging nodes on
+        # their template sides; without snapping nothing moves a grid point onto such a boundary). Clipping
+        # them can put crossings on further template sides: repeat until none gets one.
+        n_grazed = 0
+        for _ in range(n_leaves):
+            tl_g = np.flatnonzero(template)
+            if len(tl_g) == 0 or len(parts) == 0:
+                break
+            # only the template leaves near a piece can have one of its points on a side
+            pb = shapely.bounds(parts)
+            tl_g = tl_g[_boxes_near(boxes[tl_g], pb[:, :2], pb[:, 2:], 4 * tol)]
+            if len(tl_g) == 0:
+                break
+            pxy = shapely.get_coordinates(shapely.get_rings(parts))
+            tflat, toff = _gather(leaf_ids, leaf_off, tl_g)
+            tnxt = np.arange(len(tflat)) + 1
+            tnxt[toff[1:] - 1] = toff[:-1]
+            seg_g, _, _ = _segments_points(Pt.xy[tflat], Pt.xy[tflat[tnxt]], pxy, cKDTree(pxy), tol)
+            if len(seg_g) == 0:
+                break
+            owner_g = np.repeat(np.arange(len(tl_g)), np.diff(toff))
+            grazed = tl_g[np.unique(owner_g[seg_g])]
+            template[grazed] = False
+            n_grazed += len(grazed)
+            _clip_pieces(grazed)
+            parts, preg, pleaf = _pieces()
     timings["clip"] = time.perf_counter() - t0
 
     # ---- gather global points on every piece ring, then CDT ------------------------------------------
@@ -1306,6 +1386,7 @@ def triangulate(
             protected[gid] = True
             protected[curve_ids_flat] = True
             protected[vid] = True
+            protected[split_ids] = True
             tl_ = np.flatnonzero(template)
             in_ring = np.zeros(len(tl_), bool)
             if not all_zone:  # with every leaf in the zone the templates' boxes are not needed
@@ -1342,7 +1423,7 @@ def triangulate(
                 # one refinement loop for both modes (meshing.delaunay): the zone's pieces, refined for
                 # quality, by alpha and, with the templates, by ZONE_AREA x the square of the leaf side
                 zres = refine_delaunay(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                       model.tolerances.area, protected, zone_area=z_area)
+                                       model.tolerances.area, protected, zone_area=z_area, locate=locate)
                 if zres is None:
                     break
                 new_xy = zres[3]
@@ -1396,6 +1477,12 @@ def triangulate(
                               f"{info_z['n_fixup_refined']} by Triangle" if ZONE_FIXUP_QUALITY else "CDT")
                 else:
                     zres = zres[:3]
+        if zres is None and no_pieces:
+            # the run over the regions was rejected: the leaf pieces (and their fallback)
+            log.debug("triangulate: the delaunay run over the regions was rejected; the leaf pieces used")
+            return triangulate(model, tree, chord_tolerance=chord_tolerance, snap=snap, quads=quads,
+                               decimate=decimate, min_angle=min_angle, zone=zone, ring_layers=ring_layers,
+                               zone_area=zone_area, _without_pieces=False)
         if zres is not None:
             cdt_tri, cdt_reg, zone_info = zres
             n_refined, n_steiner = len(polys), zone_info["n_steiner"]

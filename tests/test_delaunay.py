@@ -72,8 +72,20 @@ def test_delaunay_without_cut_leaves() -> None:
 
     model, _ = graded_unit_plate(conductivity=False)
     r = hc.mesh_model(model, 4, 0.1, triangulation="delaunay")
-    assert r.mesh.info["n_cdt_pieces"] == 0
+    # the pieces are the regions (DELAUNAY_WITHOUT_PIECES): the plate's one; with the leaf pieces, none
+    # (every leaf is whole)
+    assert r.mesh.info["n_cdt_pieces"] == 1
     _check(r, model, 0.1)
+    import meshing.triangulate as tri
+
+    old = tri.DELAUNAY_WITHOUT_PIECES
+    try:
+        tri.DELAUNAY_WITHOUT_PIECES = False
+        r0 = hc.mesh_model(model, 4, 0.1, triangulation="delaunay")
+    finally:
+        tri.DELAUNAY_WITHOUT_PIECES = old
+    assert r0.mesh.info["n_cdt_pieces"] == 0
+    _check(r0, model, 0.1)
 
 
 def test_delaunay_needs_fewer_elements_than_templates_for_the_same_guarantee() -> None:
@@ -115,3 +127,68 @@ def test_cli_triangulation_flag(tmp_path: Path) -> None:
     lines = err.getvalue().strip().splitlines()
     assert code == 2 and len(lines) == 1 and "Traceback" not in err.getvalue() and "quad" in lines[0]
     assert not (tmp_path / "q.vtu").exists()
+
+
+def test_leaf_locator_finds_the_leaf_box_of_every_point() -> None:
+    """meshing.delaunay.leaf_locator (Morton codes of the leaves' finest-grid cells) against a direct box
+    test: leaf centres, random points (inside and outside the kept leaves), points on leaf sides (the
+    leaf above / right of them)."""
+    from meshing.delaunay import leaf_locator
+
+    ex = _example("turbine_blade")
+    t = hc.mesh_model(ex.model, 3, 0.5, max_level=5, triangulation="delaunay").balanced
+    b = t.boxes()
+    loc = leaf_locator(t)
+    assert np.array_equal(loc(0.5 * (b[:, :2] + b[:, 2:])), np.arange(t.n_leaves))
+    rng = np.random.default_rng(2)
+    lo, hi = b[:, :2].min(axis=0), b[:, 2:].max(axis=0)
+    p = rng.uniform(lo - 1.0, hi + 1.0, (3000, 2))
+    inside = ((p[:, None, 0] >= b[None, :, 0]) & (p[:, None, 0] < b[None, :, 2])
+              & (p[:, None, 1] >= b[None, :, 1]) & (p[:, None, 1] < b[None, :, 3]))
+    want = np.where(inside.any(axis=1), inside.argmax(axis=1), -1)
+    got = loc(p)
+    assert np.array_equal(got, want)
+    assert 0 < (got >= 0).sum() < len(p)
+    # on leaf sides and corners: a leaf whose closed box holds the point
+    q = np.vstack([b[:, :2], np.column_stack([b[:, 0], 0.5 * (b[:, 1] + b[:, 3])])])
+    g = loc(q)
+    assert np.all(g >= 0)
+    bb = b[g]
+    assert np.all((q[:, 0] >= bb[:, 0]) & (q[:, 0] <= bb[:, 2]) & (q[:, 1] >= bb[:, 1]) & (q[:, 1] <= bb[:, 3]))
+
+
+@pytest.mark.parametrize("name, res, alpha, extra", [
+    ("paper_h2", 6, 0.1, {}),
+    ("turbine_blade", 3, 0.5, {"max_level": 5}),
+])
+def test_delaunay_over_the_regions_keeps_the_invariants_of_the_leaf_pieces(name, res, alpha, extra,
+                                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """DELAUNAY_WITHOUT_PIECES: the Triangle run over the region polygons (one piece per region part) keeps
+    every invariant of the run over the leaf pieces, with about as many elements (measured within 1 %),
+    and a rejected run is made again with the leaf pieces: the mesh of DELAUNAY_WITHOUT_PIECES = False."""
+    import meshing.delaunay as dl
+    import meshing.triangulate as tri
+
+    ex = _example(name)
+    monkeypatch.setattr(tri, "DELAUNAY_WITHOUT_PIECES", True)
+    new = hc.mesh_model(ex.model, res, alpha, triangulation="delaunay", **extra)
+    _check(new, ex.model, alpha)
+    assert new.mesh.info["n_cdt_pieces"] <= ex.model.n_regions + 4  # region parts, not leaf pieces
+    monkeypatch.setattr(tri, "DELAUNAY_WITHOUT_PIECES", False)
+    old = hc.mesh_model(ex.model, res, alpha, triangulation="delaunay", **extra)
+    assert old.mesh.info["n_cdt_pieces"] > 10 * new.mesh.info["n_cdt_pieces"]
+    assert abs(new.mesh.n_elements - old.mesh.n_elements) <= 0.03 * old.mesh.n_elements
+    # the run over the regions rejected: the leaf pieces' mesh
+    real = dl.refine_delaunay
+    calls = []
+
+    def reject_regions(*a, **k):
+        calls.append(k.get("locate") is not None)
+        return None if k.get("locate") is not None else real(*a, **k)
+
+    monkeypatch.setattr(dl, "refine_delaunay", reject_regions)
+    monkeypatch.setattr(tri, "DELAUNAY_WITHOUT_PIECES", True)
+    again = hc.mesh_model(ex.model, res, alpha, triangulation="delaunay", **extra)
+    assert calls == [True, False]
+    assert np.array_equal(again.mesh.points, old.mesh.points)
+    assert np.array_equal(again.mesh.blocks[0].nodes, old.mesh.blocks[0].nodes)
