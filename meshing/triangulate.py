@@ -372,16 +372,18 @@ DELAUNAY_WITHOUT_PIECES = True
 """With ``ring_layers=None`` and no size bound (``triangulation="delaunay"``): the pieces of the Triangle
 run are the region polygons themselves instead of the regions clipped with every cut leaf (an overlay
 per cut leaf and region and one more per deformed leaf, about 3600 on the turbine blade (4, 0.5), 0.09
-of its 0.27 s: the PSLG then dropped every side the pieces of a region share). The region rings get
-the global points on them (grid points on a boundary along a leaf side, snapped grid points) and their
-segments longer than the leaf sides along them are split into the fewest parts no longer than the
-local side (what the crossings with the leaf sides did); an element's leaf is the leaf holding its
+of its 0.27 s: the PSLG then dropped every side the pieces of a region share), and no grid point is
+snapped onto the boundary (a snapped point served the leaf pieces only; on a region ring it is one
+more boundary vertex, often close to a polyline vertex: a short segment that Triangle refines around).
+The region rings get the global points on them (grid points on a boundary along a leaf side) and
+their segments longer than the leaf sides along them are split into the fewest parts no longer than
+the local side (what the crossings with the leaf sides did); an element's leaf is the leaf holding its
 centroid (:func:`meshing.delaunay.leaf_locator`). A run that Triangle's result rejects is made again
-with the leaf pieces (and their fallback). Measured (triangulate, interleaved best of 9-15, this
-option off / on): turbine blade (4, 0.5) 276 / 181 ms, paper example (7, 0.1) 51 / 43, plate with
-holes (6, 0.1) 32 / 27, VM305 (5, 0.05) 60 / 51; the same meshes for the plate, VM305, fibre cell and
-twin part (bit for bit), turbine 10016 -> 10011 elements, paper 1898 -> 1910 (the leaf of an element
-in a deformed leaf), smallest angles and largest variations unchanged (see the commit)."""
+with the leaf pieces (and their fallback). Measured (triangulate, one process, interleaved best of
+9-15): turbine blade (4, 0.5) 276 ms with the leaf pieces, 181 over the regions with snapping, 146
+without; elements (benchmark configurations, before -> after): turbine 10016 -> 8725, paper example
+(7, 0.1) 1898 -> 1871, plate with holes (6, 0.1) 1821 -> 1703, VM305 (5, 0.05) 3954 (the same mesh);
+smallest angles the same or larger, every element within alpha (see the commit)."""
 
 CLIP_WINDOWS = True
 """Clip a large region polygon with many leaf boxes window by window (:func:`_windowed_intersection`): the
@@ -911,7 +913,13 @@ def triangulate(
     # ---- snapping -------------------------------------------------------------------------------------
     gxy = gxy0.copy()
     moved = np.zeros(len(gkeys), bool)
-    if snap > 0 and len(all_curve) >= 2:
+    # with every leaf in the zone and no size bound (triangulation="delaunay"), the pieces are the regions
+    # themselves (DELAUNAY_WITHOUT_PIECES): the leaf sides would be dropped from the PSLG anyway; and no
+    # grid point is snapped (a snapped point only served the leaf pieces; on a region ring it is one more
+    # boundary vertex, often close to a polyline vertex: a short segment that Triangle refines around)
+    no_pieces = bool((DELAUNAY_WITHOUT_PIECES if _without_pieces is None else _without_pieces) and all_zone and zone
+                     and min_angle > 0 and not quads and not np.isfinite(z_area))
+    if snap > 0 and len(all_curve) >= 2 and not no_pieces:
         rad = snap * gh
         # only grid points of Het-Bound leaves can be within snap * h of a boundary (else the boundary
         # would run along a grid line, at distance 0 or at least one local leaf side)
@@ -1142,10 +1150,6 @@ def triangulate(
     to_cdt_homo = cand[extra]
     timings["leaf_rings"] = time.perf_counter() - t0
 
-    # with every leaf in the zone and no size bound (triangulation="delaunay"), the pieces can be the regions
-    # themselves (DELAUNAY_WITHOUT_PIECES): the leaf sides would be dropped from the PSLG anyway
-    no_pieces = bool((DELAUNAY_WITHOUT_PIECES if _without_pieces is None else _without_pieces) and all_zone and zone and min_angle > 0 and not quads
-                     and not np.isfinite(z_area))
     boxes = tree.boxes()
     n_grazed = 0
     split_ids = np.zeros(0, np.int64)
