@@ -1,10 +1,10 @@
-"""triangulation="delaunay" (beyond the paper): every leaf in one quality Delaunay run refined by alpha.
+"""triangulation="delaunay" (beyond the paper): one quality Delaunay run over the regions (or every leaf), refined by alpha.
 
 The same invariants as the default (templates) mesh: conforming, every element in its own region, the
 object tiled, boundary chords within the chord tolerance, every element's composition variation within
 alpha (28-point lattice, :func:`meshing.verify.element_variation`) outside leaves the depth limit kept
 above alpha, smallest angle >= 20 degrees; and what the option is for: fewer elements than the templates
-for the same guarantee on the paper's example (measured: 1898 against 3048 at resolution 7, alpha 0.1).
+for the same guarantee on the paper's example (measured: 1871 against 3048 at resolution 7, alpha 0.1).
 """
 
 from __future__ import annotations
