@@ -1,4 +1,5 @@
-"""triangulation="delaunay" (beyond the paper): one quality Delaunay run over the regions (or every leaf), refined by alpha.
+"""triangulation="delaunay" (beyond the paper): one quality Delaunay run over the regions (or every leaf),
+refined by alpha.
 
 The same invariants as the default (templates) mesh: conforming, every element in its own region, the
 object tiled, boundary chords within the chord tolerance, every element's composition variation within
