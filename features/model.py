@@ -211,6 +211,15 @@ _CLOSED_FORMS_TOGETHER = 4
 all their points at once (fewer: curve by curve; the same bits either way)."""
 
 
+def _point_seg(px: NDArray[np.float64], py: NDArray[np.float64], ax: NDArray[np.float64], ay: NDArray[np.float64],
+               bx: NDArray[np.float64], by: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Distances ``(n,)`` of points ``(px, py)`` to the segments ``(ax, ay)-(bx, by)``, elementwise."""
+    dx, dy = bx - ax, by - ay
+    qx, qy = px - ax, py - ay
+    t = np.clip((qx * dx + qy * dy) / np.maximum(dx * dx + dy * dy, 1e-300), 0.0, 1.0)
+    return np.hypot(qx - t * dx, qy - t * dy)
+
+
 def _eval(c: BRepAdaptor_Curve, us: np.ndarray) -> np.ndarray:
     """Points ``(n, 2)`` of curve ``c`` at parameters ``us`` ``(n,)``."""
     return np.array([(p.X(), p.Y()) for p in map(c.Value, us.tolist())], dtype=float).reshape(-1, 2)
@@ -978,6 +987,110 @@ class HetObject:
             for i, cells in zip(todo, self._splitter_cells([B[i] for i in todo], [cands[i] for i in todo])):
                 got[i] = cells
         return got  # type: ignore[return-value]
+
+    def cell_clearance(self, boxes: NDArray[np.float64], points: NDArray[np.float64]
+                       ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Which points of each box surely lie in one cell of it, without building the cells.
+
+        ``boxes`` ``(m, 4)``, ``points`` ``(m, p, 2)`` (points of box ``i`` in ``points[i]``). Returns
+        ``region`` ``(m, p)`` and ``clearance`` ``(m, p)``: where ``clearance > 0``, the point lies in
+        region ``region``, inside the closed polygon of the cell of that region that contains it (as
+        :meth:`box_cells` / :meth:`box_cells_many` build and discretise it, whichever way: assembled,
+        Splitter, finer polygon; so it is one of that cell's grid samples when it is one of the box's
+        grid points), and the disc of radius ``clearance`` about it meets no region boundary; so two
+        points of one box with the same region whose discs overlap (``|p - q| < c_p + c_q``) are in
+        the same cell (the segment joining them lies in the box and crosses no boundary). Elsewhere
+        ``region = -1`` and ``clearance = 0`` (not known: near a boundary, outside the closed box, in
+        the void, or near a box side that a boundary comes near).
+
+        How: a lower bound of each point's distance to the true boundaries is its distance to the fine
+        segments (:meth:`_fine_data`; those within a quarter of the box side of the box, farther ones count as
+        at that distance) less their band; ``clearance`` is that less a margin for the cells' own
+        discretisation (deflection ``1e-3`` of the box side and the merge tolerance: 1 % of the side
+        plus 10 merge tolerances). A point within the margin of a box side is used only when that whole
+        side is farther than the margin from every boundary: then every cell polygon runs along it
+        through vertices exactly on its line (box corners, the Splitter's side lines, the rectangle
+        clip's points), so a point on it is on the polygon's boundary, which counts. A point whose disc
+        (in the box: a quarter at least) holds no more than twice the area tolerance is not used (a
+        cell below it is dropped). The region by the fine polygons (exact for the points farther than
+        the band from every fine segment)."""
+        b = np.asarray(boxes, dtype=float).reshape(-1, 4)
+        m = b.shape[0]
+        P = np.asarray(points, dtype=float).reshape(m, -1, 2)
+        p = P.shape[1]
+        region = np.full((m, p), -1, dtype=np.int64)
+        clear = np.zeros((m, p))
+        if m == 0 or p == 0:
+            return region, clear
+        delta, _polys, tree, _straight = self._fine_data()
+        if self._fine_segs is None:
+            self._fine_segs = shapely.get_coordinates(tree.geometries).reshape(-1, 2, 2)
+        x0, y0, x1, y1 = (b[:, k] for k in range(4))
+        side = np.maximum(x1 - x0, y1 - y0)
+        cap = 0.25 * side
+        band = 2.0 * delta + 10 * self._tol.geometry
+        margin = band + 0.01 * side + 10 * self._tol.merge
+        x, y = P[:, :, 0], P[:, :, 1]
+        inbox = (x >= x0[:, None]) & (x <= x1[:, None]) & (y >= y0[:, None]) & (y <= y1[:, None])
+        raw = np.broadcast_to(cap[:, None], (m, p)).copy()
+        sided = np.broadcast_to(cap[:, None], (m, 4)).copy()  # sides: bottom, right, top, left
+        bi, si = tree.query(shapely.box(x0 - cap, y0 - cap, x1 + cap, y1 + cap), predicate="intersects")
+        if len(bi):
+            order = np.argsort(bi, kind="stable")
+            bi, si = bi[order], si[order]
+            S = self._fine_segs[si]
+            ax, ay = S[:, 0, 0], S[:, 0, 1]
+            dx, dy = S[:, 1, 0] - ax, S[:, 1, 1] - ay
+            ll = np.maximum(dx * dx + dy * dy, 1e-300)
+            starts = np.flatnonzero(np.r_[True, bi[1:] != bi[:-1]])
+            rows = bi[starts]
+
+            def seg_dist(qx: NDArray[np.float64], qy: NDArray[np.float64]) -> NDArray[np.float64]:
+                # distances of points (pairs, k) to their pair's segment
+                px, py = qx - ax[:, None], qy - ay[:, None]
+                t = np.clip((px * dx[:, None] + py * dy[:, None]) / ll[:, None], 0.0, 1.0)
+                return np.hypot(px - t * dx[:, None], py - t * dy[:, None])
+
+            raw[rows] = np.minimum(raw[rows], np.minimum.reduceat(seg_dist(P[bi, :, 0], P[bi, :, 1]), starts, axis=0))
+            # each side's distance: 0 where the segment crosses or touches it, else the least distance of
+            # the four end points to the other segment
+            X0, Y0, X1, Y1 = x0[bi], y0[bi], x1[bi], y1[bi]
+            bx_, by_ = S[:, 1, 0], S[:, 1, 1]
+            for k, (cx0, cy0, cx1, cy1) in enumerate(((X0, Y0, X1, Y0), (X1, Y0, X1, Y1), (X0, Y1, X1, Y1),
+                                                       (X0, Y0, X0, Y1))):
+                e = np.minimum(seg_dist(np.column_stack([cx0, cx1]), np.column_stack([cy0, cy1])).min(axis=1),
+                               _point_seg(ax, ay, cx0, cy0, cx1, cy1))
+                e = np.minimum(e, _point_seg(bx_, by_, cx0, cy0, cx1, cy1))
+                if k in (0, 2):  # horizontal side y = c, x in [cx0, cx1]
+                    v0, v1 = ay - cy0, by_ - cy0
+                    lo_, hi_ = np.minimum(ax, bx_), np.maximum(ax, bx_)
+                    crosses = (np.sign(v0) != np.sign(v1)) | (v0 == 0) | (v1 == 0)
+                    u = np.where(v0 != v1, ax + (bx_ - ax) * (v0 / np.where(v0 != v1, v0 - v1, 1.0)), ax)
+                    crosses &= (u >= cx0 - 1e-12 * side[bi]) & (u <= cx1 + 1e-12 * side[bi]) & (hi_ >= cx0) & (lo_ <= cx1)
+                else:
+                    v0, v1 = ax - cx0, bx_ - cx0
+                    lo_, hi_ = np.minimum(ay, by_), np.maximum(ay, by_)
+                    crosses = (np.sign(v0) != np.sign(v1)) | (v0 == 0) | (v1 == 0)
+                    u = np.where(v0 != v1, ay + (by_ - ay) * (v0 / np.where(v0 != v1, v0 - v1, 1.0)), ay)
+                    crosses &= (u >= cy0 - 1e-12 * side[bi]) & (u <= cy1 + 1e-12 * side[bi]) & (hi_ >= cy0) & (lo_ <= cy1)
+                e = np.where(crosses, 0.0, e)
+                sided[rows, k] = np.minimum(sided[rows, k], np.minimum.reduceat(e, starts))
+        c = raw - margin[:, None]
+        # near which sides each point is (within the margin of their lines), and whether those are clear
+        side_ok = sided - band > margin[:, None]
+        near_bad = ((((y - y0[:, None]) <= margin[:, None]) & ~side_ok[:, 0, None])
+                    | (((x1[:, None] - x) <= margin[:, None]) & ~side_ok[:, 1, None])
+                    | (((y1[:, None] - y) <= margin[:, None]) & ~side_ok[:, 2, None])
+                    | (((x - x0[:, None]) <= margin[:, None]) & ~side_ok[:, 3, None]))
+        rho = np.minimum(raw - band, side[:, None])
+        ok = inbox & (c > 0) & ~near_bad & (0.25 * math.pi * rho * rho > 2.0 * self._tol.area)
+        if ok.any():
+            r = self._polygon_regions(P[ok])
+            good = r >= 0
+            sel = tuple(ix[good] for ix in np.nonzero(ok))
+            region[sel] = r[good]
+            clear[sel] = c[sel]
+        return region, clear
 
     def _assembler_for(self) -> Any:
         if self._assembler is None:

@@ -50,6 +50,7 @@ from meshing.protocol import BoxState, Cell, MeshableModel
 from meshing.sampling import (
     _dmax_block,
     cell_cover_radius,
+    grid_unit,
     cell_samples,
     cells_samples_flat,
     quadrant_cover_radius,
@@ -133,7 +134,8 @@ def _validate(
 
 class _Stats:
     def __init__(self) -> None:
-        self.counts = {k: 0 for k in ("void", "homo", "het_in", "het_bound", "homo_c", "het_c", "void_c")}
+        self.counts = {k: 0 for k in ("void", "homo", "het_in", "het_bound", "homo_c", "het_c", "void_c",
+                                      "sure_split")}
         self.box_cells_calls = 0
         self.classify_calls = 0
         self.composition_calls = 0
@@ -148,6 +150,7 @@ class _Level:
     qdmax: NDArray[np.float64]  # (m,) decision d_max of INSIDE boxes (NaN elsewhere)
     cells: dict[int, list[Cell]]  # box index -> its cells (only CUT boxes whose cells were computed)
     cdmax: dict[int, NDArray[np.float64]]  # box index -> decision d_max of each of its cells
+    sure: NDArray[np.bool_]  # (m,) CUT boxes split without their cells (:func:`_sure_split`)
 
 
 class _Geometry:
@@ -182,11 +185,92 @@ def _lipschitz(model: MeshableModel, regions: NDArray[np.int64]) -> NDArray[np.f
     return out
 
 
+SURE_MARGIN = 1e-9
+"""A cut box is split without its cells when a lower bound of one cell's sampled d_max exceeds alpha by
+more than this fraction of alpha (the bound's pairs are computed in another order than the cells')."""
+
+
+def _sure_split(model: MeshableModel, boxes: NDArray[np.float64], n: int, opts: Options,
+                st: _Stats) -> NDArray[np.bool_]:
+    """``(m,)`` True where cut box ``boxes[i]`` ``(m, 4)`` certainly has a cell whose d_max exceeds alpha
+    (so rule 4c splits it whatever its cells are), from its grid samples alone.
+
+    The model's ``cell_clearance(boxes, points)`` (optional; ``features.HetObject`` has it) says which
+    of each box's grid points (the cells' grid samples, the same floats as
+    :func:`meshing.sampling.cells_samples_flat`) surely lie in a cell of a region and how far around
+    them no boundary passes: two such points of one region whose discs overlap are in one cell, and so
+    are the points of a connected group of them (transitive closure of the overlaps). Every point of a
+    group is a sample of that cell, evaluated with its region, so the largest composition distance
+    within a group is at most the cell's sampled d_max (also in certified mode, which only adds to
+    it). A box whose bound exceeds ``alpha (1 + SURE_MARGIN)`` must split; the others (and a box with
+    a non-finite value among its grid samples, which the cells' evaluation reports) are left to their
+    cells. Models without ``cell_clearance``: nothing is sure."""
+    m = boxes.shape[0]
+    sure = np.zeros(m, dtype=bool)
+    fn = getattr(model, "cell_clearance", None)
+    if fn is None or m == 0:
+        return sure
+    g = boxes[:, None, :2] + (boxes[:, 2] - boxes[:, 0])[:, None, None] * grid_unit(n)[None]  # (m, p, 2)
+    reg, clr = fn(boxes, g)
+    reg = np.asarray(reg, dtype=np.int64).reshape(m, -1)
+    clr = np.asarray(clr, dtype=np.float64).reshape(m, -1)
+    use = (reg >= 0) & (clr > 0)
+    cols = np.flatnonzero(use.any(axis=0))  # the grid points some box can use
+    if cols.size < 2:
+        return sure
+    rows = np.flatnonzero(use[:, cols].sum(axis=1) >= 2)
+    if rows.size == 0:
+        return sure
+    reg, clr, use, g = reg[rows][:, cols], clr[rows][:, cols], use[rows][:, cols], g[rows][:, cols]
+    # overlapping discs of one region: the grid's distances (the unit grid's, scaled by each box's side,
+    # with a relative safety of 1e-9 for the rounding)
+    u = grid_unit(n)[cols]
+    unit = np.sqrt(((u[:, None, :] - u[None, :, :]) ** 2).sum(axis=2))
+    dist = (boxes[rows, 2] - boxes[rows, 0])[:, None, None] * unit[None] * (1.0 + 1e-9)
+    A = (dist < clr[:, :, None] + clr[:, None, :]) & (reg[:, :, None] == reg[:, None, :]) & use[:, :, None] & use[:, None, :]
+    q = cols.size
+    off = ~np.eye(q, dtype=bool)
+    cand = np.flatnonzero((A & off).any(axis=(1, 2)))
+    if cand.size == 0:
+        return sure
+    A = A[cand]
+    for _ in range(q):  # the transitive closure by squaring (log2 q rounds suffice)
+        Af = A.astype(np.float32)
+        B = np.matmul(Af, Af) > 0
+        if np.array_equal(A, B):
+            break
+        A = B
+    A &= off
+    member = A.any(axis=2)  # points in a group of two or more
+    bi, pj = np.nonzero(member)
+    comp = np.asarray(model.compositions(g[cand][bi, pj], reg[cand][bi, pj]), dtype=np.float64)
+    st.composition_calls += 1
+    vals = np.asarray(variation_values(model, comp), dtype=np.float64).reshape(len(bi), -1)
+    V = np.zeros((cand.size, q, vals.shape[1]))
+    V[bi, pj] = vals
+    bad = np.zeros(cand.size, dtype=bool)
+    bad[bi[~np.isfinite(vals).all(axis=1)]] = True  # (the cells' evaluation reports it)
+    # the pairs of each group (each once), their squared distances, the largest per box
+    pb, pi, pk = np.nonzero(A & np.triu(off))
+    d = V[pb, pi] - V[pb, pk]
+    lb = np.zeros(cand.size)
+    if pb.size:  # (np.nonzero's rows come sorted)
+        starts = np.flatnonzero(np.r_[True, pb[1:] != pb[:-1]])
+        lb[pb[starts]] = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", d, d), starts))
+    good = ~bad
+    cand = rows[cand]
+    sure[cand] = good & (lb > opts.alpha * (1.0 + SURE_MARGIN))
+    return sure
+
+
 def _evaluate(
     model: MeshableModel, boxes: NDArray[np.float64], level: int, need_cells: bool, opts: Options, st: _Stats,
-    known: tuple[NDArray[np.int8], NDArray[np.int64]] | None = None,
+    known: tuple[NDArray[np.int8], NDArray[np.int64]] | None = None, may_split: bool = False,
 ) -> _Level:
-    """Classify ``boxes`` ``(m, 4)`` of one level and compute the d_max of their quadrants and cells."""
+    """Classify ``boxes`` ``(m, 4)`` of one level and compute the d_max of their quadrants and cells.
+
+    With ``may_split`` (a level whose cut boxes split when a cell is above alpha), the cut boxes that
+    :func:`_sure_split` proves must split get no cells (``sure`` True)."""
     m = boxes.shape[0]
     n = opts.samples_per_side
     if known is None:
@@ -199,6 +283,10 @@ def _evaluate(
     inside = np.flatnonzero(state == BoxState.INSIDE)
     cut = np.flatnonzero(state == BoxState.CUT)
     cells: dict[int, list[Cell]] = {}
+    sure = np.zeros(m, dtype=bool)
+    if need_cells and may_split and cut.size:
+        sure[cut] = _sure_split(model, boxes[cut], n, opts, st)
+        cut = cut[~sure[cut]]
     if need_cells:
         many = getattr(model, "box_cells_many", None)
         if many is not None and len(cut) > 1:
@@ -259,7 +347,7 @@ def _evaluate(
             nc = len(cells[i])
             cdmax[i] = d[k : k + nc]
             k += nc
-    return _Level(state, region, qdmax, cells, cdmax)
+    return _Level(state, region, qdmax, cells, cdmax, sure)
 
 
 class _Leaves:
@@ -467,7 +555,11 @@ def build_quadtree(
             st.classify_calls += 1
             state[unknown] = np.asarray(s_u, dtype=np.int8)
             region[unknown] = np.asarray(r_u, dtype=np.int64)
-        ev = _evaluate(model, boxes, level, level >= opts.resolution, opts, st, known=(state, region))
+        # (the certificate below max_level, and only past the resolution: the cut boxes there are the
+        # children of boxes split for a cell above alpha, likely to split again; at the resolution most
+        # models keep their cut boxes: paper example and plate with holes, none split)
+        ev = _evaluate(model, boxes, level, level >= opts.resolution, opts, st, known=(state, region),
+                       may_split=opts.resolution < level < opts.max_level)
         state = ev.state
         st.counts["void"] += int((state == BoxState.OUTSIDE).sum())
         # Homo / Het-In
@@ -501,6 +593,10 @@ def build_quadtree(
             keep, keep_above = [], []
             box_area = (boxes[0, 2] - boxes[0, 0]) ** 2 if boxes.shape[0] else 0.0
             for i in cut_idx:
+                if ev.sure[i]:
+                    st.counts["sure_split"] += 1  # rule 4c, its cells not built (not in homo_c / het_c)
+                    split_cut[i] = True
+                    continue
                 cd = ev.cdmax[i]
                 if not ev.cells[i]:
                     st.counts["void"] += 1
@@ -642,7 +738,8 @@ def tree_statistics(tree: MaterialQuadtree, *, bins: int = 10) -> dict[str, Any]
     inner quadrants included); ``n_cells`` {homo_c, het_c, void_c}; ``leaves`` {homo, het_bound} kept
     leaves; ``area`` {homo, homo_c, het_c, total}; ``per_level`` {level: {homo, het_bound, area}};
     ``dmax`` {min, median, max, histogram: {edges, counts}} over kept leaves (HOMO leaves and cells);
-    ``above_alpha`` {n, area}; ``alpha``, ``resolution``, ``max_level``.
+    ``above_alpha`` {n, area}; ``alpha``, ``resolution``, ``max_level``; ``sure_split``: the cut
+    quadrants split without their cells (:func:`_sure_split`; their cells are not in ``n_cells``).
     """
     c = tree.counts
     sides = tree.sides()
@@ -683,4 +780,5 @@ def tree_statistics(tree: MaterialQuadtree, *, bins: int = 10) -> dict[str, Any]
         "resolution": int(tree.resolution),
         "max_level": int(tree.max_level),
         "n_box_cells_calls": int(tree.info.get("n_box_cells_calls", 0)),
+        "sure_split": int(c.get("sure_split", 0)),
     }
