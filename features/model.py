@@ -988,40 +988,36 @@ class HetObject:
                 got[i] = cells
         return got  # type: ignore[return-value]
 
-    def cell_clearance(self, boxes: NDArray[np.float64], points: NDArray[np.float64]
-                       ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    def cell_clearance(self, boxes: NDArray[np.float64], points: NDArray[np.float64]) -> NDArray[np.float64]:
         """Which points of each box surely lie in one cell of it, without building the cells.
 
         ``boxes`` ``(m, 4)``, ``points`` ``(m, p, 2)`` (points of box ``i`` in ``points[i]``). Returns
-        ``region`` ``(m, p)`` and ``clearance`` ``(m, p)``: where ``clearance > 0``, the point lies in
-        region ``region``, inside the closed polygon of the cell of that region that contains it (as
-        :meth:`box_cells` / :meth:`box_cells_many` build and discretise it, whichever way: assembled,
-        Splitter, finer polygon; so it is one of that cell's grid samples when it is one of the box's
-        grid points), and the disc of radius ``clearance`` about it meets no region boundary; so two
-        points of one box with the same region whose discs overlap (``|p - q| < c_p + c_q``) are in
-        the same cell (the segment joining them lies in the box and crosses no boundary). Elsewhere
-        ``region = -1`` and ``clearance = 0`` (not known: near a boundary, outside the closed box, in
-        the void, or near a box side that a boundary comes near).
+        ``clearance`` ``(m, p)``: where ``clearance > 0``, the disc of that radius about the point meets
+        no region boundary, and the point, if it lies in a region (:meth:`regions_of`), lies inside the
+        closed polygon of the cell of that region that contains it (as :meth:`box_cells` /
+        :meth:`box_cells_many` build and discretise it, whichever way: assembled, Splitter, finer
+        polygon; so it is one of that cell's grid samples when it is one of the box's grid points). So
+        two points of one box whose discs overlap (``|p - q| < c_p + c_q``) are in the same cell (the
+        segment joining them lies in the box and crosses no boundary). Elsewhere 0 (not known: near a
+        boundary, outside the closed box, or near a box side that a boundary comes near).
 
         How: a lower bound of each point's distance to the true boundaries is its distance to the fine
-        segments (:meth:`_fine_data`; those within a quarter of the box side of the box, farther ones count as
-        at that distance) less their band; ``clearance`` is that less a margin for the cells' own
-        discretisation (deflection ``1e-3`` of the box side and the merge tolerance: 1 % of the side
+        segments (:meth:`_fine_data`; those within a quarter of the box side of the box, farther ones
+        count as at that distance) less their band; ``clearance`` is that less a margin for the cells'
+        own discretisation (deflection ``1e-3`` of the box side and the merge tolerance: 1 % of the side
         plus 10 merge tolerances). A point within the margin of a box side is used only when that whole
         side is farther than the margin from every boundary: then every cell polygon runs along it
         through vertices exactly on its line (box corners, the Splitter's side lines, the rectangle
         clip's points), so a point on it is on the polygon's boundary, which counts. A point whose disc
         (in the box: a quarter at least) holds no more than twice the area tolerance is not used (a
-        cell below it is dropped). The region by the fine polygons (exact for the points farther than
-        the band from every fine segment)."""
+        cell below it is dropped)."""
         b = np.asarray(boxes, dtype=float).reshape(-1, 4)
         m = b.shape[0]
         P = np.asarray(points, dtype=float).reshape(m, -1, 2)
         p = P.shape[1]
-        region = np.full((m, p), -1, dtype=np.int64)
         clear = np.zeros((m, p))
         if m == 0 or p == 0:
-            return region, clear
+            return clear
         delta, _polys, tree, _straight = self._fine_data()
         if self._fine_segs is None:
             self._fine_segs = shapely.get_coordinates(tree.geometries).reshape(-1, 2, 2)
@@ -1084,13 +1080,14 @@ class HetObject:
                     | (((x - x0[:, None]) <= margin[:, None]) & ~side_ok[:, 3, None]))
         rho = np.minimum(raw - band, side[:, None])
         ok = inbox & (c > 0) & ~near_bad & (0.25 * math.pi * rho * rho > 2.0 * self._tol.area)
-        if ok.any():
-            r = self._polygon_regions(P[ok])
-            good = r >= 0
-            sel = tuple(ix[good] for ix in np.nonzero(ok))
-            region[sel] = r[good]
-            clear[sel] = c[sel]
-        return region, clear
+        clear[ok] = c[ok]
+        return clear
+
+    def clear_regions(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
+        """:meth:`regions_of` of points ``(n, 2)`` that :meth:`cell_clearance` gave a positive clearance
+        (farther than the band from every fine segment): the fine polygons alone, without the band's
+        query (the same answers for those points)."""
+        return self._polygon_regions(np.asarray(points, dtype=float).reshape(-1, 2))
 
     def _assembler_for(self) -> Any:
         if self._assembler is None:

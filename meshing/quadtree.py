@@ -197,10 +197,13 @@ def _sure_split(model: MeshableModel, boxes: NDArray[np.float64], n: int, opts: 
 
     The model's ``cell_clearance(boxes, points)`` (optional; ``features.HetObject`` has it) says which
     of each box's grid points (the cells' grid samples, the same floats as
-    :func:`meshing.sampling.cells_samples_flat`) surely lie in a cell of a region and how far around
-    them no boundary passes: two such points of one region whose discs overlap are in one cell, and so
-    are the points of a connected group of them (transitive closure of the overlaps). Every point of a
-    group is a sample of that cell, evaluated with its region, so the largest composition distance
+    :func:`meshing.sampling.cells_samples_flat`) surely lie in a cell (if in a region) and how far
+    around them no boundary passes: two such points whose discs overlap are in one cell, and so are
+    the points of a connected group of them (transitive closure of the overlaps), whose region is its
+    first point's (the model's ``clear_regions`` if it has it, else ``regions_of``; a group in the void
+    is dropped). The bound: in a box with one group, the largest distance between the group's extreme
+    points along each coordinate of the values; with several, the largest over every pair of a group. Every point of a group is a sample
+    of that cell, evaluated with its region, so the largest composition distance
     within a group is at most the cell's sampled d_max (also in certified mode, which only adds to
     it). A box whose bound exceeds ``alpha (1 + SURE_MARGIN)`` must split; the others (and a box with
     a non-finite value among its grid samples, which the cells' evaluation reports) are left to their
@@ -211,23 +214,21 @@ def _sure_split(model: MeshableModel, boxes: NDArray[np.float64], n: int, opts: 
     if fn is None or m == 0:
         return sure
     g = boxes[:, None, :2] + (boxes[:, 2] - boxes[:, 0])[:, None, None] * grid_unit(n)[None]  # (m, p, 2)
-    reg, clr = fn(boxes, g)
-    reg = np.asarray(reg, dtype=np.int64).reshape(m, -1)
-    clr = np.asarray(clr, dtype=np.float64).reshape(m, -1)
-    use = (reg >= 0) & (clr > 0)
+    side = boxes[:, 2] - boxes[:, 0]
+    cn = np.asarray(fn(boxes, g), dtype=np.float64).reshape(m, -1) / side[:, None]  # in units of the side
+    use = cn > 0
     cols = np.flatnonzero(use.any(axis=0))  # the grid points some box can use
     if cols.size < 2:
         return sure
     rows = np.flatnonzero(use[:, cols].sum(axis=1) >= 2)
     if rows.size == 0:
         return sure
-    reg, clr, use, g = reg[rows][:, cols], clr[rows][:, cols], use[rows][:, cols], g[rows][:, cols]
-    # overlapping discs of one region: the grid's distances (the unit grid's, scaled by each box's side,
-    # with a relative safety of 1e-9 for the rounding)
+    cn = np.where(use[rows][:, cols], cn[rows][:, cols], -np.inf)
+    g = g[rows][:, cols]
+    # overlapping discs (the unit grid's distances, with a relative safety of 1e-9 for the rounding)
     u = grid_unit(n)[cols]
-    unit = np.sqrt(((u[:, None, :] - u[None, :, :]) ** 2).sum(axis=2))
-    dist = (boxes[rows, 2] - boxes[rows, 0])[:, None, None] * unit[None] * (1.0 + 1e-9)
-    A = (dist < clr[:, :, None] + clr[:, None, :]) & (reg[:, :, None] == reg[:, None, :]) & use[:, :, None] & use[:, None, :]
+    unit = np.sqrt(((u[:, None, :] - u[None, :, :]) ** 2).sum(axis=2)) * (1.0 + 1e-9)
+    A = unit[None] < cn[:, :, None] + cn[:, None, :]
     q = cols.size
     off = ~np.eye(q, dtype=bool)
     cand = np.flatnonzero((A & off).any(axis=(1, 2)))
@@ -242,21 +243,45 @@ def _sure_split(model: MeshableModel, boxes: NDArray[np.float64], n: int, opts: 
         A = B
     A &= off
     member = A.any(axis=2)  # points in a group of two or more
+    # one region per group (a group crosses no boundary): its first point's
+    first = np.argmax(A | ~off, axis=2)  # (c, q) the first point of each point's group
+    bi, pj = np.nonzero(member & (first == np.arange(q)[None, :]))
+    greg = np.full((cand.size, q), -1, dtype=np.int64)
+    regions = getattr(model, "clear_regions", None) or model.regions_of
+    greg[bi, pj] = np.asarray(regions(g[cand][bi, pj]), dtype=np.int64)
+    reg = np.take_along_axis(greg, first, axis=1)
+    A &= (reg >= 0)[:, :, None]  # (a group in the void has no cell)
+    member &= reg >= 0
     bi, pj = np.nonzero(member)
-    comp = np.asarray(model.compositions(g[cand][bi, pj], reg[cand][bi, pj]), dtype=np.float64)
+    comp = np.asarray(model.compositions(g[cand][bi, pj], reg[bi, pj]), dtype=np.float64)
     st.composition_calls += 1
     vals = np.asarray(variation_values(model, comp), dtype=np.float64).reshape(len(bi), -1)
     V = np.zeros((cand.size, q, vals.shape[1]))
     V[bi, pj] = vals
     bad = np.zeros(cand.size, dtype=bool)
     bad[bi[~np.isfinite(vals).all(axis=1)]] = True  # (the cells' evaluation reports it)
-    # the pairs of each group (each once), their squared distances, the largest per box
-    pb, pi, pk = np.nonzero(A & np.triu(off))
-    d = V[pb, pi] - V[pb, pk]
     lb = np.zeros(cand.size)
+    # boxes with one group (most): the pairs of its extreme points along each coordinate (the largest
+    # pair distance when the values lie on a line, as with two materials; a lower bound of it always)
+    one = (member & (first == np.arange(q)[None, :])).sum(axis=1) == 1
+    o = np.flatnonzero(one)
+    if o.size:
+        Vo, mo = V[o], member[o]
+        ro = np.arange(o.size)
+        for k in range(Vo.shape[2]):
+            w = Vo[:, :, k]
+            lo = np.argmin(np.where(mo, w, np.inf), axis=1)
+            hi = np.argmax(np.where(mo, w, -np.inf), axis=1)
+            d = Vo[ro, hi] - Vo[ro, lo]
+            lb[o] = np.maximum(lb[o], np.sqrt(np.einsum("ij,ij->i", d, d)))
+    # the others: every pair of each group (each once), the largest per box
+    pb, pi, pk = np.nonzero(A[~one] & np.triu(off))
     if pb.size:  # (np.nonzero's rows come sorted)
+        multi = np.flatnonzero(~one)
+        Vm = V[multi]
+        d = Vm[pb, pi] - Vm[pb, pk]
         starts = np.flatnonzero(np.r_[True, pb[1:] != pb[:-1]])
-        lb[pb[starts]] = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", d, d), starts))
+        lb[multi[pb[starts]]] = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", d, d), starts))
     good = ~bad
     cand = rows[cand]
     sure[cand] = good & (lb > opts.alpha * (1.0 + SURE_MARGIN))

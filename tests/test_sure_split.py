@@ -66,23 +66,23 @@ def _polys(cells):
 
 @pytest.mark.parametrize("name", NAMES)
 def test_clearance_points_are_samples_of_one_cell(name):
-    """Every point with a clearance is in the closed polygon of exactly one cell of its box, of its region
-    (so it is among that cell's grid samples); no other cell's polygon comes within its clearance (in the
-    box); and points whose discs overlap are in the same cell."""
+    """Every point with a clearance that lies in a region is in the closed polygon of exactly one cell of
+    its box, of that region (so it is among that cell's grid samples); no other cell's polygon comes
+    within its clearance; and points whose discs overlap are in the same cell."""
     model = _example(name)
     rng = np.random.default_rng(11)
     boxes = _random_cut_boxes(model, rng, (4, 5, 6, 7), 12)
     n = 5
     g = boxes[:, None, :2] + (boxes[:, 2] - boxes[:, 0])[:, None, None] * grid_unit(n)[None]
-    reg, clr = model.cell_clearance(boxes, g)
-    assert reg.shape == clr.shape == (len(boxes), n * n)
-    assert ((clr > 0) == (reg >= 0)).all()
+    clr = model.cell_clearance(boxes, g)
+    assert clr.shape == (len(boxes), n * n)
+    reg = np.where(clr > 0, model.regions_of(g.reshape(-1, 2)).reshape(clr.shape), -1)
     assert (clr > 0).sum() > 2 * len(boxes)  # (not vacuous: most boxes have usable points)
     used_side = 0
     for b, pts, r, c, cells in zip(boxes, g, reg, clr, model.box_cells_many(boxes)):
         polys = _polys(cells)
         which = np.full(n * n, -1)
-        for j in np.flatnonzero(c > 0):
+        for j in np.flatnonzero(r >= 0):
             hit = [k for k, pg in enumerate(polys) if shapely.intersects_xy(pg, *pts[j])]
             assert len(hit) == 1, (b.tolist(), pts[j].tolist(), hit)
             k = hit[0]
@@ -94,7 +94,9 @@ def test_clearance_points_are_samples_of_one_cell(name):
                     assert pt.distance(pg) >= c[j] * (1 - 1e-9), (b.tolist(), pts[j].tolist())
             on_side = pts[j][0] in (b[0], b[2]) or pts[j][1] in (b[1], b[3])
             used_side += on_side
-        ok = np.flatnonzero(c > 0)
+        for j in np.flatnonzero((c > 0) & (r < 0)):  # in the void: no cell within its clearance
+            assert all(shapely.Point(pts[j]).distance(pg) >= c[j] * (1 - 1e-9) for pg in polys)
+        ok = np.flatnonzero(r >= 0)
         for i in ok:
             for j in ok:
                 if r[i] == r[j] and np.hypot(*(pts[i] - pts[j])) < c[i] + c[j]:
