@@ -15,7 +15,12 @@ How we read the paper
   void part, i.e. whose cells' area is less than the box's).
 - Rules (3.2): 1 Void omitted; 2 Homo kept; 3 Het-In subdivided; 4a Het-Bound at level >= resolution with
   only Homo-C cells kept; 4b Het-Bound below the resolution subdivided *without* computing its cells (they
-  are not needed to decide); 4c a Het-C cell -> subdivide.
+  are not needed to decide); 4c a Het-C cell -> subdivide. Below ``max_level`` and past the resolution,
+  a cut quadrant that surely has a Het-C cell is subdivided without computing its cells: a lower bound
+  of one cell's sampled d_max from the grid samples the model proves lie in one cell
+  (``model.cell_clearance``, optional; :func:`_sure_split`) exceeds alpha. The tree is the same; such
+  quadrants are counted in ``counts["sure_split"]`` and their cells are in none of ``homo_c``, ``het_c``,
+  ``void_c`` (turbine blade (4, 0.5): 448 of the 737 quadrants split at levels 4-7).
 - Depth limit (beyond the paper): nothing is subdivided past ``max_level``; a Het-In quadrant stopped
   there is kept as a Homo leaf and a Het-Bound quadrant with Het-C cells is kept with its cells, both
   flagged ``above_alpha``; their number and area are in ``info``.

@@ -171,3 +171,25 @@ def test_tree_identical_with_a_variation_metric():
     b = build_quadtree(with_variation(_NoCertificate(model), metric), 4, 0.8)
     _same_tree(a, b)
     assert a.counts["sure_split"] > 0
+
+
+@pytest.mark.parametrize("n,some", [(3, False), (8, True)])
+def test_tree_identical_with_other_sample_grids(n, some):
+    """Other ``samples_per_side`` (8: a spacing that is not a power of two of the side; 3: too coarse a
+    grid for the blade's coating, nothing is sure): the same tree."""
+    model = _example("turbine_blade")
+    a = build_quadtree(model, 4, 0.5, samples_per_side=n)
+    b = build_quadtree(_NoCertificate(model), 4, 0.5, samples_per_side=n)
+    _same_tree(a, b)
+    assert (a.counts["sure_split"] > 0) == some
+
+
+def test_tree_identical_in_certified_mode():
+    """Certified mode (d_max + 2 L r): the bound still holds; the same tree."""
+    model = _example("fibre_cell")
+    if model.lipschitz(0) is None:
+        pytest.skip("no Lipschitz constant")
+    a = build_quadtree(model, 3, 0.3, certified=True, max_level=6)
+    b = build_quadtree(_NoCertificate(model), 3, 0.3, certified=True, max_level=6)
+    _same_tree(a, b)
+    assert a.counts["sure_split"] > 0
