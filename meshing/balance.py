@@ -121,11 +121,13 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
     cells: list[list[Cell]] = []
     cdmax: list[NDArray[np.float64]] = []
     cell_key = np.full(tree.n_leaves, -1, dtype=np.int64)
-    for i in np.flatnonzero(np.diff(tree.cell_offsets) > 0).tolist():
-        a, b = int(tree.cell_offsets[i]), int(tree.cell_offsets[i + 1])
-        cell_key[i] = len(cells)
-        cells.append([Cell(int(tree.cell_region[j]), float(tree.cell_area[j]), tree.cell_rings[j]) for j in range(a, b)])
-        cdmax.append(tree.cell_dmax[a:b].copy())
+    has = np.flatnonzero(np.diff(tree.cell_offsets) > 0)
+    cell_key[has] = np.arange(has.size)
+    # (plain ints and floats from tolist: the same values as int() / float() of each element)
+    regs, areas, rings = tree.cell_region.tolist(), tree.cell_area.tolist(), tree.cell_rings
+    lo, hi = tree.cell_offsets[has].tolist(), tree.cell_offsets[has + 1].tolist()
+    cells = [[Cell(regs[j], areas[j], rings[j]) for j in range(a, b)] for a, b in zip(lo, hi)]
+    cdmax = [tree.cell_dmax[a:b].copy() for a, b in zip(lo, hi)]
     n_split = 0
     iterations = 0
     while True:
