@@ -319,6 +319,120 @@ class CellAssembler:
                     self._spline_batch(E, axis, sorted(set(cs)), t)
 
     # ----------------------------------------------------------------------------------------------
+    # the box perimeter's arcs between consecutive boundary crossings (for the quadtree's certificate)
+
+    def perimeter_arcs(self, boxes: list[tuple[float, ...]], gap: float) -> list[list[tuple[int, list[tuple[float, float]]]]]:
+        """Per box: ``[(region, points), ...]``, one per arc of the box perimeter between two consecutive
+        crossings of the model's edges with it (counter-clockwise): the arc lies in ``region`` and meets
+        no other boundary, so the crossing points at its ends and the box corners on it are vertices of
+        the ring of that region's cell that runs along it (``points``: the start crossing, the corners,
+        the end crossing; the crossings as :meth:`_crossings` computes them, which :meth:`_box_pieces_cells`
+        makes the piece ends). Only for boxes where nothing is doubtful, else ``[]``: every crossing
+        farther than ``gap`` (a length) from the box corners and from each other, crossing its side at
+        more than ~6 degrees (|sin| > 0.1), each arc's region the same from its two ends; no tangency,
+        dropped root, unsupported curve or straight edge along a side line, no model vertex within
+        ``gap`` of the perimeter. Arcs in the void and boxes with fewer than two crossings give
+        nothing."""
+        from OCP.gp import gp_Pnt, gp_Vec
+
+        out: list[list[tuple[int, list[tuple[float, float]]]]] = []
+        V = self._verts
+        pnt, vec = gp_Pnt(), gp_Vec()
+        Bx = np.asarray(boxes, dtype=float).reshape(-1, 4)
+        if len(V) and len(Bx):
+            # a model vertex within gap of the perimeter (in the box grown by gap, not in the box shrunk by it)
+            vx, vy = V[None, :, 0], V[None, :, 1]
+            x0s, y0s, x1s, y1s = (Bx[:, k, None] for k in range(4))
+            vbad = ((vx >= x0s - gap) & (vx <= x1s + gap) & (vy >= y0s - gap) & (vy <= y1s + gap)
+                    & ~((vx > x0s + gap) & (vx < x1s - gap) & (vy > y0s + gap) & (vy < y1s - gap))).any(axis=1).tolist()
+        else:
+            vbad = [False] * len(Bx)
+        by_other = self._by_other
+        dirs = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))  # the sides counter-clockwise
+        for bx, near, bad_v in zip(boxes, self._near_edges(boxes), vbad):
+            out.append([])
+            if bad_v:
+                continue
+            x0, y0, x1, y1 = bx
+            W, H = x1 - x0, y1 - y0
+            P = 2.0 * (W + H)
+            side = max(W, H)
+            tol = max(1e-9 * side, self._merge)
+            ok = True
+            cross: list[tuple[float, float, float, int, int]] = []  # (s, x, y, region after, region before)
+            for k in near:
+                E = self._E[k]
+                if not E.ok:
+                    ok = False
+                    break
+                left, right = self._regions[k]
+                a = self._adaptors[k]
+                for sd, (axis, c, lo_o, hi_o) in enumerate(((1, y0, x0, x1), (0, x1, y0, y1), (1, y1, x0, x1),
+                                                            (0, x0, y0, y1))):
+                    if E.bounds[axis] > c or E.bounds[axis + 2] < c:
+                        continue
+                    if E.kind == _LINE and abs(E.a0[axis] - c) <= tol and abs(E.a1[axis] - c) <= tol:
+                        ok = False  # a straight edge along the side line
+                        break
+                    key = (k, axis, c, tol)
+                    got = by_other.get(key)
+                    if got is None:  # (as _split_params fills it)
+                        roots, tang, dropped = self._crossings(E, axis, c, tol)
+                        srt = sorted(roots, key=_other)
+                        got = ([o for _u, o in srt], srt, tang, dropped)
+                        by_other[key] = got
+                    os_, srt, tang, dropped = got
+                    if (tang and any(lo_o - gap <= o <= hi_o + gap for _u, o in tang)) or \
+                            (dropped and any(lo_o - gap <= o <= hi_o + gap for _u, o in dropped)):
+                        ok = False
+                        break
+                    i0, i1 = bisect_left(os_, lo_o - gap), bisect_right(os_, hi_o + gap)
+                    if i0 == i1:
+                        continue
+                    if os_[i0] <= lo_o + gap or os_[i1 - 1] >= hi_o - gap:
+                        ok = False  # near a corner
+                        break
+                    d = dirs[sd]
+                    for u, o in srt[i0:i1]:
+                        a.D1(u, pnt, vec)
+                        tx, ty = vec.X(), vec.Y()
+                        nt = math.hypot(tx, ty)
+                        cr = (tx * d[1] - ty * d[0]) / nt if nt > 0 else 0.0  # cross(t, d) / |t|
+                        if not abs(cr) > 0.1:
+                            ok = False
+                            break
+                        x, y = (c, o) if axis == 0 else (o, c)
+                        s = (x - x0, W + (y - y0), W + H + (x1 - x), 2.0 * W + H + (y1 - y))[sd]
+                        # d to the left of the edge: the region after the crossing is its left region
+                        cross.append((s, x, y, left if cr > 0 else right, right if cr > 0 else left))
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if not ok or len(cross) < 2:
+                continue
+            cross.sort()
+            ss = [c[0] for c in cross]
+            if any(b - a <= gap for a, b in zip(ss, ss[1:])) or ss[0] + P - ss[-1] <= gap:
+                continue
+            corners = ((W, (x1, y0)), (W + H, (x1, y1)), (2.0 * W + H, (x0, y1)), (P, (x0, y0)))
+            arcs = []
+            for i, (s0, ax, ay, reg, _before) in enumerate(cross):
+                s1, bx_, by_, _after, before = cross[(i + 1) % len(cross)]
+                if before != reg:
+                    arcs = []
+                    break
+                if reg < 0:
+                    continue
+                e = s1 if i + 1 < len(cross) else s1 + P
+                pts = [(ax, ay)]
+                pts += [q for sc, q in corners + tuple((sc + P, q) for sc, q in corners) if s0 < sc < e]
+                pts.append((bx_, by_))
+                arcs.append((reg, pts))
+            out[-1] = arcs
+        return out
+
+    # ----------------------------------------------------------------------------------------------
 
     def box_cells(self, bx: tuple[float, ...], cands: list[int], deflection: float | None,
                   ) -> dict[int, list[tuple[float, tuple[NDArray[np.float64], ...]]]]:

@@ -1083,6 +1083,38 @@ class HetObject:
         clear[ok] = c[ok]
         return clear
 
+    def cell_vertex_arcs(self, boxes: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                                                    NDArray[np.float64], NDArray[np.int64], float]:
+        """Groups of points that are (within ``delta``) ring vertices of one cell of their box, found
+        without building the cells: the ends and corners of each arc of the box perimeter between two
+        consecutive boundary crossings (:meth:`features.cells.CellAssembler.perimeter_arcs`; doubtful
+        boxes give none).
+
+        Returns ``box`` ``(a,)`` (index into ``boxes``), ``region`` ``(a,)``, ``points`` ``(N, 2)``,
+        ``offsets`` ``(a + 1,)`` (arc ``j``'s points ``points[offsets[j]:offsets[j + 1]]``) and ``delta``:
+        each point is within ``delta`` of a vertex of the ring of the cell of ``region`` along the arc,
+        whichever way the cells are built (the assembled piece ends: the same points, or a merged
+        neighbour within the merge tolerance; the Splitter's vertices: within OCCT's tolerance; the
+        finer polygon's: within its chord error over the crossing angle's sine, > 0.1)."""
+        b = np.asarray(boxes, dtype=float).reshape(-1, 4)
+        delta = 10.0 * self._tol.geometry + 10.0 * self._tol.merge + 10.0 * _FALLBACK_REL * self._tol.size
+        B = [tuple(float(v) for v in x) for x in b]
+        asm = self._assembler_for()
+        asm.prefetch(B)
+        side = np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]) if len(b) else np.zeros(0)
+        gap = float(1e-3 * side.min()) if len(b) else 0.0
+        gap = max(gap, 100.0 * delta)
+        bi, rg, pts, sizes = [], [], [], []
+        for i, arcs in enumerate(asm.perimeter_arcs(B, gap)):
+            for r, p in arcs:
+                bi.append(i)
+                rg.append(r)
+                pts.extend(p)
+                sizes.append(len(p))
+        offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        return (np.array(bi, dtype=np.int64), np.array(rg, dtype=np.int64),
+                np.array(pts, dtype=float).reshape(-1, 2), offsets, float(delta))
+
     def clear_regions(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
         """:meth:`regions_of` of points ``(n, 2)`` that :meth:`cell_clearance` gave a positive clearance
         (farther than the band from every fine segment): the fine polygons alone, without the band's

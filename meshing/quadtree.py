@@ -17,10 +17,12 @@ How we read the paper
   only Homo-C cells kept; 4b Het-Bound below the resolution subdivided *without* computing its cells (they
   are not needed to decide); 4c a Het-C cell -> subdivide. Below ``max_level`` and past the resolution,
   a cut quadrant that surely has a Het-C cell is subdivided without computing its cells: a lower bound
-  of one cell's sampled d_max from the grid samples the model proves lie in one cell
-  (``model.cell_clearance``, optional; :func:`_sure_split`) exceeds alpha. The tree is the same; such
-  quadrants are counted in ``counts["sure_split"]`` and their cells are in none of ``homo_c``, ``het_c``,
-  ``void_c`` (turbine blade (4, 0.5): 448 of the 737 quadrants split at levels 4-7).
+  of one cell's sampled d_max exceeds alpha, from the cell's ring vertices on the quadrant's perimeter
+  (``model.cell_vertex_arcs``, optional; :func:`_sure_by_arcs`) or from the grid samples the model
+  proves lie in one cell (``model.cell_clearance``, optional; :func:`_sure_split`). The tree is the
+  same; such quadrants are counted in ``counts["sure_split"]`` and their cells are in none of
+  ``homo_c``, ``het_c``, ``void_c`` (turbine blade (4, 0.5): 690 of the 737 quadrants split at levels
+  4-7, all of those past the resolution but 11).
 - Depth limit (beyond the paper): nothing is subdivided past ``max_level``; a Het-In quadrant stopped
   there is kept as a Homo leaf and a Het-Bound quadrant with Het-C cells is kept with its cells, both
   flagged ``above_alpha``; their number and area are in ``info``.
@@ -258,6 +260,8 @@ def _sure_split(model: MeshableModel, boxes: NDArray[np.float64], n: int, opts: 
     A &= (reg >= 0)[:, :, None]  # (a group in the void has no cell)
     member &= reg >= 0
     bi, pj = np.nonzero(member)
+    if bi.size == 0:  # (every group in the void)
+        return sure
     comp = np.asarray(model.compositions(g[cand][bi, pj], reg[bi, pj]), dtype=np.float64)
     st.composition_calls += 1
     vals = np.asarray(variation_values(model, comp), dtype=np.float64).reshape(len(bi), -1)
@@ -293,6 +297,43 @@ def _sure_split(model: MeshableModel, boxes: NDArray[np.float64], n: int, opts: 
     return sure
 
 
+def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Options,
+                  st: _Stats) -> NDArray[np.bool_]:
+    """``(m,)`` True where a cell of cut box ``boxes[i]`` surely has a sampled d_max above alpha by its
+    ring vertices on the box perimeter: the model's ``cell_vertex_arcs(boxes)`` (optional;
+    ``features.HetObject`` has it) gives groups of points each within ``delta`` of a ring vertex of
+    one cell (a cell's ring vertices are among its samples); with ``L = model.lipschitz(region)``
+    (``None``: the group is not used) the cell's sampled d_max is at least the group's d_max less
+    ``2 L delta``."""
+    m = boxes.shape[0]
+    sure = np.zeros(m, dtype=bool)
+    fn = getattr(model, "cell_vertex_arcs", None)
+    if fn is None or m == 0:
+        return sure
+    bi, rg, pts, offs, delta = fn(boxes)
+    if len(bi) == 0:
+        return sure
+    bi, rg = np.asarray(bi, dtype=np.int64), np.asarray(rg, dtype=np.int64)
+    offs = np.asarray(offs, dtype=np.int64)
+    L = np.full(len(rg), np.nan)
+    for r in np.unique(rg).tolist():
+        lr = model.lipschitz(int(r))
+        if lr is not None and math.isfinite(float(lr)):
+            L[rg == r] = float(lr)
+    comp = np.asarray(model.compositions(pts, np.repeat(rg, np.diff(offs))), dtype=np.float64)
+    st.composition_calls += 1
+    vals = np.asarray(variation_values(model, comp), dtype=np.float64).reshape(len(pts), -1)
+    fin = np.isfinite(vals).all(axis=1)
+    vals = np.where(fin[:, None], vals, 0.0)
+    lb = segment_dmax(vals, offs) - 2.0 * L * float(delta)
+    ok = np.isfinite(lb) & (np.add.reduceat(fin.astype(np.int64), offs[:-1]) == np.diff(offs))
+    hit = ok & (lb > opts.alpha * (1.0 + SURE_MARGIN))
+    sure[bi[hit]] = True
+    # (a box with a non-finite value on an arc is left to its cells, which report it)
+    sure[bi[~(np.add.reduceat(fin.astype(np.int64), offs[:-1]) == np.diff(offs))]] = False
+    return sure
+
+
 def _evaluate(
     model: MeshableModel, boxes: NDArray[np.float64], level: int, need_cells: bool, opts: Options, st: _Stats,
     known: tuple[NDArray[np.int8], NDArray[np.int64]] | None = None, may_split: bool = False,
@@ -300,7 +341,7 @@ def _evaluate(
     """Classify ``boxes`` ``(m, 4)`` of one level and compute the d_max of their quadrants and cells.
 
     With ``may_split`` (a level whose cut boxes split when a cell is above alpha), the cut boxes that
-    :func:`_sure_split` proves must split get no cells (``sure`` True)."""
+    :func:`_sure_by_arcs` or :func:`_sure_split` prove must split get no cells (``sure`` True)."""
     m = boxes.shape[0]
     n = opts.samples_per_side
     if known is None:
@@ -315,7 +356,11 @@ def _evaluate(
     cells: dict[int, list[Cell]] = {}
     sure = np.zeros(m, dtype=bool)
     if need_cells and may_split and cut.size:
-        sure[cut] = _sure_split(model, boxes[cut], n, opts, st)
+        # (the perimeter arcs first: ~10 us a box; the grid groups, ~20 us a box, for the others)
+        sure[cut] = _sure_by_arcs(model, boxes[cut], opts, st)
+        rest = cut[~sure[cut]]
+        if rest.size:
+            sure[rest] = _sure_split(model, boxes[rest], n, opts, st)
         cut = cut[~sure[cut]]
     if need_cells:
         many = getattr(model, "box_cells_many", None)

@@ -19,7 +19,9 @@ pytest.importorskip("build123d")
 
 from meshing.balance import balanced  # noqa: E402
 from meshing.protocol import BoxState  # noqa: E402
-from meshing.quadtree import Options, _evaluate, _Stats, _sure_split, build_quadtree, tree_statistics  # noqa: E402
+from meshing.quadtree import (  # noqa: E402
+    Options, _evaluate, _Stats, _sure_by_arcs, _sure_split, build_quadtree, tree_statistics,
+)
 from meshing.sampling import grid_unit  # noqa: E402
 from meshing.variation import VariationMetric, with_variation  # noqa: E402
 
@@ -55,7 +57,7 @@ class _NoCertificate:
         self._m = model
 
     def __getattr__(self, name):
-        if name == "cell_clearance":
+        if name in ("cell_clearance", "cell_vertex_arcs"):
             raise AttributeError(name)
         return getattr(self._m, name)
 
@@ -105,28 +107,53 @@ def test_clearance_points_are_samples_of_one_cell(name):
         assert used_side > 0  # (points on box sides are used where the side is clear)
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_arc_points_are_ring_vertices_of_one_cell(name):
+    """Every group of ``cell_vertex_arcs`` lies (within its ``delta``) on the ring vertices of one cell of
+    its box, of its region: the crossings at the ends of a perimeter arc and the corners on it."""
+    model = _example(name)
+    rng = np.random.default_rng(3)
+    boxes = _random_cut_boxes(model, rng, (4, 5, 6, 7), 12)
+    bi, rg, pts, offs, delta = model.cell_vertex_arcs(boxes)
+    assert len(bi) > 0 and delta > 0
+    cells = model.box_cells_many(boxes)
+    for j in range(len(bi)):
+        group = pts[offs[j]:offs[j + 1]]
+        assert len(group) >= 2
+        ok = False
+        for c in cells[bi[j]]:
+            if c.region != rg[j]:
+                continue
+            V = np.vstack(c.rings)
+            d = np.abs(group[:, None, :] - V[None, :, :]).max(axis=2).min(axis=1)
+            ok |= bool((d <= delta).all())
+        assert ok, (boxes[bi[j]].tolist(), group.tolist())
+
+
 @pytest.mark.parametrize("name,alpha", [("turbine_blade", 0.5), ("fibre_cell", 0.1), ("paper_h2", 0.02),
                                         ("plate_holes_cadquery", 0.02)])
 def test_sure_boxes_have_a_cell_above_alpha(name, alpha):
-    """A box the certificate calls sure has a cell whose d_max (as the quadtree computes it from the cells)
-    exceeds alpha; in certified mode too."""
+    """A box either certificate (grid groups, perimeter arcs) calls sure has a cell whose d_max (as the
+    quadtree computes it from the cells) exceeds alpha; in certified mode too."""
     model = _example(name)
     rng = np.random.default_rng(5)
     boxes = _random_cut_boxes(model, rng, (5, 6, 7, 8), 16)
-    n_sure = 0
+    n_sure = n_arcs = 0
     for certified in (False, True):
         opts = Options(resolution=1, alpha=alpha, max_level=20, samples_per_side=5, certified=certified)
         if certified and model.lipschitz(0) is None:
             continue
         sure = _sure_split(model, boxes, 5, opts, _Stats())
+        by_arcs = _sure_by_arcs(model, boxes, opts, _Stats())
         known = (np.full(len(boxes), int(BoxState.CUT), dtype=np.int8), np.full(len(boxes), -1, dtype=np.int64))
         ev = _evaluate(model, boxes, 6, True, opts, _Stats(), known=known)
-        for i in np.flatnonzero(sure).tolist():
+        for i in np.flatnonzero(sure | by_arcs).tolist():
             assert (ev.cdmax[i] > alpha).any(), (boxes[i].tolist(), ev.cdmax[i].tolist())
         n_sure += int(sure.sum())
+        n_arcs += int(by_arcs.sum())
         # the general path does not use the certificate
         assert not ev.sure.any()
-    assert n_sure > 0
+    assert n_sure > 0 and n_arcs > 0
 
 
 def _same_tree(a, b) -> None:
@@ -173,15 +200,15 @@ def test_tree_identical_with_a_variation_metric():
     assert a.counts["sure_split"] > 0
 
 
-@pytest.mark.parametrize("n,some", [(3, False), (8, True)])
-def test_tree_identical_with_other_sample_grids(n, some):
+@pytest.mark.parametrize("n", [3, 8])
+def test_tree_identical_with_other_sample_grids(n):
     """Other ``samples_per_side`` (8: a spacing that is not a power of two of the side; 3: too coarse a
-    grid for the blade's coating, nothing is sure): the same tree."""
+    grid for the blade's coating, only the perimeter arcs are sure): the same tree."""
     model = _example("turbine_blade")
     a = build_quadtree(model, 4, 0.5, samples_per_side=n)
     b = build_quadtree(_NoCertificate(model), 4, 0.5, samples_per_side=n)
     _same_tree(a, b)
-    assert (a.counts["sure_split"] > 0) == some
+    assert a.counts["sure_split"] > 0
 
 
 def test_tree_identical_in_certified_mode():
