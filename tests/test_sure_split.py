@@ -220,3 +220,41 @@ def test_tree_identical_in_certified_mode():
     b = build_quadtree(_NoCertificate(model), 3, 0.3, certified=True, max_level=6)
     _same_tree(a, b)
     assert a.counts["sure_split"] > 0
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "paper_h2"])
+def test_certificates_hold_for_the_splitter_cells(name):
+    """The other way of building cells (``cells="splitter"``: OCCT's Splitter, the finer polygon where it
+    fails the check): the clearance points are in one cell's closed polygon, the arcs' points within
+    ``delta`` of one cell's ring vertices."""
+    model = _example(name)
+    rng = np.random.default_rng(17)
+    # (grid boxes of one level at a time: the Splitter's box_cells_many wants disjoint boxes)
+    parts = []
+    for level in (5, 6, 7):
+        grid = exload.cut_boxes(model, level)
+        parts.append(grid[np.sort(rng.choice(len(grid), size=min(len(grid), 10), replace=False))])
+    boxes = np.vstack(parts)
+    n = 5
+    g = boxes[:, None, :2] + (boxes[:, 2] - boxes[:, 0])[:, None, None] * grid_unit(n)[None]
+    clr = model.cell_clearance(boxes, g)
+    reg = np.where(clr > 0, model.regions_of(g.reshape(-1, 2)).reshape(clr.shape), -1)
+    bi, rg, pts, offs, delta = model.cell_vertex_arcs(boxes)
+    model.cells = "splitter"
+    try:
+        cells = [c for part in parts for c in model.box_cells_many(part)]
+    finally:
+        model.cells = "assembled"
+    n_pts = 0
+    for i, cs in enumerate(cells):
+        polys = _polys(cs)
+        for j in np.flatnonzero(reg[i] >= 0):
+            hit = [k for k, pg in enumerate(polys) if shapely.intersects_xy(pg, *g[i, j])]
+            assert len(hit) == 1 and cs[hit[0]].region == reg[i, j], (boxes[i].tolist(), g[i, j].tolist())
+            n_pts += 1
+    assert n_pts > 0 and len(bi) > 0
+    for j in range(len(bi)):
+        group = pts[offs[j]:offs[j + 1]]
+        near = [bool((np.abs(group[:, None, :] - np.vstack(c.rings)[None]).max(axis=2).min(axis=1) <= delta).all())
+                for c in cells[bi[j]] if c.region == rg[j]]
+        assert any(near), (boxes[bi[j]].tolist(), group.tolist())
