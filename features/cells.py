@@ -24,6 +24,11 @@ module (``cells="assembled"``, the default):
    curve by ``_curve_params`` with the same deflection) and integrates the exact area by Green's theorem
    on the pieces (:func:`features.geometry.edge_green`; box sides in closed form).
 
+For the quadtree's certificate that a cut box must split (``meshing.quadtree._sure_by_arcs``),
+:meth:`CellAssembler.perimeter_arcs` gives, without the walk or the rings, the arcs of a box's perimeter
+between consecutive boundary crossings: the crossings at their ends and the corners on them are ring
+vertices of one cell (doubtful boxes give none).
+
 Anything it cannot certify (a curve type without a closed form or polynomial image: ellipses, offsets,
 rational B-splines; a near-tangency just beyond a box corner; ambiguous chaining; two entries at one
 point; an inconsistent walk or ring orientation; a hole in no outer ring; a box centre classified ON a
