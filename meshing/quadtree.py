@@ -326,11 +326,9 @@ def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Option
     fin = np.isfinite(vals).all(axis=1)
     vals = np.where(fin[:, None], vals, 0.0)
     lb = segment_dmax(vals, offs) - 2.0 * L * float(delta)
-    ok = np.isfinite(lb) & (np.add.reduceat(fin.astype(np.int64), offs[:-1]) == np.diff(offs))
-    hit = ok & (lb > opts.alpha * (1.0 + SURE_MARGIN))
-    sure[bi[hit]] = True
-    # (a box with a non-finite value on an arc is left to its cells, which report it)
-    sure[bi[~(np.add.reduceat(fin.astype(np.int64), offs[:-1]) == np.diff(offs))]] = False
+    finite = np.add.reduceat(fin.astype(np.int64), offs[:-1]) == np.diff(offs)  # (arcs have >= 2 points)
+    sure[bi[np.isfinite(lb) & finite & (lb > opts.alpha * (1.0 + SURE_MARGIN))]] = True
+    sure[bi[~finite]] = False  # (a box with a non-finite value on an arc: left to its cells, which report it)
     return sure
 
 
