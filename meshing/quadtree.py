@@ -15,7 +15,14 @@ How we read the paper
   void part, i.e. whose cells' area is less than the box's).
 - Rules (3.2): 1 Void omitted; 2 Homo kept; 3 Het-In subdivided; 4a Het-Bound at level >= resolution with
   only Homo-C cells kept; 4b Het-Bound below the resolution subdivided *without* computing its cells (they
-  are not needed to decide); 4c a Het-C cell -> subdivide.
+  are not needed to decide); 4c a Het-C cell -> subdivide. Below ``max_level`` and past the resolution,
+  a cut quadrant that surely has a Het-C cell is subdivided without computing its cells: a lower bound
+  of one cell's sampled d_max exceeds alpha, from the cell's ring vertices on the quadrant's perimeter
+  (``model.cell_vertex_arcs``, optional; :func:`_sure_by_arcs`) or from the grid samples the model
+  proves lie in one cell (``model.cell_clearance``, optional; :func:`_sure_split`). The tree is the
+  same; such quadrants are counted in ``counts["sure_split"]`` and their cells are in none of
+  ``homo_c``, ``het_c``, ``void_c`` (turbine blade (4, 0.5): 690 of the 737 quadrants split at levels
+  4-7, all of those past the resolution but 11).
 - Depth limit (beyond the paper): nothing is subdivided past ``max_level``; a Het-In quadrant stopped
   there is kept as a Homo leaf and a Het-Bound quadrant with Het-C cells is kept with its cells, both
   flagged ``above_alpha``; their number and area are in ``info``.
@@ -50,6 +57,7 @@ from meshing.protocol import BoxState, Cell, MeshableModel
 from meshing.sampling import (
     _dmax_block,
     cell_cover_radius,
+    grid_unit,
     cell_samples,
     cells_samples_flat,
     quadrant_cover_radius,
@@ -133,7 +141,8 @@ def _validate(
 
 class _Stats:
     def __init__(self) -> None:
-        self.counts = {k: 0 for k in ("void", "homo", "het_in", "het_bound", "homo_c", "het_c", "void_c")}
+        self.counts = {k: 0 for k in ("void", "homo", "het_in", "het_bound", "homo_c", "het_c", "void_c",
+                                      "sure_split")}
         self.box_cells_calls = 0
         self.classify_calls = 0
         self.composition_calls = 0
@@ -148,6 +157,7 @@ class _Level:
     qdmax: NDArray[np.float64]  # (m,) decision d_max of INSIDE boxes (NaN elsewhere)
     cells: dict[int, list[Cell]]  # box index -> its cells (only CUT boxes whose cells were computed)
     cdmax: dict[int, NDArray[np.float64]]  # box index -> decision d_max of each of its cells
+    sure: NDArray[np.bool_]  # (m,) CUT boxes split without their cells (:func:`_sure_split`)
 
 
 class _Geometry:
@@ -182,11 +192,154 @@ def _lipschitz(model: MeshableModel, regions: NDArray[np.int64]) -> NDArray[np.f
     return out
 
 
+SURE_MARGIN = 1e-9
+"""A cut box is split without its cells when a lower bound of one cell's sampled d_max exceeds alpha by
+more than this fraction of alpha (the bound's pairs are computed in another order than the cells')."""
+
+
+def _sure_split(model: MeshableModel, boxes: NDArray[np.float64], n: int, opts: Options,
+                st: _Stats) -> NDArray[np.bool_]:
+    """``(m,)`` True where cut box ``boxes[i]`` ``(m, 4)`` certainly has a cell whose d_max exceeds alpha
+    (so rule 4c splits it whatever its cells are), from its grid samples alone.
+
+    The model's ``cell_clearance(boxes, points)`` (optional; ``features.HetObject`` has it) says which
+    of each box's grid points (the cells' grid samples, the same floats as
+    :func:`meshing.sampling.cells_samples_flat`) surely lie in a cell (if in a region) and how far
+    around them no boundary passes: two such points whose discs overlap are in one cell, and so are
+    the points of a connected group of them (transitive closure of the overlaps), whose region is its
+    first point's (the model's ``clear_regions`` if it has it, else ``regions_of``; a group in the void
+    is dropped). The bound: in a box with one group, the largest distance between the group's extreme
+    points along each coordinate of the values; with several, the largest over every pair of a group. Every point of a group is a sample
+    of that cell, evaluated with its region, so the largest composition distance
+    within a group is at most the cell's sampled d_max (also in certified mode, which only adds to
+    it). A box whose bound exceeds ``alpha (1 + SURE_MARGIN)`` must split; the others (and a box with
+    a non-finite value among its grid samples, which the cells' evaluation reports) are left to their
+    cells. Models without ``cell_clearance``: nothing is sure."""
+    m = boxes.shape[0]
+    sure = np.zeros(m, dtype=bool)
+    fn = getattr(model, "cell_clearance", None)
+    if fn is None or m == 0:
+        return sure
+    g = boxes[:, None, :2] + (boxes[:, 2] - boxes[:, 0])[:, None, None] * grid_unit(n)[None]  # (m, p, 2)
+    side = boxes[:, 2] - boxes[:, 0]
+    cn = np.asarray(fn(boxes, g), dtype=np.float64).reshape(m, -1) / side[:, None]  # in units of the side
+    use = cn > 0
+    cols = np.flatnonzero(use.any(axis=0))  # the grid points some box can use
+    if cols.size < 2:
+        return sure
+    rows = np.flatnonzero(use[:, cols].sum(axis=1) >= 2)
+    if rows.size == 0:
+        return sure
+    cn = np.where(use[rows][:, cols], cn[rows][:, cols], -np.inf)
+    g = g[rows][:, cols]
+    # overlapping discs (the unit grid's distances, with a relative safety of 1e-9 for the rounding)
+    u = grid_unit(n)[cols]
+    unit = np.sqrt(((u[:, None, :] - u[None, :, :]) ** 2).sum(axis=2)) * (1.0 + 1e-9)
+    A = unit[None] < cn[:, :, None] + cn[:, None, :]
+    q = cols.size
+    off = ~np.eye(q, dtype=bool)
+    cand = np.flatnonzero((A & off).any(axis=(1, 2)))
+    if cand.size == 0:
+        return sure
+    A = A[cand]
+    for _ in range(q):  # the transitive closure by squaring (log2 q rounds suffice)
+        Af = A.astype(np.float32)
+        B = np.matmul(Af, Af) > 0
+        if np.array_equal(A, B):
+            break
+        A = B
+    A &= off
+    member = A.any(axis=2)  # points in a group of two or more
+    # one region per group (a group crosses no boundary): its first point's
+    first = np.argmax(A | ~off, axis=2)  # (c, q) the first point of each point's group
+    bi, pj = np.nonzero(member & (first == np.arange(q)[None, :]))
+    greg = np.full((cand.size, q), -1, dtype=np.int64)
+    regions = getattr(model, "clear_regions", None) or model.regions_of
+    greg[bi, pj] = np.asarray(regions(g[cand][bi, pj]), dtype=np.int64)
+    reg = np.take_along_axis(greg, first, axis=1)
+    A &= (reg >= 0)[:, :, None]  # (a group in the void has no cell)
+    member &= reg >= 0
+    bi, pj = np.nonzero(member)
+    if bi.size == 0:  # (every group in the void)
+        return sure
+    comp = np.asarray(model.compositions(g[cand][bi, pj], reg[bi, pj]), dtype=np.float64)
+    st.composition_calls += 1
+    vals = np.asarray(variation_values(model, comp), dtype=np.float64).reshape(len(bi), -1)
+    V = np.zeros((cand.size, q, vals.shape[1]))
+    V[bi, pj] = vals
+    bad = np.zeros(cand.size, dtype=bool)
+    bad[bi[~np.isfinite(vals).all(axis=1)]] = True  # (the cells' evaluation reports it)
+    lb = np.zeros(cand.size)
+    # boxes with one group (most): the pairs of its extreme points along each coordinate (the largest
+    # pair distance when the values lie on a line, as with two materials; a lower bound of it always)
+    one = (member & (first == np.arange(q)[None, :])).sum(axis=1) == 1
+    o = np.flatnonzero(one)
+    if o.size:
+        Vo, mo = V[o], member[o]
+        ro = np.arange(o.size)
+        for k in range(Vo.shape[2]):
+            w = Vo[:, :, k]
+            lo = np.argmin(np.where(mo, w, np.inf), axis=1)
+            hi = np.argmax(np.where(mo, w, -np.inf), axis=1)
+            d = Vo[ro, hi] - Vo[ro, lo]
+            lb[o] = np.maximum(lb[o], np.sqrt(np.einsum("ij,ij->i", d, d)))
+    # the others: every pair of each group (each once), the largest per box
+    pb, pi, pk = np.nonzero(A[~one] & np.triu(off))
+    if pb.size:  # (np.nonzero's rows come sorted)
+        multi = np.flatnonzero(~one)
+        Vm = V[multi]
+        d = Vm[pb, pi] - Vm[pb, pk]
+        starts = np.flatnonzero(np.r_[True, pb[1:] != pb[:-1]])
+        lb[multi[pb[starts]]] = np.sqrt(np.maximum.reduceat(np.einsum("ij,ij->i", d, d), starts))
+    good = ~bad
+    cand = rows[cand]
+    sure[cand] = good & (lb > opts.alpha * (1.0 + SURE_MARGIN))
+    return sure
+
+
+def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Options,
+                  st: _Stats) -> NDArray[np.bool_]:
+    """``(m,)`` True where a cell of cut box ``boxes[i]`` surely has a sampled d_max above alpha by its
+    ring vertices on the box perimeter: the model's ``cell_vertex_arcs(boxes)`` (optional;
+    ``features.HetObject`` has it) gives groups of points each within ``delta`` of a ring vertex of
+    one cell (a cell's ring vertices are among its samples); with ``L = model.lipschitz(region)``
+    (``None``: the group is not used) the cell's sampled d_max is at least the group's d_max less
+    ``2 L delta``."""
+    m = boxes.shape[0]
+    sure = np.zeros(m, dtype=bool)
+    fn = getattr(model, "cell_vertex_arcs", None)
+    if fn is None or m == 0:
+        return sure
+    bi, rg, pts, offs, delta = fn(boxes)
+    if len(bi) == 0:
+        return sure
+    bi, rg = np.asarray(bi, dtype=np.int64), np.asarray(rg, dtype=np.int64)
+    offs = np.asarray(offs, dtype=np.int64)
+    L = np.full(len(rg), np.nan)
+    for r in np.unique(rg).tolist():
+        lr = model.lipschitz(int(r))
+        if lr is not None and math.isfinite(float(lr)):
+            L[rg == r] = float(lr)
+    comp = np.asarray(model.compositions(pts, np.repeat(rg, np.diff(offs))), dtype=np.float64)
+    st.composition_calls += 1
+    vals = np.asarray(variation_values(model, comp), dtype=np.float64).reshape(len(pts), -1)
+    fin = np.isfinite(vals).all(axis=1)
+    vals = np.where(fin[:, None], vals, 0.0)
+    lb = segment_dmax(vals, offs) - 2.0 * L * float(delta)
+    finite = np.add.reduceat(fin.astype(np.int64), offs[:-1]) == np.diff(offs)  # (arcs have >= 2 points)
+    sure[bi[np.isfinite(lb) & finite & (lb > opts.alpha * (1.0 + SURE_MARGIN))]] = True
+    sure[bi[~finite]] = False  # (a box with a non-finite value on an arc: left to its cells, which report it)
+    return sure
+
+
 def _evaluate(
     model: MeshableModel, boxes: NDArray[np.float64], level: int, need_cells: bool, opts: Options, st: _Stats,
-    known: tuple[NDArray[np.int8], NDArray[np.int64]] | None = None,
+    known: tuple[NDArray[np.int8], NDArray[np.int64]] | None = None, may_split: bool = False,
 ) -> _Level:
-    """Classify ``boxes`` ``(m, 4)`` of one level and compute the d_max of their quadrants and cells."""
+    """Classify ``boxes`` ``(m, 4)`` of one level and compute the d_max of their quadrants and cells.
+
+    With ``may_split`` (a level whose cut boxes split when a cell is above alpha), the cut boxes that
+    :func:`_sure_by_arcs` or :func:`_sure_split` prove must split get no cells (``sure`` True)."""
     m = boxes.shape[0]
     n = opts.samples_per_side
     if known is None:
@@ -199,6 +352,14 @@ def _evaluate(
     inside = np.flatnonzero(state == BoxState.INSIDE)
     cut = np.flatnonzero(state == BoxState.CUT)
     cells: dict[int, list[Cell]] = {}
+    sure = np.zeros(m, dtype=bool)
+    if need_cells and may_split and cut.size:
+        # (the perimeter arcs first: ~10 us a box; the grid groups, ~20 us a box, for the others)
+        sure[cut] = _sure_by_arcs(model, boxes[cut], opts, st)
+        rest = cut[~sure[cut]]
+        if rest.size:
+            sure[rest] = _sure_split(model, boxes[rest], n, opts, st)
+        cut = cut[~sure[cut]]
     if need_cells:
         many = getattr(model, "box_cells_many", None)
         if many is not None and len(cut) > 1:
@@ -259,7 +420,7 @@ def _evaluate(
             nc = len(cells[i])
             cdmax[i] = d[k : k + nc]
             k += nc
-    return _Level(state, region, qdmax, cells, cdmax)
+    return _Level(state, region, qdmax, cells, cdmax, sure)
 
 
 class _Leaves:
@@ -467,7 +628,11 @@ def build_quadtree(
             st.classify_calls += 1
             state[unknown] = np.asarray(s_u, dtype=np.int8)
             region[unknown] = np.asarray(r_u, dtype=np.int64)
-        ev = _evaluate(model, boxes, level, level >= opts.resolution, opts, st, known=(state, region))
+        # (the certificate below max_level, and only past the resolution: the cut boxes there are the
+        # children of boxes split for a cell above alpha, likely to split again; at the resolution most
+        # models keep their cut boxes: paper example and plate with holes, none split)
+        ev = _evaluate(model, boxes, level, level >= opts.resolution, opts, st, known=(state, region),
+                       may_split=opts.resolution < level < opts.max_level)
         state = ev.state
         st.counts["void"] += int((state == BoxState.OUTSIDE).sum())
         # Homo / Het-In
@@ -501,6 +666,10 @@ def build_quadtree(
             keep, keep_above = [], []
             box_area = (boxes[0, 2] - boxes[0, 0]) ** 2 if boxes.shape[0] else 0.0
             for i in cut_idx:
+                if ev.sure[i]:
+                    st.counts["sure_split"] += 1  # rule 4c, its cells not built (not in homo_c / het_c)
+                    split_cut[i] = True
+                    continue
                 cd = ev.cdmax[i]
                 if not ev.cells[i]:
                     st.counts["void"] += 1
@@ -642,7 +811,8 @@ def tree_statistics(tree: MaterialQuadtree, *, bins: int = 10) -> dict[str, Any]
     inner quadrants included); ``n_cells`` {homo_c, het_c, void_c}; ``leaves`` {homo, het_bound} kept
     leaves; ``area`` {homo, homo_c, het_c, total}; ``per_level`` {level: {homo, het_bound, area}};
     ``dmax`` {min, median, max, histogram: {edges, counts}} over kept leaves (HOMO leaves and cells);
-    ``above_alpha`` {n, area}; ``alpha``, ``resolution``, ``max_level``.
+    ``above_alpha`` {n, area}; ``alpha``, ``resolution``, ``max_level``; ``sure_split``: the cut
+    quadrants split without their cells (:func:`_sure_split`; their cells are not in ``n_cells``).
     """
     c = tree.counts
     sides = tree.sides()
@@ -683,4 +853,5 @@ def tree_statistics(tree: MaterialQuadtree, *, bins: int = 10) -> dict[str, Any]
         "resolution": int(tree.resolution),
         "max_level": int(tree.max_level),
         "n_box_cells_calls": int(tree.info.get("n_box_cells_calls", 0)),
+        "sure_split": int(c.get("sure_split", 0)),
     }
