@@ -44,14 +44,20 @@ def test_a_collector_switched_off_by_the_caller_stays_off():
 
 
 def test_frozen_objects_of_the_caller_are_left_frozen():
+    # a sentinel container frozen by the caller must still be frozen afterwards (frozen objects are not
+    # in gc.get_objects()); comparing gc.get_freeze_count() before and after is not exact under
+    # pytest-xdist, whose IO thread may free frozen objects in between (seen: off by 2)
+    sentinel = [[0]]
     gc.freeze()
     try:
-        n = gc.get_freeze_count()
+        assert not any(o is sentinel for o in gc.get_objects())
         with collector_paused():
             pass
-        assert gc.get_freeze_count() == n
+        assert not any(o is sentinel for o in gc.get_objects())
+        assert gc.get_freeze_count() > 0
     finally:
         gc.unfreeze()
+    assert any(o is sentinel for o in gc.get_objects())  # (the check can see it when it is not frozen)
 
 
 def test_mesh_model_pauses_the_collector_and_switches_it_back_on():
