@@ -18,6 +18,11 @@ def save_png(fig: Any, path: str | os.PathLike[str], dpi: int = 130) -> None:
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=dpi, format="png", metadata={"Software": None})
+        # mkstemp creates the file 0600: give it the permissions of an ordinary new file (as
+        # hetcad.io's atomic writes do), so the picture is as readable as the deck next to it
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

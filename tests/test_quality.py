@@ -87,3 +87,24 @@ def test_plots_written_atomically(tmp_path):
     out2 = tmp_path / "mesh2.png"
     plot_mesh(mesh, out2, colors=[(1, 0, 0), (0, 0, 1)])
     assert out.read_bytes() == out2.read_bytes()
+
+
+def test_plots_get_an_ordinary_new_files_permissions(tmp_path):
+    """The PNG's temporary file (mkstemp: mode 0600) gets the umask's permissions before the rename, as
+    the decks and meshes written next to it do (a picture readable only by its owner was a surprise)."""
+    import os
+    import stat
+
+    pts = [(0, 0), (1, 0), (1, 1), (0, 1)]
+    mesh = _mesh(pts, [("triangle", [[0, 1, 2], [0, 2, 3]])])
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "mesh.png"
+        plot_mesh(mesh, out, colors=[(1, 0, 0), (0, 0, 1)])
+        assert stat.S_IMODE(out.stat().st_mode) == 0o644
+        os.umask(0o027)
+        q = tmp_path / "quality.png"
+        plot_quality(mesh, q)
+        assert stat.S_IMODE(q.stat().st_mode) == 0o640
+    finally:
+        os.umask(old)
