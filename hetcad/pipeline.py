@@ -176,6 +176,7 @@ def mesh_model(
     min_angle: float = 26.0,
     triangulation: str = "templates",
     variation: str | VariationMetric | Callable[..., Any] | None = None,
+    past_depth: int | None = None,
     progress: Progress | None = None,
 ) -> MeshingResult:
     """Mesh ``model``: build the material quadtree, balance it 2:1, triangulate and smooth.
@@ -189,7 +190,7 @@ def mesh_model(
         elements in leaves it left above alpha are refined by alpha further, down to two levels past it
         (``meshing.delaunay.DELAUNAY_PAST_DEPTH``; with the templates those leaves join the quality
         Delaunay zone, ``meshing.triangulate.ZONE_PAST_DEPTH``, except with ``element="quad"``, whose
-        leaves keep their quads and report their elements above alpha)
+        leaves keep their quads and report their elements above alpha); ``past_depth`` sets how far
     element : ``"triangle"`` (3-node), ``"triangle6"`` (6-node, mid-side nodes on the true curves) or
         ``"quad"`` (quad-dominant: Homo quadrants without hanging nodes as one 4-node quad)
     smooth : relocate vertices to improve quality (refusing moves that break alpha)
@@ -215,30 +216,41 @@ def mesh_model(
         property spans a large range); ``"log:E,density"`` chosen properties; or a
         :class:`~meshing.variation.VariationMetric` / callable. Applies to the quadtree, the balancing,
         the zone's fidelity check and smoothing; the mesh's compositions are unchanged.
+    past_depth : how many levels past ``max_level`` the elements in leaves it left above alpha are refined
+        by alpha (default ``None``: 2; 0 keeps them at the depth limit, with the elements there above alpha
+        and counted in the report, as before session 8; each level quarters the smallest element allowed
+        there, so a small alpha with a low ``max_level`` can cost many elements)
     progress : optional callback ``progress(stage, done, total)``
     """
     if not isinstance(model, MeshableModel):
         raise MeshingError(
             f"mesh: expected a heterogeneous object (features.HetObject), got {type(model).__name__}"
         )
+    from meshing.triangulate import PAST_DEPTH_MAX
+
+    if past_depth is not None and (isinstance(past_depth, bool) or not isinstance(past_depth, int)
+                                   or not 0 <= past_depth <= PAST_DEPTH_MAX):
+        raise MeshingError(f"mesh: past_depth must be an integer in [0, {PAST_DEPTH_MAX}], got {past_depth!r}")
     metric = resolve_variation(model, variation)
     options = dict(resolution=resolution, alpha=alpha, max_level=max_level, element=element,
                    smooth=smooth, certified=certified, balance_corners=balance_corners,
                    chord_tolerance=chord_tolerance, refine_contact=refine_contact, min_angle=min_angle,
-                   triangulation=triangulation, variation=None if metric is None else metric.name)
+                   triangulation=triangulation, variation=None if metric is None else metric.name,
+                   past_depth=past_depth)
     model = with_variation(model, metric)
     with collector_paused():
         return _mesh_model(model, resolution, alpha, options=options, metric=metric, max_level=max_level,
                            element=element, smooth=smooth, certified=certified,
                            balance_corners=balance_corners, chord_tolerance=chord_tolerance,
                            refine_contact=refine_contact, min_angle=min_angle, triangulation=triangulation,
-                           progress=progress)
+                           past_depth=past_depth, progress=progress)
 
 
 def _mesh_model(model: Any, resolution: int, alpha: float, *, options: dict[str, Any],
                 metric: VariationMetric | None, max_level: int | None, element: str, smooth: bool,
                 certified: bool, balance_corners: bool, chord_tolerance: float | None, refine_contact: bool,
-                min_angle: float, triangulation: str, progress: Progress | None) -> MeshingResult:
+                min_angle: float, triangulation: str, progress: Progress | None,
+                past_depth: int | None = None) -> MeshingResult:
     from meshing.balance import balanced as balance_tree
     from meshing.generate import generate_mesh
     from meshing.quadtree import build_quadtree
@@ -257,7 +269,8 @@ def _mesh_model(model: Any, resolution: int, alpha: float, *, options: dict[str,
         btree = balance_tree(tree, model, corners=balance_corners)
         seconds["balance"] = time.perf_counter() - t
     mesh = generate_mesh(model, btree, element=element, chord_tolerance=chord_tolerance,
-                         smooth=smooth, min_angle=min_angle, triangulation=triangulation, progress=progress)
+                         smooth=smooth, min_angle=min_angle, triangulation=triangulation, progress=progress,
+                         past_depth=past_depth)
     gen_seconds = dict(mesh.info.get("seconds", {}))
     seconds["triangulate"] = float(gen_seconds.get("triangulate", 0.0))
     seconds["smooth"] = float(gen_seconds.get("smooth", 0.0))

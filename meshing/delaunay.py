@@ -334,7 +334,7 @@ def refine_delaunay(
     model: MeshableModel, tree: MaterialQuadtree, polys: NDArray[Any], preg: NDArray[np.int64],
     pleaf: NDArray[np.int64], Pt: Any, tol: float, min_angle: float, area_tol: float,
     protected: NDArray[np.bool_], zone_area: float = float("inf"),
-    max_passes: int = DELAUNAY_PASSES, locate: Any = None,
+    max_passes: int = DELAUNAY_PASSES, locate: Any = None, past_depth: int | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any], NDArray[np.float64]] | None:
     """One quality Triangle run over all ``polys`` (pieces: shapely polygons whose vertices are points of
     ``Pt``; ``preg`` / ``pleaf`` (p,) their region and leaf), refined until every element meets alpha (see
@@ -345,6 +345,9 @@ def refine_delaunay(
     ``locate``: ``points (n, 2) -> leaf (n,)`` (-1 outside the kept leaves), the leaf of an element's
     centroid when the pieces are not leaf pieces (``pleaf`` -1: the regions themselves,
     ``meshing.triangulate.DELAUNAY_WITHOUT_PIECES``).
+
+    ``past_depth``: levels past the depth limit down to which elements in leaves it left above alpha are
+    refined by alpha (the area floor; ``None``: :data:`DELAUNAY_PAST_DEPTH`).
 
     Returns (triangles (t, 3) ids (Steiner points numbered from ``len(Pt.xy)``), regions (t,), info, new
     points (n, 2)) or ``None`` when Triangle's result does not tile the pieces (the caller then uses the
@@ -396,8 +399,10 @@ def refine_delaunay(
 
     boxes = tree.boxes()
     alpha = float(tree.alpha)
-    # refinement by alpha past the depth limit stops at this area (DELAUNAY_PAST_DEPTH)
-    floor_area = 0.5 * (tree.finest_size / 2.0**DELAUNAY_PAST_DEPTH) ** 2
+    # refinement by alpha past the depth limit stops at this area (``past_depth`` levels past it, default
+    # DELAUNAY_PAST_DEPTH)
+    depth = DELAUNAY_PAST_DEPTH if past_depth is None else int(past_depth)
+    floor_area = 0.5 * (tree.finest_size / 2.0**depth) ** 2
     counts = _Passes()
     n_var_evaluated = n_var_cached = n_var_certified = 0
     lips = _lipschitz(model)

@@ -91,6 +91,7 @@ def generate_mesh(
     progress: Callable[[str, int, int], None] | None = None,
     smooth_templates: bool = False,
     triangulation: str = "templates",
+    past_depth: int | None = None,
 ) -> Mesh:
     """Mesh a BALANCED material quadtree of ``model``.
 
@@ -122,6 +123,9 @@ def generate_mesh(
         lattice of :func:`meshing.verify.element_variation` unless it lies inside one leaf, whose d_max
         already bounds it) and the quality bound, so sizes grade continuously instead of by powers of 2
         (fewer elements for the same guarantee; unstructured everywhere; triangles only, no ``"quad"``).
+    past_depth : levels past the depth limit down to which the elements in leaves it left above alpha are
+        refined by alpha (default 2, :data:`meshing.delaunay.DELAUNAY_PAST_DEPTH`; 0: not past it, the
+        templates keep their template elements there; see :func:`meshing.triangulate.triangulate`).
 
     Returns a :class:`Mesh` with node/element compositions, node_sets and edge_sets for every named
     curve (edge sets list all elements along the curve, both sides on an interface), and ``info``
@@ -149,7 +153,7 @@ def generate_mesh(
     report("triangulate", 0.0)
     zone_opts: dict[str, Any] = {"ring_layers": None, "zone_area": math.inf} if triangulation == "delaunay" else {}
     tri = triangulate(model, tree, chord_tolerance=chord_tolerance, snap=snap, quads=(element == "quad"),
-                      min_angle=min_angle, **zone_opts)
+                      min_angle=min_angle, past_depth=past_depth, **zone_opts)
     timings["triangulate"] = time.perf_counter() - t0
     ctol = tri.info["chord_tolerance"]
     P = tri.points

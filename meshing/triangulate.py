@@ -177,6 +177,9 @@ as the bound (the mesh then exceeds alpha there; the report counts the elements)
 (3, 0.005, element="quad"), whose depth limit leaves most of the plate above alpha: 16384 quads without,
 313,176 elements (309,976 of them triangles) with it."""
 
+PAST_DEPTH_MAX = 8
+"""The largest ``past_depth`` accepted (each level quarters the area floor)."""
+
 ZONE_MAX_ANGLE = 26.5
 """The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
 so a higher bound would make Triangle split every template side next to the zone."""
@@ -821,6 +824,7 @@ def triangulate(
     zone: bool = True,
     ring_layers: int | None = 2,
     zone_area: float | None = None,
+    past_depth: int | None = None,
     _without_pieces: bool | None = None,
 ) -> Triangulation:
     """Triangulate the kept leaves of a BALANCED material quadtree into a conforming mesh.
@@ -836,6 +840,10 @@ def triangulate(
     triangulation of the whole object, with or without cut leaves). ``zone_area``: the zone's element
     size limit in squared leaf sides (default ``ZONE_AREA``; ``math.inf``: elements are limited by
     alpha and the quality bound only, so their sizes vary continuously instead of by powers of 2).
+    ``past_depth``: in leaves the depth limit left above alpha, elements are refined by alpha down to
+    half a square of side ``2**-past_depth`` x the finest leaf's (default
+    :data:`meshing.delaunay.DELAUNAY_PAST_DEPTH`, 2); 0: not past the depth limit (template leaves there
+    keep their templates, as with ``ZONE_PAST_DEPTH`` off).
     Raises :class:`MeshingError` on bad options.
     """
     t0 = time.perf_counter()
@@ -848,6 +856,9 @@ def triangulate(
     if ring_layers is not None and (isinstance(ring_layers, bool) or not isinstance(ring_layers, (int, np.integer))
                                     or ring_layers < 1):
         raise MeshingError(f"triangulate: ring_layers must be a positive integer or None, got {ring_layers!r}")
+    if past_depth is not None and (isinstance(past_depth, bool) or not isinstance(past_depth, (int, np.integer))
+                                   or not 0 <= past_depth <= PAST_DEPTH_MAX):
+        raise MeshingError(f"triangulate: past_depth must be an integer in [0, {PAST_DEPTH_MAX}], got {past_depth!r}")
     z_area = ZONE_AREA if zone_area is None else float(zone_area)
     if not z_area > 0:
         raise MeshingError(f"triangulate: zone_area must be positive, got {zone_area!r}")
@@ -1377,7 +1388,8 @@ def triangulate(
 
     zone_info: dict[str, Any] = {}
     # template leaves the depth limit left above alpha (ZONE_PAST_DEPTH): the zone refines them further
-    past_tpl = template & np.asarray(tree.above_alpha, bool) if (ZONE_PAST_DEPTH and not all_zone and not quads) else None
+    past_tpl = (template & np.asarray(tree.above_alpha, bool)
+                if (ZONE_PAST_DEPTH and past_depth != 0 and not all_zone and not quads) else None)
     if past_tpl is not None and not past_tpl.any():
         past_tpl = None
     if min_angle > 0 and (len(cdt_tri) or (all_zone and zone) or (zone and past_tpl is not None)):
@@ -1427,7 +1439,8 @@ def triangulate(
                 # one refinement loop for both modes (meshing.delaunay): the zone's pieces, refined for
                 # quality, by alpha and, with the templates, by ZONE_AREA x the square of the leaf side
                 zres = refine_delaunay(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
-                                       model.tolerances.area, protected, zone_area=z_area, locate=locate)
+                                       model.tolerances.area, protected, zone_area=z_area, locate=locate,
+                                       past_depth=past_depth)
                 if zres is None:
                     break
                 new_xy = zres[3]
@@ -1486,7 +1499,7 @@ def triangulate(
             log.debug("triangulate: the delaunay run over the regions was rejected; the leaf pieces used")
             return triangulate(model, tree, chord_tolerance=chord_tolerance, snap=snap, quads=quads,
                                decimate=decimate, min_angle=min_angle, zone=zone, ring_layers=ring_layers,
-                               zone_area=zone_area, _without_pieces=False)
+                               zone_area=zone_area, past_depth=past_depth, _without_pieces=False)
         if zres is not None:
             cdt_tri, cdt_reg, zone_info = zres
             n_refined, n_steiner = len(polys), zone_info["n_steiner"]

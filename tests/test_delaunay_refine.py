@@ -316,3 +316,39 @@ def test_templates_refine_thin_layers_past_the_depth_limit(monkeypatch: pytest.M
     monkeypatch.setattr(dl, "DELAUNAY_PAST_DEPTH", 0)
     r0 = hc.mesh_model(ex.model, **opts)
     assert element_variation(r0.mesh, ex.model).max() > alpha
+
+
+def test_past_depth_option() -> None:
+    """``mesh_model(past_depth=...)``: the default (None) is the module constant's 2 levels; 0 keeps the
+    elements at the depth limit in both modes (the templates keep their templates there, as with
+    ZONE_PAST_DEPTH off: elements above alpha, counted); a deeper floor lets the delaunay run refine
+    further (VM305 (3, 0.03), max_level 3: the floor binds). Bad values are refused before any work."""
+    model = _example("vm305_plate").model
+    base = hc.mesh_model(model, 3, 0.2, max_level=3)
+    two = hc.mesh_model(model, 3, 0.2, max_level=3, past_depth=2)
+    assert base.mesh.points.tobytes() == two.mesh.points.tobytes()
+    assert base.options["past_depth"] is None and two.options["past_depth"] == 2
+    t0 = hc.mesh_model(model, 3, 0.2, max_level=3, past_depth=0)
+    assert element_variation(t0.mesh, model).max() > 0.2
+    assert t0.mesh.n_elements < base.mesh.n_elements
+    assert meshcheck.check_conforming(t0.mesh) == []
+    d0 = hc.mesh_model(model, 3, 0.2, max_level=3, past_depth=0, triangulation="delaunay")
+    assert element_variation(d0.mesh, model).max() > 0.2
+    # the area floor follows the option: nothing above alpha is larger than the floor (depth 0 and 1;
+    # measured 1658 of 2637 elements at the floor with the default 2), and a deeper floor leaves a smaller
+    # share above alpha (measured 0.85 at depth 1, 0.52 at depth 3, where the pass limit DELAUNAY_PASSES
+    # ends the run before every element reaches the floor)
+    share = {}
+    for depth in (0, 1, 3):
+        r = hc.mesh_model(model, 3, 0.03, max_level=3, triangulation="delaunay", past_depth=depth)
+        var = element_variation(r.mesh, model)
+        floor = 0.5 * (r.quadtree.finest_size / 2.0**depth) ** 2
+        bad = var > 0.03 + 1e-12
+        assert bad.any()
+        if depth < 3:
+            assert _areas(r.mesh)[bad].max() <= floor * (1 + 1e-6)
+        share[depth] = int(bad.sum()) / r.mesh.n_elements
+    assert share[3] < share[1] < share[0]
+    for bad_value in (-1, 9, 1.5, True, "2"):
+        with pytest.raises(hc.MeshingError, match="past_depth"):
+            hc.mesh_model(model, 3, 0.2, past_depth=bad_value)
