@@ -142,7 +142,14 @@ class MeshableModel(Protocol):
         """The cells of a cut box ``[x0, y0, x1, y1]``: OCCT Common of the box with each region.
 
         Optional companion: ``box_cells_many(boxes (m, 4)) -> list of m cell lists`` (the same cells for
-        many boxes of one level at once); the quadtree uses it when the model has it."""
+        many boxes of one level at once); the quadtree uses it when the model has it.
+
+        Optional certificates that let the quadtree split a cut box without its cells (the tree stays the
+        same; see :func:`meshing.quadtree._sure_by_arcs` and :func:`meshing.quadtree._sure_split`):
+        ``cell_vertex_arcs(boxes (m, 4))``, groups of points that are (within a ``delta``) ring vertices
+        of one cell; ``cell_clearance(boxes (m, 4), points (m, p, 2)) -> (m, p)``, radii of discs about
+        the points that meet no boundary (overlapping discs: one cell), with ``clear_regions(points)``
+        their regions. ``features.HetObject`` documents what each returns exactly."""
 
     def lipschitz(self, region: int) -> float | None:
         """An upper bound of |M(p) - M(q)| / |p - q| (Euclidean norm of eq. 2) inside ``region``.
