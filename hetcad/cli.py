@@ -211,6 +211,10 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
         result = mesh_model(model, resolution, alpha, progress=bar, **extra)
     except TypeError as exc:
         raise BadInput(f"{args.model}: mesh_options: {exc}") from exc
+    except BadInput:
+        raise
+    except HetcadError as exc:  # name the model it happened to (e.g. a bad value in its mesh_options)
+        raise BadInput(f"{args.model}: {exc}") from exc
     finally:
         bar.close()
     t = time.perf_counter()

@@ -216,3 +216,16 @@ def test_corrupt_sidecar_is_one_line(tmp_path: Path) -> None:
     out = tmp_path / "m.vtu"
     assert_bad_input(["mesh", str(step), "-o", str(out)], "part.step")
     assert not out.exists()
+
+
+@pytest.mark.parametrize("option,value", [("past_depth", -1), ("max_level", 99)])
+def test_bad_mesh_option_in_the_model_file_names_the_file(tmp_path: Path, option: str, value: int) -> None:
+    """A value the mesher refuses in a model file's mesh_options: exit 2, one line naming the file and
+    the option, and no output file written."""
+    f = tmp_path / "opts.py"
+    f.write_text(f"exec(open({str(PAPER)!r}).read().split('def main')[0])\n"
+                 f"mesh_options = {{'resolution': 3, 'alpha': 0.3, {option!r}: {value}}}\n")
+    out = tmp_path / "m.inp"
+    line = assert_bad_input(["mesh", str(f), "-o", str(out), "--quiet"], "opts.py", option)
+    assert line.startswith("hetcad: error: "), line
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["opts.py"]
