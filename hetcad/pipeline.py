@@ -226,11 +226,9 @@ def mesh_model(
         raise MeshingError(
             f"mesh: expected a heterogeneous object (features.HetObject), got {type(model).__name__}"
         )
-    from meshing.triangulate import PAST_DEPTH_MAX
+    from meshing.triangulate import check_past_depth
 
-    if past_depth is not None and (isinstance(past_depth, bool) or not isinstance(past_depth, int)
-                                   or not 0 <= past_depth <= PAST_DEPTH_MAX):
-        raise MeshingError(f"mesh: past_depth must be an integer in [0, {PAST_DEPTH_MAX}], got {past_depth!r}")
+    check_past_depth(past_depth, "mesh")
     metric = resolve_variation(model, variation)
     options = dict(resolution=resolution, alpha=alpha, max_level=max_level, element=element,
                    smooth=smooth, certified=certified, balance_corners=balance_corners,

@@ -49,6 +49,7 @@ import numpy as np
 import shapely
 from numpy.typing import NDArray
 
+from meshing.balance import morton
 from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
 from meshing.tree import MaterialQuadtree
@@ -544,17 +545,6 @@ no smoothing 26.1 / 26.0, 26.8 / 26.2; margin 1: 26.2 / 26.1, 27.3 / 26.7, 0.018
 26.6 / 26.1, 28.5 / 27.0, 0.057 / 0.059; every node (margin inf): 26.6 / 26.1, 28.4 / 27.3, 0.084 / 0.11."""
 
 
-def _morton(ix: NDArray[np.int64], iy: NDArray[np.int64]) -> NDArray[np.int64]:
-    """The Morton (Z-order) codes of cells ``(ix, iy)`` (each below 2**31)."""
-    def part(v: NDArray[np.int64]) -> NDArray[np.uint64]:
-        v = v.astype(np.uint64) & np.uint64(0xFFFFFFFF)
-        for sh, mask in ((16, 0x0000FFFF0000FFFF), (8, 0x00FF00FF00FF00FF), (4, 0x0F0F0F0F0F0F0F0F),
-                         (2, 0x3333333333333333), (1, 0x5555555555555555)):
-            v = (v | (v << np.uint64(sh))) & np.uint64(mask)
-        return v
-    return (part(ix) | (part(iy) << np.uint64(1))).astype(np.int64)
-
-
 def leaf_locator(tree: MaterialQuadtree) -> Any:
     """``points (n, 2) -> (n,)`` the kept leaf holding each point (-1 outside them and outside the root
     square; a point on a side: one of the leaves on either side, the one above / right of it but for
@@ -563,7 +553,7 @@ def leaf_locator(tree: MaterialQuadtree) -> Any:
     fs = float(tree.finest_size)
     ox, oy = (float(v) for v in np.asarray(tree.origin, dtype=np.float64))
     side = (2 ** (int(tree.max_level) - tree.level.astype(np.int64))).astype(np.int64)
-    code = _morton(tree.anchor[:, 0].astype(np.int64), tree.anchor[:, 1].astype(np.int64))
+    code = morton(tree.anchor).astype(np.int64)  # (codes < 2**62: int64, to add the spans)
     order = np.argsort(code, kind="stable")
     codes, span = code[order], (side * side)[order]
 
@@ -575,7 +565,7 @@ def leaf_locator(tree: MaterialQuadtree) -> Any:
         out = ~((fx >= 0) & (fx < M) & (fy >= 0) & (fy < M))  # outside the root square (or NaN)
         ix = np.where(out, 0, fx).astype(np.int64)
         iy = np.where(out, 0, fy).astype(np.int64)
-        pc = _morton(ix, iy)
+        pc = morton(np.column_stack([ix, iy])).astype(np.int64)
         pos = np.searchsorted(codes, pc, side="right") - 1
         ok = ~out & (pos >= 0) & (pc < codes[np.maximum(pos, 0)] + span[np.maximum(pos, 0)])
         return np.where(ok, order[np.maximum(pos, 0)], -1).astype(np.int64)

@@ -180,6 +180,15 @@ as the bound (the mesh then exceeds alpha there; the report counts the elements)
 PAST_DEPTH_MAX = 8
 """The largest ``past_depth`` accepted (each level quarters the area floor)."""
 
+
+def check_past_depth(past_depth: object, who: str) -> None:
+    """Raise :class:`MeshingError` (prefixed ``who``) unless ``past_depth`` is None or an integer in
+    ``[0, PAST_DEPTH_MAX]`` (shared by :func:`triangulate` and ``hetcad.mesh_model``, which checks
+    before any work)."""
+    if past_depth is not None and (isinstance(past_depth, bool) or not isinstance(past_depth, (int, np.integer))
+                                   or not 0 <= past_depth <= PAST_DEPTH_MAX):
+        raise MeshingError(f"{who}: past_depth must be an integer in [0, {PAST_DEPTH_MAX}], got {past_depth!r}")
+
 ZONE_MAX_ANGLE = 26.5
 """The zone's quality bound is at most this (degrees): the one-midpoint template has a 26.57 degree angle,
 so a higher bound would make Triangle split every template side next to the zone."""
@@ -856,9 +865,7 @@ def triangulate(
     if ring_layers is not None and (isinstance(ring_layers, bool) or not isinstance(ring_layers, (int, np.integer))
                                     or ring_layers < 1):
         raise MeshingError(f"triangulate: ring_layers must be a positive integer or None, got {ring_layers!r}")
-    if past_depth is not None and (isinstance(past_depth, bool) or not isinstance(past_depth, (int, np.integer))
-                                   or not 0 <= past_depth <= PAST_DEPTH_MAX):
-        raise MeshingError(f"triangulate: past_depth must be an integer in [0, {PAST_DEPTH_MAX}], got {past_depth!r}")
+    check_past_depth(past_depth, "triangulate")
     z_area = ZONE_AREA if zone_area is None else float(zone_area)
     if not z_area > 0:
         raise MeshingError(f"triangulate: zone_area must be positive, got {zone_area!r}")
