@@ -22,6 +22,14 @@ __all__ = ["main", "load_model_file", "build_parser", "ModelFile"]
 
 EXIT_OK, EXIT_INTERNAL, EXIT_BAD_INPUT = 0, 1, 2
 
+MAX_LEVEL_MAX = 20
+"""Largest ``--max-level``: the quadtree's own limit (``meshing.quadtree``), kept here so that building the
+parser imports no meshing code; tests/test_cli.py checks that the two agree."""
+PAST_DEPTH_MAX = 8
+"""Largest ``--past-depth``: ``meshing.triangulate.PAST_DEPTH_MAX`` (tests/test_cli.py checks they agree)."""
+PAST_DEPTH_DEFAULT = 2
+"""``--past-depth``'s default as the help gives it: ``meshing.delaunay.DELAUNAY_PAST_DEPTH`` (checked equal)."""
+
 
 class BadInput(HetcadError):
     """A problem with what the user gave on the command line."""
@@ -147,16 +155,22 @@ def _check_outputs(paths: Sequence[str], known: Sequence[str]) -> list[Path]:
     return out
 
 
-def _check_resolution(value: Any) -> int:
+def _check_int(flag: str, value: Any, lo: int, hi: int) -> int:
+    """``value`` (a CLI string or a model file's option) as an integer in ``[lo, hi]``, else BadInput naming
+    ``flag``."""
     try:
         r = int(value)
     except (TypeError, ValueError):
-        raise BadInput(f"--resolution: expected an integer, got {value!r}") from None
-    if r != value and not (isinstance(value, str) and str(r) == value.strip()):
-        raise BadInput(f"--resolution: expected an integer, got {value!r}")
-    if not 1 <= r <= 16:
-        raise BadInput(f"--resolution: must be between 1 and 16, got {r}")
+        raise BadInput(f"{flag}: expected an integer, got {value!r}") from None
+    if isinstance(value, bool) or (r != value and not (isinstance(value, str) and str(r) == value.strip())):
+        raise BadInput(f"{flag}: expected an integer, got {value!r}")
+    if not lo <= r <= hi:
+        raise BadInput(f"{flag}: must be between {lo} and {hi}, got {r}")
     return r
+
+
+def _check_resolution(value: Any) -> int:
+    return _check_int("--resolution", value, 1, 16)
 
 
 def _check_alpha(value: Any) -> float:
@@ -206,6 +220,10 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
         extra["triangulation"] = args.triangulation
     if args.variation is not None:
         extra["variation"] = _check_variation(args.variation)
+    if args.max_level is not None:
+        extra["max_level"] = _check_int("--max-level", args.max_level, resolution, MAX_LEVEL_MAX)
+    if args.past_depth is not None:
+        extra["past_depth"] = _check_int("--past-depth", args.past_depth, 0, PAST_DEPTH_MAX)
     bar = ProgressBar(stderr, enabled=not args.quiet)
     try:
         result = mesh_model(model, resolution, alpha, progress=bar, **extra)
@@ -317,6 +335,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--triangulation", choices=["templates", "delaunay"], default=None,
                    help="templates (default, the paper's: template triangles in the Homo quadrants) or "
                    "delaunay (one quality Delaunay triangulation refined by alpha: fewer elements)")
+    p.add_argument("--max-level", metavar="M", default=None,
+                   help="depth limit of the refinement by alpha: no quadrant is split past level M "
+                   f"(resolution..{MAX_LEVEL_MAX}; default resolution + 4, at most {MAX_LEVEL_MAX})")
+    p.add_argument("--past-depth", metavar="N", default=None,
+                   help="how many levels past the depth limit the elements that it left above alpha are "
+                   f"refined by alpha (0..{PAST_DEPTH_MAX}; default {PAST_DEPTH_DEFAULT}; 0: stop at the limit)")
     p.add_argument("--report", metavar="R.json", help="write a JSON report (counts, quality, timings)")
     p.add_argument("--plot", metavar="P.png",
                    help="write a picture: quadtree by type, mesh coloured by composition, quality histogram")

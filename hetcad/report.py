@@ -1,7 +1,7 @@
 """The JSON report of one meshing run (``hetcad mesh --report R.json``).
 
 Keys other tools rely on: ``n_nodes, n_elements, n_quadrants {void, homo, het_in, het_bound},
-n_cells {homo_c, het_c}, resolution, max_level, alpha, max_element_variation, min_angle_deg,
+n_cells {homo_c, het_c}, resolution, max_level, past_depth, alpha, max_element_variation, min_angle_deg,
 max_aspect_ratio, area_model, area_mesh, conforming, seconds {model, quadtree, balance, triangulate,
 smooth, export, total}``. Every figure is measured on the mesh just made: the variation by dense sampling
 inside each element (:func:`meshing.verify.element_variation`), conformity by
@@ -21,6 +21,13 @@ from meshing.verify import conformity_problems, element_variation
 __all__ = ["build_report"]
 
 STAGES = ("model", "quadtree", "balance", "triangulate", "smooth", "export", "total")
+
+
+def _past_depth(value: Any) -> int:
+    """The ``past_depth`` a run used: its option, else the default (``meshing.delaunay.DELAUNAY_PAST_DEPTH``)."""
+    from meshing.delaunay import DELAUNAY_PAST_DEPTH
+
+    return int(DELAUNAY_PAST_DEPTH if value is None else value)
 
 
 def build_report(result: Any, model: MeshableModel, seconds: dict[str, float]) -> dict[str, Any]:
@@ -43,6 +50,7 @@ def build_report(result: Any, model: MeshableModel, seconds: dict[str, float]) -
         "n_cells": {k: int(nc.get(k, 0)) for k in ("homo_c", "het_c")},
         "resolution": int(tree.resolution),
         "max_level": int(tree.max_level),
+        "past_depth": _past_depth(result.options.get("past_depth")),
         "alpha": float(tree.alpha),
         "max_element_variation": float(variation.max()) if variation.size else 0.0,
         "n_elements_above_alpha": int(np.count_nonzero(variation > tree.alpha + 1e-12)),

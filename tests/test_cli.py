@@ -229,3 +229,59 @@ def test_bad_mesh_option_in_the_model_file_names_the_file(tmp_path: Path, option
     line = assert_bad_input(["mesh", str(f), "-o", str(out), "--quiet"], "opts.py", option)
     assert line.startswith("hetcad: error: "), line
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["opts.py"]
+
+
+@pytest.mark.parametrize("flag,value", [("--max-level", "x"), ("--max-level", "4.5"), ("--max-level", "3"),
+                                        ("--max-level", "21"), ("--past-depth", "-1"), ("--past-depth", "9"),
+                                        ("--past-depth", "two")])
+def test_bad_depth_flags(tmp_path: Path, flag: str, value: str) -> None:
+    """--max-level below the resolution (4 here) or past the quadtree's limit, --past-depth outside 0..8, or
+    not integers: exit 2, one line naming the flag, nothing written."""
+    out = tmp_path / "m.inp"
+    line = assert_bad_input(["mesh", str(PAPER), "--resolution", "4", flag, value, "-o", str(out), "--quiet"],
+                            flag)
+    assert value in line, line
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_depth_flags_limits_agree_with_the_library() -> None:
+    """The CLI's bounds and the default its help names are the library's own."""
+    import hetcad.cli as cli
+    from hetcad.errors import HetcadError
+    from meshing.delaunay import DELAUNAY_PAST_DEPTH
+    from meshing.quadtree import build_quadtree
+    from meshing.triangulate import PAST_DEPTH_MAX
+
+    assert cli.PAST_DEPTH_MAX == PAST_DEPTH_MAX and cli.PAST_DEPTH_DEFAULT == DELAUNAY_PAST_DEPTH
+    exec(PAPER.read_text().split("def main")[0], ns := {})
+    with pytest.raises(HetcadError, match="max_level"):
+        build_quadtree(ns["model"], 4, 0.3, max_level=cli.MAX_LEVEL_MAX + 1)
+    # the largest allowed value passes the check (a coarse alpha keeps the tree at the resolution)
+    assert build_quadtree(ns["model"], 2, 10.0, max_level=cli.MAX_LEVEL_MAX).max_level == cli.MAX_LEVEL_MAX
+
+
+def test_depth_flags_reach_the_mesher(tmp_path: Path) -> None:
+    """--max-level 4 with --past-depth 0 stops at the limit (elements above alpha remain, as the report
+    says); the default past depth refines them further: more elements, a smaller largest variation. The
+    report states both values; the command-line values win over a model file's mesh_options."""
+    reports = {}
+    for extra in (["--past-depth", "0"], []):
+        rep = tmp_path / f"r{len(extra)}.json"
+        code, _, err = run(["mesh", str(PAPER), "--resolution", "4", "--alpha", "0.05", "--max-level", "4",
+                            *extra, "--report", str(rep), "--quiet"])
+        assert code == 0, err
+        reports[len(extra)] = json.loads(rep.read_text())
+    stop, past = reports[2], reports[0]
+    assert stop["max_level"] == past["max_level"] == 4
+    assert stop["past_depth"] == 0 and past["past_depth"] == 2
+    assert stop["n_elements_above_alpha"] > 0
+    assert past["n_elements"] > stop["n_elements"]
+    assert past["max_element_variation"] < stop["max_element_variation"]
+    f = tmp_path / "opts.py"
+    f.write_text(f"exec(open({str(PAPER)!r}).read().split('def main')[0])\n"
+                 "mesh_options = {'resolution': 4, 'alpha': 0.05, 'max_level': 6, 'past_depth': 2}\n")
+    rep = tmp_path / "r.json"
+    code, _, err = run(["mesh", str(f), "--max-level", "4", "--past-depth", "0", "--report", str(rep), "--quiet"])
+    assert code == 0, err
+    got = json.loads(rep.read_text())
+    assert (got["max_level"], got["past_depth"], got["n_elements"]) == (4, 0, stop["n_elements"])
