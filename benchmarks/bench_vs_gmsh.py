@@ -443,6 +443,14 @@ def fea_study(resolution: int, alphas: list[float], work: Path, *, steps: int = 
                 meshes.append(("uniform (same count as delaunay)",
                                constant_for_count(model, brep, dm.n_elements).mesh, "element", model,
                                "composition"))
+                # both options with linear elements: close to uniform sizes (ln E and ln k are linear in x),
+                # so its uniform row shows what the mesh's regularity alone is worth
+                dr = mesh_model(model, resolution, alpha, triangulation="delaunay", variation="log-properties")
+                dmodel = with_variation(model, dr.variation)
+                meshes.append(("hetcad, delaunay, log-properties", dr.mesh, "element", dmodel, dr.variation.name))
+                meshes.append(("uniform (same count as delaunay, log-properties)",
+                               constant_for_count(model, brep, dr.mesh.n_elements).mesh, "element", dmodel,
+                               dr.variation.name))
                 if kind == "vm305":
                     qm = hetcad_mesh(model, resolution, alpha, element="triangle6")
                     meshes.append(("hetcad, triangle6, graded deck", qm, "graded", model, "composition"))
@@ -601,9 +609,11 @@ def report_fea(rows: list[dict[str, Any]], command: str) -> str:
         "- 'triangle6, graded deck' (VM305): 6-node triangles, deck `material_mode=\"graded\"` (the "
         "composition carried as nodal temperature, E tabulated over it, so E varies inside elements); the "
         "uniform row is Gmsh's mesh of the same count with mid-side nodes added.",
-        "- 'hetcad, delaunay': `triangulation=\"delaunay\"`; 'hetcad, delaunay, log-properties, triangle6, "
-        "graded deck' (VM305): both options and 6-node triangles with the graded deck; each is followed by "
-        "its uniform mesh of the same count.",
+        "- 'hetcad, delaunay': `triangulation=\"delaunay\"`; 'hetcad, delaunay, log-properties': both options, "
+        "linear triangles (on these plates ln E and ln k are linear in x, so its sizes are close to uniform: "
+        "against its uniform row it measures the mesh's regularity, not where it refines); 'hetcad, "
+        "delaunay, log-properties, triangle6, graded deck' (VM305): both options and 6-node triangles with "
+        "the graded deck; each is followed by its uniform mesh of the same count.",
         "- heat on a uniform structured mesh (equal squares split in two, e.g. a quadtree of one level) is "
         "nodally exact to ccx's precision for this law, whatever the element count (measured 5e-7 from 64 "
         "to 8192 elements; graded columns x -> x^1.3, 512 elements: 3.2e-4): with k = exp(beta x) every "
