@@ -8,7 +8,8 @@ Algorithm (vectorised by independent sets):
   quad diagonals count as adjacency, so no element ever has two nodes moving at once);
 - for each set, every movable node proposes the mean of its neighbours (interior nodes) or the mean of
   its two neighbours along its curve, projected onto the true curve with ``model.project`` (boundary
-  nodes on exactly one curve); the full step and half of it are tried;
+  nodes on exactly one curve); the full step and half of it are tried (the half step where the full one
+  is refused; both are tested in one pass, see :func:`smooth`);
 - a move is accepted only if the smallest mean ratio of the node's incident triangles (quads: their four
   corner triangles) strictly increases (which also forbids inversion) and their smallest angle does not
   drop (unless it stays at or above 30 degrees), the two new boundary chords stay
@@ -41,9 +42,6 @@ __all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets"]
 log = logging.getLogger("hetcad")
 
 _S3 = float(np.sqrt(3.0))
-_PRE_PROJECT = True
-"""Project the half step's candidates of the nodes the full step refused already in the full step's chord
-call (False: in a call of their own, as before; the same bits either way)."""
 SMOOTH_DEDUP_MIN_COST = 6e-7
 """Seconds per point of the model's values from which :func:`smooth` deduplicates its sample points
 (:class:`~meshing.pointmemo.PointEvaluator`'s ``min_cost``)."""
@@ -420,7 +418,7 @@ def smooth(
         L = np.asarray(lipschitz, dtype=np.float64).reshape(model.n_regions)
     stats: dict[str, Any] = {"accepted": [], "refused_fidelity": 0, "refused_chord": 0,
                              "n_movable": int(movable.sum()), "n_sliding": int(sliding.sum()), "n_colours": n_col,
-                             "n_fixed_off_curve": int(off.sum())}
+                             "n_fixed_off_curve": int(off.sum()), "half_steps": 0, "half_after_fidelity": 0}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
     # a smoothing call's sample points are ~25 % duplicates (the moving node's fan shares its vertex and
@@ -454,6 +452,109 @@ def smooth(
                              _min_angle_xy(XC[0, len(T):], XC[1, len(T):], XC[2, len(T):])])
     adj_rows: dict[int, Any] = {}
     inc_rows: dict[int, tuple[Any, ...]] = {}
+    def _fidelity(better: NDArray[np.bool_], cand: NDArray[np.float64], S: NDArray[np.int64], PS: NDArray[np.float64],
+                  el_own: NDArray[np.int64], uel: NDArray[np.int64],
+                  pend: list[tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]]) -> NDArray[np.bool_]:
+        """Which of the nodes ``better`` of ``S`` ``(s,)`` at their candidates ``cand`` ``(s, 2)`` (from ``PS``,
+        their positions now) the fidelity of their incident elements refuses (only those not certified by
+        Lipschitz are sampled); appends to ``pend`` the cache entries (elements, values, bounds) of the
+        accepted ones' elements."""
+        refused = np.zeros(len(S), bool)
+        if not better.any():
+            return refused
+        bi = np.flatnonzero(better)
+        bsel = better[el_own]
+        els = uel[bsel]  # the elements of the accepted nodes (sorted, once each)
+        els_own = el_own[bsel]  # and their node (index in S)
+        tri_e, quad_e = elem_nodes(els)
+        own_k = (els_own[els < len(T)], els_own[els >= len(T)])
+        # how far each node of S moves (only the accepted ones' are used)
+        dS = np.hypot(*(cand - PS).T)
+        reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+        pnd: list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = []
+        upd_e: list[NDArray[np.int64]] = []
+        upd_v: list[NDArray[np.float64]] = []
+        upd_u: list[NDArray[np.float64]] = []
+        Pn2 = P.copy()
+        Pn2[S[bi]] = cand[bi]
+        for kind, ids in ((0, tri_e), (1, quad_e)):
+            if len(ids) == 0:
+                continue
+            EN = all_E[kind][ids]
+            gid = ids + (len(T) if kind else 0)
+            reg = elem_reg[gid]
+            Lr = L[reg]
+            eo = own_k[kind]
+            if (Lr == np.inf).all():  # no bound known: nothing is certified (inf x diam > alpha)
+                doubt = np.ones(len(ids), bool)
+                ub = np.full(len(ids), np.inf)
+            else:
+                X = Pn2[EN]
+                # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
+                # diagonal's zeros never the largest: the same bits as over every pair)
+                iu, ju = _PAIRS[EN.shape[1]]
+                D = X[:, iu] - X[:, ju]
+                diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
+                # two upper bounds of the new sampled variation: L x diameter, and the value
+                # (or bound) before the move plus the most the move can add to it (see
+                # _MOVE_GROWTH)
+                base = V[gid]
+                nb = np.isnan(base)
+                base[nb] = U[gid[nb]]
+                with np.errstate(invalid="ignore"):  # inf x 0: no bound (NaN, ignored)
+                    ub = np.fmin(Lr * diam, base + _MOVE_GROWTH * Lr * dS[eo])
+                doubt = ~(ub <= alpha)
+            # certified elements: the exact cache entry becomes stale (NaN, recomputed on
+            # demand), the bound is kept
+            cert = ~doubt
+            upd_e.append(gid[cert])
+            upd_v.append(np.full(int(cert.sum()), np.nan))
+            upd_u.append(ub[cert])
+            if not doubt.any():
+                continue
+            reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt]))
+            pnd.append((kind, eo[doubt], gid[doubt], EN[doubt], reg[doubt]))
+        if reqs:
+            vals = cache.variations(reqs)
+            # the value before the move decides only where the new one exceeds alpha (the
+            # move is refused if it exceeds max(alpha, old) too): known (V), at most alpha
+            # (U <= alpha: the threshold is alpha), else sampled now
+            reqs_o: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+            olds = []
+            for (kind, eo, gidx, ENd, rd), v_new in zip(pnd, vals):
+                v_old = V[gidx]
+                need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
+                olds.append((v_old, need))
+                if len(need):
+                    reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need]))
+            vals_o = cache.variations(reqs_o) if reqs_o else []
+            j = 0
+            for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pnd, vals, olds):
+                if len(need):
+                    v_old[need] = vals_o[j]
+                    # the elements' values now (valid until one of their nodes moves, when
+                    # the update below replaces them): not sampled again at the half step
+                    V[gidx[need]] = vals_o[j]
+                    j += 1
+                # unknown old values are at most alpha here (or the new one is)
+                badel = v_new > np.maximum(alpha, np.where(np.isnan(v_old), alpha, v_old)) + 1e-12
+                upd_e.append(gidx)
+                upd_v.append(v_new)
+                upd_u.append(v_new)
+                refused[eo[badel]] = True
+        if refused.any():
+            stats["refused_fidelity"] += int((better & refused).sum())
+        # the cache entries of the elements whose nodes all stay accepted
+        if upd_e:
+            ge, gv, gu = np.concatenate(upd_e), np.concatenate(upd_v), np.concatenate(upd_u)
+            mv = np.zeros(n + 1, bool)
+            mv[S[better & ~refused]] = True
+            # an element is updated if one of its nodes moves (exactly one can: independent set)
+            hit = mv[EN_all[ge]].any(axis=1)
+            pend.append((ge[hit], gv[hit], gu[hit]))
+        return refused
+
+    st_rows: dict[int, tuple[Any, ...]] = {}
     for it in range(iterations):
         acc_it = 0
         for c in range(n_col):
@@ -508,193 +609,101 @@ def smooth(
                 inc_rows[c] = (owner_, inc_ct[rows], CTc_, mc_, ((np.cumsum(cnts) - cnts)[has_], has_),
                                uel_, owner_[fi_])
             owner, cts, CTc, mc, seg, uel, el_own = inc_rows[c]
+            nS = len(S)
+            PS = P[S]
             X0 = P[CTc.T]  # (3, t, 2) corners of the check triangles
             rq, ra = qc[cts], ac[cts]  # their mean ratios and smallest angles now
             q_old = _seg_min(rq, seg)
             a_old = _seg_min(ra, seg)
             a_floor = np.minimum(a_old, _ANGLE_KEEP)
-            best_q = q_old.copy()
-            best_pos = P[S].copy()
-            pend_e: list[NDArray[np.int64]] = []
-            pend_v: list[NDArray[np.float64]] = []
-            pend_u: list[NDArray[np.float64]] = []
-            tried = np.ones(len(S), bool)
-            # the half step's projected candidates of the sliding nodes the full step's mean ratio or angle
-            # already refused, projected with the full step's chords (one call less per set)
-            pre = np.zeros(len(S), bool)
-            pre_q = np.zeros((len(S), 2))
-            for step in (1.0, 0.5):
-                if step < 1.0:
-                    tried = best_q == q_old  # the half step only for nodes the full step did not move
-                    if not tried.any():
-                        break
-                cand = P[S] + step * (lap - P[S])
-                # project only the sliding nodes still trying (the others' candidates are never used:
-                # ``better`` needs ``tried``, and no other node of S shares an element with them)
-                pj = sl & tried
-                if step < 1.0 and pre.any():
-                    cand[pre] = pre_q[pre]  # (pre: refused at the full step, so still trying)
-                    pj &= ~pre
-                if pj.any():
-                    cand[pj] = model.project(cand[pj], curve_of[S[pj]])
-                # the check triangles with their node of S at the candidate (at the half step only those
-                # of the nodes still trying: the others' q_new, a_new are never used)
-                if step < 1.0:
-                    rws = np.flatnonzero(tried[owner])
-                    Xn = _at_candidates(X0, mc, owner, cand, rws)
-                    qv = np.full(len(owner), np.inf)
-                    qv[rws] = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
-                else:
-                    Xn = _at_candidates(X0, mc, owner, cand, None)
-                    qv = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
-                q_new = _seg_min(qv, seg)
-                better = (q_new > best_q + 1e-12) & tried
-                # the smallest incident angle may not drop (below 30 degrees) for a better mean ratio
-                # (the angles only of the nodes that gained: the others' are never used)
-                av = np.full(len(owner), np.inf)
-                rwa = np.flatnonzero(better[owner])
-                if len(rwa):
-                    Xa = _at_candidates(X0, mc, owner, cand, rwa)
-                    av[rwa] = _min_angle_xy(Xa[0], Xa[1], Xa[2])
-                a_new = _seg_min(av, seg)
-                better &= a_new >= a_floor - 1e-12
-                if sl.any() and better[sl].any():
-                    # the new chords must stay within the chord tolerance of the true curve
-                    Ss = S[sl]
-                    chk = np.flatnonzero(better[sl])
-                    s_ids = Ss[chk]
-                    m1 = 0.5 * (cand[sl][chk] + P[prev_n[s_ids]])
-                    m2 = 0.5 * (cand[sl][chk] + P[next_n[s_ids]])
+            # both steps at once: the full step's and the half step's candidates are tested together
+            # (mean ratio, angle, chords: one projection of each kind per set), rows 0..nS-1 the full
+            # step, nS..2nS-1 the half step. The half step is taken only where the full one is refused,
+            # so its fidelity is sampled with the full step's for the nodes that the cheaper tests refuse
+            # at the full step, and after it for those the full step's fidelity refuses. The outcome is
+            # the one of trying the half step after the full step: each node's tests depend only on its
+            # own elements, which no other node of S shares, and the projection is point by point.
+            cf = PS + 1.0 * (lap - PS)
+            ch = PS + 0.5 * (lap - PS)
+            if sl.any():
+                ns_ = int(sl.sum())
+                cs_ = curve_of[S[sl]]
+                pr = model.project(np.vstack([cf[sl], ch[sl]]), np.concatenate([cs_, cs_]))
+                cf[sl] = pr[:ns_]
+                ch[sl] = pr[ns_:]
+            C2 = np.vstack([cf, ch])
+            if c not in st_rows:  # the check triangles twice (the same every iteration)
+                first_, has_ = seg
+                st_rows[c] = (np.concatenate([mc, mc], axis=-1), np.concatenate([owner, owner + nS]),
+                              (np.concatenate([first_, first_ + len(owner)]), np.concatenate([has_, has_])))
+            mc2, owner2, seg2 = st_rows[c]
+            X02 = np.concatenate([X0, X0], axis=1)
+            Xn = _at_candidates(X02, mc2, owner2, C2, None)
+            qv = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
+            q2 = _seg_min(qv, seg2)
+            qo2 = np.concatenate([q_old, q_old])
+            b2 = q2 > qo2 + 1e-12
+            # the smallest incident angle may not drop (below 30 degrees) for a better mean ratio
+            # (the angles only of the candidates that gained: the others' are never used)
+            av = np.full(len(owner2), np.inf)
+            rwa = np.flatnonzero(b2[owner2])
+            if len(rwa):
+                Xa = _at_candidates(X02, mc2, owner2, C2, rwa)
+                av[rwa] = _min_angle_xy(Xa[0], Xa[1], Xa[2])
+            a2 = _seg_min(av, seg2)
+            b2 &= a2 >= np.concatenate([a_floor, a_floor]) - 1e-12
+            bad_h = np.zeros(nS, bool)
+            if sl.any():
+                # the new chords must stay within the chord tolerance of the true curve (both chords'
+                # midpoints of both steps in one call)
+                sl2 = np.concatenate([sl, sl])
+                chk = np.flatnonzero(b2 & sl2)
+                if len(chk):
+                    s_ids = np.concatenate([S, S])[chk]
+                    m1 = 0.5 * (C2[chk] + P[prev_n[s_ids]])
+                    m2 = 0.5 * (C2[chk] + P[next_n[s_ids]])
                     cid = curve_of[s_ids]
-                    # both chords' midpoints in one call (the projection is point by point), at the full
-                    # step with the half step's candidates of the sliding nodes refused already
                     mm = np.vstack([m1, m2])
-                    ids = np.concatenate([cid, cid])
-                    if step == 1.0 and _PRE_PROJECT:
-                        pre = sl & ~better
-                        hq = P[S[pre]] + 0.5 * (lap[pre] - P[S[pre]])  # the half step's cand, as below
-                        pr = model.project(np.vstack([mm, hq]), np.concatenate([ids, curve_of[S[pre]]]))
-                        pre_q[pre] = pr[len(mm):]
-                        pr = pr[:len(mm)]
-                    else:
-                        pr = model.project(mm, ids)
+                    pr = model.project(mm, np.concatenate([cid, cid]))
                     dd = np.hypot(*(pr - mm).T)
                     d1, d2 = dd[:len(m1)], dd[len(m1):]
                     bad = (d1 > chord_tolerance) | (d2 > chord_tolerance)
-                    idx_sl = np.flatnonzero(sl)[chk[bad]]
-                    better[idx_sl] = False
-                    stats["refused_chord"] += int(bad.sum())
-                if better.any():
-                    # fidelity of incident elements (only those not certified by Lipschitz)
-                    bi = np.flatnonzero(better)
-                    bmask = np.zeros(len(S), bool)
-                    bmask[bi] = True
-                    bsel = bmask[el_own]
-                    els = uel[bsel]  # the elements of the accepted nodes (sorted, once each)
-                    els_own = el_own[bsel]  # and their node (index in S)
-                    tri_e, quad_e = elem_nodes(els)
-                    own_k = (els_own[els < len(T)], els_own[els >= len(T)])
-                    refused = np.zeros(len(S), bool)
-                    # how far each node of S moves (only the accepted ones' are used)
-                    dS = np.hypot(*(cand - P[S]).T)
-                    reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
-                    pend: list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = []
-                    upd_e: list[NDArray[np.int64]] = []
-                    upd_v: list[NDArray[np.float64]] = []
-                    upd_u: list[NDArray[np.float64]] = []
-                    Pn2 = P.copy()
-                    Pn2[S[bi]] = cand[bi]
-                    for kind, ids in ((0, tri_e), (1, quad_e)):
-                        if len(ids) == 0:
-                            continue
-                        EN = all_E[kind][ids]
-                        gid = ids + (len(T) if kind else 0)
-                        reg = elem_reg[gid]
-                        Lr = L[reg]
-                        eo = own_k[kind]
-                        if (Lr == np.inf).all():  # no bound known: nothing is certified (inf x diam > alpha)
-                            doubt = np.ones(len(ids), bool)
-                            ub = np.full(len(ids), np.inf)
-                        else:
-                            X = Pn2[EN]
-                            # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
-                            # diagonal's zeros never the largest: the same bits as over every pair)
-                            iu, ju = _PAIRS[EN.shape[1]]
-                            D = X[:, iu] - X[:, ju]
-                            diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
-                            # two upper bounds of the new sampled variation: L x diameter, and the value
-                            # (or bound) before the move plus the most the move can add to it (see
-                            # _MOVE_GROWTH)
-                            base = V[gid]
-                            nb = np.isnan(base)
-                            base[nb] = U[gid[nb]]
-                            with np.errstate(invalid="ignore"):  # inf x 0: no bound (NaN, ignored)
-                                ub = np.fmin(Lr * diam, base + _MOVE_GROWTH * Lr * dS[eo])
-                            doubt = ~(ub <= alpha)
-                        # certified elements: the exact cache entry becomes stale (NaN, recomputed on
-                        # demand), the bound is kept
-                        cert = ~doubt
-                        upd_e.append(gid[cert])
-                        upd_v.append(np.full(int(cert.sum()), np.nan))
-                        upd_u.append(ub[cert])
-                        if not doubt.any():
-                            continue
-                        reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt]))
-                        pend.append((kind, eo[doubt], gid[doubt], EN[doubt], reg[doubt]))
-                    if reqs:
-                        vals = cache.variations(reqs)
-                        # the value before the move decides only where the new one exceeds alpha (the
-                        # move is refused if it exceeds max(alpha, old) too): known (V), at most alpha
-                        # (U <= alpha: the threshold is alpha), else sampled now
-                        reqs_o: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
-                        olds = []
-                        for (kind, eo, gidx, ENd, rd), v_new in zip(pend, vals):
-                            v_old = V[gidx]
-                            need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
-                            olds.append((v_old, need))
-                            if len(need):
-                                reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need]))
-                        vals_o = cache.variations(reqs_o) if reqs_o else []
-                        j = 0
-                        for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pend, vals, olds):
-                            if len(need):
-                                v_old[need] = vals_o[j]
-                                # the elements' values now (valid until one of their nodes moves, when
-                                # the update below replaces them): not sampled again at the half step
-                                V[gidx[need]] = vals_o[j]
-                                j += 1
-                            # unknown old values are at most alpha here (or the new one is)
-                            badel = v_new > np.maximum(alpha, np.where(np.isnan(v_old), alpha, v_old)) + 1e-12
-                            upd_e.append(gidx)
-                            upd_v.append(v_new)
-                            upd_u.append(v_new)
-                            refused[eo[badel]] = True
-                    if refused.any():
-                        stats["refused_fidelity"] += int((better & refused).sum())
-                        better &= ~refused
-                    # refresh the cache of the elements whose nodes all stay accepted
-                    if upd_e:
-                        ge, gv, gu = np.concatenate(upd_e), np.concatenate(upd_v), np.concatenate(upd_u)
-                        mv = np.zeros(n + 1, bool)
-                        mv[S[better]] = True
-                        # an element is updated if one of its nodes moves (exactly one can: independent set)
-                        hit = mv[EN_all[ge]].any(axis=1)
-                        pend_e.append(ge[hit])
-                        pend_v.append(gv[hit])
-                        pend_u.append(gu[hit])
-                best_q = np.where(better, q_new, best_q)
-                best_pos[better] = cand[better]
-                rb = better[owner]  # the check triangles of the accepted nodes: their new qualities
-                rq[rb] = qv[rb]
-                ra[rb] = av[rb]
-            moved = np.any(best_pos != P[S], axis=1)
+                    badc = chk[bad]
+                    b2[badc] = False
+                    stats["refused_chord"] += int((badc < nS).sum())
+                    bad_h[badc[badc >= nS] - nS] = True
+            bf, bh = b2[:nS], b2[nS:]
+            pend: list[tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]] = []
+            # fidelity: the full step's passes, and the half step's of the nodes whose full step failed
+            # already
+            r1h = bh & ~bf
+            refused = _fidelity(bf | r1h, np.where(bf[:, None], cf, ch), S, PS, el_own, uel, pend)
+            acc_f = bf & ~refused
+            acc_h = r1h & ~refused
+            r2 = bh & bf & refused  # the full step refused for fidelity: the half step's fidelity now
+            if r2.any():
+                acc_h |= r2 & ~_fidelity(r2, ch, S, PS, el_own, uel, pend)
+                stats["half_after_fidelity"] += int(r2.sum())
+            stats["half_steps"] += int(acc_h.sum())
+            # the half step's chord refusals count where the half step is tried (the full one refused)
+            stats["refused_chord"] += int((bad_h & ~acc_f).sum())
+            best_pos = PS.copy()
+            best_pos[acc_f] = cf[acc_f]
+            best_pos[acc_h] = ch[acc_h]
+            # the check triangles of the accepted nodes: their new qualities
+            rb = acc_f[owner]
+            rq[rb] = qv[:len(owner)][rb]
+            ra[rb] = av[:len(owner)][rb]
+            rb = acc_h[owner]
+            rq[rb] = qv[len(owner):][rb]
+            ra[rb] = av[len(owner):][rb]
+            moved = np.any(best_pos != PS, axis=1)
             qc[cts] = rq
             ac[cts] = ra
-            if pend_e:
-                # keep the cache entries of the step finally taken (the last accepted one wins)
-                ge, gv = np.concatenate(pend_e), np.concatenate(pend_v)
-                V[ge] = gv
-                U[ge] = np.concatenate(pend_u)
+            if pend:
+                # the cache entries of the step taken (each element at most once: one node of S each)
+                V[np.concatenate([p_[0] for p_ in pend])] = np.concatenate([p_[1] for p_ in pend])
+                U[np.concatenate([p_[0] for p_ in pend])] = np.concatenate([p_[2] for p_ in pend])
             P[S] = best_pos
             acc_it += int(moved.sum())
         stats["accepted"].append(acc_it)

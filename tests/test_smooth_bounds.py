@@ -1,17 +1,20 @@
 """meshing.smooth's exact shortcuts: the variation bounds (a move whose bound stays <= alpha is not
 sampled), the locally-Delaunay edges skipped by flip_edges, the angles passed between the stages, the
-half step's projections done with the full step's chords, and the smoothing's deduplication threshold.
+two steps' projections done together, and the smoothing's deduplication threshold.
 Each is checked against the computation it replaces (the same bits, the same decisions)."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 import pytest
 
+import meshing.generate as generate
 import meshing.pointmemo as pm
 import meshing.smooth as sm
+from smooth_reference import smooth_reference
 from synthetic import disk_in_square, lone_disk, tangent_circle, unit_square_linear
 from meshing.balance import balanced
 from meshing.generate import generate_mesh
@@ -178,8 +181,9 @@ def test_flip_edges_same_as_without_the_delaunay_skip(monkeypatch):
 
 @pytest.mark.parametrize("factory", [disk_in_square, tangent_circle])
 def test_half_step_projection_with_the_chords(factory, monkeypatch):
-    """The half step's candidates projected in the full step's chord call: the same points as in a call
-    of their own, and one model.project call less per set where sliding nodes are refused early."""
+    """The full and half steps' candidates projected in one call, and their chords in one more: the same
+    points as the steps one after the other (tests/smooth_reference.py, with the half step's candidates
+    projected in the full step's chord call or in a call of their own), in fewer model.project calls."""
     model = factory()
     tri, kw = _smooth_args(model, 5, 0.2)
     calls = [0]
@@ -193,14 +197,16 @@ def test_half_step_projection_with_the_chords(factory, monkeypatch):
     args = (model, tri.points, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed)
     P1, s1 = smooth(*args, **kw)
     c1 = calls[0]
-    monkeypatch.setattr(sm, "_PRE_PROJECT", False)
-    calls[0] = 0
-    P0, s0 = smooth(*args, **kw)
-    assert s0["n_sliding"] > 0 and sum(s0["accepted"]) > 0
-    assert P1.tobytes() == P0.tobytes() and s1["accepted"] == s0["accepted"]
-    assert c1 <= calls[0]
+    counts = []
+    for pre in (True, False):
+        calls[0] = 0
+        P0, s0 = smooth_reference(*args, **kw, pre_project=pre)
+        counts.append(calls[0])
+        assert s0["n_sliding"] > 0 and sum(s0["accepted"]) > 0
+        assert P1.tobytes() == P0.tobytes() and s1["accepted"] == s0["accepted"]
+    assert c1 <= counts[0] <= counts[1]
     if factory is disk_in_square:
-        assert c1 < calls[0]
+        assert c1 < counts[0] < counts[1]
 
 
 def test_smooth_dedup_threshold_same_bits(monkeypatch):
@@ -240,7 +246,7 @@ def test_generate_templates_stage_unchanged_by_shortcuts(monkeypatch):
     tree = _tree(model, 5, 0.15)
     m1 = generate_mesh(model, tree, smooth=True)
     monkeypatch.setattr(sm, "_MOVE_GROWTH", math.inf)
-    monkeypatch.setattr(sm, "_PRE_PROJECT", False)
+    monkeypatch.setattr(generate, "_smooth", functools.partial(smooth_reference, pre_project=False))
     monkeypatch.setattr(sm, "_locally_delaunay", lambda A, B, C, D: np.zeros(len(A), bool))
     m0 = generate_mesh(model, tree, smooth=True)
     assert m1.points.tobytes() == m0.points.tobytes()

@@ -1,0 +1,106 @@
+"""meshing.smooth tests its full and half steps together (one pass of mean ratio, angle and chord tests,
+two projection calls per colour set): the same bits as trying them one after the other (the frozen
+form of main 6f45e45, tests/smooth_reference.py), on randomly perturbed meshes of the synthetic models
+with triangles and quads, tight and loose alpha (fidelity and chord refusals), and the caches passed in."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import meshing.smooth as sm
+from smooth_reference import smooth_reference
+from synthetic import disk_in_square, lone_disk, tangent_circle, unit_square_linear
+from meshing.balance import balanced
+from meshing.quadtree import build_quadtree
+from meshing.smooth import element_variations, smooth
+from meshing.triangulate import triangulate
+
+
+def _perturbed(model, res, alpha, quads, seed, scale):
+    """A triangulation of ``model`` whose free interior nodes are moved at random by up to ``scale`` of
+    their shortest edge (no element inverted), so that the smoothing has much to do."""
+    tree = balanced(build_quadtree(model, res, alpha, max_level=res + 2), model)
+    tri = triangulate(model, tree, quads=quads)
+    P = tri.points.copy()
+    T, Q = tri.triangles, tri.quads
+    E = np.vstack([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]] + ([Q[:, [0, 1]], Q[:, [1, 2]], Q[:, [2, 3]], Q[:, [3, 0]]]
+                                                               if len(Q) else []))
+    ln = np.hypot(*(P[E[:, 0]] - P[E[:, 1]]).T)
+    short = np.full(len(P), np.inf)
+    np.minimum.at(short, E.ravel(), np.repeat(ln, 2))
+    on_curve = np.zeros(len(P), bool)
+    for cn in tri.curve_nodes:
+        on_curve[cn] = True
+    free = np.flatnonzero(~tri.fixed & ~on_curve & np.isfinite(short))
+    rng = np.random.default_rng(seed)
+    d = rng.uniform(-1, 1, (len(free), 2)) * (scale * short[free])[:, None]
+    for _ in range(8):  # halve the moves until no triangle (nor quad corner triangle) is inverted
+        Pn = P.copy()
+        Pn[free] += d
+        ct = np.vstack([T] + ([Q[:, [0, 1, 2]], Q[:, [1, 2, 3]], Q[:, [2, 3, 0]], Q[:, [3, 0, 1]]] if len(Q) else []))
+        a, b, c = Pn[ct[:, 0]], Pn[ct[:, 1]], Pn[ct[:, 2]]
+        if ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]) > 0).all():
+            P = Pn
+            break
+        d *= 0.5
+    return tri, P, dict(alpha=float(alpha), chord_tolerance=tri.info["chord_tolerance"])
+
+
+def _same(a, b):
+    Pa, sa = a
+    Pb, sb = b
+    assert Pa.tobytes() == Pb.tobytes()
+    for k in ("variation", "variation_bound", "tri_angles"):
+        assert (k in sa) == (k in sb)
+        if k in sa:
+            assert np.asarray(sa[k]).tobytes() == np.asarray(sb[k]).tobytes(), k
+    for k in ("accepted", "refused_fidelity", "refused_chord", "n_movable", "n_sliding", "n_colours"):
+        assert sa[k] == sb[k], k
+
+
+CASES = [  # model, res, alpha, quads, seed, perturbation
+    (disk_in_square, 5, 0.2, False, 0, 0.3),
+    (disk_in_square, 5, 0.05, False, 1, 0.3),
+    (disk_in_square, 5, 0.1, True, 2, 0.25),
+    (tangent_circle, 5, 0.15, False, 3, 0.3),
+    (lone_disk, 5, 0.1, True, 4, 0.3),
+    (unit_square_linear, 4, 0.1, False, 5, 0.35),
+]
+
+
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_merged_steps_same_bits_as_sequential(case):
+    factory, res, alpha, quads, seed, scale = CASES[case]
+    model = factory()
+    tri, P, kw = _perturbed(model, res, alpha, quads, seed, scale)
+    args = (model, P, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed)
+    kw.update(quads=tri.quads, quad_region=tri.quad_region, iterations=3)
+    a = smooth(*args, **kw)
+    _same(a, smooth_reference(*args, **kw))
+    _same(a, smooth_reference(*args, **kw, pre_project=False))
+    assert sum(a[1]["accepted"]) > 0
+    # with the caches given (exact values of some elements, bounds, angles), as generate_mesh passes them
+    m = len(tri.triangles) + len(tri.quads)
+    V = element_variations(model, P, tri.triangles, tri.tri_region, tri.quads, tri.quad_region)
+    rng = np.random.default_rng(seed)
+    V[rng.random(m) < 0.5] = np.nan
+    Ub = np.where(np.isnan(V), np.where(rng.random(m) < 0.5, np.inf, alpha * rng.uniform(0.5, 1.5, m)), np.nan)
+    kw.update(variation=V, variation_bound=Ub, tri_angles=sm._min_angle(P, tri.triangles))
+    _same(smooth(*args, **kw), smooth_reference(*args, **kw))
+
+
+def test_cases_reach_every_branch():
+    """The cases above refuse moves for fidelity (a full step refused for fidelity, then its half step
+    sampled after it) and for the chords, and take half steps."""
+    fid = chord = half = after = 0
+    for factory, res, alpha, quads, seed, scale in CASES:
+        model = factory()
+        tri, P, kw = _perturbed(model, res, alpha, quads, seed, scale)
+        P1, st = smooth(model, P, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed, quads=tri.quads,
+                        quad_region=tri.quad_region, iterations=3, **kw)
+        fid += st["refused_fidelity"]
+        chord += st["refused_chord"]
+        half += st["half_steps"]
+        after += st["half_after_fidelity"]
+    assert fid > 0 and chord > 0 and half > 0 and after > 0
