@@ -489,11 +489,11 @@ def smooth(
                 doubt = np.ones(len(ids), bool)
                 ub = np.full(len(ids), np.inf)
             else:
-                X = Pn2[EN]
+                X = Pn2.take(EN, axis=0)
                 # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
                 # diagonal's zeros never the largest: the same bits as over every pair)
                 iu, ju = _PAIRS[EN.shape[1]]
-                D = X[:, iu] - X[:, ju]
+                D = X.take(iu, axis=1) - X.take(ju, axis=1)
                 diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
                 # two upper bounds of the new sampled variation: L x diameter, and the value
                 # (or bound) before the move plus the most the move can add to it (see
@@ -512,7 +512,7 @@ def smooth(
             upd_u.append(ub[cert])
             if not doubt.any():
                 continue
-            reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt]))
+            reqs.append((kind, ids[doubt], Pn2.take(EN[doubt], axis=0), reg[doubt]))
             pnd.append((kind, eo[doubt], gid[doubt], EN[doubt], reg[doubt]))
         if reqs:
             vals = cache.variations(reqs)
@@ -526,7 +526,7 @@ def smooth(
                 need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
                 olds.append((v_old, need))
                 if len(need):
-                    reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need]))
+                    reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P.take(ENd[need], axis=0), rd[need]))
             vals_o = cache.variations(reqs_o) if reqs_o else []
             j = 0
             for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pnd, vals, olds):
@@ -586,11 +586,11 @@ def smooth(
                 NB, nk, inv = adj_rows[c]
                 acc = np.zeros((len(Si), 2))
                 for k, m_ in enumerate(nk):
-                    acc[:m_] += P[NB[k, :m_]]
-                lap[it_] = acc[inv] / deg[Si, None]
+                    acc[:m_] += P.take(NB[k, :m_], axis=0)
+                lap[it_] = acc.take(inv, axis=0) / deg.take(Si)[:, None]
             if sl.any():
                 Ss = S[sl]
-                mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
+                mid = 0.5 * (P.take(prev_n[Ss], axis=0) + P.take(next_n[Ss], axis=0))
                 lap[sl] = mid
             # incident check triangles of S (the same every iteration)
             if c not in inc_rows:
@@ -610,8 +610,8 @@ def smooth(
                                uel_, owner_[fi_])
             owner, cts, CTc, mc, seg, uel, el_own = inc_rows[c]
             nS = len(S)
-            PS = P[S]
-            X0 = P[CTc.T]  # (3, t, 2) corners of the check triangles
+            PS = P.take(S, axis=0)
+            X0 = P.take(CTc.T, axis=0)  # (3, t, 2) corners of the check triangles
             rq, ra = qc[cts], ac[cts]  # their mean ratios and smallest angles now
             q_old = _seg_min(rq, seg)
             a_old = _seg_min(ra, seg)
@@ -628,7 +628,7 @@ def smooth(
             if sl.any():
                 ns_ = int(sl.sum())
                 cs_ = curve_of[S[sl]]
-                pr = model.project(np.vstack([cf[sl], ch[sl]]), np.concatenate([cs_, cs_]))
+                pr = model.project(np.vstack([cf.compress(sl, axis=0), ch.compress(sl, axis=0)]), np.concatenate([cs_, cs_]))
                 cf[sl] = pr[:ns_]
                 ch[sl] = pr[ns_:]
             C2 = np.vstack([cf, ch])
@@ -660,8 +660,9 @@ def smooth(
                 chk = np.flatnonzero(b2 & sl2)
                 if len(chk):
                     s_ids = np.concatenate([S, S])[chk]
-                    m1 = 0.5 * (C2[chk] + P[prev_n[s_ids]])
-                    m2 = 0.5 * (C2[chk] + P[next_n[s_ids]])
+                    Cc = C2.take(chk, axis=0)
+                    m1 = 0.5 * (Cc + P.take(prev_n[s_ids], axis=0))
+                    m2 = 0.5 * (Cc + P.take(next_n[s_ids], axis=0))
                     cid = curve_of[s_ids]
                     mm = np.vstack([m1, m2])
                     pr = model.project(mm, np.concatenate([cid, cid]))
@@ -687,9 +688,7 @@ def smooth(
             stats["half_steps"] += int(acc_h.sum())
             # the half step's chord refusals count where the half step is tried (the full one refused)
             stats["refused_chord"] += int((bad_h & ~acc_f).sum())
-            best_pos = PS.copy()
-            best_pos[acc_f] = cf[acc_f]
-            best_pos[acc_h] = ch[acc_h]
+            best_pos = np.where(acc_f[:, None], cf, np.where(acc_h[:, None], ch, PS))
             # the check triangles of the accepted nodes: their new qualities
             rb = acc_f[owner]
             rq[rb] = qv[:len(owner)][rb]
@@ -753,12 +752,17 @@ def _at_candidates(X0: NDArray[np.float64], mc: NDArray[np.bool_], owner: NDArra
     of their node of S (or ``(t,)`` the one corner) at its candidate ``cand[owner]`` (the others as in
     ``X0``)."""
     if mc.ndim == 1:
+        # X0.take and flat element writes: the same values as X0[:, rows] and X[mc, arange] = cand[owner],
+        # 5-10x faster (numpy's fancy indexing of 2-D rows)
         if rows is None:
-            X = X0.copy()
-            X[mc, np.arange(len(mc))] = cand[owner]
+            X, m, o = X0.copy(), mc, owner
         else:
-            X = X0[:, rows]
-            X[mc[rows], np.arange(len(rows))] = cand[owner[rows]]
+            X, m, o = X0.take(rows, axis=1), mc.take(rows), owner.take(rows)
+        v = cand.take(o, axis=0)
+        fl = (m * X.shape[1] + np.arange(len(m))) * 2
+        Xr = X.reshape(-1)  # a view (copy and take give contiguous arrays)
+        Xr[fl] = v[:, 0]
+        Xr[fl + 1] = v[:, 1]
         return X
     if rows is None:
         X, m, o = X0.copy(), mc, owner
