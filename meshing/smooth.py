@@ -42,9 +42,14 @@ __all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets"]
 log = logging.getLogger("hetcad")
 
 _S3 = float(np.sqrt(3.0))
-SMOOTH_DEDUP_MIN_COST = 6e-7
-"""Seconds per point of the model's values from which :func:`smooth` deduplicates its sample points
-(:class:`~meshing.pointmemo.PointEvaluator`'s ``min_cost``)."""
+SMOOTH_DEDUP_MIN_COST = 1e-6
+"""Seconds per point of the model's values, as :class:`~meshing.pointmemo.PointEvaluator` measures them on
+its 2000-point probe, from which :func:`smooth` deduplicates its sample points (its ``min_cost``). The
+probe includes the model's fixed cost per call: the turbine blade's compositions cost ~0.5 ms a call plus
+0.14 us a point, so its probe reads 0.57-0.64 us (either side of the former 6e-7, run to run) while the
+hashing (0.1-0.15 us a point) of its ~28 % duplicates saves less than it costs (smooth 146 ms direct
+against 152 ms deduplicated); a model slow enough for it to pay (~0.5 us a point and more) probes at
+~0.75 us and more."""
 _ANGLE_KEEP = float(np.radians(30.0))
 
 
@@ -121,7 +126,7 @@ def _in_sorted(x: NDArray[np.int64], keys: NDArray[np.int64]) -> NDArray[np.bool
 
 
 def _mean_ratio(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
-    return _mean_ratio_xy(P[T[:, 0]], P[T[:, 1]], P[T[:, 2]])
+    return _mean_ratio_xy(P.take(T[:, 0], axis=0), P.take(T[:, 1], axis=0), P.take(T[:, 2], axis=0))
 
 
 def _mean_ratio_xy(p0: NDArray[np.float64], p1: NDArray[np.float64], p2: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -146,7 +151,7 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     if len(E) == 0:
         return np.zeros(0)
     W = _BARY if E.shape[1] == 3 else _BIL
-    pts = weighted_points(W, P[E])
+    pts = weighted_points(W, np.asarray(P, dtype=np.float64).take(E, axis=0))
     p = W.shape[0]
     # neighbours share sample points (vertices, side midpoints): each distinct point is evaluated once
     # when the model is slow enough for that to pay
@@ -421,9 +426,8 @@ def smooth(
                              "n_fixed_off_curve": int(off.sum()), "half_steps": 0, "half_after_fidelity": 0}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
-    # a smoothing call's sample points are ~25 % duplicates (the moving node's fan shares its vertex and
-    # spokes; 31 % before the bounds spared the certified elements), so hashing them (0.1-0.15 us a
-    # point) pays only from ~0.6 us a point (the turbine blade's 0.35-0.4 us: 4 % faster without)
+    # a smoothing call's sample points are ~28 % duplicates (the moving node's fan shares its vertex and
+    # spokes), so hashing them (0.1-0.15 us a point) pays only for a costly model (SMOOTH_DEDUP_MIN_COST)
     ev = PointEvaluator(model, min_cost=SMOOTH_DEDUP_MIN_COST)
     cache = _SampleCache(ev, (len(T), len(Q)))
     # no cache given: every entry stale (NaN), computed when an element is first tested (the value it
@@ -443,7 +447,7 @@ def smooth(
     sets = [np.flatnonzero(movable & (colour == c)) for c in range(n_col)]
     # mean ratio and smallest angle of every check triangle, kept up to date as nodes move (the same bits
     # as recomputed: the same corners in the same order)
-    XC = P[CT.T]
+    XC = P.take(CT.T, axis=0)
     qc = _mean_ratio_xy(XC[0], XC[1], XC[2])
     if tri_angles is None:
         ac = _min_angle_xy(XC[0], XC[1], XC[2])
@@ -729,7 +733,7 @@ def _bounds(bound: NDArray[np.float64] | None, m: int) -> NDArray[np.float64]:
 
 def _min_angle(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
     """Smallest interior angle (radians) of triangles ``T`` (t, 3); negative-area triangles get -1."""
-    return _min_angle_xy(P[T[:, 0]], P[T[:, 1]], P[T[:, 2]])
+    return _min_angle_xy(P.take(T[:, 0], axis=0), P.take(T[:, 1], axis=0), P.take(T[:, 2], axis=0))
 
 
 def _min_angle_xy(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -832,6 +836,7 @@ def flip_edges(
     Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
     """
     T = np.array(triangles, dtype=np.int64, copy=True)
+    points = np.asarray(points, dtype=np.float64)
     n = len(points)
     W = np.int64(max(n, 1))
     ck = np.sort(np.asarray(constrained, dtype=np.int64).reshape(-1, 2), axis=1)
@@ -890,7 +895,9 @@ def flip_edges(
         # the locally Delaunay edges between two counter-clockwise triangles cannot gain (their gain is
         # at most 0, never above the 1e-9 below): no angles computed, -inf kept for the next pass
         dl = (tri_ang[t1[fi]] > 0) & (tri_ang[t2[fi]] > 0)
-        dl[dl] = _locally_delaunay(points[ea[fi[dl]]], points[eb[fi[dl]]], points[ec[fi[dl]]], points[ed[fi[dl]]])
+        fd = fi[dl]
+        dl[dl] = _locally_delaunay(points.take(ea[fd], axis=0), points.take(eb[fd], axis=0), points.take(ec[fd], axis=0),
+                                   points.take(ed[fd], axis=0))
         new_q[fi[dl]] = -np.inf
         fi = fi[~dl]
         na1 = _min_angle(points, new1[fi])
@@ -919,7 +926,7 @@ def flip_edges(
         pick = np.asarray(keep, dtype=np.int64)
         # fidelity of the new triangles
         reg = tri_region[t1[pick]]
-        X = np.stack([points[new1[pick]], points[new2[pick]]])
+        X = np.stack([points.take(new1[pick], axis=0), points.take(new2[pick], axis=0)])
         diam = np.max(np.linalg.norm(X[:, :, :, None, :] - X[:, :, None, :, :], axis=-1).reshape(2, len(pick), -1), axis=(0, 2))
         doubt = ~(L[reg] * diam <= alpha)
         cert = pick[~doubt]
