@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from hetcad.errors import MeshingError
 from meshing.mesh import ElementBlock, Mesh
 from meshing.protocol import MeshableModel
-from meshing.smooth import flip_edges, smooth as _smooth
+from meshing.smooth import flip_edges, region_lipschitz, smooth as _smooth
 from meshing.tree import MaterialQuadtree
 from meshing.triangulate import triangulate
 
@@ -194,10 +194,11 @@ def generate_mesh(
         U: Any = None
         A: Any = None  # the triangles' smallest angles, kept up to date by each stage
         nt = len(T_)
+        lips = region_lipschitz(model)  # once for the three stages
         for rnd in range(2):
             T_, fs_ = flip_edges(model, P, T_, treg_a, cons, alpha=float(tree.alpha),
                                  variation=None if V is None else V[:nt],
-                                 variation_bound=None if U is None else U[:nt], angles=A)
+                                 variation_bound=None if U is None else U[:nt], angles=A, lipschitz=lips)
             Vt, Ut, A = fs_.pop("variation"), fs_.pop("variation_bound"), fs_.pop("angles")
             V = Vt if V is None else np.concatenate([Vt, V[nt:]])
             U = Ut if U is None else np.concatenate([Ut, U[nt:]])
@@ -210,7 +211,7 @@ def generate_mesh(
                                       quad_region=qreg_a, iterations=smoothing_iterations,
                                       variation=V if whole else None,
                                       variation_bound=U if whole else np.full(nt + len(Q_a), np.inf),
-                                      tri_angles=A)
+                                      tri_angles=A, lipschitz=lips)
             V, U, A = smooth_stats.pop("variation"), smooth_stats.pop("variation_bound"), smooth_stats.pop("tri_angles")
         T_full = tri.triangles.copy()
         T_full[act_t] = T_

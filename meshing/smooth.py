@@ -37,7 +37,7 @@ from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
 from meshing.verify import weighted_points
 
-__all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets"]
+__all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets", "region_lipschitz"]
 
 log = logging.getLogger("hetcad")
 
@@ -101,6 +101,13 @@ def _priority_rounds(n: int, edges: NDArray[np.int64], seed: int, smallest_free:
         np.bitwise_or.at(used, b[pa], np.left_shift(1, colour[a[pa]]))
         np.bitwise_or.at(used, a[pb], np.left_shift(1, colour[b[pb]]))
     return colour
+
+
+def region_lipschitz(model: MeshableModel) -> NDArray[np.float64]:
+    """``(r,)`` the regions' Lipschitz bounds (``model.lipschitz``; ``inf`` where none is known), as
+    :func:`smooth` and :func:`flip_edges` take them."""
+    lips = [model.lipschitz(r) for r in range(model.n_regions)]
+    return np.array([np.inf if l is None else float(l) for l in lips])
 
 
 def _unique_edges(pairs: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
@@ -417,8 +424,7 @@ def smooth(
     colour = greedy_sets(n, E[movable[E[:, 0]] & movable[E[:, 1]]])
     n_col = int(colour.max()) + 1 if n else 0
     if lipschitz is None:
-        lips = [model.lipschitz(r) for r in range(model.n_regions)]
-        L = np.array([np.inf if l is None else float(l) for l in lips])
+        L = region_lipschitz(model)
     else:
         L = np.asarray(lipschitz, dtype=np.float64).reshape(model.n_regions)
     stats: dict[str, Any] = {"accepted": [], "refused_fidelity": 0, "refused_chord": 0,
@@ -819,6 +825,7 @@ def flip_edges(
     variation: NDArray[np.float64] | None = None,
     variation_bound: NDArray[np.float64] | None = None,
     angles: NDArray[np.float64] | None = None,
+    lipschitz: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Edge flips that raise the smaller minimum angle of the two triangles of an edge (a local
     max-min-angle / Delaunay criterion), never across a ``constrained`` edge ``(c, 2)`` (the curves) nor
@@ -833,6 +840,8 @@ def flip_edges(
     refusal threshold is alpha there); the updated bounds are ``stats["variation_bound"]``.
     ``angles``: the triangles' smallest angles (:func:`_min_angle` of ``points`` and ``triangles``, e.g.
     :func:`smooth`'s ``stats["tri_angles"]``; None: computed); those of the result are ``stats["angles"]``.
+    ``lipschitz``: the regions' bounds ``(r,)`` (``inf`` where none is known) when the caller has them (as
+    :func:`smooth` takes them), else ``model.lipschitz`` is asked.
     Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
     """
     T = np.array(triangles, dtype=np.int64, copy=True)
@@ -841,8 +850,7 @@ def flip_edges(
     W = np.int64(max(n, 1))
     ck = np.sort(np.asarray(constrained, dtype=np.int64).reshape(-1, 2), axis=1)
     ckey = np.unique(ck[:, 0] * W + ck[:, 1])
-    lips = [model.lipschitz(r) for r in range(model.n_regions)]
-    L = np.array([np.inf if l is None else float(l) for l in lips])
+    L = region_lipschitz(model) if lipschitz is None else np.asarray(lipschitz, dtype=np.float64).reshape(model.n_regions)
     stats: dict[str, Any] = {"flips": [], "refused_fidelity": 0}
     nt = len(T)
     # no cache given: every entry stale (NaN), computed when a flip of the triangle is tested (as in

@@ -104,3 +104,19 @@ def test_cases_reach_every_branch():
         half += st["half_steps"]
         after += st["half_after_fidelity"]
     assert fid > 0 and chord > 0 and half > 0 and after > 0
+
+
+def test_lipschitz_given_once():
+    """generate_mesh asks the regions' Lipschitz bounds once for its flips and smoothing: flip_edges and
+    smooth given them (region_lipschitz) do what they do asking the model themselves."""
+    model = disk_in_square()
+    tri, P, kw = _perturbed(model, 5, 0.1, False, 6, 0.3)
+    L = sm.region_lipschitz(model)
+    assert L.shape == (model.n_regions,) and np.isfinite(L).all()
+    cons = np.vstack([np.column_stack([c[:-1], c[1:]]) for c in tri.curve_nodes if len(c) >= 2])
+    T1, f1 = sm.flip_edges(model, P, tri.triangles, tri.tri_region, cons, alpha=kw["alpha"], lipschitz=L)
+    T0, f0 = sm.flip_edges(model, P, tri.triangles, tri.tri_region, cons, alpha=kw["alpha"])
+    assert sum(f0["flips"]) > 0 and np.array_equal(T0, T1) and f0["flips"] == f1["flips"]
+    assert f0["variation"].tobytes() == f1["variation"].tobytes()
+    args = (model, P, T1, tri.tri_region, tri.curve_nodes, tri.fixed)
+    _same(smooth(*args, **kw, lipschitz=L), smooth(*args, **kw))
