@@ -485,12 +485,13 @@ def smooth(
         upd_e: list[NDArray[np.int64]] = []
         upd_v: list[NDArray[np.float64]] = []
         upd_u: list[NDArray[np.float64]] = []
-        Pn2 = P.copy()
-        Pn2[S[bi]] = cand[bi]
+        # the points with the nodes ``better`` at their candidates (a working copy of P, put back after)
+        Sb = S[bi]
+        Pw[Sb] = cand[bi]
         for kind, ids in ((0, tri_e), (1, quad_e)):
             if len(ids) == 0:
                 continue
-            EN = all_E[kind][ids]
+            EN = all_E[kind].take(ids, axis=0)
             gid = ids + (len(T) if kind else 0)
             reg = elem_reg[gid]
             Lr = L[reg]
@@ -499,7 +500,7 @@ def smooth(
                 doubt = np.ones(len(ids), bool)
                 ub = np.full(len(ids), np.inf)
             else:
-                X = Pn2.take(EN, axis=0)
+                X = Pw.take(EN, axis=0)
                 # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
                 # diagonal's zeros never the largest: the same bits as over every pair)
                 iu, ju = _PAIRS[EN.shape[1]]
@@ -522,8 +523,9 @@ def smooth(
             upd_u.append(ub[cert])
             if not doubt.any():
                 continue
-            reqs.append((kind, ids[doubt], Pn2.take(EN[doubt], axis=0), reg[doubt]))
-            pnd.append((kind, eo[doubt], gid[doubt], EN[doubt], reg[doubt]))
+            ENd = EN.compress(doubt, axis=0)
+            reqs.append((kind, ids[doubt], Pw.take(ENd, axis=0), reg[doubt]))
+            pnd.append((kind, eo[doubt], gid[doubt], ENd, reg[doubt]))
         if reqs:
             vals = cache.variations(reqs)
             # the value before the move decides only where the new one exceeds alpha (the
@@ -552,6 +554,7 @@ def smooth(
                 upd_v.append(v_new)
                 upd_u.append(v_new)
                 refused[eo[badel]] = True
+        Pw[Sb] = P.take(Sb, axis=0)
         if refused.any():
             stats["refused_fidelity"] += int((better & refused).sum())
         # the cache entries of the elements whose nodes all stay accepted
@@ -560,11 +563,12 @@ def smooth(
             mv = np.zeros(n + 1, bool)
             mv[S[better & ~refused]] = True
             # an element is updated if one of its nodes moves (exactly one can: independent set)
-            hit = mv[EN_all[ge]].any(axis=1)
+            hit = mv[EN_all.take(ge, axis=0)].any(axis=1)
             pend.append((ge[hit], gv[hit], gu[hit]))
         return refused
 
     st_rows: dict[int, tuple[Any, ...]] = {}
+    Pw = P.copy()  # P with some nodes at their candidates inside _fidelity (else equal to P)
     for it in range(iterations):
         acc_it = 0
         for c in range(n_col):
@@ -714,6 +718,7 @@ def smooth(
                 V[np.concatenate([p_[0] for p_ in pend])] = np.concatenate([p_[1] for p_ in pend])
                 U[np.concatenate([p_[0] for p_ in pend])] = np.concatenate([p_[2] for p_ in pend])
             P[S] = best_pos
+            Pw[S] = best_pos
             acc_it += int(moved.sum())
         stats["accepted"].append(acc_it)
         if acc_it <= 0.01 * max(int(movable.sum()), 1):
