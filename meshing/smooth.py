@@ -140,7 +140,10 @@ def _mean_ratio_xy(p0: NDArray[np.float64], p1: NDArray[np.float64], p2: NDArray
     """Mean ratio of the triangles with corners ``p0, p1, p2`` ``(t, 2)`` each (:func:`_mean_ratio`)."""
     u, v, w = p1 - p0, p2 - p1, p0 - p2
     area = 0.5 * (u[:, 0] * (-w[:, 1]) - u[:, 1] * (-w[:, 0]))
-    l2 = (u * u).sum(1) + (v * v).sum(1) + (w * w).sum(1)
+    # the squared lengths as (d * d).sum(1) adds them ((0.0 + x * x) + y * y, the 0.0 a no-op for squares),
+    # column by column: numpy's sum over an axis of 2 costs 10x more
+    l2 = ((u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1]) + (v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
+          + (w[:, 0] * w[:, 0] + w[:, 1] * w[:, 1]))
     return 4.0 * _S3 * area / np.maximum(l2, 1e-300)
 
 
@@ -756,7 +759,7 @@ def _min_angle_xy(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.
         cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
         if area is None:  # (B - A) x (C - A): the signed area (twice)
             area = cross
-        dot = (u * v).sum(1)
+        dot = (u[:, 0] * v[:, 0] + 0.0) + u[:, 1] * v[:, 1]  # (u * v).sum(1) bit for bit (from +0.0), 10x faster
         out = np.minimum(out, np.arctan2(np.abs(cross), dot))
     return np.where(area > 0, out, -1.0)
 

@@ -120,3 +120,37 @@ def test_lipschitz_given_once():
     assert f0["variation"].tobytes() == f1["variation"].tobytes()
     args = (model, P, T1, tri.tri_region, tri.curve_nodes, tri.fixed)
     _same(smooth(*args, **kw, lipschitz=L), smooth(*args, **kw))
+
+
+def test_quality_column_sums_same_bits():
+    """_mean_ratio_xy and _min_angle_xy add the two coordinates' products column by column: the bits of
+    numpy's (a * b).sum(1), signed zeros, degenerate and inverted triangles included."""
+    rng = np.random.default_rng(11)
+    n = 20000
+    P = [rng.normal(size=(n, 2)) * np.exp(rng.normal(size=(n, 1)) * 3) for _ in range(3)]
+    P[0][:500] = -0.0
+    P[1][:500] = 0.0
+    P[2][500:1000] = P[0][500:1000]  # degenerate: two corners equal
+    P[1][1000:1500, 0] = -0.0
+    P[2][1500:2000] = 2 * P[1][1500:2000] - P[0][1500:2000]  # collinear
+
+    def mean_ratio_ref(p0, p1, p2):
+        u, v, w = p1 - p0, p2 - p1, p0 - p2
+        area = 0.5 * (u[:, 0] * (-w[:, 1]) - u[:, 1] * (-w[:, 0]))
+        l2 = (u * u).sum(1) + (v * v).sum(1) + (w * w).sum(1)
+        return 4.0 * sm._S3 * area / np.maximum(l2, 1e-300)
+
+    def min_angle_ref(A, B, C):
+        out = np.full(len(A), np.inf)
+        area = None
+        for p, q, r in ((A, B, C), (B, C, A), (C, A, B)):
+            u, v = q - p, r - p
+            cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+            if area is None:
+                area = cross
+            out = np.minimum(out, np.arctan2(np.abs(cross), (u * v).sum(1)))
+        return np.where(area > 0, out, -1.0)
+
+    assert sm._mean_ratio_xy(*P).tobytes() == mean_ratio_ref(*P).tobytes()
+    assert sm._min_angle_xy(*P).tobytes() == min_angle_ref(*P).tobytes()
+    assert (sm._min_angle_xy(*P) == -1.0).any() and (sm._min_angle_xy(*P) > 0).any()
