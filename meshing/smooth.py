@@ -508,7 +508,10 @@ def smooth(
                 # diagonal's zeros never the largest: the same bits as over every pair)
                 iu, ju = _PAIRS[EN.shape[1]]
                 D = X.take(iu, axis=1) - X.take(ju, axis=1)
-                diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
+                h = np.hypot(D[:, :, 0], D[:, :, 1])
+                diam = h[:, 0].copy()  # the max over the pairs (np.max(h, axis=1), column by column)
+                for j in range(1, h.shape[1]):
+                    np.maximum(diam, h[:, j], out=diam)
                 # two upper bounds of the new sampled variation: L x diameter, and the value
                 # (or bound) before the move plus the most the move can add to it (see
                 # _MOVE_GROWTH)
@@ -566,7 +569,8 @@ def smooth(
             mv = np.zeros(n + 1, bool)
             mv[S[better & ~refused]] = True
             # an element is updated if one of its nodes moves (exactly one can: independent set)
-            hit = mv[EN_all.take(ge, axis=0)].any(axis=1)
+            EG = EN_all.take(ge, axis=0)
+            hit = mv.take(EG[:, 0]) | mv.take(EG[:, 1]) | mv.take(EG[:, 2]) | mv.take(EG[:, 3])
             pend.append((ge[hit], gv[hit], gu[hit]))
         return refused
 
@@ -713,7 +717,7 @@ def smooth(
             rb = acc_h[owner]
             rq[rb] = qv[len(owner):][rb]
             ra[rb] = av[len(owner):][rb]
-            moved = np.any(best_pos != PS, axis=1)
+            moved = (best_pos[:, 0] != PS[:, 0]) | (best_pos[:, 1] != PS[:, 1])
             qc[cts] = rq
             ac[cts] = ra
             if pend:
