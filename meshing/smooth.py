@@ -45,11 +45,11 @@ _S3 = float(np.sqrt(3.0))
 SMOOTH_DEDUP_MIN_COST = 1e-6
 """Seconds per point of the model's values, as :class:`~meshing.pointmemo.PointEvaluator` measures them on
 its 2000-point probe, from which :func:`smooth` deduplicates its sample points (its ``min_cost``). The
-probe includes the model's fixed cost per call: the turbine blade's compositions cost ~0.5 ms a call plus
-0.14 us a point, so its probe reads 0.57-0.64 us (either side of the former 6e-7, run to run) while the
-hashing (0.1-0.15 us a point) of its ~28 % duplicates saves less than it costs (smooth 146 ms direct
-against 152 ms deduplicated); a model slow enough for it to pay (~0.5 us a point and more) probes at
-~0.75 us and more."""
+probe includes the model's fixed cost per call: the turbine blade's compositions cost ~0.2 ms a call plus
+0.14-0.18 us a point (its coating), so its probe reads 0.57-0.64 us (either side of the former 6e-7, run
+to run) while the hashing (0.1-0.15 us a point) of its ~28 % duplicates saves less than it costs (smooth
+146 ms direct against 152 ms deduplicated, interleaved); a model slow enough for it to pay (~0.5 us a
+point and more) probes at ~0.75 us and more."""
 _ANGLE_KEEP = float(np.radians(30.0))
 
 
@@ -465,6 +465,7 @@ def smooth(
                              _min_angle_xy(XC[0, len(T):], XC[1, len(T):], XC[2, len(T):])])
     adj_rows: dict[int, Any] = {}
     inc_rows: dict[int, tuple[Any, ...]] = {}
+
     def _fidelity(better: NDArray[np.bool_], cand: NDArray[np.float64], S: NDArray[np.int64], PS: NDArray[np.float64],
                   el_own: NDArray[np.int64], uel: NDArray[np.int64],
                   pend: list[tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]]) -> NDArray[np.bool_]:

@@ -154,3 +154,22 @@ def test_quality_column_sums_same_bits():
     assert sm._mean_ratio_xy(*P).tobytes() == mean_ratio_ref(*P).tobytes()
     assert sm._min_angle_xy(*P).tobytes() == min_angle_ref(*P).tobytes()
     assert (sm._min_angle_xy(*P) == -1.0).any() and (sm._min_angle_xy(*P) > 0).any()
+
+
+def test_at_candidates_flat_writes():
+    """_at_candidates' take and flat writes: the corners of X0[:, rows] with X[mc, arange] = cand[owner]."""
+    rng = np.random.default_rng(12)
+    t, s = 3000, 400
+    X0 = rng.normal(size=(3, t, 2))
+    mc = rng.integers(0, 3, t)
+    owner = rng.integers(0, s, t)
+    cand = rng.normal(size=(s, 2))
+    rows = np.sort(rng.choice(t, 1100, replace=False))
+    ref = X0.copy()
+    ref[mc, np.arange(t)] = cand[owner]
+    assert sm._at_candidates(X0, mc, owner, cand, None).tobytes() == ref.tobytes()
+    ref = X0[:, rows]
+    ref[mc[rows], np.arange(len(rows))] = cand[owner[rows]]
+    got = sm._at_candidates(X0, mc, owner, cand, rows)
+    assert got.tobytes() == ref.tobytes()
+    assert (X0 == np.asarray(X0)).all() and not np.shares_memory(got, X0)
