@@ -177,6 +177,22 @@ def _comp_variation(comp: NDArray[np.float64]) -> NDArray[np.float64]:
     # every pair j > i at once: the same differences comp[j] - comp[i] and sums over k as pair by pair
     iu, ju = _PAIRS[p]
     best = np.zeros(m)
+    if k < 8 and m >= 512:
+        # the same differences, squares (added one by one from +0.0, as numpy's sum over a last axis
+        # shorter than 8) and largest pair, point i against the points after it on contiguous rows of
+        # elements ((k, p, m): no gathers of the pairs, 2-4x faster than below from ~1500 elements)
+        ct = np.ascontiguousarray(comp.transpose(2, 1, 0))  # (k, p, m)
+        for lo in range(0, m, 4096):
+            c = ct[:, :, lo:lo + 4096]
+            b = best[lo:lo + 4096]
+            for i in range(p - 1):
+                d = c[:, i + 1:] - c[:, i:i + 1]
+                d *= d
+                s = d[0] + 0.0
+                for j in range(1, k):
+                    s += d[j]
+                np.maximum(b, s.max(axis=0), out=b)
+        return np.sqrt(best)
     if k < 8:
         # the k squares added one by one, as numpy's sum over a last axis shorter than 8 does, on
         # contiguous (pairs) rows per value (2.5-3.5x faster than (d * d).sum(-1) for 2-4 values)

@@ -173,3 +173,43 @@ def test_at_candidates_flat_writes():
     got = sm._at_candidates(X0, mc, owner, cand, rows)
     assert got.tobytes() == ref.tobytes()
     assert (X0 == np.asarray(X0)).all() and not np.shares_memory(got, X0)
+
+
+def _comp_variation_gathered(comp):
+    """The gathered-pairs form of _comp_variation (main 6f45e45), the reference of its point-by-point one."""
+    m, p, k = comp.shape
+    iu, ju = sm._PAIRS[p]
+    best = np.zeros(m)
+    if k < 8:
+        ct = np.ascontiguousarray(comp.transpose(2, 0, 1))
+        for lo in range(0, m, 512):
+            d = ct[:, lo:lo + 512, ju] - ct[:, lo:lo + 512, iu]
+            d *= d
+            s = d[0] + 0.0
+            for j in range(1, k):
+                s += d[j]
+            best[lo:lo + 512] = np.maximum(0.0, s.max(axis=1))
+        return np.sqrt(best)
+    for lo in range(0, m, 512):
+        d = comp[lo:lo + 512, ju, :] - comp[lo:lo + 512, iu, :]
+        best[lo:lo + 512] = np.maximum(0.0, (d * d).sum(-1).max(axis=1))
+    return np.sqrt(best)
+
+
+@pytest.mark.parametrize("p", [10, 16])
+def test_comp_variation_same_bits(p):
+    """_comp_variation point by point (from 512 elements, chunks of 4096) gives the gathered pairs' bits:
+    signed zeros, equal values, NaN rows, 1-3 and 9 values, every size around the thresholds."""
+    rng = np.random.default_rng(p)
+    for m in (0, 1, 511, 512, 1500, 4096, 4097, 9000):
+        for k in (1, 2, 3, 9):
+            comp = rng.normal(size=(m, p, k)) * np.exp(rng.normal(size=(m, 1, 1)))
+            comp[:7] = -0.0
+            comp[7:9] = 1.0
+            comp[9:11, 3] = np.nan
+            got = sm._comp_variation(comp)
+            assert got.tobytes() == _comp_variation_gathered(comp).tobytes(), (m, k)
+    # the value itself: the largest distance between two sampled values
+    comp = rng.normal(size=(600, p, 2))
+    ref = np.sqrt(((comp[:, :, None, :] - comp[:, None, :, :]) ** 2).sum(-1)).reshape(600, -1).max(axis=1)
+    assert np.allclose(sm._comp_variation(comp), ref, rtol=1e-14, atol=0)
