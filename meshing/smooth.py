@@ -8,7 +8,8 @@ Algorithm (vectorised by independent sets):
   quad diagonals count as adjacency, so no element ever has two nodes moving at once);
 - for each set, every movable node proposes the mean of its neighbours (interior nodes) or the mean of
   its two neighbours along its curve, projected onto the true curve with ``model.project`` (boundary
-  nodes on exactly one curve); the full step and half of it are tried;
+  nodes on exactly one curve); the full step and half of it are tried (the half step where the full one
+  is refused; both are tested in one pass, see :func:`smooth`);
 - a move is accepted only if the smallest mean ratio of the node's incident triangles (quads: their four
   corner triangles) strictly increases (which also forbids inversion) and their smallest angle does not
   drop (unless it stays at or above 30 degrees), the two new boundary chords stay
@@ -36,17 +37,19 @@ from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
 from meshing.verify import weighted_points
 
-__all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets"]
+__all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets", "region_lipschitz"]
 
 log = logging.getLogger("hetcad")
 
 _S3 = float(np.sqrt(3.0))
-_PRE_PROJECT = True
-"""Project the half step's candidates of the nodes the full step refused already in the full step's chord
-call (False: in a call of their own, as before; the same bits either way)."""
-SMOOTH_DEDUP_MIN_COST = 6e-7
-"""Seconds per point of the model's values from which :func:`smooth` deduplicates its sample points
-(:class:`~meshing.pointmemo.PointEvaluator`'s ``min_cost``)."""
+SMOOTH_DEDUP_MIN_COST = 1e-6
+"""Seconds per point of the model's values, as :class:`~meshing.pointmemo.PointEvaluator` measures them on
+its 2000-point probe, from which :func:`smooth` deduplicates its sample points (its ``min_cost``). The
+probe includes the model's fixed cost per call: the turbine blade's compositions cost ~0.2 ms a call plus
+0.14-0.18 us a point (its coating), so its probe reads 0.57-0.64 us (either side of the former 6e-7, run
+to run) while the hashing (0.1-0.15 us a point) of its ~28 % duplicates saves less than it costs (smooth
+146 ms direct against 152 ms deduplicated, interleaved); a model slow enough for it to pay (~0.5 us a
+point and more) probes at ~0.75 us and more."""
 _ANGLE_KEEP = float(np.radians(30.0))
 
 
@@ -100,6 +103,13 @@ def _priority_rounds(n: int, edges: NDArray[np.int64], seed: int, smallest_free:
     return colour
 
 
+def region_lipschitz(model: MeshableModel) -> NDArray[np.float64]:
+    """``(r,)`` the regions' Lipschitz bounds (``model.lipschitz``; ``inf`` where none is known), as
+    :func:`smooth` and :func:`flip_edges` take them."""
+    lips = [model.lipschitz(r) for r in range(model.n_regions)]
+    return np.array([np.inf if l is None else float(l) for l in lips])
+
+
 def _unique_edges(pairs: NDArray[np.int64], n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """``np.unique(np.sort(pairs, axis=1), axis=0, return_inverse=True, return_counts=True)`` for node
     pairs ``(e, 2)`` in ``0..n-1`` (the same rows, inverse and counts) through one integer key per row
@@ -123,14 +133,17 @@ def _in_sorted(x: NDArray[np.int64], keys: NDArray[np.int64]) -> NDArray[np.bool
 
 
 def _mean_ratio(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
-    return _mean_ratio_xy(P[T[:, 0]], P[T[:, 1]], P[T[:, 2]])
+    return _mean_ratio_xy(P.take(T[:, 0], axis=0), P.take(T[:, 1], axis=0), P.take(T[:, 2], axis=0))
 
 
 def _mean_ratio_xy(p0: NDArray[np.float64], p1: NDArray[np.float64], p2: NDArray[np.float64]) -> NDArray[np.float64]:
     """Mean ratio of the triangles with corners ``p0, p1, p2`` ``(t, 2)`` each (:func:`_mean_ratio`)."""
     u, v, w = p1 - p0, p2 - p1, p0 - p2
     area = 0.5 * (u[:, 0] * (-w[:, 1]) - u[:, 1] * (-w[:, 0]))
-    l2 = (u * u).sum(1) + (v * v).sum(1) + (w * w).sum(1)
+    # the squared lengths as (d * d).sum(1) adds them ((0.0 + x * x) + y * y, the 0.0 a no-op for squares),
+    # column by column: numpy's sum over an axis of 2 costs 10x more
+    l2 = ((u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1]) + (v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
+          + (w[:, 0] * w[:, 0] + w[:, 1] * w[:, 1]))
     return 4.0 * _S3 * area / np.maximum(l2, 1e-300)
 
 
@@ -148,7 +161,7 @@ def _variation(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64
     if len(E) == 0:
         return np.zeros(0)
     W = _BARY if E.shape[1] == 3 else _BIL
-    pts = weighted_points(W, P[E])
+    pts = weighted_points(W, np.asarray(P, dtype=np.float64).take(E, axis=0))
     p = W.shape[0]
     # neighbours share sample points (vertices, side midpoints): each distinct point is evaluated once
     # when the model is slow enough for that to pay
@@ -164,6 +177,22 @@ def _comp_variation(comp: NDArray[np.float64]) -> NDArray[np.float64]:
     # every pair j > i at once: the same differences comp[j] - comp[i] and sums over k as pair by pair
     iu, ju = _PAIRS[p]
     best = np.zeros(m)
+    if k < 8 and m >= 512:
+        # the same differences, squares (added one by one from +0.0, as numpy's sum over a last axis
+        # shorter than 8) and largest pair, point i against the points after it on contiguous rows of
+        # elements ((k, p, m): no gathers of the pairs, 2-4x faster than below from ~1500 elements)
+        ct = np.ascontiguousarray(comp.transpose(2, 1, 0))  # (k, p, m)
+        for lo in range(0, m, 4096):
+            c = ct[:, :, lo:lo + 4096]
+            b = best[lo:lo + 4096]
+            for i in range(p - 1):
+                d = c[:, i + 1:] - c[:, i:i + 1]
+                d *= d
+                s = d[0] + 0.0
+                for j in range(1, k):
+                    s += d[j]
+                np.maximum(b, s.max(axis=0), out=b)
+        return np.sqrt(best)
     if k < 8:
         # the k squares added one by one, as numpy's sum over a last axis shorter than 8 does, on
         # contiguous (pairs) rows per value (2.5-3.5x faster than (d * d).sum(-1) for 2-4 values)
@@ -414,18 +443,16 @@ def smooth(
     colour = greedy_sets(n, E[movable[E[:, 0]] & movable[E[:, 1]]])
     n_col = int(colour.max()) + 1 if n else 0
     if lipschitz is None:
-        lips = [model.lipschitz(r) for r in range(model.n_regions)]
-        L = np.array([np.inf if l is None else float(l) for l in lips])
+        L = region_lipschitz(model)
     else:
         L = np.asarray(lipschitz, dtype=np.float64).reshape(model.n_regions)
     stats: dict[str, Any] = {"accepted": [], "refused_fidelity": 0, "refused_chord": 0,
                              "n_movable": int(movable.sum()), "n_sliding": int(sliding.sum()), "n_colours": n_col,
-                             "n_fixed_off_curve": int(off.sum())}
+                             "n_fixed_off_curve": int(off.sum()), "half_steps": 0, "half_after_fidelity": 0}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
-    # a smoothing call's sample points are ~25 % duplicates (the moving node's fan shares its vertex and
-    # spokes; 31 % before the bounds spared the certified elements), so hashing them (0.1-0.15 us a
-    # point) pays only from ~0.6 us a point (the turbine blade's 0.35-0.4 us: 4 % faster without)
+    # a smoothing call's sample points are ~28 % duplicates (the moving node's fan shares its vertex and
+    # spokes), so hashing them (0.1-0.15 us a point) pays only for a costly model (SMOOTH_DEDUP_MIN_COST)
     ev = PointEvaluator(model, min_cost=SMOOTH_DEDUP_MIN_COST)
     cache = _SampleCache(ev, (len(T), len(Q)))
     # no cache given: every entry stale (NaN), computed when an element is first tested (the value it
@@ -445,7 +472,7 @@ def smooth(
     sets = [np.flatnonzero(movable & (colour == c)) for c in range(n_col)]
     # mean ratio and smallest angle of every check triangle, kept up to date as nodes move (the same bits
     # as recomputed: the same corners in the same order)
-    XC = P[CT.T]
+    XC = P.take(CT.T, axis=0)
     qc = _mean_ratio_xy(XC[0], XC[1], XC[2])
     if tri_angles is None:
         ac = _min_angle_xy(XC[0], XC[1], XC[2])
@@ -454,6 +481,118 @@ def smooth(
                              _min_angle_xy(XC[0, len(T):], XC[1, len(T):], XC[2, len(T):])])
     adj_rows: dict[int, Any] = {}
     inc_rows: dict[int, tuple[Any, ...]] = {}
+
+    def _fidelity(better: NDArray[np.bool_], cand: NDArray[np.float64], S: NDArray[np.int64], PS: NDArray[np.float64],
+                  el_own: NDArray[np.int64], uel: NDArray[np.int64],
+                  pend: list[tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]]) -> NDArray[np.bool_]:
+        """Which of the nodes ``better`` of ``S`` ``(s,)`` at their candidates ``cand`` ``(s, 2)`` (from ``PS``,
+        their positions now) the fidelity of their incident elements refuses (only those not certified by
+        Lipschitz are sampled); appends to ``pend`` the cache entries (elements, values, bounds) of the
+        accepted ones' elements."""
+        refused = np.zeros(len(S), bool)
+        if not better.any():
+            return refused
+        bi = np.flatnonzero(better)
+        bsel = better[el_own]
+        els = uel[bsel]  # the elements of the accepted nodes (sorted, once each)
+        els_own = el_own[bsel]  # and their node (index in S)
+        tri_e, quad_e = elem_nodes(els)
+        own_k = (els_own[els < len(T)], els_own[els >= len(T)])
+        # how far each node of S moves (only the accepted ones' are used)
+        dS = np.hypot(*(cand - PS).T)
+        reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+        pnd: list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = []
+        upd_e: list[NDArray[np.int64]] = []
+        upd_v: list[NDArray[np.float64]] = []
+        upd_u: list[NDArray[np.float64]] = []
+        # the points with the nodes ``better`` at their candidates (a working copy of P, put back after)
+        Sb = S[bi]
+        Pw[Sb] = cand[bi]
+        for kind, ids in ((0, tri_e), (1, quad_e)):
+            if len(ids) == 0:
+                continue
+            EN = all_E[kind].take(ids, axis=0)
+            gid = ids + (len(T) if kind else 0)
+            reg = elem_reg[gid]
+            Lr = L[reg]
+            eo = own_k[kind]
+            if (Lr == np.inf).all():  # no bound known: nothing is certified (inf x diam > alpha)
+                doubt = np.ones(len(ids), bool)
+                ub = np.full(len(ids), np.inf)
+            else:
+                X = Pw.take(EN, axis=0)
+                # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
+                # diagonal's zeros never the largest: the same bits as over every pair)
+                iu, ju = _PAIRS[EN.shape[1]]
+                D = X.take(iu, axis=1) - X.take(ju, axis=1)
+                h = np.hypot(D[:, :, 0], D[:, :, 1])
+                diam = h[:, 0].copy()  # the max over the pairs (np.max(h, axis=1), column by column)
+                for j in range(1, h.shape[1]):
+                    np.maximum(diam, h[:, j], out=diam)
+                # two upper bounds of the new sampled variation: L x diameter, and the value
+                # (or bound) before the move plus the most the move can add to it (see
+                # _MOVE_GROWTH)
+                base = V[gid]
+                nb = np.isnan(base)
+                base[nb] = U[gid[nb]]
+                with np.errstate(invalid="ignore"):  # inf x 0: no bound (NaN, ignored)
+                    ub = np.fmin(Lr * diam, base + _MOVE_GROWTH * Lr * dS[eo])
+                doubt = ~(ub <= alpha)
+            # certified elements: the exact cache entry becomes stale (NaN, recomputed on
+            # demand), the bound is kept
+            cert = ~doubt
+            upd_e.append(gid[cert])
+            upd_v.append(np.full(int(cert.sum()), np.nan))
+            upd_u.append(ub[cert])
+            if not doubt.any():
+                continue
+            ENd = EN.compress(doubt, axis=0)
+            reqs.append((kind, ids[doubt], Pw.take(ENd, axis=0), reg[doubt]))
+            pnd.append((kind, eo[doubt], gid[doubt], ENd, reg[doubt]))
+        if reqs:
+            vals = cache.variations(reqs)
+            # the value before the move decides only where the new one exceeds alpha (the
+            # move is refused if it exceeds max(alpha, old) too): known (V), at most alpha
+            # (U <= alpha: the threshold is alpha), else sampled now
+            reqs_o: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+            olds = []
+            for (kind, eo, gidx, ENd, rd), v_new in zip(pnd, vals):
+                v_old = V[gidx]
+                need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
+                olds.append((v_old, need))
+                if len(need):
+                    reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P.take(ENd[need], axis=0), rd[need]))
+            vals_o = cache.variations(reqs_o) if reqs_o else []
+            j = 0
+            for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pnd, vals, olds):
+                if len(need):
+                    v_old[need] = vals_o[j]
+                    # the elements' values now (valid until one of their nodes moves, when
+                    # the update below replaces them): not sampled again at the half step
+                    V[gidx[need]] = vals_o[j]
+                    j += 1
+                # unknown old values are at most alpha here (or the new one is)
+                badel = v_new > np.maximum(alpha, np.where(np.isnan(v_old), alpha, v_old)) + 1e-12
+                upd_e.append(gidx)
+                upd_v.append(v_new)
+                upd_u.append(v_new)
+                refused[eo[badel]] = True
+        Pw[Sb] = P.take(Sb, axis=0)
+        if refused.any():
+            stats["refused_fidelity"] += int((better & refused).sum())
+        # the cache entries of the elements whose nodes all stay accepted
+        if upd_e:
+            ge, gv, gu = np.concatenate(upd_e), np.concatenate(upd_v), np.concatenate(upd_u)
+            mv = np.zeros(n + 1, bool)
+            mv[S[better & ~refused]] = True
+            # an element is updated if one of its nodes moves (exactly one can: independent set)
+            EG = EN_all.take(ge, axis=0)
+            hit = mv.take(EG[:, 0]) | mv.take(EG[:, 1]) | mv.take(EG[:, 2]) | mv.take(EG[:, 3])
+            pend.append((ge[hit], gv[hit], gu[hit]))
+        return refused
+
+    st_rows: dict[int, tuple[Any, ...]] = {}
+    Pw = P.copy()  # P with some nodes at their candidates inside _fidelity (else equal to P)
     for it in range(iterations):
         acc_it = 0
         for c in range(n_col):
@@ -485,11 +624,11 @@ def smooth(
                 NB, nk, inv = adj_rows[c]
                 acc = np.zeros((len(Si), 2))
                 for k, m_ in enumerate(nk):
-                    acc[:m_] += P[NB[k, :m_]]
-                lap[it_] = acc[inv] / deg[Si, None]
+                    acc[:m_] += P.take(NB[k, :m_], axis=0)
+                lap[it_] = acc.take(inv, axis=0) / deg.take(Si)[:, None]
             if sl.any():
                 Ss = S[sl]
-                mid = 0.5 * (P[prev_n[Ss]] + P[next_n[Ss]])
+                mid = 0.5 * (P.take(prev_n[Ss], axis=0) + P.take(next_n[Ss], axis=0))
                 lap[sl] = mid
             # incident check triangles of S (the same every iteration)
             if c not in inc_rows:
@@ -508,194 +647,102 @@ def smooth(
                 inc_rows[c] = (owner_, inc_ct[rows], CTc_, mc_, ((np.cumsum(cnts) - cnts)[has_], has_),
                                uel_, owner_[fi_])
             owner, cts, CTc, mc, seg, uel, el_own = inc_rows[c]
-            X0 = P[CTc.T]  # (3, t, 2) corners of the check triangles
+            nS = len(S)
+            PS = P.take(S, axis=0)
+            X0 = P.take(CTc.T, axis=0)  # (3, t, 2) corners of the check triangles
             rq, ra = qc[cts], ac[cts]  # their mean ratios and smallest angles now
             q_old = _seg_min(rq, seg)
             a_old = _seg_min(ra, seg)
             a_floor = np.minimum(a_old, _ANGLE_KEEP)
-            best_q = q_old.copy()
-            best_pos = P[S].copy()
-            pend_e: list[NDArray[np.int64]] = []
-            pend_v: list[NDArray[np.float64]] = []
-            pend_u: list[NDArray[np.float64]] = []
-            tried = np.ones(len(S), bool)
-            # the half step's projected candidates of the sliding nodes the full step's mean ratio or angle
-            # already refused, projected with the full step's chords (one call less per set)
-            pre = np.zeros(len(S), bool)
-            pre_q = np.zeros((len(S), 2))
-            for step in (1.0, 0.5):
-                if step < 1.0:
-                    tried = best_q == q_old  # the half step only for nodes the full step did not move
-                    if not tried.any():
-                        break
-                cand = P[S] + step * (lap - P[S])
-                # project only the sliding nodes still trying (the others' candidates are never used:
-                # ``better`` needs ``tried``, and no other node of S shares an element with them)
-                pj = sl & tried
-                if step < 1.0 and pre.any():
-                    cand[pre] = pre_q[pre]  # (pre: refused at the full step, so still trying)
-                    pj &= ~pre
-                if pj.any():
-                    cand[pj] = model.project(cand[pj], curve_of[S[pj]])
-                # the check triangles with their node of S at the candidate (at the half step only those
-                # of the nodes still trying: the others' q_new, a_new are never used)
-                if step < 1.0:
-                    rws = np.flatnonzero(tried[owner])
-                    Xn = _at_candidates(X0, mc, owner, cand, rws)
-                    qv = np.full(len(owner), np.inf)
-                    qv[rws] = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
-                else:
-                    Xn = _at_candidates(X0, mc, owner, cand, None)
-                    qv = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
-                q_new = _seg_min(qv, seg)
-                better = (q_new > best_q + 1e-12) & tried
-                # the smallest incident angle may not drop (below 30 degrees) for a better mean ratio
-                # (the angles only of the nodes that gained: the others' are never used)
-                av = np.full(len(owner), np.inf)
-                rwa = np.flatnonzero(better[owner])
-                if len(rwa):
-                    Xa = _at_candidates(X0, mc, owner, cand, rwa)
-                    av[rwa] = _min_angle_xy(Xa[0], Xa[1], Xa[2])
-                a_new = _seg_min(av, seg)
-                better &= a_new >= a_floor - 1e-12
-                if sl.any() and better[sl].any():
-                    # the new chords must stay within the chord tolerance of the true curve
-                    Ss = S[sl]
-                    chk = np.flatnonzero(better[sl])
-                    s_ids = Ss[chk]
-                    m1 = 0.5 * (cand[sl][chk] + P[prev_n[s_ids]])
-                    m2 = 0.5 * (cand[sl][chk] + P[next_n[s_ids]])
+            # both steps at once: the full step's and the half step's candidates are tested together
+            # (mean ratio, angle, chords: one projection of each kind per set), rows 0..nS-1 the full
+            # step, nS..2nS-1 the half step. The half step is taken only where the full one is refused,
+            # so its fidelity is sampled with the full step's for the nodes that the cheaper tests refuse
+            # at the full step, and after it for those the full step's fidelity refuses. The outcome is
+            # the one of trying the half step after the full step: each node's tests depend only on its
+            # own elements, which no other node of S shares, and the projection is point by point.
+            cf = PS + 1.0 * (lap - PS)
+            ch = PS + 0.5 * (lap - PS)
+            if sl.any():
+                ns_ = int(sl.sum())
+                cs_ = curve_of[S[sl]]
+                pr = model.project(np.vstack([cf.compress(sl, axis=0), ch.compress(sl, axis=0)]), np.concatenate([cs_, cs_]))
+                cf[sl] = pr[:ns_]
+                ch[sl] = pr[ns_:]
+            C2 = np.vstack([cf, ch])
+            if c not in st_rows:  # the check triangles twice (the same every iteration)
+                first_, has_ = seg
+                st_rows[c] = (np.concatenate([mc, mc], axis=-1), np.concatenate([owner, owner + nS]),
+                              (np.concatenate([first_, first_ + len(owner)]), np.concatenate([has_, has_])))
+            mc2, owner2, seg2 = st_rows[c]
+            X02 = np.concatenate([X0, X0], axis=1)
+            Xn = _at_candidates(X02, mc2, owner2, C2, None)
+            qv = _mean_ratio_xy(Xn[0], Xn[1], Xn[2])
+            q2 = _seg_min(qv, seg2)
+            qo2 = np.concatenate([q_old, q_old])
+            b2 = q2 > qo2 + 1e-12
+            # the smallest incident angle may not drop (below 30 degrees) for a better mean ratio
+            # (the angles only of the candidates that gained: the others' are never used)
+            av = np.full(len(owner2), np.inf)
+            rwa = np.flatnonzero(b2[owner2])
+            if len(rwa):
+                Xa = _at_candidates(X02, mc2, owner2, C2, rwa)
+                av[rwa] = _min_angle_xy(Xa[0], Xa[1], Xa[2])
+            a2 = _seg_min(av, seg2)
+            b2 &= a2 >= np.concatenate([a_floor, a_floor]) - 1e-12
+            bad_h = np.zeros(nS, bool)
+            if sl.any():
+                # the new chords must stay within the chord tolerance of the true curve (both chords'
+                # midpoints of both steps in one call)
+                sl2 = np.concatenate([sl, sl])
+                chk = np.flatnonzero(b2 & sl2)
+                if len(chk):
+                    s_ids = np.concatenate([S, S])[chk]
+                    Cc = C2.take(chk, axis=0)
+                    m1 = 0.5 * (Cc + P.take(prev_n[s_ids], axis=0))
+                    m2 = 0.5 * (Cc + P.take(next_n[s_ids], axis=0))
                     cid = curve_of[s_ids]
-                    # both chords' midpoints in one call (the projection is point by point), at the full
-                    # step with the half step's candidates of the sliding nodes refused already
                     mm = np.vstack([m1, m2])
-                    ids = np.concatenate([cid, cid])
-                    if step == 1.0 and _PRE_PROJECT:
-                        pre = sl & ~better
-                        hq = P[S[pre]] + 0.5 * (lap[pre] - P[S[pre]])  # the half step's cand, as below
-                        pr = model.project(np.vstack([mm, hq]), np.concatenate([ids, curve_of[S[pre]]]))
-                        pre_q[pre] = pr[len(mm):]
-                        pr = pr[:len(mm)]
-                    else:
-                        pr = model.project(mm, ids)
+                    pr = model.project(mm, np.concatenate([cid, cid]))
                     dd = np.hypot(*(pr - mm).T)
                     d1, d2 = dd[:len(m1)], dd[len(m1):]
                     bad = (d1 > chord_tolerance) | (d2 > chord_tolerance)
-                    idx_sl = np.flatnonzero(sl)[chk[bad]]
-                    better[idx_sl] = False
-                    stats["refused_chord"] += int(bad.sum())
-                if better.any():
-                    # fidelity of incident elements (only those not certified by Lipschitz)
-                    bi = np.flatnonzero(better)
-                    bmask = np.zeros(len(S), bool)
-                    bmask[bi] = True
-                    bsel = bmask[el_own]
-                    els = uel[bsel]  # the elements of the accepted nodes (sorted, once each)
-                    els_own = el_own[bsel]  # and their node (index in S)
-                    tri_e, quad_e = elem_nodes(els)
-                    own_k = (els_own[els < len(T)], els_own[els >= len(T)])
-                    refused = np.zeros(len(S), bool)
-                    # how far each node of S moves (only the accepted ones' are used)
-                    dS = np.hypot(*(cand - P[S]).T)
-                    reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
-                    pend: list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = []
-                    upd_e: list[NDArray[np.int64]] = []
-                    upd_v: list[NDArray[np.float64]] = []
-                    upd_u: list[NDArray[np.float64]] = []
-                    Pn2 = P.copy()
-                    Pn2[S[bi]] = cand[bi]
-                    for kind, ids in ((0, tri_e), (1, quad_e)):
-                        if len(ids) == 0:
-                            continue
-                        EN = all_E[kind][ids]
-                        gid = ids + (len(T) if kind else 0)
-                        reg = elem_reg[gid]
-                        Lr = L[reg]
-                        eo = own_k[kind]
-                        if (Lr == np.inf).all():  # no bound known: nothing is certified (inf x diam > alpha)
-                            doubt = np.ones(len(ids), bool)
-                            ub = np.full(len(ids), np.inf)
-                        else:
-                            X = Pn2[EN]
-                            # the longest of the corner pairs i < j (hypot(-x, -y) = hypot(x, y), the
-                            # diagonal's zeros never the largest: the same bits as over every pair)
-                            iu, ju = _PAIRS[EN.shape[1]]
-                            D = X[:, iu] - X[:, ju]
-                            diam = np.max(np.hypot(D[:, :, 0], D[:, :, 1]), axis=1)
-                            # two upper bounds of the new sampled variation: L x diameter, and the value
-                            # (or bound) before the move plus the most the move can add to it (see
-                            # _MOVE_GROWTH)
-                            base = V[gid]
-                            nb = np.isnan(base)
-                            base[nb] = U[gid[nb]]
-                            with np.errstate(invalid="ignore"):  # inf x 0: no bound (NaN, ignored)
-                                ub = np.fmin(Lr * diam, base + _MOVE_GROWTH * Lr * dS[eo])
-                            doubt = ~(ub <= alpha)
-                        # certified elements: the exact cache entry becomes stale (NaN, recomputed on
-                        # demand), the bound is kept
-                        cert = ~doubt
-                        upd_e.append(gid[cert])
-                        upd_v.append(np.full(int(cert.sum()), np.nan))
-                        upd_u.append(ub[cert])
-                        if not doubt.any():
-                            continue
-                        reqs.append((kind, ids[doubt], Pn2[EN[doubt]], reg[doubt]))
-                        pend.append((kind, eo[doubt], gid[doubt], EN[doubt], reg[doubt]))
-                    if reqs:
-                        vals = cache.variations(reqs)
-                        # the value before the move decides only where the new one exceeds alpha (the
-                        # move is refused if it exceeds max(alpha, old) too): known (V), at most alpha
-                        # (U <= alpha: the threshold is alpha), else sampled now
-                        reqs_o: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
-                        olds = []
-                        for (kind, eo, gidx, ENd, rd), v_new in zip(pend, vals):
-                            v_old = V[gidx]
-                            need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
-                            olds.append((v_old, need))
-                            if len(need):
-                                reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P[ENd[need]], rd[need]))
-                        vals_o = cache.variations(reqs_o) if reqs_o else []
-                        j = 0
-                        for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pend, vals, olds):
-                            if len(need):
-                                v_old[need] = vals_o[j]
-                                # the elements' values now (valid until one of their nodes moves, when
-                                # the update below replaces them): not sampled again at the half step
-                                V[gidx[need]] = vals_o[j]
-                                j += 1
-                            # unknown old values are at most alpha here (or the new one is)
-                            badel = v_new > np.maximum(alpha, np.where(np.isnan(v_old), alpha, v_old)) + 1e-12
-                            upd_e.append(gidx)
-                            upd_v.append(v_new)
-                            upd_u.append(v_new)
-                            refused[eo[badel]] = True
-                    if refused.any():
-                        stats["refused_fidelity"] += int((better & refused).sum())
-                        better &= ~refused
-                    # refresh the cache of the elements whose nodes all stay accepted
-                    if upd_e:
-                        ge, gv, gu = np.concatenate(upd_e), np.concatenate(upd_v), np.concatenate(upd_u)
-                        mv = np.zeros(n + 1, bool)
-                        mv[S[better]] = True
-                        # an element is updated if one of its nodes moves (exactly one can: independent set)
-                        hit = mv[EN_all[ge]].any(axis=1)
-                        pend_e.append(ge[hit])
-                        pend_v.append(gv[hit])
-                        pend_u.append(gu[hit])
-                best_q = np.where(better, q_new, best_q)
-                best_pos[better] = cand[better]
-                rb = better[owner]  # the check triangles of the accepted nodes: their new qualities
-                rq[rb] = qv[rb]
-                ra[rb] = av[rb]
-            moved = np.any(best_pos != P[S], axis=1)
+                    badc = chk[bad]
+                    b2[badc] = False
+                    stats["refused_chord"] += int((badc < nS).sum())
+                    bad_h[badc[badc >= nS] - nS] = True
+            bf, bh = b2[:nS], b2[nS:]
+            pend: list[tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]] = []
+            # fidelity: the full step's passes, and the half step's of the nodes whose full step failed
+            # already
+            r1h = bh & ~bf
+            refused = _fidelity(bf | r1h, np.where(bf[:, None], cf, ch), S, PS, el_own, uel, pend)
+            acc_f = bf & ~refused
+            acc_h = r1h & ~refused
+            r2 = bh & bf & refused  # the full step refused for fidelity: the half step's fidelity now
+            if r2.any():
+                acc_h |= r2 & ~_fidelity(r2, ch, S, PS, el_own, uel, pend)
+                stats["half_after_fidelity"] += int(r2.sum())
+            stats["half_steps"] += int(acc_h.sum())
+            # the half step's chord refusals count where the half step is tried (the full one refused)
+            stats["refused_chord"] += int((bad_h & ~acc_f).sum())
+            best_pos = np.where(acc_f[:, None], cf, np.where(acc_h[:, None], ch, PS))
+            # the check triangles of the accepted nodes: their new qualities
+            rb = acc_f[owner]
+            rq[rb] = qv[:len(owner)][rb]
+            ra[rb] = av[:len(owner)][rb]
+            rb = acc_h[owner]
+            rq[rb] = qv[len(owner):][rb]
+            ra[rb] = av[len(owner):][rb]
+            moved = (best_pos[:, 0] != PS[:, 0]) | (best_pos[:, 1] != PS[:, 1])
             qc[cts] = rq
             ac[cts] = ra
-            if pend_e:
-                # keep the cache entries of the step finally taken (the last accepted one wins)
-                ge, gv = np.concatenate(pend_e), np.concatenate(pend_v)
-                V[ge] = gv
-                U[ge] = np.concatenate(pend_u)
+            if pend:
+                # the cache entries of the step taken (each element at most once: one node of S each)
+                V[np.concatenate([p_[0] for p_ in pend])] = np.concatenate([p_[1] for p_ in pend])
+                U[np.concatenate([p_[0] for p_ in pend])] = np.concatenate([p_[2] for p_ in pend])
             P[S] = best_pos
+            Pw[S] = best_pos
             acc_it += int(moved.sum())
         stats["accepted"].append(acc_it)
         if acc_it <= 0.01 * max(int(movable.sum()), 1):
@@ -721,7 +768,7 @@ def _bounds(bound: NDArray[np.float64] | None, m: int) -> NDArray[np.float64]:
 
 def _min_angle(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
     """Smallest interior angle (radians) of triangles ``T`` (t, 3); negative-area triangles get -1."""
-    return _min_angle_xy(P[T[:, 0]], P[T[:, 1]], P[T[:, 2]])
+    return _min_angle_xy(P.take(T[:, 0], axis=0), P.take(T[:, 1], axis=0), P.take(T[:, 2], axis=0))
 
 
 def _min_angle_xy(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -733,7 +780,7 @@ def _min_angle_xy(A: NDArray[np.float64], B: NDArray[np.float64], C: NDArray[np.
         cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
         if area is None:  # (B - A) x (C - A): the signed area (twice)
             area = cross
-        dot = (u * v).sum(1)
+        dot = (u[:, 0] * v[:, 0] + 0.0) + u[:, 1] * v[:, 1]  # (u * v).sum(1) bit for bit (from +0.0), 10x faster
         out = np.minimum(out, np.arctan2(np.abs(cross), dot))
     return np.where(area > 0, out, -1.0)
 
@@ -744,12 +791,17 @@ def _at_candidates(X0: NDArray[np.float64], mc: NDArray[np.bool_], owner: NDArra
     of their node of S (or ``(t,)`` the one corner) at its candidate ``cand[owner]`` (the others as in
     ``X0``)."""
     if mc.ndim == 1:
+        # X0.take and flat element writes: the same values as X0[:, rows] and X[mc, arange] = cand[owner],
+        # 5-10x faster (numpy's fancy indexing of 2-D rows)
         if rows is None:
-            X = X0.copy()
-            X[mc, np.arange(len(mc))] = cand[owner]
+            X, m, o = X0.copy(), mc, owner
         else:
-            X = X0[:, rows]
-            X[mc[rows], np.arange(len(rows))] = cand[owner[rows]]
+            X, m, o = X0.take(rows, axis=1), mc.take(rows), owner.take(rows)
+        v = cand.take(o, axis=0)
+        fl = (m * X.shape[1] + np.arange(len(m))) * 2
+        Xr = X.reshape(-1)  # a view (copy and take give contiguous arrays)
+        Xr[fl] = v[:, 0]
+        Xr[fl + 1] = v[:, 1]
         return X
     if rows is None:
         X, m, o = X0.copy(), mc, owner
@@ -802,6 +854,7 @@ def flip_edges(
     variation: NDArray[np.float64] | None = None,
     variation_bound: NDArray[np.float64] | None = None,
     angles: NDArray[np.float64] | None = None,
+    lipschitz: NDArray[np.float64] | None = None,
 ) -> tuple[NDArray[np.int64], dict[str, Any]]:
     """Edge flips that raise the smaller minimum angle of the two triangles of an edge (a local
     max-min-angle / Delaunay criterion), never across a ``constrained`` edge ``(c, 2)`` (the curves) nor
@@ -816,15 +869,17 @@ def flip_edges(
     refusal threshold is alpha there); the updated bounds are ``stats["variation_bound"]``.
     ``angles``: the triangles' smallest angles (:func:`_min_angle` of ``points`` and ``triangles``, e.g.
     :func:`smooth`'s ``stats["tri_angles"]``; None: computed); those of the result are ``stats["angles"]``.
+    ``lipschitz``: the regions' bounds ``(r,)`` (``inf`` where none is known) when the caller has them (as
+    :func:`smooth` takes them), else ``model.lipschitz`` is asked.
     Returns the new triangles ``(t, 3)`` (same count, same regions per index) and statistics.
     """
     T = np.array(triangles, dtype=np.int64, copy=True)
+    points = np.asarray(points, dtype=np.float64)
     n = len(points)
     W = np.int64(max(n, 1))
     ck = np.sort(np.asarray(constrained, dtype=np.int64).reshape(-1, 2), axis=1)
     ckey = np.unique(ck[:, 0] * W + ck[:, 1])
-    lips = [model.lipschitz(r) for r in range(model.n_regions)]
-    L = np.array([np.inf if l is None else float(l) for l in lips])
+    L = region_lipschitz(model) if lipschitz is None else np.asarray(lipschitz, dtype=np.float64).reshape(model.n_regions)
     stats: dict[str, Any] = {"flips": [], "refused_fidelity": 0}
     nt = len(T)
     # no cache given: every entry stale (NaN), computed when a flip of the triangle is tested (as in
@@ -877,7 +932,9 @@ def flip_edges(
         # the locally Delaunay edges between two counter-clockwise triangles cannot gain (their gain is
         # at most 0, never above the 1e-9 below): no angles computed, -inf kept for the next pass
         dl = (tri_ang[t1[fi]] > 0) & (tri_ang[t2[fi]] > 0)
-        dl[dl] = _locally_delaunay(points[ea[fi[dl]]], points[eb[fi[dl]]], points[ec[fi[dl]]], points[ed[fi[dl]]])
+        fd = fi[dl]
+        dl[dl] = _locally_delaunay(points.take(ea[fd], axis=0), points.take(eb[fd], axis=0), points.take(ec[fd], axis=0),
+                                   points.take(ed[fd], axis=0))
         new_q[fi[dl]] = -np.inf
         fi = fi[~dl]
         na1 = _min_angle(points, new1[fi])
@@ -906,7 +963,7 @@ def flip_edges(
         pick = np.asarray(keep, dtype=np.int64)
         # fidelity of the new triangles
         reg = tri_region[t1[pick]]
-        X = np.stack([points[new1[pick]], points[new2[pick]]])
+        X = np.stack([points.take(new1[pick], axis=0), points.take(new2[pick], axis=0)])
         diam = np.max(np.linalg.norm(X[:, :, :, None, :] - X[:, :, None, :, :], axis=-1).reshape(2, len(pick), -1), axis=(0, 2))
         doubt = ~(L[reg] * diam <= alpha)
         cert = pick[~doubt]
