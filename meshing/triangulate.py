@@ -1380,9 +1380,10 @@ def triangulate(
             raise MeshingError("triangulate: a CDT triangle vertex is not a global point (internal error)")
         return j.reshape(-1, 3), preg[tidx_], tidx_
 
-    # with every leaf in the zone (triangulation="delaunay") the CDT is only the fallback of a rejected
-    # zone run: made then
-    lazy_cdt = all_zone and zone and min_angle > 0
+    # with a zone run (both modes) the CDT is only the fallback of a rejected zone run (its triangles are
+    # thrown away when the zone succeeds: 9 ms of the turbine blade's (4, 0.5) templates triangulation):
+    # made then (it does not change the point table, so the meshes are the same)
+    lazy_cdt = zone and min_angle > 0
     if lazy_cdt:
         cdt_tri = cdt_reg = tidx = np.zeros(0, np.int64)
     else:
@@ -1399,7 +1400,8 @@ def triangulate(
                 if (ZONE_PAST_DEPTH and past_depth != 0 and not all_zone and not quads) else None)
     if past_tpl is not None and not past_tpl.any():
         past_tpl = None
-    if min_angle > 0 and (len(cdt_tri) or (all_zone and zone) or (zone and past_tpl is not None)):
+    if min_angle > 0 and ((len(polys) if lazy_cdt else len(cdt_tri)) or (all_zone and zone)
+                          or (zone and past_tpl is not None)):
         zres = None
         if zone:
             # the zone grows by a ring of template leaves (every template leaf touching a cut leaf), and by
