@@ -51,7 +51,9 @@ Steps (all vectorised with numpy / scipy / shapely):
    and ``zone_area=math.inf`` drops the size bound: elements are refined only until each meets alpha
    and the quality bound, so sizes grade continuously (``generate_mesh(triangulation="delaunay")``);
    the pieces of that run are then the regions themselves, not clipped with the leaves
-   (:data:`DELAUNAY_WITHOUT_PIECES`).
+   (:data:`DELAUNAY_WITHOUT_PIECES`). With the templates (default), the zone's pieces are likewise the
+   regions minus the template leaves outside the zone (:data:`TEMPLATES_WITHOUT_PIECES`): the leaf
+   pieces of step 3 are made only when that run is rejected.
 
 Discretisation: ``max_segment`` = the finest leaf side (``tree.finest_size``) and ``chord_tolerance``
 defaults to ``min(1e-2 * h, 5e-5 * model size)`` (``h`` the finest Het-Bound leaf side).
@@ -396,6 +398,20 @@ with the leaf pieces (and their fallback). Measured (triangulate, one process, i
 without; elements (benchmark configurations, before -> after): turbine 10016 -> 8725, paper example
 (7, 0.1) 1898 -> 1871, plate with holes (6, 0.1) 1821 -> 1703, VM305 (5, 0.05) 3954 (the same mesh);
 smallest angles the same or larger, every element within alpha (see the commit)."""
+
+TEMPLATES_WITHOUT_PIECES = True
+"""With the templates and a zone run (the default mode): the zone's pieces are the region polygons minus
+the template leaves outside the zone (one overlay per region) instead of the regions clipped with every
+cut leaf, whose sides the zone's PSLG dropped anyway; as with :data:`DELAUNAY_WITHOUT_PIECES`, no grid
+point is snapped, the region rings get the global points on them and their long segments are split to
+the local leaf side, and an element's leaf is the leaf holding its centroid. A run that Triangle's result
+rejects is made again with the leaf pieces. ``False``: the leaf pieces (meshes of session 9). The zone runs
+once (its pieces are made once; :data:`ZONE_ROUNDS` applies to the leaf pieces). Measured (triangulate,
+interleaved best of 4 x 3, GC paused; elements, smallest angle and mean smallest angle of the smoothed mesh,
+before -> after): turbine blade (4, 0.5) 270 -> 138 ms, 10227 -> 8970 elements, 26.03 -> 26.55 deg,
+45.40 -> 45.76; plate with holes (6, 0.1) 29 -> 21 ms, 2295 -> 2189, 26.39 -> 26.39, 42.92 -> 42.64; paper
+example (7, 0.1) 30 -> 22 ms, 3048 -> 2977, 26.57, 43.01 -> 42.99; VM305 (5, 0.05) unchanged (no cut leaf);
+every element within alpha."""
 
 CLIP_WINDOWS = True
 """Clip a large region polygon with many leaf boxes window by window (:func:`_windowed_intersection`): the
@@ -937,7 +953,11 @@ def triangulate(
     # boundary vertex, often close to a polyline vertex: a short segment that Triangle refines around)
     no_pieces = bool((DELAUNAY_WITHOUT_PIECES if _without_pieces is None else _without_pieces) and all_zone and zone
                      and min_angle > 0 and not quads and not np.isfinite(z_area))
-    if snap > 0 and len(all_curve) >= 2 and not no_pieces:
+    # with the templates, the zone's pieces are the regions minus the template leaves outside it
+    # (TEMPLATES_WITHOUT_PIECES), not snapped either
+    zone_pieces = bool((TEMPLATES_WITHOUT_PIECES if _without_pieces is None else _without_pieces) and not all_zone
+                       and zone and min_angle > 0 and not quads)
+    if snap > 0 and len(all_curve) >= 2 and not no_pieces and not zone_pieces:
         rad = snap * gh
         # only grid points of Het-Bound leaves can be within snap * h of a boundary (else the boundary
         # would run along a grid line, at distance 0 or at least one local leaf side)
@@ -1168,13 +1188,12 @@ def triangulate(
     to_cdt_homo = cand[extra]
     timings["leaf_rings"] = time.perf_counter() - t0
 
-    boxes = tree.boxes()
-    n_grazed = 0
-    split_ids = np.zeros(0, np.int64)
-    if no_pieces:
-        from meshing.delaunay import leaf_locator
-
-        locate = leaf_locator(tree)
+    def _split_rings(r_ids: NDArray[np.int64], r_off: NDArray[np.int64], locate: Any,
+                     ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+        """The region rings (flat ids, offsets) with the global points on them and their segments longer than
+        the leaf sides along them split (the pieces' crossings with the leaf sides did it); returns the rings
+        and the ids of the split points."""
+        split_ids = np.zeros(0, np.int64)
         # the region rings get the global points on them (grid points on a boundary along a leaf side)
         r_ids, r_off, _ = _densify(r_ids, r_off, True, Pt.xy, Pt.tree, tol)
         # then their segments longer than the leaf sides along them are split (the crossings with the leaf
@@ -1214,12 +1233,84 @@ def triangulate(
         if new_pts:
             split_ids = np.unique(Pt.add(np.vstack(new_pts)))
             r_ids, r_off, _ = _densify(r_ids, r_off, True, Pt.xy, cKDTree(Pt.xy[split_ids]), tol, split_ids)
+        return r_ids, r_off, split_ids
+
+    boxes = tree.boxes()
+    n_grazed = 0
+    split_ids = np.zeros(0, np.int64)
+    if no_pieces:
+        from meshing.delaunay import leaf_locator
+
+        locate = leaf_locator(tree)
+        r_ids, r_off, split_ids = _split_rings(r_ids, r_off, locate)
         region_polys = _region_polygons(r_ids, r_off, r_valid)
         parts, pidx = shapely.get_parts(np.asarray(region_polys, dtype=object), return_index=True)
         okp_ = (shapely.get_type_id(parts) == 3) & ~shapely.is_empty(parts)
         parts, preg = parts[okp_], pidx[okp_].astype(np.int64)
         pleaf = np.full(len(parts), -1, np.int64)
         template[:] = False
+    elif zone_pieces:
+        from meshing.delaunay import leaf_locator
+
+        locate = leaf_locator(tree)
+        r_ids, r_off, split_ids = _split_rings(r_ids, r_off, locate)
+        region_polys = _region_polygons(r_ids, r_off, r_valid)
+        # the zone (as the zone section below makes it from the leaf pieces): every leaf that is not a
+        # template, the ring_layers of template leaves around them and the template leaves the depth limit
+        # left above alpha; its pieces: each region minus the template leaves outside it (one overlay per
+        # region). A template leaf outside it on whose side a piece has a point (the boundary grazes it)
+        # stops being a template (as n_grazed_leaves with the leaf pieces) and the zone is made again.
+        for _ in range(n_leaves + 1):
+            tl_z = np.flatnonzero(template)
+            ring_z = np.zeros(len(tl_z), bool)
+            if len(tl_z):
+                tbz = boxes[tl_z]
+                tbz_boxes = shapely.box(tbz[:, 0], tbz[:, 1], tbz[:, 2], tbz[:, 3])
+                tstz = shapely.STRtree(tbz_boxes)
+                nz = np.flatnonzero(~template)
+                if len(nz):
+                    zb = boxes[nz]
+                    _, ti = tstz.query(shapely.box(zb[:, 0], zb[:, 1], zb[:, 2], zb[:, 3]), predicate="intersects")
+                    ring_z[ti] = True
+                if ZONE_PAST_DEPTH and past_depth != 0:
+                    ring_z |= np.asarray(tree.above_alpha, bool)[tl_z]
+                for _layer in range(ring_layers - 1):  # type: ignore[operator]
+                    _, tj = tstz.query(tbz_boxes[ring_z], predicate="intersects")
+                    ring_z[tj] = True
+            out_t = tl_z[~ring_z]
+            if len(out_t):
+                flat, off = _gather(leaf_ids, leaf_off, out_t)
+                tpoly = shapely.polygons(shapely.linearrings(Pt.xy[flat], indices=np.repeat(np.arange(len(out_t)), np.diff(off))))
+                # the template leaves' rings (corners and hanging midpoints: the shared sides match vertex for
+                # vertex) are a coverage: its union by edges, 10x faster than the overlay union (paper example
+                # 943 leaves: 1.6 against 17 ms); checked by the area
+                tunion = shapely.coverage_union_all(tpoly)
+                if not abs(shapely.area(tunion) - float(shapely.area(tpoly).sum())) <= model.tolerances.area:
+                    tunion = shapely.union_all(tpoly)  # pragma: no cover - not a coverage after all
+                geoms = np.asarray([p if p.is_empty else shapely.difference(p, tunion) for p in region_polys], dtype=object)
+            else:
+                geoms = np.asarray(region_polys, dtype=object)
+            parts, pidx = shapely.get_parts(geoms, return_index=True)
+            okp_ = (shapely.get_type_id(parts) == 3) & ~shapely.is_empty(parts)
+            parts, preg = parts[okp_], pidx[okp_].astype(np.int64)
+            pa = shapely.area(parts)
+            big = (pa > model.tolerances.area) | (pa > 0.5 * model.tolerances.geometry * shapely.length(parts))
+            parts, preg = parts[big], preg[big]
+            pleaf = np.full(len(parts), -1, np.int64)
+            if len(out_t) == 0 or len(parts) == 0:
+                break
+            pxy = shapely.get_coordinates(shapely.get_rings(parts))
+            tflat, toff = _gather(leaf_ids, leaf_off, out_t)
+            tnxt = np.arange(len(tflat)) + 1
+            tnxt[toff[1:] - 1] = toff[:-1]
+            seg_g, _, _ = _segments_points(Pt.xy[tflat], Pt.xy[tflat[tnxt]], pxy, cKDTree(pxy), tol)
+            if len(seg_g) == 0:
+                break
+            owner_g = np.repeat(np.arange(len(out_t)), np.diff(toff))
+            grazed = out_t[np.unique(owner_g[seg_g])]
+            template[grazed] = False
+            n_grazed += len(grazed)
+        zone_ring = (tl_z, ring_z)
     else:
         locate = None
         # ---- pieces: clip region polygons with the leaf polygons ---------------------------------------
@@ -1385,7 +1476,7 @@ def triangulate(
     # made then (it does not change the point table, so the meshes are the same)
     lazy_cdt = zone and min_angle > 0
     if lazy_cdt:
-        cdt_tri = cdt_reg = tidx = np.zeros(0, np.int64)
+        cdt_tri, cdt_reg, tidx = np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
     else:
         cdt_tri, cdt_reg, tidx = _cdt()
     timings["cdt"] = time.perf_counter() - t0
@@ -1420,6 +1511,9 @@ def triangulate(
                 tst = shapely.STRtree(tpl_boxes)
             if all_zone:
                 in_ring[:] = True
+            elif zone_pieces:  # the zone of the region pieces (made with them above)
+                assert np.array_equal(zone_ring[0], tl_)
+                in_ring = zone_ring[1].copy()
             else:
                 zl = np.unique(pleaf)
                 zb = boxes[zl]
@@ -1434,12 +1528,14 @@ def triangulate(
                 out_[tj] = True
                 return out_
 
-            for _ in range(0 if all_zone else ring_layers - 1):  # type: ignore[operator]
+            for _ in range(0 if (all_zone or zone_pieces) else ring_layers - 1):  # type: ignore[operator]
                 in_ring |= _neighbours(in_ring)
             from meshing.delaunay import refine_delaunay
 
             for _round in range(ZONE_ROUNDS):
                 ring = tl_[in_ring]
+                if zone_pieces:  # the zone's template leaves are in the region pieces already
+                    ring = ring[:0]
                 flat, off = _gather(leaf_ids, leaf_off, ring)
                 rpoly = shapely.polygons(shapely.linearrings(Pt.xy[flat], indices=np.repeat(np.arange(len(ring)), np.diff(off)))) if len(ring) else np.zeros(0, dtype=object)
                 zpolys = np.concatenate([polys, rpoly])
@@ -1461,7 +1557,7 @@ def triangulate(
                 log.debug("triangulate: zone round %d: %d template leaves join (%d element variations evaluated, "
                           "%d cached)", _round, int(grow.sum()), zres[2]["n_variation_evaluated"],
                           zres[2]["n_variation_cached"])
-                if not grow.any() or _round == ZONE_ROUNDS - 1:
+                if not grow.any() or _round == ZONE_ROUNDS - 1 or zone_pieces:  # (one round: its pieces are made once)
                     break
                 in_ring |= _neighbours(grow)
                 zres = None  # a template leaf got a side point: retry with it in the zone
@@ -1503,7 +1599,7 @@ def triangulate(
                               f"{info_z['n_fixup_refined']} by Triangle" if ZONE_FIXUP_QUALITY else "CDT")
                 else:
                     zres = zres[:3]
-        if zres is None and no_pieces:
+        if zres is None and (no_pieces or zone_pieces):
             # the run over the regions was rejected: the leaf pieces (and their fallback)
             log.debug("triangulate: the delaunay run over the regions was rejected; the leaf pieces used")
             return triangulate(model, tree, chord_tolerance=chord_tolerance, snap=snap, quads=quads,

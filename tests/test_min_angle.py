@@ -91,6 +91,7 @@ def test_paper_example_after_smoothing():
 def test_zone_fixup_after_last_round_conforms(monkeypatch, name, res):
     """When the zone still grows after its last round, the template leaves that got a Steiner point on a
     side become CDT pieces: the mesh stays conforming, tiles the model and keeps its regions."""
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)  # the leaf pieces' behaviour
     import meshing.triangulate as tr
 
     monkeypatch.setattr(tr, "ZONE_ROUNDS", 1)

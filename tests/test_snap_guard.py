@@ -68,8 +68,9 @@ def test_small_snap_is_conforming(case, triangulation, snap):
 
 
 @pytest.mark.parametrize("ring_layers", [2, None])
-def test_grazed_homo_leaves_are_clipped(case, ring_layers):
+def test_grazed_homo_leaves_are_clipped(monkeypatch, case, ring_layers):
     """At snap 0 the circle grazes template leaves: they are clipped (their sides get the crossings)."""
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)  # the leaf pieces' behaviour
     model, tree = case
     tri = triangulate(model, tree, snap=0.0, ring_layers=ring_layers)
     assert tri.info["n_snapped"] == 0 and tri.info["n_grazed_leaves"] > 0

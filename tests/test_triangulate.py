@@ -94,9 +94,10 @@ def test_synthetic_models_builder(name, resolution):
 
 
 @pytest.mark.parametrize("name", sorted(ALL_FACTORIES))
-def test_synthetic_models_margin_tree(name):
+def test_synthetic_models_margin_tree(monkeypatch, name):
     """A tree whose root square has a margin (boundary close to, not on, the grid lines): exercises the
-    snapping of points on the border of the kept leaves."""
+    snapping of points on the border of the kept leaves (the leaf pieces snap; the region pieces do not)."""
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)
     model = ALL_FACTORIES[name]()
     tree = grid_tree(model, 5)
     tri = triangulate(model, tree)

@@ -278,6 +278,7 @@ def test_windowed_intersection_bit_for_bit(seed):
 def test_windowed_clip_triangulation_unchanged(monkeypatch, name):
     """The whole triangulation (both modes) with the windows on for every region (thresholds lowered) is
     the one without them, bit for bit, on every synthetic model."""
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)  # the leaf pieces' behaviour
     model = ALL_FACTORIES[name]()
     tree = balanced(build_quadtree(model, 5, 0.1), model)
     monkeypatch.setattr(_tri, "CLIP_WINDOW_MIN_VERTICES", 3)

@@ -18,6 +18,7 @@ from meshing.quadtree import build_quadtree
 
 @pytest.mark.parametrize("name,res", [("disk_in_square", 5), ("tangent_circle", 6), ("lone_disk", 6)])
 def test_cached_zone_equals_uncached(monkeypatch, name, res):
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)  # the leaf pieces' behaviour
     model = ALL_FACTORIES[name]()
     tree = balanced(build_quadtree(model, res, 0.05, max_level=res + 2), model)
     runs = {}

@@ -24,6 +24,7 @@ def test_default_is_one_round_with_quality_fixup():
 
 @pytest.mark.parametrize("name,res,tol", CASES)
 def test_quality_fixup_meets_the_bound(monkeypatch, name, res, tol):
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)  # the leaf pieces' behaviour
     model = ALL_FACTORIES[name]()
     tree = balanced(build_quadtree(model, res, 0.2, max_level=res + 2), model)
     out = {}
@@ -49,6 +50,7 @@ def test_quality_fixup_meets_the_bound(monkeypatch, name, res, tol):
 
 @pytest.mark.parametrize("name,res,tol", CASES)
 def test_multi_round_zone_meets_the_same_bound(monkeypatch, name, res, tol):
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)  # the leaf pieces' behaviour
     monkeypatch.setattr(tr, "ZONE_ROUNDS", 4)
     model = ALL_FACTORIES[name]()
     tree = balanced(build_quadtree(model, res, 0.2, max_level=res + 2), model)
