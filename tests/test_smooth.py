@@ -41,7 +41,10 @@ def test_independent_sets():
 
 
 @pytest.mark.parametrize("name", ["disk_in_square", "lone_disk", "tangent_circle", "sliver"])
-def test_smooth_invariants(name):
+def test_smooth_invariants(monkeypatch, name):
+    # the leaf pieces' mesh (whose cache entries it compares; on the region pieces' lone_disk mesh a cached
+    # value certifies a move that the on-demand run samples, so their caches differ there, not the moves)
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)
     model = ALL_FACTORIES[name]()
     tree = _tree(model)
     tri = triangulate(model, tree)

@@ -180,6 +180,7 @@ def test_flip_edges_same_as_without_the_delaunay_skip(monkeypatch):
 def test_half_step_projection_with_the_chords(factory, monkeypatch):
     """The half step's candidates projected in the full step's chord call: the same points as in a call
     of their own, and one model.project call less per set where sliding nodes are refused early."""
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)  # the mesh with such sets
     model = factory()
     tri, kw = _smooth_args(model, 5, 0.2)
     calls = [0]
