@@ -188,13 +188,14 @@ def _remove_crossings(
 def _size_and_span(
     tv: NDArray[np.float64], tt: NDArray[np.int64], inside: NDArray[np.bool_], leaf: NDArray[np.int64],
     ar: NDArray[np.float64], sides: NDArray[np.float64], boxes: NDArray[np.float64], zone_area: float,
-    unbounded: NDArray[np.bool_] | None = None,
+    unbounded: NDArray[np.bool_] | None = None, min_area: float = 0.02,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.int64]]:
     """One refinement pass's size test (shared by the zone and ``triangulation="delaunay"``): the side
     ``s`` of each element's leaf (inf without one), the elements larger than ``zone_area * s**2``, and the
     elements to sample for their variation (``span``: inside, not too big, not of negligible area, and
     not inside the leaf holding their centroid, whose d_max bounds them otherwise, unless that leaf is
-    flagged in ``unbounded`` (per leaf))."""
+    flagged in ``unbounded`` (per leaf)); negligible: at most ``min_area`` x the square of the leaf side
+    (0.02 by default; the templates' region pieces pass 0: every element spanning leaves)."""
     has = leaf >= 0
     s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
     too_big = inside & has & (ar > zone_area * s * s)
@@ -206,7 +207,7 @@ def _size_and_span(
                           & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
     if unbounded is not None:
         inleaf &= ~unbounded[np.maximum(leaf, 0)]
-    span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > 0.02 * np.where(np.isfinite(s), s * s, 0.0)))
+    span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > min_area * np.where(np.isfinite(s), s * s, 0.0)))
     return s, too_big, span
 
 
@@ -336,6 +337,7 @@ def refine_delaunay(
     pleaf: NDArray[np.int64], Pt: Any, tol: float, min_angle: float, area_tol: float,
     protected: NDArray[np.bool_], zone_area: float = float("inf"),
     max_passes: int = DELAUNAY_PASSES, locate: Any = None, past_depth: int | None = None,
+    span_min_area: float = 0.02,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any], NDArray[np.float64]] | None:
     """One quality Triangle run over all ``polys`` (pieces: shapely polygons whose vertices are points of
     ``Pt``; ``preg`` / ``pleaf`` (p,) their region and leaf), refined until every element meets alpha (see
@@ -349,6 +351,9 @@ def refine_delaunay(
 
     ``past_depth``: levels past the depth limit down to which elements in leaves it left above alpha are
     refined by alpha (the area floor; ``None``: :data:`DELAUNAY_PAST_DEPTH`).
+
+    ``span_min_area``: elements not inside one leaf are sampled for their variation unless their area is at
+    most this x the square of their leaf's side (0: all of them).
 
     Returns (triangles (t, 3) ids (Steiner points numbered from ``len(Pt.xy)``), regions (t,), info, new
     points (n, 2)) or ``None`` when Triangle's result does not tile the pieces (the caller then uses the
@@ -476,12 +481,13 @@ def refine_delaunay(
             pk = pos[kept]
             s[kept], too_big[kept], in_span[kept] = prev_s[pk], prev_big[pk], prev_span[pk]
             s_n, big_n, span_n = _size_and_span(tv, tt[sub], inside[sub], leaf[sub], ar[sub], sides, boxes,
-                                                zone_area, tree.above_alpha)
+                                                zone_area, tree.above_alpha, span_min_area)
             s[sub], too_big[sub] = s_n, big_n
             in_span[sub[span_n]] = True
             span = np.flatnonzero(in_span)
         else:
-            s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area, tree.above_alpha)
+            s, too_big, span = _size_and_span(tv, tt, inside, leaf, ar, sides, boxes, zone_area, tree.above_alpha,
+                                              span_min_area)
             in_span = np.zeros(len(tt), bool)
             in_span[span] = True
         bad_fid = np.zeros(len(tt), bool)

@@ -1249,6 +1249,12 @@ def triangulate(
         parts, preg = parts[okp_], pidx[okp_].astype(np.int64)
         pleaf = np.full(len(parts), -1, np.int64)
         template[:] = False
+    elif zone_pieces and not ((~template).any() or (ZONE_PAST_DEPTH and past_depth != 0
+                                                    and (template & np.asarray(tree.above_alpha, bool)).any())):
+        # every leaf a template and none past the depth limit: no zone (VM305: 6 ms instead of 15)
+        parts, preg, pleaf = np.zeros(0, dtype=object), np.zeros(0, np.int64), np.zeros(0, np.int64)
+        locate = None
+        zone_ring = (np.flatnonzero(template), np.zeros(int(template.sum()), bool))
     elif zone_pieces:
         from meshing.delaunay import leaf_locator
 
@@ -1545,7 +1551,7 @@ def triangulate(
                 # quality, by alpha and, with the templates, by ZONE_AREA x the square of the leaf side
                 zres = refine_delaunay(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
                                        model.tolerances.area, protected, zone_area=z_area, locate=locate,
-                                       past_depth=past_depth)
+                                       past_depth=past_depth, span_min_area=0.0 if zone_pieces else 0.02)
                 if zres is None:
                     break
                 new_xy = zres[3]

@@ -70,3 +70,43 @@ def test_fewer_pieces_than_the_leaf_pieces():
     on = tr.triangulate(model, tree)
     assert on.info["n_cdt_pieces"] <= 4
     assert not triangulation_problems(model, on, 2e-2)
+
+
+# a fuzz case (HETCAD_FUZZ_SCALE=4, test_fuzz_unions): a tiny element spanning two leaves at a polygon
+# corner next to an exponential point source varied 0.2115 > alpha 0.2; the zone's run over the region
+# pieces samples every element that spans leaves, whatever its area (span_min_area 0)
+_SPEC = {
+    "scale": 1.0, "offset": (0.0, 17.0), "op": "union", "overlap": "override",
+    "shapes": [
+        {"kind": "polygon", "pts": ((-1.0, 0.0), (-0.707889870078, -0.514312095756), (0.424898367266, -1.307702709906),
+                                    (0.367365782683, -0.505635621484), (0.475528258148, -0.154508497187),
+                                    (1.112398367266, 0.808204721902), (-0.270389870078, 0.832174451758)),
+         "hole": (0.0, 0.0, 0.2)},
+        {"kind": "polygon", "pts": ((1.537012574274, 1.817909649383), (0.429442050984, 2.067965880775),
+                                    (0.475949753798, 1.533008843475), (0.52408244451, 0.936469624117),
+                                    (1.146797449455, 0.63576668801), (2.444059997249, 0.755242345623)),
+         "hole": None}],
+    "materials": [
+        {"kind": "graded", "law": ("exponential", 0.5), "sources": [
+            (("point", -0.707889870078, -0.514312095756), (0.8, 0.2, 0.0), None),
+            (("point", 0.424898367266, -1.307702709906), (0.75, 0.25, 0.0), ("exponential", 3.0)),
+            (("point", 0.367365782683, -0.505635621484), (0.42857142857142855, 0.0, 0.5714285714285714), None)]},
+        {"kind": "graded", "law": ("exponential", 0.5), "sources": [
+            (("point", 0.429442050984, 2.067965880775), (0.8, 0.2, 0.0), None),
+            (("point", 0.475949753798, 1.533008843475), (0.75, 0.25, 0.0), ("exponential", 3.0)),
+            (("point", 0.52408244451, 0.936469624117), (0.42857142857142855, 0.0, 0.5714285714285714), None)]}],
+    "n_materials": 3,
+}
+
+
+def test_tiny_elements_spanning_leaves_meet_alpha():
+    pytest.importorskip("build123d")
+    import hetcad as hc
+    from meshcheck import check_conforming, check_fidelity
+    from strategies import build
+
+    model, _, _ = build(_SPEC)
+    r = hc.mesh_model(model, 3, 0.2, smooth=False)
+    assert not r.balanced.above_alpha.any()
+    assert check_fidelity(r.mesh, model, 0.2) == []
+    assert check_conforming(r.mesh) == []
