@@ -188,14 +188,17 @@ def _remove_crossings(
 def _size_and_span(
     tv: NDArray[np.float64], tt: NDArray[np.int64], inside: NDArray[np.bool_], leaf: NDArray[np.int64],
     ar: NDArray[np.float64], sides: NDArray[np.float64], boxes: NDArray[np.float64], zone_area: float,
-    unbounded: NDArray[np.bool_] | None = None, min_area: float = 0.02,
+    unbounded: NDArray[np.bool_] | None = None, min_area: float = 0.0, min_area_unbounded: float = 0.02,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.int64]]:
     """One refinement pass's size test (shared by the zone and ``triangulation="delaunay"``): the side
     ``s`` of each element's leaf (inf without one), the elements larger than ``zone_area * s**2``, and the
     elements to sample for their variation (``span``: inside, not too big, not of negligible area, and
     not inside the leaf holding their centroid, whose d_max bounds them otherwise, unless that leaf is
-    flagged in ``unbounded`` (per leaf)); negligible: at most ``min_area`` x the square of the leaf side
-    (0.02 by default; the templates' region pieces pass 0: every element spanning leaves)."""
+    flagged in ``unbounded`` (per leaf)); negligible: at most ``min_area`` x the square of the leaf side,
+    ``min_area_unbounded`` in a leaf flagged in ``unbounded`` (the depth limit's leaves, refined down to an
+    area floor anyway). ``min_area`` was 0.02 until session 10, which let a tiny element spanning two leaves
+    next to a steep point source stay at 0.2115 > alpha 0.2 (tests/test_zone_pieces.py); 0 samples every
+    element spanning leaves that alpha bounds."""
     has = leaf >= 0
     s = np.where(has, sides[np.maximum(leaf, 0)], np.inf)
     too_big = inside & has & (ar > zone_area * s * s)
@@ -207,7 +210,8 @@ def _size_and_span(
                           & (Y >= bx[:, None, 1] - slack) & (Y <= bx[:, None, 3] + slack), axis=1)
     if unbounded is not None:
         inleaf &= ~unbounded[np.maximum(leaf, 0)]
-    span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > min_area * np.where(np.isfinite(s), s * s, 0.0)))
+    frac = min_area if unbounded is None else np.where(has & unbounded[np.maximum(leaf, 0)], min_area_unbounded, min_area)
+    span = np.flatnonzero(inside & ~inleaf & ~too_big & (ar > frac * np.where(np.isfinite(s), s * s, 0.0)))
     return s, too_big, span
 
 
@@ -337,7 +341,7 @@ def refine_delaunay(
     pleaf: NDArray[np.int64], Pt: Any, tol: float, min_angle: float, area_tol: float,
     protected: NDArray[np.bool_], zone_area: float = float("inf"),
     max_passes: int = DELAUNAY_PASSES, locate: Any = None, past_depth: int | None = None,
-    span_min_area: float = 0.02,
+    span_min_area: float = 0.0,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], dict[str, Any], NDArray[np.float64]] | None:
     """One quality Triangle run over all ``polys`` (pieces: shapely polygons whose vertices are points of
     ``Pt``; ``preg`` / ``pleaf`` (p,) their region and leaf), refined until every element meets alpha (see
@@ -353,7 +357,7 @@ def refine_delaunay(
     refined by alpha (the area floor; ``None``: :data:`DELAUNAY_PAST_DEPTH`).
 
     ``span_min_area``: elements not inside one leaf are sampled for their variation unless their area is at
-    most this x the square of their leaf's side (0: all of them).
+    most this x the square of their leaf's side (default 0: all of them).
 
     Returns (triangles (t, 3) ids (Steiner points numbered from ``len(Pt.xy)``), regions (t,), info, new
     points (n, 2)) or ``None`` when Triangle's result does not tile the pieces (the caller then uses the

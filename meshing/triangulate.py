@@ -1551,7 +1551,7 @@ def triangulate(
                 # quality, by alpha and, with the templates, by ZONE_AREA x the square of the leaf side
                 zres = refine_delaunay(model, tree, zpolys, zreg, zleaf, Pt, tol, min(float(min_angle), ZONE_MAX_ANGLE),
                                        model.tolerances.area, protected, zone_area=z_area, locate=locate,
-                                       past_depth=past_depth, span_min_area=0.0 if zone_pieces else 0.02)
+                                       past_depth=past_depth)
                 if zres is None:
                     break
                 new_xy = zres[3]

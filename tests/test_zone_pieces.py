@@ -73,8 +73,9 @@ def test_fewer_pieces_than_the_leaf_pieces():
 
 
 # a fuzz case (HETCAD_FUZZ_SCALE=4, test_fuzz_unions): a tiny element spanning two leaves at a polygon
-# corner next to an exponential point source varied 0.2115 > alpha 0.2; the zone's run over the region
-# pieces samples every element that spans leaves, whatever its area (span_min_area 0)
+# corner next to an exponential point source varied 0.2115 > alpha 0.2 (templates over the region pieces,
+# and the delaunay mode at resolution 3 and 4); the refinement samples every element that spans leaves,
+# whatever its area (refine_delaunay's span_min_area 0; 0.02 before)
 _SPEC = {
     "scale": 1.0, "offset": (0.0, 17.0), "op": "union", "overlap": "override",
     "shapes": [
@@ -99,14 +100,15 @@ _SPEC = {
 }
 
 
-def test_tiny_elements_spanning_leaves_meet_alpha():
+@pytest.mark.parametrize("triangulation", ["templates", "delaunay"])
+def test_tiny_elements_spanning_leaves_meet_alpha(triangulation):
     pytest.importorskip("build123d")
     import hetcad as hc
     from meshcheck import check_conforming, check_fidelity
     from strategies import build
 
     model, _, _ = build(_SPEC)
-    r = hc.mesh_model(model, 3, 0.2, smooth=False)
+    r = hc.mesh_model(model, 3, 0.2, smooth=False, triangulation=triangulation)
     assert not r.balanced.above_alpha.any()
     assert check_fidelity(r.mesh, model, 0.2) == []
     assert check_conforming(r.mesh) == []
