@@ -23,8 +23,10 @@ def _tree(name: str, res: int):
     return model, balanced(build_quadtree(model, res, 0.2, max_level=res + 2), model)
 
 
-def test_default_on():
-    assert tr.TEMPLATES_WITHOUT_PIECES is True
+@pytest.fixture(autouse=True)
+def _region_pieces(monkeypatch):
+    """The region pieces on (off by default: see TEMPLATES_WITHOUT_PIECES)."""
+    monkeypatch.setattr(tr, "TEMPLATES_WITHOUT_PIECES", True)
 
 
 @pytest.mark.parametrize("name", sorted(ALL_FACTORIES))
