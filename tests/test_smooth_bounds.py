@@ -184,6 +184,7 @@ def test_half_step_projection_with_the_chords(factory, monkeypatch):
     """The full and half steps' candidates projected in one call, and their chords in one more: the same
     points as the steps one after the other (tests/smooth_reference.py, with the half step's candidates
     projected in the full step's chord call or in a call of their own), in fewer model.project calls."""
+    monkeypatch.setattr("meshing.triangulate.TEMPLATES_WITHOUT_PIECES", False)  # the leaf pieces' mesh has such sets
     model = factory()
     tri, kw = _smooth_args(model, 5, 0.2)
     calls = [0]
