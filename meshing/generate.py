@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from hetcad.errors import MeshingError
 from meshing.mesh import ElementBlock, Mesh
 from meshing.protocol import MeshableModel
-from meshing.smooth import flip_edges, region_lipschitz, smooth as _smooth
+from meshing.smooth import flip_edges, lattice_guard, region_lipschitz, smooth as _smooth
 from meshing.tree import MaterialQuadtree
 from meshing.triangulate import triangulate
 
@@ -195,6 +195,7 @@ def generate_mesh(
         A: Any = None  # the triangles' smallest angles, kept up to date by each stage
         nt = len(T_)
         lips = region_lipschitz(model)  # once for the three stages
+        P_in, T_in = P, T_.copy()
         for rnd in range(2):
             T_, fs_ = flip_edges(model, P, T_, treg_a, cons, alpha=float(tree.alpha),
                                  variation=None if V is None else V[:nt],
@@ -213,10 +214,14 @@ def generate_mesh(
                                       variation_bound=U if whole else np.full(nt + len(Q_a), np.inf),
                                       tri_angles=A, lipschitz=lips)
             V, U, A = smooth_stats.pop("variation"), smooth_stats.pop("variation_bound"), smooth_stats.pop("tri_angles")
+        # the flips and moves tested fidelity on 10 points a triangle: the changed elements on the
+        # guarantee's 28-point lattice, moves put back where they broke it
+        P, T_, gstats = lattice_guard(model, P_in, P, T_in, T_, treg_a, alpha=float(tree.alpha), quads=Q_a,
+                                      quad_region=qreg_a, lipschitz=lips, variation=V, variation_bound=U)
         T_full = tri.triangles.copy()
         T_full[act_t] = T_
         tri.triangles = T_full
-        smooth_stats = dict(smooth_stats, flips=[f["flips"] for f in fstats])
+        smooth_stats = dict(smooth_stats, flips=[f["flips"] for f in fstats], lattice_guard=gstats)
         timings["smooth"] = time.perf_counter() - t1
     report("compositions", 0.8)
     t2 = time.perf_counter()

@@ -18,6 +18,10 @@ Algorithm (vectorised by independent sets):
   ``max(alpha, its variation before the move)``. Elements whose region has a Lipschitz bound ``L`` with
   ``L * diameter <= alpha`` are certified without sampling.
 
+After the templates mode's flips and smoothing, :func:`lattice_guard` measures every element they changed
+on the guarantee's 28-point lattice (10 points can miss a rise above alpha between them) unless an exact
+bound settles it, and puts moves back where they broke ``max(alpha, the value before)``.
+
 Fixed: model vertices, curve end points (interface junctions), nodes on two or more curves, and the
 nodes of an outer or interface edge that is not a chord between consecutive curve nodes (nothing to
 slide along: a node on the mesh boundary or on an interface moves only along its curve).
@@ -37,7 +41,7 @@ from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
 from meshing.verify import weighted_points
 
-__all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets", "region_lipschitz"]
+__all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets", "region_lipschitz", "lattice_guard"]
 
 log = logging.getLogger("hetcad")
 
@@ -1012,3 +1016,147 @@ def flip_edges(
     stats["variation_bound"] = U
     stats["angles"] = tri_ang
     return T, stats
+
+
+_LATTICE_GAP = (1.0 / 6.0, 7.0 / 36.0)
+"""Per element kind (triangles, quads): the largest distance from a point of the 28-point (49-point)
+lattice of :func:`meshing.verify.lattice_weights` to the nearest of the smoothing's 10 (16) sample
+points, in units of the element's diameter (``max_lattice min_sample 0.5 |w - s|_1``, measured in
+tests/test_smooth_guard.py): the lattice's d_max is at most the samples' + 2 x this x L x diameter."""
+
+
+def lattice_guard(
+    model: MeshableModel,
+    P0: NDArray[np.float64],
+    P: NDArray[np.float64],
+    T0: NDArray[np.int64],
+    T: NDArray[np.int64],
+    tri_region: NDArray[np.int64],
+    *,
+    alpha: float,
+    quads: NDArray[np.int64] | None = None,
+    quad_region: NDArray[np.int64] | None = None,
+    lipschitz: NDArray[np.float64] | None = None,
+    variation: NDArray[np.float64] | None = None,
+    variation_bound: NDArray[np.float64] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], dict[str, Any]]:
+    """The guarantee's own measure after the templates mode's flips and smoothing, which test fidelity on
+    10 (16) points an element: every element that a move or a flip changed (``P`` against ``P0``, the
+    triangles ``T`` against ``T0``, the same regions per index; quads are never flipped) is measured on
+    the 28-point (49-point) lattice (:func:`meshing.verify.lattice_variation`) unless an exact bound
+    settles it: ``L x diameter <= alpha`` (``L`` the region's Lipschitz bound), or the 10-point value
+    (``variation``, NaN where stale; else ``variation_bound``) + 2 x :data:`_LATTICE_GAP` x ``L`` x
+    diameter <= alpha. An element above ``max(alpha, its lattice value before)`` (a flipped triangle:
+    the largest before of the old triangles it shares an edge with) gets its moved nodes back, repeated
+    until none is; a flipped triangle still above with none of its nodes moved undoes everything
+    (``P0``, ``T0``; counted as ``undone``). Returns the points, the triangles and statistics
+    (``checked``, ``sampled``, ``reverted_nodes``, ``undone``)."""
+    from meshing.verify import lattice_variation
+
+    P0 = np.asarray(P0, dtype=np.float64)
+    P = np.array(P, dtype=np.float64, copy=True)
+    T0 = np.asarray(T0, dtype=np.int64).reshape(-1, 3)
+    T = np.asarray(T, dtype=np.int64).reshape(-1, 3)
+    Q = np.zeros((0, 4), np.int64) if quads is None else np.asarray(quads, dtype=np.int64).reshape(-1, 4)
+    treg = np.asarray(tri_region, dtype=np.int64)
+    qreg = np.zeros(0, np.int64) if quad_region is None else np.asarray(quad_region, dtype=np.int64)
+    L = region_lipschitz(model) if lipschitz is None else np.asarray(lipschitz, dtype=np.float64)
+    stats: dict[str, Any] = {"checked": 0, "sampled": 0, "reverted_nodes": 0, "undone": False}
+    n = len(P0)
+    W = np.int64(max(n, 1))
+
+    def tkeys(X: NDArray[np.int64]) -> NDArray[np.int64]:
+        s = np.sort(X, axis=1)
+        return (s[:, 0] * W + s[:, 1]) * W + s[:, 2]
+
+    new = ~np.isin(tkeys(T), tkeys(T0)) if len(T) else np.zeros(0, bool)
+    # before of a flipped triangle: the old triangles sharing one of its edges
+    e0 = np.sort(np.vstack([T0[:, [0, 1]], T0[:, [1, 2]], T0[:, [2, 0]]]), axis=1)
+    ek0 = e0[:, 0] * W + e0[:, 1]
+    eo = np.argsort(ek0, kind="stable")
+    ek0s, et0 = ek0[eo], np.tile(np.arange(len(T0)), 3)[eo]
+    before_t: dict[int, float] = {}
+    before_q: dict[int, float] = {}
+    pev = PointEvaluator(model)
+
+    def diam(X: NDArray[np.float64]) -> NDArray[np.float64]:
+        c = X.shape[1]
+        d2 = np.zeros(len(X))
+        for i in range(c):
+            for j in range(i + 1, c):
+                d = X[:, i] - X[:, j]
+                d2 = np.maximum(d2, d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+        return np.sqrt(d2)
+
+    def old_tris(ti: int) -> NDArray[np.int64]:
+        a, b, c = T[ti]
+        out = []
+        for u, v in ((a, b), (b, c), (c, a)):
+            k = min(u, v) * W + max(u, v)
+            lo, hi = np.searchsorted(ek0s, [k, k + 1])
+            out.append(et0[lo:hi])
+        return np.unique(np.concatenate(out))
+
+    def before(kind: int, ids: NDArray[np.int64]) -> NDArray[np.float64]:
+        memo = before_t if kind == 0 else before_q
+        if kind == 0:
+            need = sorted({int(o) for i in ids for o in (old_tris(int(i)) if new[i] else [i]) if int(o) not in memo})
+            if need:
+                memo.update(zip(need, lattice_variation(model, P0, T0[need], treg[need], values=pev).tolist()))
+            return np.array([max([memo[int(o)] for o in old_tris(int(i))], default=np.inf) if new[i] else memo[int(i)]
+                             for i in ids])
+        need = [int(i) for i in ids if int(i) not in memo]
+        if need:
+            memo.update(zip(need, lattice_variation(model, P0, Q[need], qreg[need], values=pev).tolist()))
+        return np.array([memo[int(i)] for i in ids])
+
+    V = None if variation is None else np.asarray(variation, dtype=np.float64)
+    U = None if variation_bound is None else np.asarray(variation_bound, dtype=np.float64)
+    first = True
+    for _ in range(n + 2):  # each round puts at least one node back, or undoes all: it terminates
+        moved = np.any(P != P0, axis=1)
+        bad_nodes: list[NDArray[np.int64]] = []
+        stuck = False
+        for kind, E, reg, chg0 in ((0, T, treg, new), (1, Q, qreg, np.zeros(len(Q), bool))):
+            if len(E) == 0:
+                continue
+            chk = np.flatnonzero(moved[E].any(axis=1) | chg0)
+            if len(chk) == 0:
+                continue
+            X = P[E[chk]]
+            ld = L[reg[chk]] * diam(X)
+            ok = ld <= alpha
+            if first and V is not None:
+                off = 0 if kind == 0 else len(T)
+                v10 = V[off + chk] if len(V) >= off + len(E) else np.full(len(chk), np.nan)
+                if U is not None and len(U) >= off + len(E):
+                    v10 = np.where(np.isnan(v10), U[off + chk], v10)
+                ok |= np.nan_to_num(v10, nan=np.inf) + 2.0 * _LATTICE_GAP[kind] * ld <= alpha
+            if first:
+                stats["checked"] += int(len(chk))
+            s = chk[~ok]
+            if len(s) == 0:
+                continue
+            v = lattice_variation(model, P, E[s], reg[s], values=pev)
+            stats["sampled"] += int(len(s))
+            over = v > alpha
+            if not over.any():
+                continue
+            so = s[over]
+            bad = v[over] > np.maximum(alpha, before(kind, so)) + 1e-12
+            for e in so[bad]:
+                nodes = E[e][moved[E[e]]]
+                if len(nodes):
+                    bad_nodes.append(nodes)
+                else:
+                    stuck = True
+        first = False
+        if stuck:
+            stats["undone"] = True
+            return P0.copy(), T0.copy(), stats
+        if not bad_nodes:
+            break
+        back = np.unique(np.concatenate(bad_nodes))
+        P[back] = P0[back]
+        stats["reverted_nodes"] += int(len(back))
+    return P, T, stats

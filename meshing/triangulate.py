@@ -399,8 +399,8 @@ without; elements (benchmark configurations, before -> after): turbine 10016 -> 
 (7, 0.1) 1898 -> 1871, plate with holes (6, 0.1) 1821 -> 1703, VM305 (5, 0.05) 3954 (the same mesh);
 smallest angles the same or larger, every element within alpha (see the commit)."""
 
-TEMPLATES_WITHOUT_PIECES = False
-"""Off by default (see the end): with the templates and a zone run (the default mode): the zone's pieces are the region polygons minus
+TEMPLATES_WITHOUT_PIECES = True
+"""With the templates and a zone run (the default mode): the zone's pieces are the region polygons minus
 the template leaves outside the zone (one overlay per region) instead of the regions clipped with every
 cut leaf, whose sides the zone's PSLG dropped anyway; as with :data:`DELAUNAY_WITHOUT_PIECES`, no grid
 point is snapped, the region rings get the global points on them and their long segments are split to
@@ -412,10 +412,11 @@ before -> after): turbine blade (4, 0.5) 270 -> 138 ms, 10227 -> 8970 elements, 
 45.40 -> 45.76; plate with holes (6, 0.1) 29 -> 21 ms, 2295 -> 2189, 26.39 -> 26.39, 42.92 -> 42.64; paper
 example (7, 0.1) 30 -> 22 ms, 3048 -> 2977, 26.57, 43.01 -> 42.99; VM305 (5, 0.05) unchanged (no cut leaf);
 every element within alpha; mesh_model of the turbine blade 653 -> 477 ms (the smoothing 174 -> 140 ms, fewer
-elements). Off because the templates' smoothing checks fidelity on 10 points per triangle: on one fuzz model at
-HETCAD_FUZZ_SCALE=4 (test_fuzz_unions, resolution 4, alpha 0.3) it moved the three nodes of a zone element
-within alpha (0.2926 on the 28-point lattice) to 0.29996 on its 10 points and 0.30027 on the 28 (the leaf
-pieces' mesh passes); switch it on once the smoothing's check bounds the 28-point variation."""
+elements). It was off at first: the templates' smoothing checks fidelity on 10 points per triangle, and on one
+fuzz model at HETCAD_FUZZ_SCALE=4 (test_fuzz_unions, resolution 4, alpha 0.3) it moved the three nodes of a
+zone element within alpha (0.2926 on the 28-point lattice) to 0.29996 on its 10 points and 0.30027 on the
+28. :func:`meshing.smooth.lattice_guard` now checks the changed elements on the 28-point lattice after the
+smoothing (moves that break alpha are put back); with it the 4x fuzz passes (1464 cases)."""
 
 CLIP_WINDOWS = True
 """Clip a large region polygon with many leaf boxes window by window (:func:`_windowed_intersection`): the
