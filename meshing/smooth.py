@@ -1137,7 +1137,8 @@ def lattice_guard(
             s = chk[~ok]
             if len(s) == 0:
                 continue
-            v = lattice_variation(model, P, E[s], reg[s], values=pev)
+            # bound=alpha: an element whose value ranges keep it within alpha skips the pairwise distances
+            v = lattice_variation(model, P, E[s], reg[s], bound=alpha, values=pev)
             stats["sampled"] += int(len(s))
             over = v > alpha
             if not over.any():
