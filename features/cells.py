@@ -193,6 +193,9 @@ class CellAssembler:
         # tangencies and dropped roots (for _split_params: the roots on a box side by two bisections)
         self._by_other: dict[tuple[int, int, float, float], tuple[list[float], list[Any], list[Any], list[Any]]] = {}
         self._vtree: Any = None  # a k-d tree of _verts (built when first needed)
+        # per key of _by_other: its roots' other coordinates and tangents (:meth:`_arc_roots`)
+        self._edge_arr: tuple[NDArray[Any], ...] | None = None
+        self._arc_memo: dict[tuple[int, int, float, float], tuple[list[float], list[float], list[float], list[float], bool]] = {}
         self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []
         self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
         self.tangencies = 0
@@ -307,21 +310,28 @@ class CellAssembler:
         splines = [E for E in self._E if E.kind == _BSPLINE and E.ok]
         if not splines or not boxes:
             return
-        bx = np.asarray(boxes, dtype=float)
+        bx = np.asarray(boxes, dtype=float).reshape(-1, 4)
         tol_all = np.maximum(1e-9 * np.maximum(bx[:, 2] - bx[:, 0], bx[:, 3] - bx[:, 1]), self._merge)
+        roots = self._roots
         for E in splines:
             b = E.bounds
             for axis in (0, 1):
+                # the distinct (line, tolerance) pairs of the boxes' sides on this axis that meet the edge's
+                # bounds (neighbouring boxes share their lines: a few distinct pairs for many boxes); the
+                # same keys, so the same batches, as asking box by box
+                pos = (bx[:, 1 - axis] <= b[3 - axis]) & (bx[:, 3 - axis] >= b[1 - axis])
+                v = np.concatenate([bx[pos, axis], bx[pos, axis + 2]])
+                t_ = np.concatenate([tol_all[pos], tol_all[pos]])
+                m = (v >= b[axis]) & (v <= b[axis + 2])
+                if not m.any():
+                    continue
+                pairs = set(zip(v[m].tolist(), t_[m].tolist()))
                 want: dict[float, list[float]] = {}
-                for col in (axis, axis + 2):
-                    v = bx[:, col]
-                    m = (v >= b[axis]) & (v <= b[axis + 2]) & (bx[:, 1 - axis] <= b[3 - axis]) \
-                        & (bx[:, 3 - axis] >= b[1 - axis])
-                    for c, t in zip(v[m].tolist(), tol_all[m].tolist()):
-                        if (E.k, axis, c, t) not in self._roots:
-                            want.setdefault(t, []).append(c)
+                for c, t in pairs:
+                    if (E.k, axis, c, t) not in roots:
+                        want.setdefault(t, []).append(c)
                 for t, cs in want.items():
-                    self._spline_batch(E, axis, sorted(set(cs)), t)
+                    self._spline_batch(E, axis, sorted(cs), t)
 
     # ----------------------------------------------------------------------------------------------
     # the box perimeter's arcs between consecutive boundary crossings (for the quadtree's certificate)
@@ -436,6 +446,208 @@ class CellAssembler:
                 arcs.append((reg, pts))
             out[-1] = arcs
         return out
+
+    def _arc_roots(self, key: tuple[int, int, float, float]) -> tuple[list[float], list[float], list[float], list[float], bool]:
+        """For :meth:`perimeter_arc_arrays`: the roots of ``key`` (as :meth:`_split_params` keeps them in
+        ``_by_other``: sorted by their other coordinate) as lists of that coordinate and of the edge's
+        tangent ``(tx, ty)`` and its length there (``D1``, ``math.hypot``: what :meth:`perimeter_arcs`
+        computes per crossing), and whether the line has tangencies or dropped roots; once per key."""
+        hit = self._arc_memo.get(key)
+        if hit is not None:
+            return hit
+        got = self._by_other.get(key)
+        if got is None:  # (as _split_params fills it)
+            roots, tang, dropped = self._crossings(self._E[key[0]], key[1], key[2], key[3])
+            srt = sorted(roots, key=_other)
+            got = ([o for _u, o in srt], srt, tang, dropped)
+            self._by_other[key] = got
+        from OCP.gp import gp_Pnt, gp_Vec
+
+        pnt, vec = gp_Pnt(), gp_Vec()
+        a = self._adaptors[key[0]]
+        tx, ty, nt = [], [], []
+        for u, _o in got[1]:
+            a.D1(u, pnt, vec)
+            x, y = vec.X(), vec.Y()
+            tx.append(x)
+            ty.append(y)
+            nt.append(math.hypot(x, y))
+        res = (got[0], tx, ty, nt, bool(got[2] or got[3]))
+        self._arc_memo[key] = res
+        return res
+
+    def _edge_arrays(self) -> tuple[NDArray[Any], ...]:
+        """Per edge (curve id order): supported, straight, start and end points ``(n, 2)``, left and right
+        regions (built once)."""
+        if self._edge_arr is None:
+            E = self._E
+            self._edge_arr = (np.array([e.ok for e in E], dtype=bool), np.array([e.kind == _LINE for e in E], dtype=bool),
+                              np.array([e.a0 for e in E], dtype=float).reshape(-1, 2),
+                              np.array([e.a1 for e in E], dtype=float).reshape(-1, 2),
+                              np.array([int(r[0]) for r in self._regions], dtype=np.int64),
+                              np.array([int(r[1]) for r in self._regions], dtype=np.int64))
+        return self._edge_arr
+
+    def perimeter_arc_arrays(self, boxes: list[tuple[float, ...]], gap: float) -> tuple[
+            NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]:
+        """:meth:`perimeter_arcs` of every box as arrays, computed with numpy over all the boxes' crossings
+        at once (the same arcs, the same points bit for bit, in the same order): ``box`` ``(a,)`` the
+        index of each arc's box, ``region`` ``(a,)``, ``points`` ``(N, 2)`` and ``sizes`` ``(a,)`` (arc
+        ``j``'s points follow arc ``j - 1``'s). Each (edge, side line) pair of the call is looked up once
+        (the boxes of a level share their lines), and each root's tangent once per model."""
+        Bx = np.asarray(boxes, dtype=float).reshape(-1, 4)
+        m = len(Bx)
+        empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)), np.zeros(0, np.int64))
+        nE = len(self._E)
+        if m == 0 or nE == 0:
+            return empty
+        x0, y0, x1, y1 = Bx[:, 0], Bx[:, 1], Bx[:, 2], Bx[:, 3]
+        W, H = x1 - x0, y1 - y0
+        P = 2.0 * (W + H)
+        tol = np.maximum(1e-9 * np.maximum(W, H), self._merge)
+        fail = np.zeros(m, dtype=bool)
+        V = self._verts
+        if len(V):
+            vx, vy = V[None, :, 0], V[None, :, 1]
+            x0s, y0s, x1s, y1s = (Bx[:, k, None] for k in range(4))
+            fail |= ((vx >= x0s - gap) & (vx <= x1s + gap) & (vy >= y0s - gap) & (vy <= y1s + gap)
+                     & ~((vx > x0s + gap) & (vx < x1s - gap) & (vy > y0s + gap) & (vy < y1s - gap))).any(axis=1)
+        eb = self._eb  # (the edges near each box: _near_edges)
+        tc = tol[:, None]
+        hit = ((eb[None, :, 0] <= Bx[:, 2:3] + tc) & (eb[None, :, 2] >= Bx[:, 0:1] - tc)
+               & (eb[None, :, 1] <= Bx[:, 3:4] + tc) & (eb[None, :, 3] >= Bx[:, 1:2] - tc))
+        hit &= ~fail[:, None]
+        ok_e, is_line, A0, A1, left_e, right_e = self._edge_arrays()
+        fail |= (hit & ~ok_e[None, :]).any(axis=1)
+        hit &= ok_e[None, :] & ~fail[:, None]
+        hb, hk = np.nonzero(hit)
+        # the sides counter-clockwise: (axis of the line, its coordinate, the extent along it)
+        axis_s = np.array([1, 0, 1, 0], dtype=np.int64)
+        c_s = np.stack([y0, x1, y1, x0], axis=1)  # (m, 4)
+        lo_s = np.stack([x0, y0, x0, y0], axis=1)
+        hi_s = np.stack([x1, y1, x1, y1], axis=1)
+        tb = np.repeat(hb, 4)
+        tk = np.repeat(hk, 4)
+        tsd = np.tile(np.arange(4), len(hb))
+        tax = axis_s[tsd]
+        tcv = c_s[tb, tsd]
+        lo_b = np.where(tax == 0, eb[tk, 0], eb[tk, 1])
+        hi_b = np.where(tax == 0, eb[tk, 2], eb[tk, 3])
+        sel = ~((lo_b > tcv) | (hi_b < tcv))
+        tb, tk, tsd, tax, tcv = tb[sel], tk[sel], tsd[sel], tax[sel], tcv[sel]
+        ttol = tol[tb]
+        # a straight edge along the side line
+        along = is_line[tk] & (np.abs(A0[tk, tax] - tcv) <= ttol) & (np.abs(A1[tk, tax] - tcv) <= ttol)
+        fail[tb[along]] = True
+        keep = ~fail[tb]
+        tb, tk, tsd, tax, tcv, ttol = tb[keep], tk[keep], tsd[keep], tax[keep], tcv[keep], ttol[keep]
+        if len(tb) == 0:
+            return empty
+        # one lookup per distinct (edge, axis, line, tolerance): the keys of _by_other
+        cu, ic = np.unique(tcv, return_inverse=True)
+        tu, it = np.unique(ttol, return_inverse=True)
+        code = ((tk * 2 + tax) * len(cu) + ic.reshape(-1)) * len(tu) + it.reshape(-1)
+        uc, tj = np.unique(code, return_inverse=True)
+        tj = tj.reshape(-1)
+        u_it = uc % len(tu)
+        u_ic = (uc // len(tu)) % len(cu)
+        u_ka = uc // (len(tu) * len(cu))
+        keys = list(zip((u_ka // 2).tolist(), (u_ka % 2).tolist(), cu[u_ic].tolist(), tu[u_it].tolist()))
+        data = [self._arc_roots(q) for q in keys]
+        lens = np.array([len(d[0]) for d in data], dtype=np.int64)
+        L = max(1, int(lens.max()))
+        nK = len(data)
+        O = np.full((nK, L), np.inf)
+        TX, TY, NT = np.zeros((nK, L)), np.zeros((nK, L)), np.zeros((nK, L))
+        flat = np.flatnonzero(np.arange(L)[None, :] < lens[:, None])
+        if len(flat):
+            O.reshape(-1)[flat] = list(chain.from_iterable(d[0] for d in data))
+            TX.reshape(-1)[flat] = list(chain.from_iterable(d[1] for d in data))
+            TY.reshape(-1)[flat] = list(chain.from_iterable(d[2] for d in data))
+            NT.reshape(-1)[flat] = list(chain.from_iterable(d[3] for d in data))
+        tlo, thi = lo_s[tb, tsd], hi_s[tb, tsd]
+        glo, ghi = tlo - gap, thi + gap
+        # tangencies / dropped roots within the side's extent (grown by gap): rare, asked one by one
+        doubt = np.array([d[4] for d in data], dtype=bool)[tj]
+        for t in np.flatnonzero(doubt).tolist():
+            got = self._by_other[keys[int(tj[t])]]
+            g0, g1 = float(glo[t]), float(ghi[t])
+            if any(g0 <= o <= g1 for _u, o in got[2]) or any(g0 <= o <= g1 for _u, o in got[3]):
+                fail[tb[t]] = True
+        Ot = O[tj]  # (t, L): bisect_left / bisect_right on the sorted roots (inf: padding)
+        i0 = (Ot < glo[:, None]).sum(axis=1)
+        i1 = (Ot <= ghi[:, None]).sum(axis=1)
+        has = i1 > i0
+        rows = np.arange(len(tj))
+        near_corner = has & ((Ot[rows, np.minimum(i0, L - 1)] <= tlo + gap)
+                             | (Ot[rows, np.maximum(i1 - 1, 0)] >= thi - gap))
+        fail[tb[near_corner]] = True
+        # the crossings: (triple, root) pairs
+        cnt = np.where(has, i1 - i0, 0)
+        ct = np.repeat(rows, cnt)
+        ci = np.arange(int(cnt.sum())) - np.repeat(np.cumsum(cnt) - cnt, cnt) + np.repeat(i0, cnt)
+        cj = tj[ct]
+        o = O[cj, ci]
+        sd = tsd[ct]
+        # cross(t, d) / |t| with d the side's direction: (1, 0), (0, 1), (-1, 0), (0, -1)
+        d0 = np.array([1.0, 0.0, -1.0, 0.0])[sd]
+        d1 = np.array([0.0, 1.0, 0.0, -1.0])[sd]
+        nt = NT[cj, ci]
+        cr = np.where(nt > 0, (TX[cj, ci] * d1 - TY[cj, ci] * d0) / np.where(nt > 0, nt, 1.0), 0.0)
+        cb = tb[ct]
+        fail[cb[~(np.abs(cr) > 0.1)]] = True
+        c = tcv[ct]
+        vert = tax[ct] == 0
+        x = np.where(vert, c, o)
+        y = np.where(vert, o, c)
+        bx0, by0, bx1, by1, bW, bH = x0[cb], y0[cb], x1[cb], y1[cb], W[cb], H[cb]
+        s = np.select([sd == 0, sd == 1, sd == 2], [x - bx0, bW + (y - by0), bW + bH + (bx1 - x)],
+                      2.0 * bW + bH + (by1 - y))
+        left, right = left_e[tk[ct]], right_e[tk[ct]]
+        after = np.where(cr > 0, left, right)
+        before = np.where(cr > 0, right, left)
+        live = ~fail[cb]
+        cb, s, x, y, after, before = cb[live], s[live], x[live], y[live], after[live], before[live]
+        # per box: its crossings sorted by s (two at one s: closer than gap, the box fails below)
+        order = np.lexsort((s, cb))
+        cb, s, x, y, after, before = cb[order], s[order], x[order], y[order], after[order], before[order]
+        nb = np.bincount(cb, minlength=m)
+        fail |= nb < 2
+        first = np.cumsum(nb) - nb  # (per box)
+        n = len(cb)
+        if n == 0:
+            return empty
+        pos = np.arange(n) - first[cb]
+        last = pos == nb[cb] - 1
+        nxt = np.where(last, first[cb], np.arange(n) + 1)
+        Pb = P[cb]
+        gaps = np.where(last, s[nxt] + Pb - s, s[nxt] - s)  # (the wrap: ss[0] + P - ss[-1])
+        fail[cb[gaps <= gap]] = True
+        fail[cb[before[nxt] != after]] = True
+        keep = ~fail[cb] & (after >= 0)
+        a = np.flatnonzero(keep)
+        if len(a) == 0:
+            return empty
+        ab = cb[a]
+        s0 = s[a]
+        e = np.where(last[a], s[nxt[a]] + Pb[a], s[nxt[a]])
+        aW, aH, aP = W[ab], H[ab], P[ab]
+        c1, c2, c3 = aW, aW + aH, 2.0 * aW + aH
+        sc = np.stack([c1, c2, c3, aP, c1 + aP, c2 + aP, c3 + aP, aP + aP], axis=1)
+        inner = (s0[:, None] < sc) & (sc < e[:, None])
+        ax0, ay0, ax1, ay1 = x0[ab], y0[ab], x1[ab], y1[ab]
+        cx = np.stack([ax1, ax1, ax0, ax0], axis=1)
+        cy = np.stack([ay0, ay1, ay1, ay0], axis=1)
+        k = len(a)
+        cand = np.empty((k, 10, 2))
+        cand[:, 0, 0], cand[:, 0, 1] = x[a], y[a]
+        cand[:, 1:9, 0] = np.tile(cx, 2)
+        cand[:, 1:9, 1] = np.tile(cy, 2)
+        cand[:, 9, 0], cand[:, 9, 1] = x[nxt[a]], y[nxt[a]]
+        mask = np.ones((k, 10), dtype=bool)
+        mask[:, 1:9] = inner
+        pts = cand.reshape(-1, 2).compress(mask.reshape(-1), axis=0)
+        return ab.astype(np.int64), after[a].astype(np.int64), pts, mask.sum(axis=1).astype(np.int64)
 
     # ----------------------------------------------------------------------------------------------
 

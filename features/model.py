@@ -990,7 +990,7 @@ class HetObject:
         With ``cells="assembled"`` (the default) the cells come from :mod:`features.cells` instead (no
         Boolean; the same cells, areas to ~1e-13 of the box area, and the same polygon check), and only
         the boxes it cannot certify go the way above (counted in ``cell_fallbacks``)."""
-        B = [tuple(float(v) for v in b) for b in np.asarray(boxes, dtype=float).reshape(-1, 4)]
+        B = [tuple(x) for x in np.asarray(boxes, dtype=float).reshape(-1, 4).tolist()]  # (plain floats)
         cands = [self._candidates(b) for b in B]
         if self.cells != "assembled":
             return self._splitter_cells(B, cands)
@@ -1111,22 +1111,16 @@ class HetObject:
         finer polygon's: within its chord error over the crossing angle's sine, > 0.1)."""
         b = np.asarray(boxes, dtype=float).reshape(-1, 4)
         delta = 10.0 * self._tol.geometry + 10.0 * self._tol.merge + 10.0 * _FALLBACK_REL * self._tol.size
-        B = [tuple(float(v) for v in x) for x in b]
+        B = [tuple(x) for x in b.tolist()]  # (plain floats)
         asm = self._assembler_for()
         asm.prefetch(B)
         side = np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]) if len(b) else np.zeros(0)
         gap = float(1e-3 * side.min()) if len(b) else 0.0
         gap = max(gap, 100.0 * delta)
-        bi, rg, pts, sizes = [], [], [], []
-        for i, arcs in enumerate(asm.perimeter_arcs(B, gap)):
-            for r, p in arcs:
-                bi.append(i)
-                rg.append(r)
-                pts.extend(p)
-                sizes.append(len(p))
+        # (the arcs of every box at once: CellAssembler.perimeter_arc_arrays, the same as perimeter_arcs)
+        bi, rg, pts, sizes = asm.perimeter_arc_arrays(B, gap)
         offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        return (np.array(bi, dtype=np.int64), np.array(rg, dtype=np.int64),
-                np.array(pts, dtype=float).reshape(-1, 2), offsets, float(delta))
+        return bi, rg, pts.reshape(-1, 2), offsets, float(delta)
 
     def clear_regions(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
         """:meth:`regions_of` of points ``(n, 2)`` that :meth:`cell_clearance` gave a positive clearance

@@ -1,0 +1,171 @@
+"""The quadtree stage's array fast paths against their general (box by box) versions: the perimeter arcs of
+the split certificate (``CellAssembler.perimeter_arc_arrays`` against ``perimeter_arcs``) and the B-spline
+crossing prefetch (the same cache as asking box by box), on random boxes over the examples (the turbine
+blade, the fibre cell, the paper example, the cadquery plate, the twin part's tangent hole) and on
+degenerate models (an edge along a box side, an unsupported curve)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import exload  # noqa: E402
+
+bd = pytest.importorskip("build123d")
+
+from features.cells import CellAssembler, _BSPLINE  # noqa: E402
+from features.functions import Uniform  # noqa: E402
+from features.hft import Feature, Model, Union  # noqa: E402
+from features.materials import Material  # noqa: E402
+
+NAMES = ["turbine_blade", "fibre_cell", "paper_h2", "plate_holes_cadquery", "twin_part", "blob"]
+MATS = [Material("a", E=1.0, nu=0.3), Material("b", E=2.0, nu=0.3)]
+
+
+def _example(name: str):
+    if name == "blob":
+        return _blob()
+    if name.endswith("cadquery"):
+        pytest.importorskip("cadquery")
+    return exload.example(name, "qt_fast").model
+
+
+def _fresh(model) -> CellAssembler:
+    """A new assembler of ``model`` (empty caches), as ``HetObject._assembler_for`` builds it."""
+    return CellAssembler(model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
+                         model._tol.merge, model._tol.size, __import__("features.model").model._curve_param_list,
+                         model._point_in, model._points_in)
+
+
+def _boxes(model, rng, levels, k, mixed: bool = False) -> np.ndarray:
+    """Up to ``k`` boxes per level: cut grid boxes, three quarters shifted by random fractions of their
+    side (boundaries meet their sides anywhere); with ``mixed`` the levels come in one array."""
+    out = []
+    for level in levels:
+        boxes = exload.cut_boxes(model, level)
+        if len(boxes) == 0:
+            continue
+        pick = boxes[rng.choice(len(boxes), size=min(len(boxes), k), replace=False)]
+        side = pick[:, 2] - pick[:, 0]
+        shift = rng.uniform(-0.5, 0.5, size=(len(pick), 2)) * side[:, None]
+        shift[: len(pick) // 4] = 0.0
+        out.append(pick + np.hstack([shift, shift]))
+    return [np.vstack(out)] if mixed else out
+
+
+def _flat(arcs):
+    return [(i, r, np.array(p, dtype=float).reshape(-1, 2)) for i, a in enumerate(arcs) for r, p in a]
+
+
+def _assert_same_arcs(asm: CellAssembler, boxes: np.ndarray, gap: float) -> int:
+    B = [tuple(x) for x in boxes.tolist()]
+    asm.prefetch(B)
+    ref = _flat(asm.perimeter_arcs(B, gap))
+    bi, rg, pts, sizes = asm.perimeter_arc_arrays(B, gap)
+    assert len(bi) == len(rg) == len(sizes) == len(ref)
+    assert pts.shape == (int(sizes.sum()), 2)
+    offs = np.r_[0, np.cumsum(sizes)]
+    for j, (i, r, p) in enumerate(ref):
+        assert (int(bi[j]), int(rg[j])) == (i, r), j
+        assert np.array_equal(pts[offs[j]:offs[j + 1]], p), j  # bit for bit
+    return len(ref)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_perimeter_arc_arrays_equal_perimeter_arcs(name):
+    """The same arcs (box, region, points bit for bit, order) as the box-by-box walk, for boxes of one
+    level, on and off the grid, with the certificate's gap and with larger gaps (more boxes refused), and
+    for boxes of several sizes in one call."""
+    model = _example(name)
+    rng = np.random.default_rng(7)
+    asm = _fresh(model)
+    n = 0
+    for boxes in _boxes(model, rng, (3, 4, 5, 6, 7), 40) + _boxes(model, rng, (4, 6, 8), 30, mixed=True):
+        side = float(np.min(boxes[:, 2] - boxes[:, 0]))
+        for gap in (1e-3 * side, 2e-2 * side, 0.2 * side):
+            n += _assert_same_arcs(asm, boxes, gap)
+    assert n > 0
+    # and through the model's own assembler (its caches already warm from other calls)
+    b = _boxes(model, rng, (6,), 50)[0]
+    _assert_same_arcs(model._assembler_for(), b, 1e-3 * float(np.min(b[:, 2] - b[:, 0])))
+
+
+def test_perimeter_arc_arrays_on_degenerate_models():
+    """A straight interface on a box side (refused by both), an ellipse (an unsupported curve: refused),
+    boxes whose sides pass through a model vertex, and no boxes at all."""
+    left = bd.Pos(0.25, 0.5) * bd.Rectangle(0.5, 1.0)
+    right = bd.Pos(0.75, 0.5) * bd.Rectangle(0.5, 1.0)
+    strips = Union(Feature(left.faces()[0], Uniform((1, 0)), "left"),
+                   Feature(right.faces()[0], Uniform((0, 1)), "right")).evaluate(MATS)
+    ellipse = Model(Feature(bd.Ellipse(2.0, 1.0).faces()[0], Uniform((1, 0)), "part"), MATS)
+    tri = Model(Feature(bd.Polygon((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), align=None).faces()[0],
+                        Uniform((1, 0)), "part"), MATS)
+    rng = np.random.default_rng(3)
+    for model in (strips, ellipse, tri):
+        asm = _fresh(model)
+        for level in (2, 3, 4):
+            grid = exload.cut_boxes(model, level)
+            if len(grid) == 0:
+                continue
+            shift = rng.uniform(-0.3, 0.3, size=(len(grid), 2)) * (grid[:, 2:3] - grid[:, 0:1])
+            for boxes in (grid, grid + np.hstack([shift, shift])):
+                _assert_same_arcs(asm, boxes, 1e-3 * float(grid[0, 2] - grid[0, 0]))
+        bi, rg, pts, sizes = asm.perimeter_arc_arrays([], 1e-3)
+        assert len(bi) == len(rg) == len(sizes) == 0 and pts.shape == (0, 2)
+    # the strips' boxes on the interface x = 0.5 are refused, the ellipse's are all refused
+    asm = _fresh(strips)
+    boxes = np.array([[0.25, 0.25, 0.5, 0.5], [0.5, 0.25, 0.75, 0.5]])
+    assert len(asm.perimeter_arc_arrays([tuple(b) for b in boxes.tolist()], 1e-4)[0]) == 0
+    e_boxes = exload.cut_boxes(ellipse, 3)
+    assert len(_fresh(ellipse).perimeter_arc_arrays([tuple(b) for b in e_boxes.tolist()], 1e-4)[0]) == 0
+
+
+def _prefetch_box_by_box(asm: CellAssembler, boxes) -> None:
+    """The prefetch as it was written box by box (the reference)."""
+    splines = [E for E in asm._E if E.kind == _BSPLINE and E.ok]
+    bx = np.asarray(boxes, dtype=float).reshape(-1, 4)
+    tol_all = np.maximum(1e-9 * np.maximum(bx[:, 2] - bx[:, 0], bx[:, 3] - bx[:, 1]), asm._merge)
+    for E in splines:
+        b = E.bounds
+        for axis in (0, 1):
+            want: dict[float, list[float]] = {}
+            for col in (axis, axis + 2):
+                v = bx[:, col]
+                m = (v >= b[axis]) & (v <= b[axis + 2]) & (bx[:, 1 - axis] <= b[3 - axis]) \
+                    & (bx[:, 3 - axis] >= b[1 - axis])
+                for c, t in zip(v[m].tolist(), tol_all[m].tolist()):
+                    if (E.k, axis, c, t) not in asm._roots:
+                        want.setdefault(t, []).append(c)
+            for t, cs in want.items():
+                asm._spline_batch(E, axis, sorted(set(cs)), t)
+
+
+def _blob():
+    """A closed periodic B-spline face (a wobbly disc) with a straight-sided hole."""
+    pts = [(np.cos(t) * (1.0 + 0.2 * np.sin(3 * t)), np.sin(t) * (1.0 + 0.2 * np.sin(3 * t)))
+           for t in np.linspace(0.0, 2 * np.pi, 9)[:-1]]
+    outer = bd.make_face(bd.Spline(*pts, periodic=True))
+    face = outer - bd.Rectangle(0.4, 0.3)
+    return Model(Feature(face.faces()[0], Uniform((1, 0)), "blob"), MATS)
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "blob"])
+def test_prefetch_fills_the_same_cache(name):
+    """The prefetch by distinct lines computes the same (edge, line) crossings, the same floats, as the
+    box-by-box prefetch, over a sequence of calls (levels and sizes mixed, some lines already cached)."""
+    model = _example(name)
+    rng = np.random.default_rng(5)
+    a, b = _fresh(model), _fresh(model)
+    calls = _boxes(model, rng, (4, 5, 6), 60) + _boxes(model, rng, (5, 7), 40, mixed=True)
+    for boxes in calls:
+        B = [tuple(x) for x in boxes.tolist()]
+        a.prefetch(B)
+        _prefetch_box_by_box(b, B)
+        assert a._roots.keys() == b._roots.keys()
+        for key, got in a._roots.items():
+            assert repr(got) == repr(b._roots[key]), key
+    assert len(a._roots) > 0
