@@ -325,7 +325,12 @@ class CellAssembler:
                 m = (v >= b[axis]) & (v <= b[axis + 2])
                 if not m.any():
                     continue
-                pairs = set(zip(v[m].tolist(), t_[m].tolist()))
+                vm, tm = v[m], t_[m]
+                if tm.min() == tm.max():  # (one box size: the distinct lines)
+                    t0 = float(tm[0])
+                    pairs = [(c, t0) for c in np.unique(vm).tolist()]
+                else:
+                    pairs = list(set(zip(vm.tolist(), tm.tolist())))
                 want: dict[float, list[float]] = {}
                 for c, t in pairs:
                     if (E.k, axis, c, t) not in roots:

@@ -169,3 +169,22 @@ def test_prefetch_fills_the_same_cache(name):
         for key, got in a._roots.items():
             assert repr(got) == repr(b._roots[key]), key
     assert len(a._roots) > 0
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "fibre_cell", "paper_h2", "plate_holes_cadquery"])
+def test_cells_samples_flat_on_model_cells(name):
+    """The samples of the models' own cells (grid points on the box sides, on straight interfaces, at the
+    corners; cells with holes) from the prepared polygons are the per-cell samples (one unprepared
+    polygon each), bit for bit."""
+    from meshing.sampling import cell_samples, cells_samples_flat
+
+    model = _example(name)
+    rng = np.random.default_rng(9)
+    for boxes in _boxes(model, rng, (4, 6, 8), 40):
+        cells = model.box_cells_many(boxes)
+        rings = [c.rings for cs in cells for c in cs]
+        bx = np.array([b for b, cs in zip(boxes, cells) for _c in cs]).reshape(-1, 4)
+        pts, sizes = cells_samples_flat(rings, bx, 5)
+        want = [cell_samples(r, b, 5) for r, b in zip(rings, bx)]
+        assert sizes.tolist() == [len(w) for w in want]
+        assert pts.tobytes() == (np.vstack(want) if want else np.zeros((0, 2))).tobytes()
