@@ -142,29 +142,38 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
             raise MeshingError("balanced: a leaf at max_level would have to be split (internal error)")
         n_split += int(split.size)
         parts: list[tuple[NDArray, ...]] = []
+        # every level of the round in one evaluation (one classify_boxes, one box_cells_many, one
+        # compositions call): the children of each level as one call per level made them, in level order
+        groups = []
         for lv in np.unique(level[split]):
             par = split[level[split] == lv]
             cl = int(lv) + 1
             kids = _children(anchor[par], 1 << (tree.max_level - cl))
-            boxes = g.boxes(kids, cl)
-            ptype = np.repeat(typ[par], 4)
-            preg = np.repeat(region[par], 4)
-            is_homo = ptype == QuadrantType.HOMO
-            state = np.full(kids.shape[0], int(BoxState.INSIDE), dtype=np.int8)
-            creg = preg.copy()
-            hb = np.flatnonzero(~is_homo)
-            if hb.size:
-                s2, r2 = model.classify_boxes(boxes[hb])
-                st.classify_calls += 1
-                state[hb] = np.asarray(s2, dtype=np.int8)
-                creg[hb] = np.asarray(r2, dtype=np.int64)
-            ev = _evaluate(model, boxes, cl, True, opts, st, known=(state, creg))
-            # kids in order: Inside ones become Homo leaves, cut ones with cells Het-Bound leaves
-            with_cells = np.array([i for i, cs in ev.cells.items() if cs and state[i] == BoxState.CUT],
-                                  dtype=np.int64)
-            keep_kid = state == BoxState.INSIDE
-            keep_kid[with_cells] = True
-            ki = np.flatnonzero(keep_kid)
+            groups.append((cl, par, kids, g.boxes(kids, cl)))
+        kids_all = np.vstack([k for _cl, _p, k, _b in groups])
+        boxes = np.vstack([b for _cl, _p, _k, b in groups])
+        # each level's quadrants sampled with its first box's side (as one call per level)
+        sides = np.concatenate([np.full(len(b), b[0, 2] - b[0, 0]) for _cl, _p, _k, b in groups])
+        ptype = np.concatenate([np.repeat(typ[p_], 4) for _cl, p_, _k, _b in groups])
+        creg = np.concatenate([np.repeat(region[p_], 4) for _cl, p_, _k, _b in groups])
+        is_homo = ptype == QuadrantType.HOMO
+        state = np.full(kids_all.shape[0], int(BoxState.INSIDE), dtype=np.int8)
+        hb = np.flatnonzero(~is_homo)
+        if hb.size:
+            s2, r2 = model.classify_boxes(boxes[hb])
+            st.classify_calls += 1
+            state[hb] = np.asarray(s2, dtype=np.int8)
+            creg[hb] = np.asarray(r2, dtype=np.int64)
+        ev = _evaluate(model, boxes, groups[0][0], True, opts, st, known=(state, creg), sides=sides)
+        # kids in order: Inside ones become Homo leaves, cut ones with cells Het-Bound leaves
+        with_cells = np.array([i for i, cs in ev.cells.items() if cs and state[i] == BoxState.CUT],
+                              dtype=np.int64)
+        keep_kid = state == BoxState.INSIDE
+        keep_kid[with_cells] = True
+        start = 0
+        for cl, _par, kids, _b in groups:
+            stop = start + kids.shape[0]
+            ki = start + np.flatnonzero(keep_kid[start:stop])
             inside = state[ki] == BoxState.INSIDE
             k_typ = np.where(inside, int(QuadrantType.HOMO), int(QuadrantType.HET_BOUND)).astype(np.int8)
             k_reg = np.where(inside, creg[ki], -1).astype(np.int64)
@@ -179,7 +188,8 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
                 k_key[j] = len(cells)
                 cells.append(ev.cells[i])
                 cdmax.append(cd)
-            parts.append((np.full(ki.size, cl, dtype=np.int8), kids[ki], k_typ, k_reg, k_dmax, k_above, k_key))
+            parts.append((np.full(ki.size, cl, dtype=np.int8), kids_all[ki], k_typ, k_reg, k_dmax, k_above, k_key))
+            start = stop
         keep = np.ones(level.shape[0], dtype=bool)
         keep[split] = False
         kidx = np.flatnonzero(keep)

@@ -335,11 +335,16 @@ def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Option
 def _evaluate(
     model: MeshableModel, boxes: NDArray[np.float64], level: int, need_cells: bool, opts: Options, st: _Stats,
     known: tuple[NDArray[np.int8], NDArray[np.int64]] | None = None, may_split: bool = False,
+    sides: NDArray[np.float64] | None = None,
 ) -> _Level:
     """Classify ``boxes`` ``(m, 4)`` of one level and compute the d_max of their quadrants and cells.
 
     With ``may_split`` (a level whose cut boxes split when a cell is above alpha), the cut boxes that
-    :func:`_sure_by_arcs` or :func:`_sure_split` prove must split get no cells (``sure`` True)."""
+    :func:`_sure_by_arcs` or :func:`_sure_split` prove must split get no cells (``sure`` True).
+
+    The quadrants are sampled with the first box's side (``x1 - x0``) for all; ``sides`` ``(m,)``
+    (boxes of several levels in one call, the balancing's) gives each box's instead: each level's first
+    box's side, the same floats as one call per level."""
     m = boxes.shape[0]
     n = opts.samples_per_side
     if known is None:
@@ -362,17 +367,24 @@ def _evaluate(
         cut = cut[~sure[cut]]
     if need_cells:
         many = getattr(model, "box_cells_many", None)
-        if many is not None and len(cut) > 1:
-            for i, c in zip(cut.tolist(), many(boxes[cut])):
-                cells[i] = list(c)
-            st.box_cells_calls += len(cut)
-        else:
-            for i in cut.tolist():
-                cells[i] = list(model.box_cells(boxes[i]))
-                st.box_cells_calls += 1
-    side = boxes[0, 2] - boxes[0, 0] if m else 0.0
+        # (box_cells_many takes boxes of one level: with ``sides``, one call per level)
+        runs = [cut] if sides is None else np.split(cut, np.flatnonzero(np.diff(np.asarray(sides)[cut]) != 0) + 1)
+        for run in runs:
+            if many is not None and len(run) > 1:
+                for i, c in zip(run.tolist(), many(boxes[run])):
+                    cells[i] = list(c)
+                st.box_cells_calls += len(run)
+            else:
+                for i in run.tolist():
+                    cells[i] = list(model.box_cells(boxes[i]))
+                    st.box_cells_calls += 1
+    if sides is None:
+        side = boxes[0, 2] - boxes[0, 0] if m else 0.0
+        q_side = np.full(inside.size, side)
+    else:
+        q_side = np.asarray(sides, dtype=np.float64)[inside]
     # all samples of the level: quadrants first, then cells
-    qpts = quadrant_samples(boxes[inside, :2], np.full(inside.size, side), n).reshape(-1, 2)
+    qpts = quadrant_samples(boxes[inside, :2], q_side, n).reshape(-1, 2)
     qreg = np.repeat(region[inside], n * n)
     csizes = np.zeros(0, dtype=np.int64)
     flat = [(i, c) for i in cells for c in cells[i]]
@@ -406,7 +418,8 @@ def _evaluate(
     if inside.size:
         d = _dmax_block(comp[:nq].reshape(inside.size, n * n, -1))
         if opts.certified:
-            d = d + 2.0 * _lipschitz(model, region[inside]) * float(quadrant_cover_radius(side, n))
+            r_q = float(quadrant_cover_radius(side, n)) if sides is None else quadrant_cover_radius(q_side, n)
+            d = d + 2.0 * _lipschitz(model, region[inside]) * r_q
         qdmax[inside] = d
     cdmax: dict[int, NDArray[np.float64]] = {i: np.zeros(0) for i in cells}
     if len(csizes):
@@ -414,7 +427,11 @@ def _evaluate(
         d = segment_dmax(comp[nq:], offs)
         if opts.certified:
             cregs = np.array([c.region for i in cells for c in cells[i]], dtype=np.int64)
-            d = d + 2.0 * _lipschitz(model, cregs) * float(cell_cover_radius(side, n))
+            if sides is None:
+                r_c = float(cell_cover_radius(side, n))
+            else:
+                r_c = cell_cover_radius(np.asarray(sides, dtype=np.float64)[[i for i in cells for _c in cells[i]]], n)
+            d = d + 2.0 * _lipschitz(model, cregs) * r_c
         k = 0
         for i in cells:
             nc = len(cells[i])

@@ -188,3 +188,51 @@ def test_cells_samples_flat_on_model_cells(name):
         want = [cell_samples(r, b, 5) for r, b in zip(rings, bx)]
         assert sizes.tolist() == [len(w) for w in want]
         assert pts.tobytes() == (np.vstack(want) if want else np.zeros((0, 2))).tobytes()
+
+
+def _cells_key(cells):
+    return [(c.region, c.area, [r.tobytes() for r in c.rings]) for c in cells]
+
+
+@pytest.mark.parametrize("name,res,alpha,certified", [
+    ("turbine_blade", 4, 0.5, False), ("turbine_blade", 3, 0.5, True), ("fibre_cell", 4, 0.1, False),
+    ("fibre_cell", 4, 0.1, True), ("paper_h2", 6, 0.1, False),
+])
+def test_balance_round_in_one_evaluation_equals_one_per_level(name, res, alpha, certified, monkeypatch):
+    """The balancing evaluates every level of a round in one call (each level's quadrants sampled with
+    its first box's side): the same states, quadrant and cell d_max (bit for bit) and cells as one call
+    per level (the way it was done), certified mode included."""
+    import meshing.balance as mb
+    from meshing.balance import balanced
+    from meshing.quadtree import _evaluate, build_quadtree
+
+    model = _example(name)
+    seen = []
+
+    def spy(model_, boxes, level, need, opts, st, known=None, may_split=False, sides=None):
+        ev = _evaluate(model_, boxes, level, need, opts, st, known=known, may_split=may_split, sides=sides)
+        seen.append((boxes, known, sides, opts, st, ev))
+        return ev
+
+    monkeypatch.setattr(mb, "_evaluate", spy)
+    with model.cell_cache():
+        tree = build_quadtree(model, res, alpha, certified=certified)
+        balanced(tree, model)
+    multi = 0
+    for boxes, (state, region), sides, opts, st, ev in seen:
+        assert sides is not None and sides.shape == (len(boxes),)
+        runs = np.split(np.arange(len(boxes)), np.flatnonzero(np.diff(sides) != 0) + 1)
+        multi += len(runs) > 1
+        for run in runs:
+            one = _evaluate(model, boxes[run], 0, True, opts, st, known=(state[run], region[run]))
+            assert float(boxes[run][0, 2] - boxes[run][0, 0]) == float(sides[run[0]])
+            assert np.array_equal(one.state, ev.state[run])
+            assert one.qdmax.tobytes() == ev.qdmax[run].tobytes()
+            for j, i in enumerate(run.tolist()):
+                assert (j in one.cells) == (i in ev.cells)
+                if i in ev.cells:
+                    assert _cells_key(one.cells[j]) == _cells_key(ev.cells[i])
+                    assert one.cdmax[j].tobytes() == ev.cdmax[i].tobytes()
+    assert seen
+    if name == "turbine_blade" and not certified:
+        assert multi > 0  # (rounds with several levels met)
