@@ -298,13 +298,14 @@ def _sure_split(model: MeshableModel, boxes: NDArray[np.float64], n: int, opts: 
 
 
 def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Options,
-                  st: _Stats) -> NDArray[np.bool_]:
+                  st: _Stats, tested: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
     """``(m,)`` True where a cell of cut box ``boxes[i]`` surely has a sampled d_max above alpha by its
     ring vertices on the box perimeter: the model's ``cell_vertex_arcs(boxes)`` (optional;
     ``features.HetObject`` has it) gives groups of points each within ``delta`` of a ring vertex of
     one cell (a cell's ring vertices are among its samples); with ``L = model.lipschitz(region)``
     (``None``: the group is not used) the cell's sampled d_max is at least the group's d_max less
-    ``2 L delta``."""
+    ``2 L delta``. ``tested`` ``(m,)`` (optional, set here): the boxes with an arc whose bound was
+    computed (finite values and ``L``), sure or not."""
     m = boxes.shape[0]
     sure = np.zeros(m, dtype=bool)
     fn = getattr(model, "cell_vertex_arcs", None)
@@ -329,6 +330,9 @@ def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Option
     finite = np.add.reduceat(fin.astype(np.int64), offs[:-1]) == np.diff(offs)  # (arcs have >= 2 points)
     sure[bi[np.isfinite(lb) & finite & (lb > opts.alpha * (1.0 + SURE_MARGIN))]] = True
     sure[bi[~finite]] = False  # (a box with a non-finite value on an arc: left to its cells, which report it)
+    if tested is not None:
+        tested[bi[np.isfinite(lb) & finite]] = True
+        tested[bi[~finite]] = False
     return sure
 
 
@@ -359,9 +363,13 @@ def _evaluate(
     cells: dict[int, list[Cell]] = {}
     sure = np.zeros(m, dtype=bool)
     if need_cells and may_split and cut.size:
-        # (the perimeter arcs first: ~10 us a box; the grid groups, ~20 us a box, for the others)
-        sure[cut] = _sure_by_arcs(model, boxes[cut], opts, st)
-        rest = cut[~sure[cut]]
+        # (the perimeter arcs first: ~3 us a box; the grid groups, ~30 us a box, only for the boxes
+        # without a usable arc: on a box whose arcs were bounded and not enough, the grid groups never
+        # decided (turbine blade (4, 0.5): 0 of 172, fibre cell (5, 0.1): 0 of 1608, while they decide
+        # 41 of 61 and 70 of 312 of the others); the tree is the same whichever boxes are certified)
+        tested = np.zeros(cut.size, dtype=bool)
+        sure[cut] = _sure_by_arcs(model, boxes[cut], opts, st, tested)
+        rest = cut[~sure[cut] & ~tested]
         if rest.size:
             sure[rest] = _sure_split(model, boxes[rest], n, opts, st)
         cut = cut[~sure[cut]]

@@ -236,3 +236,38 @@ def test_balance_round_in_one_evaluation_equals_one_per_level(name, res, alpha, 
     assert seen
     if name == "turbine_blade" and not certified:
         assert multi > 0  # (rounds with several levels met)
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "fibre_cell"])
+def test_arcs_tested_boxes(name):
+    """``_sure_by_arcs``'s ``tested`` boxes (those the grid certificate then skips) are the boxes with an
+    arc, every sure box among them; and the trees are the same with the certificates and without."""
+    from meshing.quadtree import Options, _Stats, _sure_by_arcs, build_quadtree
+
+    model = _example(name)
+    rng = np.random.default_rng(2)
+    opts = Options(4, 0.1, 8, 5, False)
+    for boxes in _boxes(model, rng, (5, 6, 7), 60):
+        tested = np.zeros(len(boxes), dtype=bool)
+        sure = _sure_by_arcs(model, boxes, opts, _Stats(), tested)
+        bi = model.cell_vertex_arcs(boxes)[0]
+        has = np.zeros(len(boxes), dtype=bool)
+        has[bi] = True
+        assert not (tested & ~has).any() and not (sure & ~tested).any()
+        assert np.array_equal(sure, _sure_by_arcs(model, boxes, opts, _Stats()))
+
+    class Plain:  # the model without the certificates
+        def __init__(self, m):
+            self._m = m
+
+        def __getattr__(self, k):
+            if k in ("cell_clearance", "cell_vertex_arcs"):
+                raise AttributeError(k)
+            return getattr(self._m, k)
+
+    res, alpha = (4, 0.5) if name == "turbine_blade" else (4, 0.1)
+    a = build_quadtree(model, res, alpha)
+    b = build_quadtree(Plain(model), res, alpha)
+    assert a.counts["sure_split"] > 0
+    assert np.array_equal(a.level, b.level) and np.array_equal(a.anchor, b.anchor)
+    assert a.dmax.tobytes() == b.dmax.tobytes() and a.cell_dmax.tobytes() == b.cell_dmax.tobytes()
