@@ -1170,13 +1170,14 @@ class CellAssembler:
             if q0 is None:
                 c = self._adaptors[k]
                 closed = E.closed and lo == E.u0 and hi == E.u1
+                # the interior points only: the ring takes the piece's start from its (snapped) end point
+                # and its end from the next piece (most pieces at the finest level: one interior point
+                # of three, two curve evaluations of three saved)
                 # (gp_Pnt.Coord(): the same floats as (X(), Y()), one call instead of two)
-                q0 = [g.Coord()[:2] for g in map(c.Value, self._curve_params(c, lo, hi, deflection, closed))]
+                q0 = [g.Coord()[:2] for g in map(c.Value, self._curve_params(c, lo, hi, deflection, closed)[1:-1])]
                 memo[key] = q0
-            q = q0[::-1] if rev else list(q0)
-            q[0] = pa
-            q.pop()
-            pts.extend(q)
+            pts.append(pa)
+            pts.extend(reversed(q0) if rev else q0)
         return pts
 
     def _finish_one(self, kept: NDArray[np.float64], bx: tuple[float, ...], outer: bool) -> NDArray[np.float64]:

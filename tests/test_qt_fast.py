@@ -17,7 +17,8 @@ import exload  # noqa: E402
 
 bd = pytest.importorskip("build123d")
 
-from features.cells import CellAssembler, _BSPLINE  # noqa: E402
+import features.model as fmodel  # noqa: E402
+from features.cells import _BSPLINE, _LINE, CellAssembler  # noqa: E402
 from features.functions import Uniform  # noqa: E402
 from features.hft import Feature, Model, Union  # noqa: E402
 from features.materials import Material  # noqa: E402
@@ -37,7 +38,7 @@ def _example(name: str):
 def _fresh(model) -> CellAssembler:
     """A new assembler of ``model`` (empty caches), as ``HetObject._assembler_for`` builds it."""
     return CellAssembler(model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
-                         model._tol.merge, model._tol.size, __import__("features.model").model._curve_param_list,
+                         model._tol.merge, model._tol.size, fmodel._curve_param_list,
                          model._point_in, model._points_in)
 
 
@@ -271,3 +272,64 @@ def test_arcs_tested_boxes(name):
     assert a.counts["sure_split"] > 0
     assert np.array_equal(a.level, b.level) and np.array_equal(a.anchor, b.anchor)
     assert a.dmax.tobytes() == b.dmax.tobytes() and a.cell_dmax.tobytes() == b.cell_dmax.tobytes()
+
+
+class _AllPoints(CellAssembler):
+    """The ring points as they were computed: every parameter of each curved piece evaluated, the ends
+    then replaced by the piece's start and dropped (the reference for the interior-only evaluation)."""
+
+    def _points(self, ring, bx, deflection):
+        pts = []
+        memo = self._piece_pts
+        for kind, item in ring:
+            if kind == "box":
+                x0, y0, x1, y1 = bx
+                pts.extend([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+                continue
+            if kind == "side":
+                pts.append(item[0])
+                continue
+            k, lo, hi, rev, pa, pb = item[:6]
+            E = self._E[k]
+            if E.kind == _LINE:
+                pts.append(pa)
+                continue
+            key = (k, lo, hi, deflection)
+            q0 = memo.get(key)
+            if q0 is None:
+                c = self._adaptors[k]
+                closed = E.closed and lo == E.u0 and hi == E.u1
+                q0 = [g.Coord()[:2] for g in map(c.Value, self._curve_params(c, lo, hi, deflection, closed))]
+                memo[key] = q0
+            q = q0[::-1] if rev else list(q0)
+            q[0] = pa
+            q.pop()
+            pts.extend(q)
+        return pts
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_ring_points_from_interior_evaluations(name):
+    """The cells' rings, areas and regions, bit for bit, with the curved pieces' interior points alone
+    evaluated and with every point evaluated (boxes of several levels, on and off the grid, both
+    orders of the calls)."""
+    model = _example(name)
+    rng = np.random.default_rng(17)
+    args = (model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
+            model._tol.merge, model._tol.size, fmodel._curve_param_list,
+            model._point_in, model._points_in)
+    new, old = CellAssembler(*args), _AllPoints(*args)
+    for boxes in _boxes(model, rng, (3, 5, 7, 8), 30) + _boxes(model, rng, (4, 6), 30, mixed=True):
+        B = [tuple(x) for x in boxes.tolist()]
+        cands = [model._candidates(x) for x in B]
+        defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), model._tol.geometry) for b in B]
+        got, want = new.cells_many(B, cands, defl), old.cells_many(B, cands, defl)
+        assert len(got) == len(want)
+        for g, w in zip(got, want):
+            if isinstance(w, str):
+                assert g == w
+                continue
+            assert list(g) == list(w)
+            for r in w:
+                assert [(a, [x.tobytes() for x in rg]) for a, rg in g[r]] == \
+                    [(a, [x.tobytes() for x in rg]) for a, rg in w[r]]
