@@ -146,6 +146,14 @@ class _Stats:
         self.box_cells_calls = 0
         self.classify_calls = 0
         self.composition_calls = 0
+        # model.lipschitz of each region asked so far (one build: the same value; ~0.1 ms a call on the
+        # turbine blade, asked at every level)
+        self.lipschitz: dict[int, Any] = {}
+
+    def lip(self, model: MeshableModel, r: int) -> Any:
+        if r not in self.lipschitz:
+            self.lipschitz[r] = model.lipschitz(r)
+        return self.lipschitz[r]
 
 
 @dataclass
@@ -177,10 +185,10 @@ class _Geometry:
         return 1 << (self.max_level - level)
 
 
-def _lipschitz(model: MeshableModel, regions: NDArray[np.int64]) -> NDArray[np.float64]:
+def _lipschitz(model: MeshableModel, regions: NDArray[np.int64], st: _Stats | None = None) -> NDArray[np.float64]:
     out = np.zeros(regions.shape[0])
     for r in np.unique(regions):
-        L = model.lipschitz(int(r))
+        L = model.lipschitz(int(r)) if st is None else st.lip(model, int(r))
         if L is None:
             names = list(model.region_names)
             name = names[int(r)] if 0 <= int(r) < len(names) else str(int(r))
@@ -318,7 +326,7 @@ def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Option
     offs = np.asarray(offs, dtype=np.int64)
     L = np.full(len(rg), np.nan)
     for r in np.unique(rg).tolist():
-        lr = model.lipschitz(int(r))
+        lr = st.lip(model, int(r))
         if lr is not None and math.isfinite(float(lr)):
             L[rg == r] = float(lr)
     comp = np.asarray(model.compositions(pts, np.repeat(rg, np.diff(offs))), dtype=np.float64)
@@ -427,7 +435,7 @@ def _evaluate(
         d = _dmax_block(comp[:nq].reshape(inside.size, n * n, -1))
         if opts.certified:
             r_q = float(quadrant_cover_radius(side, n)) if sides is None else quadrant_cover_radius(q_side, n)
-            d = d + 2.0 * _lipschitz(model, region[inside]) * r_q
+            d = d + 2.0 * _lipschitz(model, region[inside], st) * r_q
         qdmax[inside] = d
     cdmax: dict[int, NDArray[np.float64]] = {i: np.zeros(0) for i in cells}
     if len(csizes):
@@ -439,7 +447,7 @@ def _evaluate(
                 r_c = float(cell_cover_radius(side, n))
             else:
                 r_c = cell_cover_radius(np.asarray(sides, dtype=np.float64)[[i for i in cells for _c in cells[i]]], n)
-            d = d + 2.0 * _lipschitz(model, cregs) * r_c
+            d = d + 2.0 * _lipschitz(model, cregs, st) * r_c
         k = 0
         for i in cells:
             nc = len(cells[i])

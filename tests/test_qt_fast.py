@@ -333,3 +333,30 @@ def test_ring_points_from_interior_evaluations(name):
             for r in w:
                 assert [(a, [x.tobytes() for x in rg]) for a, rg in g[r]] == \
                     [(a, [x.tobytes() for x in rg]) for a, rg in w[r]]
+
+
+def test_lipschitz_asked_once_per_region_and_build():
+    """The quadtree asks ``model.lipschitz`` once per region per build (and the tree is the model's):
+    certified and not."""
+    from meshing.quadtree import build_quadtree
+
+    model = _example("turbine_blade")
+
+    class Counting:
+        def __init__(self, m):
+            self._m = m
+            self.asked: dict[int, int] = {}
+
+        def lipschitz(self, r):
+            self.asked[r] = self.asked.get(r, 0) + 1
+            return self._m.lipschitz(r)
+
+        def __getattr__(self, k):
+            return getattr(self._m, k)
+
+    for certified in (False, True):
+        c = Counting(model)
+        tree = build_quadtree(c, 3, 0.5, certified=certified)
+        ref = build_quadtree(model, 3, 0.5, certified=certified)
+        assert c.asked and max(c.asked.values()) == 1
+        assert np.array_equal(tree.anchor, ref.anchor) and tree.dmax.tobytes() == ref.dmax.tobytes()
