@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from hetcad.errors import MeshingError
 from meshing.protocol import BoxState, Cell, MeshableModel
-from meshing.quadtree import Options, _children, _evaluate, _Geometry, _pack_tree, _Stats, _above_alpha_info
+from meshing.quadtree import Options, _children, _evaluate, _Geometry, _pack_flat, _Stats, _above_alpha_info
 from meshing.tree import MaterialQuadtree, QuadrantType
 
 __all__ = ["balanced", "count_violations", "morton"]
@@ -117,17 +117,13 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
     region = tree.region.copy()
     dmax = tree.dmax.copy()
     above = tree.above_alpha.copy()
-    # cells only for the leaves that have them: cell_key[i] indexes cells/cdmax (-1: no cells)
+    # the leaves' cells: cell_key[i] >= 0 indexes cells / cdmax (the new leaves'), -2 - j the cells of the
+    # tree's leaf j (kept in the tree's arrays, never copied into Cell objects), -1 none
     cells: list[list[Cell]] = []
     cdmax: list[NDArray[np.float64]] = []
     cell_key = np.full(tree.n_leaves, -1, dtype=np.int64)
     has = np.flatnonzero(np.diff(tree.cell_offsets) > 0)
-    cell_key[has] = np.arange(has.size)
-    # (plain ints and floats from tolist: the same values as int() / float() of each element)
-    regs, areas, rings = tree.cell_region.tolist(), tree.cell_area.tolist(), tree.cell_rings
-    lo, hi = tree.cell_offsets[has].tolist(), tree.cell_offsets[has + 1].tolist()
-    cells = [[Cell(regs[j], areas[j], rings[j]) for j in range(a, b)] for a, b in zip(lo, hi)]
-    cdmax = [tree.cell_dmax[a:b].copy() for a, b in zip(lo, hi)]
+    cell_key[has] = -2 - has
     n_split = 0
     iterations = 0
     while True:
@@ -211,12 +207,33 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
         "n_composition_calls": st.composition_calls,
         "seconds": time.perf_counter() - t0,
     }
+    # the cells in leaf order, gathered from a pool: the tree's cells, then the new leaves' (the same
+    # values as packing Cell objects of both)
     key = cell_key[order]
-    has = np.flatnonzero(key >= 0)
-    out = _pack_tree(
+    t_off = np.asarray(tree.cell_offsets, dtype=np.int64)
+    n_tree = int(t_off[-1]) if t_off.size else 0
+    new_flat = [c for cs in cells for c in cs]
+    n_cnt = np.array([len(cs) for cs in cells] + [0], dtype=np.int64)  # (padded: no new cells)
+    n_start = np.cumsum(n_cnt) - n_cnt
+    old_leaf = np.where(key <= -2, -2 - key, 0)
+    new_key = np.where(key >= 0, key, 0)
+    start = np.where(key >= 0, n_tree + n_start[new_key], np.where(key <= -2, t_off[old_leaf], 0))
+    count = np.where(key >= 0, n_cnt[new_key], np.where(key <= -2, t_off[old_leaf + 1] - t_off[old_leaf], 0))
+    offsets = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+    idx = np.repeat(start - offsets[:-1], count) + np.arange(int(offsets[-1]))
+    pool_region = np.concatenate([np.asarray(tree.cell_region, dtype=np.int64),
+                                  np.array([c.region for c in new_flat], dtype=np.int64)])
+    pool_area = np.concatenate([np.asarray(tree.cell_area, dtype=np.float64),
+                                np.array([c.area for c in new_flat], dtype=np.float64)])
+    pool_dmax = np.concatenate([np.asarray(tree.cell_dmax, dtype=np.float64).reshape(-1)]
+                               + [np.asarray(d, dtype=np.float64).reshape(-1) for d in cdmax])
+    if pool_dmax.size != pool_area.size:
+        raise MeshingError("internal: cell d_max and cells disagree")
+    pool_rings = list(tree.cell_rings) + [c.rings for c in new_flat]
+    out = _pack_flat(
         g.origin, g.size, opts, level[order], anchor[order], typ[order], region[order], dmax[order],
-        above[order], has, [cells[k] for k in key[has].tolist()], [cdmax[k] for k in key[has].tolist()],
-        dict(tree.counts), info,
+        above[order], offsets, pool_region.take(idx), pool_area.take(idx), pool_dmax.take(idx),
+        [pool_rings[j] for j in idx.tolist()], dict(tree.counts), info,
     )
     _above_alpha_info(out)
     log.debug("balanced: %d splits in %d rounds", n_split, iterations)

@@ -550,6 +550,19 @@ def _pack_tree(
     cd = np.concatenate(parts) if parts else np.zeros(0)
     if cd.size != len(flat):
         raise MeshingError("internal: cell d_max and cells disagree")
+    return _pack_flat(origin, size, opts, level, anchor, typ, region, dmax, above, offsets,
+                      np.array([c.region for c in flat], dtype=np.int64),
+                      np.array([c.area for c in flat], dtype=np.float64), cd, [c.rings for c in flat], counts, info)
+
+
+def _pack_flat(
+    origin: NDArray[np.float64], size: float, opts: Options, level: NDArray, anchor: NDArray, typ: NDArray,
+    region: NDArray, dmax: NDArray, above: NDArray, offsets: NDArray[np.int64], cell_region: NDArray[np.int64],
+    cell_area: NDArray[np.float64], cell_dmax: NDArray[np.float64], cell_rings: list[Any],
+    counts: dict[str, int], info: dict[str, Any],
+) -> MaterialQuadtree:
+    """The tree of :func:`_pack_tree` from its flat cell arrays (the cell types from their d_max)."""
+    cd = np.asarray(cell_dmax, dtype=np.float64)
     ctype = np.where(cd <= opts.alpha, int(CellType.HOMO_C), int(CellType.HET_C)).astype(np.int8)
     return MaterialQuadtree(
         origin=np.asarray(origin, dtype=np.float64),
@@ -563,12 +576,12 @@ def _pack_tree(
         region=np.asarray(region, dtype=np.int64),
         dmax=np.asarray(dmax, dtype=np.float64),
         above_alpha=np.asarray(above, dtype=bool),
-        cell_offsets=offsets,
-        cell_region=np.array([c.region for c in flat], dtype=np.int64),
-        cell_area=np.array([c.area for c in flat], dtype=np.float64),
+        cell_offsets=np.asarray(offsets, dtype=np.int64),
+        cell_region=np.asarray(cell_region, dtype=np.int64),
+        cell_area=np.asarray(cell_area, dtype=np.float64),
         cell_type=ctype,
         cell_dmax=cd,
-        cell_rings=[c.rings for c in flat],
+        cell_rings=list(cell_rings),
         counts=dict(counts),
         info=dict(info),
     )

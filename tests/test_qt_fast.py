@@ -360,3 +360,40 @@ def test_lipschitz_asked_once_per_region_and_build():
         ref = build_quadtree(model, 3, 0.5, certified=certified)
         assert c.asked and max(c.asked.values()) == 1
         assert np.array_equal(tree.anchor, ref.anchor) and tree.dmax.tobytes() == ref.dmax.tobytes()
+
+
+@pytest.mark.parametrize("name,res,alpha", [("turbine_blade", 4, 0.5), ("fibre_cell", 4, 0.1), ("paper_h2", 5, 0.1)])
+def test_balanced_keeps_the_unsplit_leaves_cells(name, res, alpha):
+    """The balanced tree's cells, gathered from the tree's arrays and the new leaves': every leaf that
+    balancing left alone has its cells bit for bit (regions, areas, d_max, types, rings); the offsets
+    and arrays agree; a tree without violations comes back with the same arrays."""
+    from meshing.balance import balanced
+    from meshing.quadtree import build_quadtree
+    from meshing.tree import CellType
+
+    model = _example(name)
+    with model.cell_cache():
+        tree = build_quadtree(model, res, alpha)
+        out = balanced(tree, model)
+    n_cells = int(out.cell_offsets[-1])
+    assert len(out.cell_region) == len(out.cell_area) == len(out.cell_dmax) == len(out.cell_rings) == n_cells
+    assert np.array_equal(out.cell_type, np.where(out.cell_dmax <= alpha, int(CellType.HOMO_C), int(CellType.HET_C)))
+    where = {(int(lv), int(a), int(b)): i for i, (lv, (a, b)) in enumerate(zip(tree.level, tree.anchor))}
+    kept = 0
+    for j, (lv, (a, b)) in enumerate(zip(out.level, out.anchor)):
+        i = where.get((int(lv), int(a), int(b)))
+        if i is None:
+            continue
+        kept += 1
+        s0, s1 = tree.cell_offsets[i], tree.cell_offsets[i + 1]
+        t0, t1 = out.cell_offsets[j], out.cell_offsets[j + 1]
+        assert out.cell_region[t0:t1].tolist() == tree.cell_region[s0:s1].tolist()
+        assert out.cell_area[t0:t1].tobytes() == tree.cell_area[s0:s1].tobytes()
+        assert out.cell_dmax[t0:t1].tobytes() == tree.cell_dmax[s0:s1].tobytes()
+        assert out.cell_type[t0:t1].tolist() == tree.cell_type[s0:s1].tolist()
+        assert [[r.tobytes() for r in rg] for rg in out.cell_rings[t0:t1]] == \
+            [[r.tobytes() for r in rg] for rg in tree.cell_rings[s0:s1]]
+    assert kept > 0
+    if out.info["balance"]["splits"] == 0:
+        assert out.n_leaves == tree.n_leaves and np.array_equal(out.cell_offsets, tree.cell_offsets)
+        assert out.cell_area.tobytes() == tree.cell_area.tobytes()
