@@ -611,7 +611,17 @@ def _above_alpha_info(tree: MaterialQuadtree) -> None:
     contrib = np.zeros(above.size)
     homo = tree.type[above] == QuadrantType.HOMO
     contrib[homo] = tree.sides()[above[homo]] ** 2
-    for j in np.flatnonzero(~homo).tolist():
+    # a leaf's cell area sum as numpy sums its slice: one or two cells (most) in numpy, term by term (the
+    # same floats: a + b, a; numpy's sum of three or more is not sequential), the others one by one
+    hb = np.flatnonzero(~homo)
+    lo, hi = tree.cell_offsets[above[hb]], tree.cell_offsets[above[hb] + 1]
+    n = hi - lo
+    area = np.asarray(tree.cell_area, dtype=np.float64)
+    few = n <= 2
+    a0 = np.where(n >= 1, area.take(np.minimum(lo, max(area.size - 1, 0))) if area.size else 0.0, 0.0)
+    a1 = np.where(n == 2, area.take(np.minimum(lo + 1, max(area.size - 1, 0))) if area.size else 0.0, 0.0)
+    contrib[hb[few]] = np.where(n[few] == 2, a0[few] + a1[few], a0[few])
+    for j in hb[~few].tolist():
         i = int(above[j])
         contrib[j] = float(tree.cell_area[tree.cell_offsets[i] : tree.cell_offsets[i + 1]].sum())
     # the running sum in leaf order (cumsum adds left to right: the same float as a plain loop)

@@ -397,3 +397,60 @@ def test_balanced_keeps_the_unsplit_leaves_cells(name, res, alpha):
     if out.info["balance"]["splits"] == 0:
         assert out.n_leaves == tree.n_leaves and np.array_equal(out.cell_offsets, tree.cell_offsets)
         assert out.cell_area.tobytes() == tree.cell_area.tobytes()
+
+
+@pytest.mark.parametrize("name,res,alpha", [("turbine_blade", 4, 0.5), ("fibre_cell", 4, 0.1), ("paper_h2", 4, 0.05)])
+def test_area_above_alpha_as_summed_leaf_by_leaf(name, res, alpha):
+    """``info["area_above_alpha"]``: the leaves' cell areas summed as numpy sums each leaf's slice (one,
+    two and more cells), then in leaf order: the same float as the leaf-by-leaf loop."""
+    from meshing.balance import balanced
+    from meshing.quadtree import build_quadtree
+    from meshing.tree import QuadrantType
+
+    model = _example(name)
+    with model.cell_cache():
+        tree = build_quadtree(model, res, alpha)
+        out = balanced(tree, model)
+    for t in (tree, out):
+        above = np.flatnonzero(t.above_alpha)
+        contrib = np.zeros(above.size)
+        for j, i in enumerate(above.tolist()):
+            if t.type[i] == QuadrantType.HOMO:
+                contrib[j] = t.sides()[i] ** 2
+            else:
+                contrib[j] = float(t.cell_area[t.cell_offsets[i]:t.cell_offsets[i + 1]].sum())
+        want = float(np.cumsum(contrib)[-1]) if contrib.size else 0.0
+        assert t.info["area_above_alpha"] == want
+        assert t.info["n_above_alpha"] == above.size
+    # and with leaves of three and more cells
+    from meshing.quadtree import _above_alpha_info
+
+    t = out
+    t.above_alpha[:] = True
+    _above_alpha_info(t)
+    contrib = [t.sides()[i] ** 2 if t.type[i] == QuadrantType.HOMO
+               else float(t.cell_area[t.cell_offsets[i]:t.cell_offsets[i + 1]].sum()) for i in range(t.n_leaves)]
+    assert t.info["area_above_alpha"] == float(np.cumsum(contrib)[-1])
+
+
+def test_area_above_alpha_with_many_cells_per_leaf():
+    """Leaves of 0 to 9 cells of random areas (numpy's sum of three or more is pairwise, not sequential):
+    the same float as the leaf-by-leaf loop."""
+    from meshing.protocol import Cell
+    from meshing.quadtree import Options, _above_alpha_info, make_tree
+    from meshing.tree import QuadrantType
+
+    rng = np.random.default_rng(4)
+    opts = Options(2, 0.1, 6, 5, False)
+    n = 40
+    cells = [[Cell(0, float(a), (np.zeros((3, 2)),)) for a in rng.random(int(k)) * 10.0 ** rng.uniform(-9, 0)]
+             for k in rng.integers(0, 10, n)]
+    typ = np.array([QuadrantType.HET_BOUND if c else QuadrantType.HOMO for c in cells], dtype=np.int8)
+    tree = make_tree(np.zeros(2), 1.0, opts, np.full(n, 6, np.int8), np.column_stack([np.arange(n), np.zeros(n)]),
+                     typ, np.zeros(n, np.int64), np.zeros(n), rng.random(n) < 0.7, cells,
+                     [rng.random(len(c)) for c in cells], {}, {})
+    _above_alpha_info(tree)
+    above = np.flatnonzero(tree.above_alpha)
+    contrib = [tree.sides()[i] ** 2 if not cells[i] else float(tree.cell_area[tree.cell_offsets[i]:tree.cell_offsets[i + 1]].sum())
+               for i in above.tolist()]
+    assert tree.info["area_above_alpha"] == float(np.cumsum(contrib)[-1])
