@@ -1441,8 +1441,8 @@ class HetObject:
         ``clip_by_rect`` each)."""
         if not items:
             return []
-        pieces = np.array([self._check_piece(r, bx) for bx, r, _g in items], dtype=object)
         R = np.array([bx for bx, _r, _g in items], dtype=float).reshape(-1, 4)
+        pieces = self._check_pieces(R, [r for _bx, r, _g in items])
         # (shapely.clip_by_rect takes one rectangle; its ufunc broadcasts them)
         expected = shapely.lib.clip_by_rect(pieces, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
         side = np.maximum(R[:, 2] - R[:, 0], R[:, 3] - R[:, 1])
@@ -1489,6 +1489,26 @@ class HetObject:
             piece = shapely.clip_by_rect(self._check_polygon(r), tx0, ty0, tx1, ty1)
             self._check_tiles[key] = piece
         return piece
+
+    def _check_pieces(self, R: NDArray[np.float64], regs: list[int]) -> NDArray[Any]:
+        """:meth:`_check_piece` of every box ``R[i]`` ``(n, 4)`` and region ``regs[i]``, the tile of each box
+        found in numpy (the same floats as one box at a time)."""
+        out = np.empty(len(regs), dtype=object)
+        if not len(regs):
+            return out
+        x0, y0, x1, y1 = self._bounds
+        tile = max(x1 - x0, y1 - y0) / _CHECK_TILES
+        i = np.floor((0.5 * (R[:, 0] + R[:, 2]) - x0) / tile)
+        j = np.floor((0.5 * (R[:, 1] + R[:, 3]) - y0) / tile)
+        g = 1e-6 * tile
+        inside = ((R[:, 0] >= x0 + i * tile - g) & (R[:, 1] >= y0 + j * tile - g)
+                  & (R[:, 2] <= x0 + (i + 1) * tile + g) & (R[:, 3] <= y0 + (j + 1) * tile + g))
+        tiles = self._check_tiles
+        for k, (r, ii, jj, ok) in enumerate(zip(regs, i.astype(np.int64).tolist(), j.astype(np.int64).tolist(),
+                                                inside.tolist())):
+            piece = tiles.get((r, ii, jj)) if ok else None
+            out[k] = piece if piece is not None else self._check_piece(r, tuple(R[k].tolist()))
+        return out
 
     def _check_polygon(self, r: int, fine: bool = False) -> Any:
         """Region ``r``'s polygonal image (cached): chord error ``_check_chord`` for the check of every

@@ -454,3 +454,17 @@ def test_area_above_alpha_with_many_cells_per_leaf():
     contrib = [tree.sides()[i] ** 2 if not cells[i] else float(tree.cell_area[tree.cell_offsets[i]:tree.cell_offsets[i + 1]].sum())
                for i in above.tolist()]
     assert tree.info["area_above_alpha"] == float(np.cumsum(contrib)[-1])
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "plate_holes_cadquery"])
+def test_check_pieces_are_check_piece(name):
+    """The polygon check's pieces found for many boxes at once are ``_check_piece``'s, box by box (the
+    same cached tile pieces; the whole polygon for a box no tile contains), for boxes of all sizes."""
+    model = _example(name)
+    rng = np.random.default_rng(8)
+    for boxes in _boxes(model, rng, (1, 2, 3, 4, 6, 8), 30, mixed=True):
+        regs = [int(r) for r in rng.integers(0, model.n_regions, len(boxes))]
+        got = model._check_pieces(boxes, regs)
+        want = [model._check_piece(r, tuple(b)) for r, b in zip(regs, boxes.tolist())]
+        assert len(got) == len(want) and all(a is b for a, b in zip(got, want))
+    assert len(model._check_pieces(np.zeros((0, 4)), [])) == 0
