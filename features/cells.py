@@ -956,8 +956,11 @@ class CellAssembler:
                 bd = P if self._side_inside(pc, pc, se, W, H) else 0.0
             one: list[Any] = [("edge", pc)]
             p = pc[5]
-            for dc, q in sorted(((sc - se) % P, q) for sc, q in
-                                ((0.0, (x0, y0)), (W, (x1, y0)), (W + H, (x1, y1)), (2 * W + H, (x0, y1)))):
+            # (the corners' distances along the perimeter from the exit, sorted: a list, not a generator)
+            corners = [((0.0 - se) % P, (x0, y0)), ((W - se) % P, (x1, y0)), ((W + H - se) % P, (x1, y1)),
+                       ((2 * W + H - se) % P, (x0, y1))]
+            corners.sort()
+            for dc, q in corners:
                 if tol < dc < bd - tol:
                     one.append(("side", (p, q)))
                     p = q
