@@ -179,13 +179,18 @@ def cells_samples_flat(
     n_vert = np.add.reduceat(ring_len, np.cumsum(n_rings) - n_rings)  # every cell has a ring
     sizes = n_grid + n_vert
     start = np.cumsum(sizes) - sizes
-    out = np.empty((int(sizes.sum()), 2))
-    gpos = np.repeat(start - (np.cumsum(n_grid) - n_grid), n_grid) + np.arange(int(n_grid.sum()))
-    out[gpos] = g[keep]
+    total = int(sizes.sum())
+    n_g = int(n_grid.sum())
+    gpos = np.repeat(start - (np.cumsum(n_grid) - n_grid), n_grid) + np.arange(n_g)
     verts = np.concatenate(flat, axis=0)
     vpos = np.repeat(start + n_grid - (np.cumsum(n_vert) - n_vert), n_vert) + np.arange(len(verts))
-    out[vpos] = verts
-    return out, sizes
+    # (the kept grid points, then the vertices, put in place by one row gather: numpy's 2-D boolean and
+    # fancy indexing are several times slower than compress / take; the same rows)
+    src = np.empty(total, dtype=np.int64)
+    src[gpos] = np.arange(n_g)
+    src[vpos] = n_g + np.arange(len(verts))
+    both = np.concatenate([g.reshape(-1, 2).compress(keep.reshape(-1), axis=0), verts], axis=0)
+    return both.take(src, axis=0), sizes
 
 
 def _pair_sq(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
