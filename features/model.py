@@ -990,7 +990,7 @@ class HetObject:
         With ``cells="assembled"`` (the default) the cells come from :mod:`features.cells` instead (no
         Boolean; the same cells, areas to ~1e-13 of the box area, and the same polygon check), and only
         the boxes it cannot certify go the way above (counted in ``cell_fallbacks``)."""
-        B = [tuple(float(v) for v in b) for b in np.asarray(boxes, dtype=float).reshape(-1, 4)]
+        B = [tuple(x) for x in np.asarray(boxes, dtype=float).reshape(-1, 4).tolist()]  # (plain floats)
         cands = [self._candidates(b) for b in B]
         if self.cells != "assembled":
             return self._splitter_cells(B, cands)
@@ -1111,22 +1111,16 @@ class HetObject:
         finer polygon's: within its chord error over the crossing angle's sine, > 0.1)."""
         b = np.asarray(boxes, dtype=float).reshape(-1, 4)
         delta = 10.0 * self._tol.geometry + 10.0 * self._tol.merge + 10.0 * _FALLBACK_REL * self._tol.size
-        B = [tuple(float(v) for v in x) for x in b]
+        B = [tuple(x) for x in b.tolist()]  # (plain floats)
         asm = self._assembler_for()
         asm.prefetch(B)
         side = np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]) if len(b) else np.zeros(0)
         gap = float(1e-3 * side.min()) if len(b) else 0.0
         gap = max(gap, 100.0 * delta)
-        bi, rg, pts, sizes = [], [], [], []
-        for i, arcs in enumerate(asm.perimeter_arcs(B, gap)):
-            for r, p in arcs:
-                bi.append(i)
-                rg.append(r)
-                pts.extend(p)
-                sizes.append(len(p))
+        # (the arcs of every box at once: CellAssembler.perimeter_arc_arrays, the same as perimeter_arcs)
+        bi, rg, pts, sizes = asm.perimeter_arc_arrays(B, gap)
         offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        return (np.array(bi, dtype=np.int64), np.array(rg, dtype=np.int64),
-                np.array(pts, dtype=float).reshape(-1, 2), offsets, float(delta))
+        return bi, rg, pts.reshape(-1, 2), offsets, float(delta)
 
     def clear_regions(self, points: NDArray[np.float64]) -> NDArray[np.int64]:
         """:meth:`regions_of` of points ``(n, 2)`` that :meth:`cell_clearance` gave a positive clearance
@@ -1447,8 +1441,8 @@ class HetObject:
         ``clip_by_rect`` each)."""
         if not items:
             return []
-        pieces = np.array([self._check_piece(r, bx) for bx, r, _g in items], dtype=object)
         R = np.array([bx for bx, _r, _g in items], dtype=float).reshape(-1, 4)
+        pieces = self._check_pieces(R, [r for _bx, r, _g in items])
         # (shapely.clip_by_rect takes one rectangle; its ufunc broadcasts them)
         expected = shapely.lib.clip_by_rect(pieces, R[:, 0], R[:, 1], R[:, 2], R[:, 3])
         side = np.maximum(R[:, 2] - R[:, 0], R[:, 3] - R[:, 1])
@@ -1495,6 +1489,26 @@ class HetObject:
             piece = shapely.clip_by_rect(self._check_polygon(r), tx0, ty0, tx1, ty1)
             self._check_tiles[key] = piece
         return piece
+
+    def _check_pieces(self, R: NDArray[np.float64], regs: list[int]) -> NDArray[Any]:
+        """:meth:`_check_piece` of every box ``R[i]`` ``(n, 4)`` and region ``regs[i]``, the tile of each box
+        found in numpy (the same floats as one box at a time)."""
+        out = np.empty(len(regs), dtype=object)
+        if not len(regs):
+            return out
+        x0, y0, x1, y1 = self._bounds
+        tile = max(x1 - x0, y1 - y0) / _CHECK_TILES
+        i = np.floor((0.5 * (R[:, 0] + R[:, 2]) - x0) / tile)
+        j = np.floor((0.5 * (R[:, 1] + R[:, 3]) - y0) / tile)
+        g = 1e-6 * tile
+        inside = ((R[:, 0] >= x0 + i * tile - g) & (R[:, 1] >= y0 + j * tile - g)
+                  & (R[:, 2] <= x0 + (i + 1) * tile + g) & (R[:, 3] <= y0 + (j + 1) * tile + g))
+        tiles = self._check_tiles
+        for k, (r, ii, jj, ok) in enumerate(zip(regs, i.astype(np.int64).tolist(), j.astype(np.int64).tolist(),
+                                                inside.tolist())):
+            piece = tiles.get((r, ii, jj)) if ok else None
+            out[k] = piece if piece is not None else self._check_piece(r, tuple(R[k].tolist()))
+        return out
 
     def _check_polygon(self, r: int, fine: bool = False) -> Any:
         """Region ``r``'s polygonal image (cached): chord error ``_check_chord`` for the check of every

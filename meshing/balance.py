@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from hetcad.errors import MeshingError
 from meshing.protocol import BoxState, Cell, MeshableModel
-from meshing.quadtree import Options, _children, _evaluate, _Geometry, _pack_tree, _Stats, _above_alpha_info
+from meshing.quadtree import Options, _children, _evaluate, _Geometry, _pack_flat, _Stats, _above_alpha_info
 from meshing.tree import MaterialQuadtree, QuadrantType
 
 __all__ = ["balanced", "count_violations", "morton"]
@@ -117,17 +117,13 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
     region = tree.region.copy()
     dmax = tree.dmax.copy()
     above = tree.above_alpha.copy()
-    # cells only for the leaves that have them: cell_key[i] indexes cells/cdmax (-1: no cells)
+    # the leaves' cells: cell_key[i] >= 0 indexes cells / cdmax (the new leaves'), -2 - j the cells of the
+    # tree's leaf j (kept in the tree's arrays, never copied into Cell objects), -1 none
     cells: list[list[Cell]] = []
     cdmax: list[NDArray[np.float64]] = []
     cell_key = np.full(tree.n_leaves, -1, dtype=np.int64)
     has = np.flatnonzero(np.diff(tree.cell_offsets) > 0)
-    cell_key[has] = np.arange(has.size)
-    # (plain ints and floats from tolist: the same values as int() / float() of each element)
-    regs, areas, rings = tree.cell_region.tolist(), tree.cell_area.tolist(), tree.cell_rings
-    lo, hi = tree.cell_offsets[has].tolist(), tree.cell_offsets[has + 1].tolist()
-    cells = [[Cell(regs[j], areas[j], rings[j]) for j in range(a, b)] for a, b in zip(lo, hi)]
-    cdmax = [tree.cell_dmax[a:b].copy() for a, b in zip(lo, hi)]
+    cell_key[has] = -2 - has
     n_split = 0
     iterations = 0
     while True:
@@ -142,29 +138,38 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
             raise MeshingError("balanced: a leaf at max_level would have to be split (internal error)")
         n_split += int(split.size)
         parts: list[tuple[NDArray, ...]] = []
+        # every level of the round in one evaluation (one classify_boxes, one box_cells_many, one
+        # compositions call): the children of each level as one call per level made them, in level order
+        groups = []
         for lv in np.unique(level[split]):
             par = split[level[split] == lv]
             cl = int(lv) + 1
             kids = _children(anchor[par], 1 << (tree.max_level - cl))
-            boxes = g.boxes(kids, cl)
-            ptype = np.repeat(typ[par], 4)
-            preg = np.repeat(region[par], 4)
-            is_homo = ptype == QuadrantType.HOMO
-            state = np.full(kids.shape[0], int(BoxState.INSIDE), dtype=np.int8)
-            creg = preg.copy()
-            hb = np.flatnonzero(~is_homo)
-            if hb.size:
-                s2, r2 = model.classify_boxes(boxes[hb])
-                st.classify_calls += 1
-                state[hb] = np.asarray(s2, dtype=np.int8)
-                creg[hb] = np.asarray(r2, dtype=np.int64)
-            ev = _evaluate(model, boxes, cl, True, opts, st, known=(state, creg))
-            # kids in order: Inside ones become Homo leaves, cut ones with cells Het-Bound leaves
-            with_cells = np.array([i for i, cs in ev.cells.items() if cs and state[i] == BoxState.CUT],
-                                  dtype=np.int64)
-            keep_kid = state == BoxState.INSIDE
-            keep_kid[with_cells] = True
-            ki = np.flatnonzero(keep_kid)
+            groups.append((cl, par, kids, g.boxes(kids, cl)))
+        kids_all = np.vstack([k for _cl, _p, k, _b in groups])
+        boxes = np.vstack([b for _cl, _p, _k, b in groups])
+        # each level's quadrants sampled with its first box's side (as one call per level)
+        sides = np.concatenate([np.full(len(b), b[0, 2] - b[0, 0]) for _cl, _p, _k, b in groups])
+        ptype = np.concatenate([np.repeat(typ[p_], 4) for _cl, p_, _k, _b in groups])
+        creg = np.concatenate([np.repeat(region[p_], 4) for _cl, p_, _k, _b in groups])
+        is_homo = ptype == QuadrantType.HOMO
+        state = np.full(kids_all.shape[0], int(BoxState.INSIDE), dtype=np.int8)
+        hb = np.flatnonzero(~is_homo)
+        if hb.size:
+            s2, r2 = model.classify_boxes(boxes[hb])
+            st.classify_calls += 1
+            state[hb] = np.asarray(s2, dtype=np.int8)
+            creg[hb] = np.asarray(r2, dtype=np.int64)
+        ev = _evaluate(model, boxes, groups[0][0], True, opts, st, known=(state, creg), sides=sides)
+        # kids in order: Inside ones become Homo leaves, cut ones with cells Het-Bound leaves
+        with_cells = np.array([i for i, cs in ev.cells.items() if cs and state[i] == BoxState.CUT],
+                              dtype=np.int64)
+        keep_kid = state == BoxState.INSIDE
+        keep_kid[with_cells] = True
+        start = 0
+        for cl, _par, kids, _b in groups:
+            stop = start + kids.shape[0]
+            ki = start + np.flatnonzero(keep_kid[start:stop])
             inside = state[ki] == BoxState.INSIDE
             k_typ = np.where(inside, int(QuadrantType.HOMO), int(QuadrantType.HET_BOUND)).astype(np.int8)
             k_reg = np.where(inside, creg[ki], -1).astype(np.int64)
@@ -179,7 +184,8 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
                 k_key[j] = len(cells)
                 cells.append(ev.cells[i])
                 cdmax.append(cd)
-            parts.append((np.full(ki.size, cl, dtype=np.int8), kids[ki], k_typ, k_reg, k_dmax, k_above, k_key))
+            parts.append((np.full(ki.size, cl, dtype=np.int8), kids_all[ki], k_typ, k_reg, k_dmax, k_above, k_key))
+            start = stop
         keep = np.ones(level.shape[0], dtype=bool)
         keep[split] = False
         kidx = np.flatnonzero(keep)
@@ -201,12 +207,33 @@ def balanced(tree: MaterialQuadtree, model: MeshableModel, *, corners: bool = Fa
         "n_composition_calls": st.composition_calls,
         "seconds": time.perf_counter() - t0,
     }
+    # the cells in leaf order, gathered from a pool: the tree's cells, then the new leaves' (the same
+    # values as packing Cell objects of both)
     key = cell_key[order]
-    has = np.flatnonzero(key >= 0)
-    out = _pack_tree(
+    t_off = np.asarray(tree.cell_offsets, dtype=np.int64)
+    n_tree = int(t_off[-1]) if t_off.size else 0
+    new_flat = [c for cs in cells for c in cs]
+    n_cnt = np.array([len(cs) for cs in cells] + [0], dtype=np.int64)  # (padded: no new cells)
+    n_start = np.cumsum(n_cnt) - n_cnt
+    old_leaf = np.where(key <= -2, -2 - key, 0)
+    new_key = np.where(key >= 0, key, 0)
+    start = np.where(key >= 0, n_tree + n_start[new_key], np.where(key <= -2, t_off[old_leaf], 0))
+    count = np.where(key >= 0, n_cnt[new_key], np.where(key <= -2, t_off[old_leaf + 1] - t_off[old_leaf], 0))
+    offsets = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
+    idx = np.repeat(start - offsets[:-1], count) + np.arange(int(offsets[-1]))
+    pool_region = np.concatenate([np.asarray(tree.cell_region, dtype=np.int64),
+                                  np.array([c.region for c in new_flat], dtype=np.int64)])
+    pool_area = np.concatenate([np.asarray(tree.cell_area, dtype=np.float64),
+                                np.array([c.area for c in new_flat], dtype=np.float64)])
+    pool_dmax = np.concatenate([np.asarray(tree.cell_dmax, dtype=np.float64).reshape(-1)]
+                               + [np.asarray(d, dtype=np.float64).reshape(-1) for d in cdmax])
+    if pool_dmax.size != pool_area.size:
+        raise MeshingError("internal: cell d_max and cells disagree")
+    pool_rings = list(tree.cell_rings) + [c.rings for c in new_flat]
+    out = _pack_flat(
         g.origin, g.size, opts, level[order], anchor[order], typ[order], region[order], dmax[order],
-        above[order], has, [cells[k] for k in key[has].tolist()], [cdmax[k] for k in key[has].tolist()],
-        dict(tree.counts), info,
+        above[order], offsets, pool_region.take(idx), pool_area.take(idx), pool_dmax.take(idx),
+        [pool_rings[j] for j in idx.tolist()], dict(tree.counts), info,
     )
     _above_alpha_info(out)
     log.debug("balanced: %d splits in %d rounds", n_split, iterations)

@@ -146,6 +146,14 @@ class _Stats:
         self.box_cells_calls = 0
         self.classify_calls = 0
         self.composition_calls = 0
+        # model.lipschitz of each region asked so far (one build: the same value; ~0.1 ms a call on the
+        # turbine blade, asked at every level)
+        self.lipschitz: dict[int, Any] = {}
+
+    def lip(self, model: MeshableModel, r: int) -> Any:
+        if r not in self.lipschitz:
+            self.lipschitz[r] = model.lipschitz(r)
+        return self.lipschitz[r]
 
 
 @dataclass
@@ -177,10 +185,10 @@ class _Geometry:
         return 1 << (self.max_level - level)
 
 
-def _lipschitz(model: MeshableModel, regions: NDArray[np.int64]) -> NDArray[np.float64]:
+def _lipschitz(model: MeshableModel, regions: NDArray[np.int64], st: _Stats | None = None) -> NDArray[np.float64]:
     out = np.zeros(regions.shape[0])
     for r in np.unique(regions):
-        L = model.lipschitz(int(r))
+        L = model.lipschitz(int(r)) if st is None else st.lip(model, int(r))
         if L is None:
             names = list(model.region_names)
             name = names[int(r)] if 0 <= int(r) < len(names) else str(int(r))
@@ -298,13 +306,14 @@ def _sure_split(model: MeshableModel, boxes: NDArray[np.float64], n: int, opts: 
 
 
 def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Options,
-                  st: _Stats) -> NDArray[np.bool_]:
+                  st: _Stats, tested: NDArray[np.bool_] | None = None) -> NDArray[np.bool_]:
     """``(m,)`` True where a cell of cut box ``boxes[i]`` surely has a sampled d_max above alpha by its
     ring vertices on the box perimeter: the model's ``cell_vertex_arcs(boxes)`` (optional;
     ``features.HetObject`` has it) gives groups of points each within ``delta`` of a ring vertex of
     one cell (a cell's ring vertices are among its samples); with ``L = model.lipschitz(region)``
     (``None``: the group is not used) the cell's sampled d_max is at least the group's d_max less
-    ``2 L delta``."""
+    ``2 L delta``. ``tested`` ``(m,)`` (optional, set here): the boxes with an arc whose bound was
+    computed (finite values and ``L``), sure or not."""
     m = boxes.shape[0]
     sure = np.zeros(m, dtype=bool)
     fn = getattr(model, "cell_vertex_arcs", None)
@@ -317,7 +326,7 @@ def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Option
     offs = np.asarray(offs, dtype=np.int64)
     L = np.full(len(rg), np.nan)
     for r in np.unique(rg).tolist():
-        lr = model.lipschitz(int(r))
+        lr = st.lip(model, int(r))
         if lr is not None and math.isfinite(float(lr)):
             L[rg == r] = float(lr)
     comp = np.asarray(model.compositions(pts, np.repeat(rg, np.diff(offs))), dtype=np.float64)
@@ -329,17 +338,25 @@ def _sure_by_arcs(model: MeshableModel, boxes: NDArray[np.float64], opts: Option
     finite = np.add.reduceat(fin.astype(np.int64), offs[:-1]) == np.diff(offs)  # (arcs have >= 2 points)
     sure[bi[np.isfinite(lb) & finite & (lb > opts.alpha * (1.0 + SURE_MARGIN))]] = True
     sure[bi[~finite]] = False  # (a box with a non-finite value on an arc: left to its cells, which report it)
+    if tested is not None:
+        tested[bi[np.isfinite(lb) & finite]] = True
+        tested[bi[~finite]] = False
     return sure
 
 
 def _evaluate(
     model: MeshableModel, boxes: NDArray[np.float64], level: int, need_cells: bool, opts: Options, st: _Stats,
     known: tuple[NDArray[np.int8], NDArray[np.int64]] | None = None, may_split: bool = False,
+    sides: NDArray[np.float64] | None = None,
 ) -> _Level:
     """Classify ``boxes`` ``(m, 4)`` of one level and compute the d_max of their quadrants and cells.
 
     With ``may_split`` (a level whose cut boxes split when a cell is above alpha), the cut boxes that
-    :func:`_sure_by_arcs` or :func:`_sure_split` prove must split get no cells (``sure`` True)."""
+    :func:`_sure_by_arcs` or :func:`_sure_split` prove must split get no cells (``sure`` True).
+
+    The quadrants are sampled with the first box's side (``x1 - x0``) for all; ``sides`` ``(m,)``
+    (boxes of several levels in one call, the balancing's) gives each box's instead: each level's first
+    box's side, the same floats as one call per level."""
     m = boxes.shape[0]
     n = opts.samples_per_side
     if known is None:
@@ -354,25 +371,36 @@ def _evaluate(
     cells: dict[int, list[Cell]] = {}
     sure = np.zeros(m, dtype=bool)
     if need_cells and may_split and cut.size:
-        # (the perimeter arcs first: ~10 us a box; the grid groups, ~20 us a box, for the others)
-        sure[cut] = _sure_by_arcs(model, boxes[cut], opts, st)
-        rest = cut[~sure[cut]]
+        # (the perimeter arcs first: ~3 us a box; the grid groups, ~30 us a box, only for the boxes
+        # without a usable arc: on a box whose arcs were bounded and not enough, the grid groups never
+        # decided (turbine blade (4, 0.5): 0 of 172, fibre cell (5, 0.1): 0 of 1608, while they decide
+        # 41 of 61 and 70 of 312 of the others); the tree is the same whichever boxes are certified)
+        tested = np.zeros(cut.size, dtype=bool)
+        sure[cut] = _sure_by_arcs(model, boxes[cut], opts, st, tested)
+        rest = cut[~sure[cut] & ~tested]
         if rest.size:
             sure[rest] = _sure_split(model, boxes[rest], n, opts, st)
         cut = cut[~sure[cut]]
     if need_cells:
         many = getattr(model, "box_cells_many", None)
-        if many is not None and len(cut) > 1:
-            for i, c in zip(cut.tolist(), many(boxes[cut])):
-                cells[i] = list(c)
-            st.box_cells_calls += len(cut)
-        else:
-            for i in cut.tolist():
-                cells[i] = list(model.box_cells(boxes[i]))
-                st.box_cells_calls += 1
-    side = boxes[0, 2] - boxes[0, 0] if m else 0.0
+        # (box_cells_many takes boxes of one level: with ``sides``, one call per level)
+        runs = [cut] if sides is None else np.split(cut, np.flatnonzero(np.diff(np.asarray(sides)[cut]) != 0) + 1)
+        for run in runs:
+            if many is not None and len(run) > 1:
+                for i, c in zip(run.tolist(), many(boxes[run])):
+                    cells[i] = list(c)
+                st.box_cells_calls += len(run)
+            else:
+                for i in run.tolist():
+                    cells[i] = list(model.box_cells(boxes[i]))
+                    st.box_cells_calls += 1
+    if sides is None:
+        side = boxes[0, 2] - boxes[0, 0] if m else 0.0
+        q_side = np.full(inside.size, side)
+    else:
+        q_side = np.asarray(sides, dtype=np.float64)[inside]
     # all samples of the level: quadrants first, then cells
-    qpts = quadrant_samples(boxes[inside, :2], np.full(inside.size, side), n).reshape(-1, 2)
+    qpts = quadrant_samples(boxes[inside, :2], q_side, n).reshape(-1, 2)
     qreg = np.repeat(region[inside], n * n)
     csizes = np.zeros(0, dtype=np.int64)
     flat = [(i, c) for i in cells for c in cells[i]]
@@ -406,7 +434,8 @@ def _evaluate(
     if inside.size:
         d = _dmax_block(comp[:nq].reshape(inside.size, n * n, -1))
         if opts.certified:
-            d = d + 2.0 * _lipschitz(model, region[inside]) * float(quadrant_cover_radius(side, n))
+            r_q = float(quadrant_cover_radius(side, n)) if sides is None else quadrant_cover_radius(q_side, n)
+            d = d + 2.0 * _lipschitz(model, region[inside], st) * r_q
         qdmax[inside] = d
     cdmax: dict[int, NDArray[np.float64]] = {i: np.zeros(0) for i in cells}
     if len(csizes):
@@ -414,7 +443,11 @@ def _evaluate(
         d = segment_dmax(comp[nq:], offs)
         if opts.certified:
             cregs = np.array([c.region for i in cells for c in cells[i]], dtype=np.int64)
-            d = d + 2.0 * _lipschitz(model, cregs) * float(cell_cover_radius(side, n))
+            if sides is None:
+                r_c = float(cell_cover_radius(side, n))
+            else:
+                r_c = cell_cover_radius(np.asarray(sides, dtype=np.float64)[[i for i in cells for _c in cells[i]]], n)
+            d = d + 2.0 * _lipschitz(model, cregs, st) * r_c
         k = 0
         for i in cells:
             nc = len(cells[i])
@@ -517,6 +550,19 @@ def _pack_tree(
     cd = np.concatenate(parts) if parts else np.zeros(0)
     if cd.size != len(flat):
         raise MeshingError("internal: cell d_max and cells disagree")
+    return _pack_flat(origin, size, opts, level, anchor, typ, region, dmax, above, offsets,
+                      np.array([c.region for c in flat], dtype=np.int64),
+                      np.array([c.area for c in flat], dtype=np.float64), cd, [c.rings for c in flat], counts, info)
+
+
+def _pack_flat(
+    origin: NDArray[np.float64], size: float, opts: Options, level: NDArray, anchor: NDArray, typ: NDArray,
+    region: NDArray, dmax: NDArray, above: NDArray, offsets: NDArray[np.int64], cell_region: NDArray[np.int64],
+    cell_area: NDArray[np.float64], cell_dmax: NDArray[np.float64], cell_rings: list[Any],
+    counts: dict[str, int], info: dict[str, Any],
+) -> MaterialQuadtree:
+    """The tree of :func:`_pack_tree` from its flat cell arrays (the cell types from their d_max)."""
+    cd = np.asarray(cell_dmax, dtype=np.float64)
     ctype = np.where(cd <= opts.alpha, int(CellType.HOMO_C), int(CellType.HET_C)).astype(np.int8)
     return MaterialQuadtree(
         origin=np.asarray(origin, dtype=np.float64),
@@ -530,12 +576,12 @@ def _pack_tree(
         region=np.asarray(region, dtype=np.int64),
         dmax=np.asarray(dmax, dtype=np.float64),
         above_alpha=np.asarray(above, dtype=bool),
-        cell_offsets=offsets,
-        cell_region=np.array([c.region for c in flat], dtype=np.int64),
-        cell_area=np.array([c.area for c in flat], dtype=np.float64),
+        cell_offsets=np.asarray(offsets, dtype=np.int64),
+        cell_region=np.asarray(cell_region, dtype=np.int64),
+        cell_area=np.asarray(cell_area, dtype=np.float64),
         cell_type=ctype,
         cell_dmax=cd,
-        cell_rings=[c.rings for c in flat],
+        cell_rings=list(cell_rings),
         counts=dict(counts),
         info=dict(info),
     )
@@ -565,7 +611,17 @@ def _above_alpha_info(tree: MaterialQuadtree) -> None:
     contrib = np.zeros(above.size)
     homo = tree.type[above] == QuadrantType.HOMO
     contrib[homo] = tree.sides()[above[homo]] ** 2
-    for j in np.flatnonzero(~homo).tolist():
+    # a leaf's cell area sum as numpy sums its slice: one or two cells (most) in numpy, term by term (the
+    # same floats: a + b, a; numpy's sum of three or more is not sequential), the others one by one
+    hb = np.flatnonzero(~homo)
+    lo, hi = tree.cell_offsets[above[hb]], tree.cell_offsets[above[hb] + 1]
+    n = hi - lo
+    area = np.asarray(tree.cell_area, dtype=np.float64)
+    few = n <= 2
+    a0 = np.where(n >= 1, area.take(np.minimum(lo, max(area.size - 1, 0))) if area.size else 0.0, 0.0)
+    a1 = np.where(n == 2, area.take(np.minimum(lo + 1, max(area.size - 1, 0))) if area.size else 0.0, 0.0)
+    contrib[hb[few]] = np.where(n[few] == 2, a0[few] + a1[few], a0[few])
+    for j in hb[~few].tolist():
         i = int(above[j])
         contrib[j] = float(tree.cell_area[tree.cell_offsets[i] : tree.cell_offsets[i + 1]].sum())
     # the running sum in leaf order (cumsum adds left to right: the same float as a plain loop)

@@ -1,0 +1,472 @@
+"""The quadtree stage's array fast paths against their general (box by box) versions: the perimeter arcs of
+the split certificate (``CellAssembler.perimeter_arc_arrays`` against ``perimeter_arcs``) and the B-spline
+crossing prefetch (the same cache as asking box by box), on random boxes over the examples (the turbine
+blade, the fibre cell, the paper example, the cadquery plate, the twin part's tangent hole) and on
+degenerate models (an edge along a box side, an unsupported curve)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import exload  # noqa: E402
+
+bd = pytest.importorskip("build123d")
+
+import features.model as fmodel  # noqa: E402
+from features.cells import _BSPLINE, _LINE, CellAssembler  # noqa: E402
+from features.functions import Uniform  # noqa: E402
+from features.hft import Feature, Model, Union  # noqa: E402
+from features.materials import Material  # noqa: E402
+
+NAMES = ["turbine_blade", "fibre_cell", "paper_h2", "plate_holes_cadquery", "twin_part", "blob"]
+MATS = [Material("a", E=1.0, nu=0.3), Material("b", E=2.0, nu=0.3)]
+
+
+def _example(name: str):
+    if name == "blob":
+        return _blob()
+    if name.endswith("cadquery"):
+        pytest.importorskip("cadquery")
+    return exload.example(name, "qt_fast").model
+
+
+def _fresh(model) -> CellAssembler:
+    """A new assembler of ``model`` (empty caches), as ``HetObject._assembler_for`` builds it."""
+    return CellAssembler(model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
+                         model._tol.merge, model._tol.size, fmodel._curve_param_list,
+                         model._point_in, model._points_in)
+
+
+def _boxes(model, rng, levels, k, mixed: bool = False) -> np.ndarray:
+    """Up to ``k`` boxes per level: cut grid boxes, three quarters shifted by random fractions of their
+    side (boundaries meet their sides anywhere); with ``mixed`` the levels come in one array."""
+    out = []
+    for level in levels:
+        boxes = exload.cut_boxes(model, level)
+        if len(boxes) == 0:
+            continue
+        pick = boxes[rng.choice(len(boxes), size=min(len(boxes), k), replace=False)]
+        side = pick[:, 2] - pick[:, 0]
+        shift = rng.uniform(-0.5, 0.5, size=(len(pick), 2)) * side[:, None]
+        shift[: len(pick) // 4] = 0.0
+        out.append(pick + np.hstack([shift, shift]))
+    return [np.vstack(out)] if mixed else out
+
+
+def _flat(arcs):
+    return [(i, r, np.array(p, dtype=float).reshape(-1, 2)) for i, a in enumerate(arcs) for r, p in a]
+
+
+def _assert_same_arcs(asm: CellAssembler, boxes: np.ndarray, gap: float) -> int:
+    B = [tuple(x) for x in boxes.tolist()]
+    asm.prefetch(B)
+    ref = _flat(asm.perimeter_arcs(B, gap))
+    bi, rg, pts, sizes = asm.perimeter_arc_arrays(B, gap)
+    assert len(bi) == len(rg) == len(sizes) == len(ref)
+    assert pts.shape == (int(sizes.sum()), 2)
+    offs = np.r_[0, np.cumsum(sizes)]
+    for j, (i, r, p) in enumerate(ref):
+        assert (int(bi[j]), int(rg[j])) == (i, r), j
+        assert np.array_equal(pts[offs[j]:offs[j + 1]], p), j  # bit for bit
+    return len(ref)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_perimeter_arc_arrays_equal_perimeter_arcs(name):
+    """The same arcs (box, region, points bit for bit, order) as the box-by-box walk, for boxes of one
+    level, on and off the grid, with the certificate's gap and with larger gaps (more boxes refused), and
+    for boxes of several sizes in one call."""
+    model = _example(name)
+    rng = np.random.default_rng(7)
+    asm = _fresh(model)
+    n = 0
+    for boxes in _boxes(model, rng, (3, 4, 5, 6, 7), 40) + _boxes(model, rng, (4, 6, 8), 30, mixed=True):
+        side = float(np.min(boxes[:, 2] - boxes[:, 0]))
+        for gap in (1e-3 * side, 2e-2 * side, 0.2 * side):
+            n += _assert_same_arcs(asm, boxes, gap)
+    assert n > 0
+    # and through the model's own assembler (its caches already warm from other calls)
+    b = _boxes(model, rng, (6,), 50)[0]
+    _assert_same_arcs(model._assembler_for(), b, 1e-3 * float(np.min(b[:, 2] - b[:, 0])))
+
+
+def test_perimeter_arc_arrays_on_degenerate_models():
+    """A straight interface on a box side (refused by both), an ellipse (an unsupported curve: refused),
+    boxes whose sides pass through a model vertex, and no boxes at all."""
+    left = bd.Pos(0.25, 0.5) * bd.Rectangle(0.5, 1.0)
+    right = bd.Pos(0.75, 0.5) * bd.Rectangle(0.5, 1.0)
+    strips = Union(Feature(left.faces()[0], Uniform((1, 0)), "left"),
+                   Feature(right.faces()[0], Uniform((0, 1)), "right")).evaluate(MATS)
+    ellipse = Model(Feature(bd.Ellipse(2.0, 1.0).faces()[0], Uniform((1, 0)), "part"), MATS)
+    tri = Model(Feature(bd.Polygon((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), align=None).faces()[0],
+                        Uniform((1, 0)), "part"), MATS)
+    rng = np.random.default_rng(3)
+    for model in (strips, ellipse, tri):
+        asm = _fresh(model)
+        for level in (2, 3, 4):
+            grid = exload.cut_boxes(model, level)
+            if len(grid) == 0:
+                continue
+            shift = rng.uniform(-0.3, 0.3, size=(len(grid), 2)) * (grid[:, 2:3] - grid[:, 0:1])
+            for boxes in (grid, grid + np.hstack([shift, shift])):
+                _assert_same_arcs(asm, boxes, 1e-3 * float(grid[0, 2] - grid[0, 0]))
+        bi, rg, pts, sizes = asm.perimeter_arc_arrays([], 1e-3)
+        assert len(bi) == len(rg) == len(sizes) == 0 and pts.shape == (0, 2)
+    # the strips' boxes on the interface x = 0.5 are refused, the ellipse's are all refused
+    asm = _fresh(strips)
+    boxes = np.array([[0.25, 0.25, 0.5, 0.5], [0.5, 0.25, 0.75, 0.5]])
+    assert len(asm.perimeter_arc_arrays([tuple(b) for b in boxes.tolist()], 1e-4)[0]) == 0
+    e_boxes = exload.cut_boxes(ellipse, 3)
+    assert len(_fresh(ellipse).perimeter_arc_arrays([tuple(b) for b in e_boxes.tolist()], 1e-4)[0]) == 0
+
+
+def _prefetch_box_by_box(asm: CellAssembler, boxes) -> None:
+    """The prefetch as it was written box by box (the reference)."""
+    splines = [E for E in asm._E if E.kind == _BSPLINE and E.ok]
+    bx = np.asarray(boxes, dtype=float).reshape(-1, 4)
+    tol_all = np.maximum(1e-9 * np.maximum(bx[:, 2] - bx[:, 0], bx[:, 3] - bx[:, 1]), asm._merge)
+    for E in splines:
+        b = E.bounds
+        for axis in (0, 1):
+            want: dict[float, list[float]] = {}
+            for col in (axis, axis + 2):
+                v = bx[:, col]
+                m = (v >= b[axis]) & (v <= b[axis + 2]) & (bx[:, 1 - axis] <= b[3 - axis]) \
+                    & (bx[:, 3 - axis] >= b[1 - axis])
+                for c, t in zip(v[m].tolist(), tol_all[m].tolist()):
+                    if (E.k, axis, c, t) not in asm._roots:
+                        want.setdefault(t, []).append(c)
+            for t, cs in want.items():
+                asm._spline_batch(E, axis, sorted(set(cs)), t)
+
+
+def _blob():
+    """A closed periodic B-spline face (a wobbly disc) with a straight-sided hole."""
+    pts = [(np.cos(t) * (1.0 + 0.2 * np.sin(3 * t)), np.sin(t) * (1.0 + 0.2 * np.sin(3 * t)))
+           for t in np.linspace(0.0, 2 * np.pi, 9)[:-1]]
+    outer = bd.make_face(bd.Spline(*pts, periodic=True))
+    face = outer - bd.Rectangle(0.4, 0.3)
+    return Model(Feature(face.faces()[0], Uniform((1, 0)), "blob"), MATS)
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "blob"])
+def test_prefetch_fills_the_same_cache(name):
+    """The prefetch by distinct lines computes the same (edge, line) crossings, the same floats, as the
+    box-by-box prefetch, over a sequence of calls (levels and sizes mixed, some lines already cached)."""
+    model = _example(name)
+    rng = np.random.default_rng(5)
+    a, b = _fresh(model), _fresh(model)
+    calls = _boxes(model, rng, (4, 5, 6), 60) + _boxes(model, rng, (5, 7), 40, mixed=True)
+    for boxes in calls:
+        B = [tuple(x) for x in boxes.tolist()]
+        a.prefetch(B)
+        _prefetch_box_by_box(b, B)
+        assert a._roots.keys() == b._roots.keys()
+        for key, got in a._roots.items():
+            assert repr(got) == repr(b._roots[key]), key
+    assert len(a._roots) > 0
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "fibre_cell", "paper_h2", "plate_holes_cadquery"])
+def test_cells_samples_flat_on_model_cells(name):
+    """The samples of the models' own cells (grid points on the box sides, on straight interfaces, at the
+    corners; cells with holes) from the prepared polygons are the per-cell samples (one unprepared
+    polygon each), bit for bit."""
+    from meshing.sampling import cell_samples, cells_samples_flat
+
+    model = _example(name)
+    rng = np.random.default_rng(9)
+    for boxes in _boxes(model, rng, (4, 6, 8), 40):
+        cells = model.box_cells_many(boxes)
+        rings = [c.rings for cs in cells for c in cs]
+        bx = np.array([b for b, cs in zip(boxes, cells) for _c in cs]).reshape(-1, 4)
+        pts, sizes = cells_samples_flat(rings, bx, 5)
+        want = [cell_samples(r, b, 5) for r, b in zip(rings, bx)]
+        assert sizes.tolist() == [len(w) for w in want]
+        assert pts.tobytes() == (np.vstack(want) if want else np.zeros((0, 2))).tobytes()
+
+
+def _cells_key(cells):
+    return [(c.region, c.area, [r.tobytes() for r in c.rings]) for c in cells]
+
+
+@pytest.mark.parametrize("name,res,alpha,certified", [
+    ("turbine_blade", 4, 0.5, False), ("turbine_blade", 3, 0.5, True), ("fibre_cell", 4, 0.1, False),
+    ("fibre_cell", 4, 0.1, True), ("paper_h2", 6, 0.1, False),
+])
+def test_balance_round_in_one_evaluation_equals_one_per_level(name, res, alpha, certified, monkeypatch):
+    """The balancing evaluates every level of a round in one call (each level's quadrants sampled with
+    its first box's side): the same states, quadrant and cell d_max (bit for bit) and cells as one call
+    per level (the way it was done), certified mode included."""
+    import meshing.balance as mb
+    from meshing.balance import balanced
+    from meshing.quadtree import _evaluate, build_quadtree
+
+    model = _example(name)
+    seen = []
+
+    def spy(model_, boxes, level, need, opts, st, known=None, may_split=False, sides=None):
+        ev = _evaluate(model_, boxes, level, need, opts, st, known=known, may_split=may_split, sides=sides)
+        seen.append((boxes, known, sides, opts, st, ev))
+        return ev
+
+    monkeypatch.setattr(mb, "_evaluate", spy)
+    with model.cell_cache():
+        tree = build_quadtree(model, res, alpha, certified=certified)
+        balanced(tree, model)
+    multi = 0
+    for boxes, (state, region), sides, opts, st, ev in seen:
+        assert sides is not None and sides.shape == (len(boxes),)
+        runs = np.split(np.arange(len(boxes)), np.flatnonzero(np.diff(sides) != 0) + 1)
+        multi += len(runs) > 1
+        for run in runs:
+            one = _evaluate(model, boxes[run], 0, True, opts, st, known=(state[run], region[run]))
+            assert float(boxes[run][0, 2] - boxes[run][0, 0]) == float(sides[run[0]])
+            assert np.array_equal(one.state, ev.state[run])
+            assert one.qdmax.tobytes() == ev.qdmax[run].tobytes()
+            for j, i in enumerate(run.tolist()):
+                assert (j in one.cells) == (i in ev.cells)
+                if i in ev.cells:
+                    assert _cells_key(one.cells[j]) == _cells_key(ev.cells[i])
+                    assert one.cdmax[j].tobytes() == ev.cdmax[i].tobytes()
+    assert seen
+    if name == "turbine_blade" and not certified:
+        assert multi > 0  # (rounds with several levels met)
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "fibre_cell"])
+def test_arcs_tested_boxes(name):
+    """``_sure_by_arcs``'s ``tested`` boxes (those the grid certificate then skips) are the boxes with an
+    arc, every sure box among them; and the trees are the same with the certificates and without."""
+    from meshing.quadtree import Options, _Stats, _sure_by_arcs, build_quadtree
+
+    model = _example(name)
+    rng = np.random.default_rng(2)
+    opts = Options(4, 0.1, 8, 5, False)
+    for boxes in _boxes(model, rng, (5, 6, 7), 60):
+        tested = np.zeros(len(boxes), dtype=bool)
+        sure = _sure_by_arcs(model, boxes, opts, _Stats(), tested)
+        bi = model.cell_vertex_arcs(boxes)[0]
+        has = np.zeros(len(boxes), dtype=bool)
+        has[bi] = True
+        assert not (tested & ~has).any() and not (sure & ~tested).any()
+        assert np.array_equal(sure, _sure_by_arcs(model, boxes, opts, _Stats()))
+
+    class Plain:  # the model without the certificates
+        def __init__(self, m):
+            self._m = m
+
+        def __getattr__(self, k):
+            if k in ("cell_clearance", "cell_vertex_arcs"):
+                raise AttributeError(k)
+            return getattr(self._m, k)
+
+    res, alpha = (4, 0.5) if name == "turbine_blade" else (4, 0.1)
+    a = build_quadtree(model, res, alpha)
+    b = build_quadtree(Plain(model), res, alpha)
+    assert a.counts["sure_split"] > 0
+    assert np.array_equal(a.level, b.level) and np.array_equal(a.anchor, b.anchor)
+    assert a.dmax.tobytes() == b.dmax.tobytes() and a.cell_dmax.tobytes() == b.cell_dmax.tobytes()
+
+
+class _AllPoints(CellAssembler):
+    """The ring points as they were computed: every parameter of each curved piece evaluated, the ends
+    then replaced by the piece's start and dropped (the reference for the interior-only evaluation)."""
+
+    def _points(self, ring, bx, deflection):
+        pts = []
+        memo = self._piece_pts
+        for kind, item in ring:
+            if kind == "box":
+                x0, y0, x1, y1 = bx
+                pts.extend([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+                continue
+            if kind == "side":
+                pts.append(item[0])
+                continue
+            k, lo, hi, rev, pa, pb = item[:6]
+            E = self._E[k]
+            if E.kind == _LINE:
+                pts.append(pa)
+                continue
+            key = (k, lo, hi, deflection)
+            q0 = memo.get(key)
+            if q0 is None:
+                c = self._adaptors[k]
+                closed = E.closed and lo == E.u0 and hi == E.u1
+                q0 = [g.Coord()[:2] for g in map(c.Value, self._curve_params(c, lo, hi, deflection, closed))]
+                memo[key] = q0
+            q = q0[::-1] if rev else list(q0)
+            q[0] = pa
+            q.pop()
+            pts.extend(q)
+        return pts
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_ring_points_from_interior_evaluations(name):
+    """The cells' rings, areas and regions, bit for bit, with the curved pieces' interior points alone
+    evaluated and with every point evaluated (boxes of several levels, on and off the grid, both
+    orders of the calls)."""
+    model = _example(name)
+    rng = np.random.default_rng(17)
+    args = (model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
+            model._tol.merge, model._tol.size, fmodel._curve_param_list,
+            model._point_in, model._points_in)
+    new, old = CellAssembler(*args), _AllPoints(*args)
+    for boxes in _boxes(model, rng, (3, 5, 7, 8), 30) + _boxes(model, rng, (4, 6), 30, mixed=True):
+        B = [tuple(x) for x in boxes.tolist()]
+        cands = [model._candidates(x) for x in B]
+        defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), model._tol.geometry) for b in B]
+        got, want = new.cells_many(B, cands, defl), old.cells_many(B, cands, defl)
+        assert len(got) == len(want)
+        for g, w in zip(got, want):
+            if isinstance(w, str):
+                assert g == w
+                continue
+            assert list(g) == list(w)
+            for r in w:
+                assert [(a, [x.tobytes() for x in rg]) for a, rg in g[r]] == \
+                    [(a, [x.tobytes() for x in rg]) for a, rg in w[r]]
+
+
+def test_lipschitz_asked_once_per_region_and_build():
+    """The quadtree asks ``model.lipschitz`` once per region per build (and the tree is the model's):
+    certified and not."""
+    from meshing.quadtree import build_quadtree
+
+    model = _example("turbine_blade")
+
+    class Counting:
+        def __init__(self, m):
+            self._m = m
+            self.asked: dict[int, int] = {}
+
+        def lipschitz(self, r):
+            self.asked[r] = self.asked.get(r, 0) + 1
+            return self._m.lipschitz(r)
+
+        def __getattr__(self, k):
+            return getattr(self._m, k)
+
+    for certified in (False, True):
+        c = Counting(model)
+        tree = build_quadtree(c, 3, 0.5, certified=certified)
+        ref = build_quadtree(model, 3, 0.5, certified=certified)
+        assert c.asked and max(c.asked.values()) == 1
+        assert np.array_equal(tree.anchor, ref.anchor) and tree.dmax.tobytes() == ref.dmax.tobytes()
+
+
+@pytest.mark.parametrize("name,res,alpha", [("turbine_blade", 4, 0.5), ("fibre_cell", 4, 0.1), ("paper_h2", 5, 0.1)])
+def test_balanced_keeps_the_unsplit_leaves_cells(name, res, alpha):
+    """The balanced tree's cells, gathered from the tree's arrays and the new leaves': every leaf that
+    balancing left alone has its cells bit for bit (regions, areas, d_max, types, rings); the offsets
+    and arrays agree; a tree without violations comes back with the same arrays."""
+    from meshing.balance import balanced
+    from meshing.quadtree import build_quadtree
+    from meshing.tree import CellType
+
+    model = _example(name)
+    with model.cell_cache():
+        tree = build_quadtree(model, res, alpha)
+        out = balanced(tree, model)
+    n_cells = int(out.cell_offsets[-1])
+    assert len(out.cell_region) == len(out.cell_area) == len(out.cell_dmax) == len(out.cell_rings) == n_cells
+    assert np.array_equal(out.cell_type, np.where(out.cell_dmax <= alpha, int(CellType.HOMO_C), int(CellType.HET_C)))
+    where = {(int(lv), int(a), int(b)): i for i, (lv, (a, b)) in enumerate(zip(tree.level, tree.anchor))}
+    kept = 0
+    for j, (lv, (a, b)) in enumerate(zip(out.level, out.anchor)):
+        i = where.get((int(lv), int(a), int(b)))
+        if i is None:
+            continue
+        kept += 1
+        s0, s1 = tree.cell_offsets[i], tree.cell_offsets[i + 1]
+        t0, t1 = out.cell_offsets[j], out.cell_offsets[j + 1]
+        assert out.cell_region[t0:t1].tolist() == tree.cell_region[s0:s1].tolist()
+        assert out.cell_area[t0:t1].tobytes() == tree.cell_area[s0:s1].tobytes()
+        assert out.cell_dmax[t0:t1].tobytes() == tree.cell_dmax[s0:s1].tobytes()
+        assert out.cell_type[t0:t1].tolist() == tree.cell_type[s0:s1].tolist()
+        assert [[r.tobytes() for r in rg] for rg in out.cell_rings[t0:t1]] == \
+            [[r.tobytes() for r in rg] for rg in tree.cell_rings[s0:s1]]
+    assert kept > 0
+    if out.info["balance"]["splits"] == 0:
+        assert out.n_leaves == tree.n_leaves and np.array_equal(out.cell_offsets, tree.cell_offsets)
+        assert out.cell_area.tobytes() == tree.cell_area.tobytes()
+
+
+@pytest.mark.parametrize("name,res,alpha", [("turbine_blade", 4, 0.5), ("fibre_cell", 3, 0.1), ("paper_h2", 4, 0.05)])
+def test_area_above_alpha_as_summed_leaf_by_leaf(name, res, alpha):
+    """``info["area_above_alpha"]``: the leaves' cell areas summed as numpy sums each leaf's slice (one,
+    two and more cells), then in leaf order: the same float as the leaf-by-leaf loop."""
+    from meshing.balance import balanced
+    from meshing.quadtree import build_quadtree
+    from meshing.tree import QuadrantType
+
+    model = _example(name)
+    with model.cell_cache():
+        tree = build_quadtree(model, res, alpha)
+        out = balanced(tree, model)
+    for t in (tree, out):
+        above = np.flatnonzero(t.above_alpha)
+        contrib = np.zeros(above.size)
+        for j, i in enumerate(above.tolist()):
+            if t.type[i] == QuadrantType.HOMO:
+                contrib[j] = t.sides()[i] ** 2
+            else:
+                contrib[j] = float(t.cell_area[t.cell_offsets[i]:t.cell_offsets[i + 1]].sum())
+        want = float(np.cumsum(contrib)[-1]) if contrib.size else 0.0
+        assert t.info["area_above_alpha"] == want
+        assert t.info["n_above_alpha"] == above.size
+    if name == "fibre_cell":
+        return  # (19k leaves: the every-leaf check below on the smaller trees)
+    # and with every leaf above alpha
+    from meshing.quadtree import _above_alpha_info
+
+    t = out
+    t.above_alpha[:] = True
+    _above_alpha_info(t)
+    contrib = [t.sides()[i] ** 2 if t.type[i] == QuadrantType.HOMO
+               else float(t.cell_area[t.cell_offsets[i]:t.cell_offsets[i + 1]].sum()) for i in range(t.n_leaves)]
+    assert t.info["area_above_alpha"] == float(np.cumsum(contrib)[-1])
+
+
+def test_area_above_alpha_with_many_cells_per_leaf():
+    """Leaves of 0 to 9 cells of random areas (numpy's sum of three or more is pairwise, not sequential):
+    the same float as the leaf-by-leaf loop."""
+    from meshing.protocol import Cell
+    from meshing.quadtree import Options, _above_alpha_info, make_tree
+    from meshing.tree import QuadrantType
+
+    rng = np.random.default_rng(4)
+    opts = Options(2, 0.1, 6, 5, False)
+    n = 40
+    cells = [[Cell(0, float(a), (np.zeros((3, 2)),)) for a in rng.random(int(k)) * 10.0 ** rng.uniform(-9, 0)]
+             for k in rng.integers(0, 10, n)]
+    typ = np.array([QuadrantType.HET_BOUND if c else QuadrantType.HOMO for c in cells], dtype=np.int8)
+    tree = make_tree(np.zeros(2), 1.0, opts, np.full(n, 6, np.int8), np.column_stack([np.arange(n), np.zeros(n)]),
+                     typ, np.zeros(n, np.int64), np.zeros(n), rng.random(n) < 0.7, cells,
+                     [rng.random(len(c)) for c in cells], {}, {})
+    _above_alpha_info(tree)
+    above = np.flatnonzero(tree.above_alpha)
+    contrib = [tree.sides()[i] ** 2 if not cells[i] else float(tree.cell_area[tree.cell_offsets[i]:tree.cell_offsets[i + 1]].sum())
+               for i in above.tolist()]
+    assert tree.info["area_above_alpha"] == float(np.cumsum(contrib)[-1])
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "plate_holes_cadquery"])
+def test_check_pieces_are_check_piece(name):
+    """The polygon check's pieces found for many boxes at once are ``_check_piece``'s, box by box (the
+    same cached tile pieces; the whole polygon for a box no tile contains), for boxes of all sizes."""
+    model = _example(name)
+    rng = np.random.default_rng(8)
+    for boxes in _boxes(model, rng, (1, 2, 3, 4, 6, 8), 30, mixed=True):
+        regs = [int(r) for r in rng.integers(0, model.n_regions, len(boxes))]
+        got = model._check_pieces(boxes, regs)
+        want = [model._check_piece(r, tuple(b)) for r, b in zip(regs, boxes.tolist())]
+        assert len(got) == len(want) and all(a is b for a, b in zip(got, want))
+    assert len(model._check_pieces(np.zeros((0, 4)), [])) == 0
