@@ -159,10 +159,10 @@ COOLING_AREA = sum(math.pi * r * r for _, r in COOLING)
 
 model = build_model()
 # max_level caps the refinement by alpha (default resolution + 4) at quadrants of 0.8 mm, for a quick
-# run; both triangulations refine the elements in the capped leaves two levels past it (measured: 6689
-# triangles in 0.5 s, 859 of them still above alpha in the 0.5 mm coating; triangulation="delaunay" 6717,
-# 1269 above, in 0.2 s). The default depth limit (max_level 8) meets alpha in both: 10227 triangles with
-# the templates, 8725 with the delaunay run, in about 0.8 s and 0.4 s.
+# run; both triangulations refine the elements in the capped leaves two levels past it (measured: 6777
+# triangles in 0.3 s, 830 of them still above alpha in the 0.5 mm coating; triangulation="delaunay" 6771,
+# 1246 above, in 0.15 s). The default depth limit (max_level 8) meets alpha in both: 8970 triangles with
+# the templates, 8725 with the delaunay run, in about 0.45 s and 0.3 s.
 mesh_options = {"resolution": 4, "alpha": 0.5, "max_level": 6}
 
 analysis = hc.Analysis(

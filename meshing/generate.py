@@ -103,6 +103,9 @@ def generate_mesh(
         (``h`` the finest Het-Bound leaf side, see :data:`meshing.triangulate.CHORD_REL`). The largest
         chord is ``tree.finest_size``.
     snap : grid points closer than ``snap`` x local leaf side to the boundary move onto it (0 disables).
+        Only the leaf pieces snap: ``element="quad"``, ``min_angle=0`` and a zone run that Triangle's
+        result rejects; the default triangle meshes of both triangulations run over the region pieces
+        (:data:`meshing.triangulate.TEMPLATES_WITHOUT_PIECES`, ``DELAUNAY_WITHOUT_PIECES``) and snap nothing.
         Below the default 0.2 the mesh is checked for conformity and a :class:`MeshingError` raised if it
         has hanging nodes (a safety net, see :data:`SNAP_CHECKED`; the known cause, template leaves grazed
         by the boundary, is fixed in :func:`meshing.triangulate.triangulate`).
