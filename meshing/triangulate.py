@@ -1193,6 +1193,19 @@ def triangulate(
     to_cdt_homo = cand[extra]
     timings["leaf_rings"] = time.perf_counter() - t0
 
+    def _grazed(cands: NDArray[np.int64], parts: NDArray[Any]) -> NDArray[np.int64]:
+        """The template leaves of ``cands`` with a point of the pieces ``parts``' rings on a side (within
+        ``tol``): the boundary grazes them, so they cannot keep their templates."""
+        pxy = shapely.get_coordinates(shapely.get_rings(parts))
+        tflat, toff = _gather(leaf_ids, leaf_off, cands)
+        tnxt = np.arange(len(tflat)) + 1
+        tnxt[toff[1:] - 1] = toff[:-1]
+        seg_g, _, _ = _segments_points(Pt.xy[tflat], Pt.xy[tflat[tnxt]], pxy, cKDTree(pxy), tol)
+        if len(seg_g) == 0:
+            return np.zeros(0, np.int64)
+        owner_g = np.repeat(np.arange(len(cands)), np.diff(toff))
+        return cands[np.unique(owner_g[seg_g])]
+
     def _split_rings(r_ids: NDArray[np.int64], r_off: NDArray[np.int64], locate: Any,
                      ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
         """The region rings (flat ids, offsets) with the global points on them and their segments longer than
@@ -1310,15 +1323,9 @@ def triangulate(
             pleaf = np.full(len(parts), -1, np.int64)
             if len(out_t) == 0 or len(parts) == 0:
                 break
-            pxy = shapely.get_coordinates(shapely.get_rings(parts))
-            tflat, toff = _gather(leaf_ids, leaf_off, out_t)
-            tnxt = np.arange(len(tflat)) + 1
-            tnxt[toff[1:] - 1] = toff[:-1]
-            seg_g, _, _ = _segments_points(Pt.xy[tflat], Pt.xy[tflat[tnxt]], pxy, cKDTree(pxy), tol)
-            if len(seg_g) == 0:
+            grazed = _grazed(out_t, parts)
+            if len(grazed) == 0:
                 break
-            owner_g = np.repeat(np.arange(len(out_t)), np.diff(toff))
-            grazed = out_t[np.unique(owner_g[seg_g])]
             template[grazed] = False
             n_grazed += len(grazed)
         zone_ring = (tl_z, ring_z)
@@ -1423,15 +1430,9 @@ def triangulate(
             tl_g = tl_g[_boxes_near(boxes[tl_g], pb[:, :2], pb[:, 2:], 4 * tol)]
             if len(tl_g) == 0:
                 break
-            pxy = shapely.get_coordinates(shapely.get_rings(parts))
-            tflat, toff = _gather(leaf_ids, leaf_off, tl_g)
-            tnxt = np.arange(len(tflat)) + 1
-            tnxt[toff[1:] - 1] = toff[:-1]
-            seg_g, _, _ = _segments_points(Pt.xy[tflat], Pt.xy[tflat[tnxt]], pxy, cKDTree(pxy), tol)
-            if len(seg_g) == 0:
+            grazed = _grazed(tl_g, parts)
+            if len(grazed) == 0:
                 break
-            owner_g = np.repeat(np.arange(len(tl_g)), np.diff(toff))
-            grazed = tl_g[np.unique(owner_g[seg_g])]
             template[grazed] = False
             n_grazed += len(grazed)
             _clip_pieces(grazed)
