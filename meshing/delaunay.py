@@ -329,8 +329,11 @@ def _pslg(polys: NDArray[Any], preg: NDArray[np.int64], pleaf: NDArray[np.int64]
     _, label = connected_components(graph, directed=False)
     # points that only served the dropped sides go (the two chord halves become one chord again when it
     # is not longer than the local leaf side)
+    # a region piece (pleaf -1: its rings already split to the local leaf sides, no side of it dropped)
+    # lets no point go: side 0 (before, sides[-1], the last leaf's side, was read; no example removed one)
+    pside = np.where(pleaf >= 0, sides[np.maximum(pleaf, 0)], 0.0)
     eside = np.full(len(uk), np.inf)
-    np.minimum.at(eside, inv, sides[pleaf[epiece[order]]])
+    np.minimum.at(eside, inv, pside[epiece[order]])
     S_side = eside[~drop]
     S, S_side, n_removed = _remove_crossings(S, S_side, protected, Pt.xy, tol)
     return S, label, {"n_dropped_sides": int(drop.sum()), "n_crossings_removed": n_removed}

@@ -196,3 +196,26 @@ def test_delaunay_over_the_regions_keeps_the_invariants_of_the_leaf_pieces(name,
     assert calls == [True, False]
     assert np.array_equal(again.mesh.points, old.mesh.points)
     assert np.array_equal(again.mesh.blocks[0].nodes, old.mesh.blocks[0].nodes)
+
+
+def test_region_pieces_let_no_crossing_go() -> None:
+    """meshing.delaunay._pslg on region pieces (leaf -1): an unprotected point on a straight side is kept
+    (there is no dropped leaf side it could have served); on a leaf piece of a larger side the same point
+    goes, the two chord halves merged (the leaf pieces' rule)."""
+    import shapely
+
+    from meshing.delaunay import _pslg
+    from meshing.triangulate import _Points
+
+    tol = 1e-9
+    ring = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    Pt = _Points(tol)
+    Pt.add(ring)
+    polys = np.array([shapely.Polygon(ring)])
+    preg = np.zeros(1, np.int64)
+    sides = np.array([4.0])
+    protected = np.zeros(len(ring), bool)
+    S, _, counts = _pslg(polys, preg, np.array([-1]), sides, Pt, tol, protected)
+    assert counts["n_crossings_removed"] == 0 and len(S) == 5
+    S2, _, counts2 = _pslg(polys, preg, np.array([0]), sides, Pt, tol, protected)
+    assert counts2["n_crossings_removed"] == 1 and len(S2) == 4
