@@ -1113,6 +1113,7 @@ def lattice_guard(
     V = None if variation is None else np.asarray(variation, dtype=np.float64)
     U = None if variation_bound is None else np.asarray(variation_bound, dtype=np.float64)
     first = True
+    touched = np.ones(n, bool)  # after the first round: the nodes just put back (only their elements changed)
     for _ in range(n + 2):  # each round puts at least one node back, or undoes all: it terminates
         moved = np.any(P != P0, axis=1)
         bad_nodes: list[NDArray[np.int64]] = []
@@ -1120,7 +1121,7 @@ def lattice_guard(
         for kind, E, reg, chg0 in ((0, T, treg, new), (1, Q, qreg, np.zeros(len(Q), bool))):
             if len(E) == 0:
                 continue
-            chk = np.flatnonzero(moved[E].any(axis=1) | chg0)
+            chk = np.flatnonzero((moved[E].any(axis=1) | chg0) & touched[E].any(axis=1))
             if len(chk) == 0:
                 continue
             X = P[E[chk]]
@@ -1158,6 +1159,8 @@ def lattice_guard(
         if not bad_nodes:
             break
         back = np.unique(np.concatenate(bad_nodes))
+        touched = np.zeros(n, bool)
+        touched[back] = True
         P[back] = P0[back]
         stats["reverted_nodes"] += int(len(back))
     return P, T, stats
