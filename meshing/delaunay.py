@@ -215,6 +215,69 @@ def _size_and_span(
     return s, too_big, span
 
 
+OWN_REGION_LOOP_PIECES = 64
+"""Up to this many pieces, :func:`_own_region_hits` finds its candidate pairs by a bounds test per piece
+(a few vectorised comparisons over the centroids of that piece's region) instead of an STRtree query,
+whose ``shapely.points`` alone costs about 0.2 us per point. Measured on the turbine blade (4, 0.5),
+templates, whose zone has 2 pieces (the regions minus the templates): the region check of its 6 passes'
+12617 new centroids 7.7 ms (min of 10) with the query of every centroid and the predicate on every
+candidate, 2.4 ms with the loop and the own region's candidates only."""
+
+
+def _own_region_hits(
+    c: NDArray[np.float64], creg: NDArray[np.int64], polys: NDArray[Any], preg: NDArray[np.int64],
+    pbounds: NDArray[np.float64], pst: Any,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The pairs ``(i, j)`` of centroids ``c`` ``(n, 2)`` (regions ``creg`` ``(n,)``) and pieces ``polys``
+    ``j`` of the same region (``preg``) that the centroid meets (``shapely.intersects_xy`` on the prepared
+    piece): the hits of ``pst.query(points)`` + the exact predicate that the region check of
+    :func:`refine_delaunay` keeps (a piece of another region is never asked), in no particular order. The
+    candidates: the pieces whose bounds (``pbounds`` ``(p, 4)``, closed) hold the centroid, a superset of
+    the pieces it meets; found by a comparison per piece up to :data:`OWN_REGION_LOOP_PIECES` pieces, by
+    the tree ``pst`` above."""
+    if len(c) == 0 or len(polys) == 0:
+        z = np.zeros(0, np.int64)
+        return z, z
+    x, y = c[:, 0], c[:, 1]
+    if len(polys) <= OWN_REGION_LOOP_PIECES:
+        qs, ps = [], []
+        for j in range(len(polys)):
+            b = pbounds[j]
+            i = np.flatnonzero((creg == preg[j]) & (x >= b[0]) & (x <= b[2]) & (y >= b[1]) & (y <= b[3]))
+            qs.append(i)
+            ps.append(np.full(len(i), j, np.int64))
+        qi, pj = np.concatenate(qs), np.concatenate(ps)
+    else:
+        qi, pj = pst.query(shapely.points(c))
+        keep = preg[pj] == creg[qi]
+        qi, pj = qi[keep], pj[keep]
+    if len(qi):
+        hit = shapely.intersects_xy(polys[pj], x[qi], y[qi])
+        qi, pj = qi[hit], pj[hit]
+    return qi.astype(np.int64), pj.astype(np.int64)
+
+
+def _any_within(xy: NDArray[np.float64], polys: NDArray[Any], pbounds: NDArray[np.float64], pst: Any) -> bool:
+    """Whether one of the points ``xy`` ``(n, 2)`` lies within one of the prepared pieces ``polys``
+    (``len(pst.query(shapely.points(xy), predicate="within")[0]) > 0``, which tests each candidate against
+    the unprepared piece: 2.24 ms (min of 10) for the turbine blade's (4, 0.5) 349 hole points and its 2
+    pieces of about 1000 vertices each, 0.12 ms this way): ``shapely.contains_xy`` (a point within a
+    polygon is one the polygon contains) on the pieces whose bounds hold the point, found by a comparison
+    per piece up to :data:`OWN_REGION_LOOP_PIECES` pieces, by the tree ``pst`` above."""
+    if len(xy) == 0 or len(polys) == 0:
+        return False
+    x, y = xy[:, 0], xy[:, 1]
+    if len(polys) > OWN_REGION_LOOP_PIECES:
+        qi, pj = pst.query(shapely.points(xy))
+        return bool(len(qi) and shapely.contains_xy(polys[pj], x[qi], y[qi]).any())
+    for j in range(len(polys)):
+        b = pbounds[j]
+        i = np.flatnonzero((x >= b[0]) & (x <= b[2]) & (y >= b[1]) & (y <= b[3]))
+        if len(i) and shapely.contains_xy(polys[j], x[i], y[i]).any():
+            return True
+    return False
+
+
 def _centroids(P: NDArray[np.float64], T: NDArray[np.int64]) -> NDArray[np.float64]:
     """``(t, 2)`` centroids of triangles ``T`` ``(t, 3)``: ``P[T].mean(axis=1)`` bit for bit (the same sum
     in the same order, divided by 3), 2.5x faster."""
@@ -385,6 +448,7 @@ def refine_delaunay(
     inp: dict[str, Any] = {"vertices": Vx, "segments": Sl.astype(np.int32), "regions": seeds}
     pst = shapely.STRtree(polys)
     shapely.prepare(polys)
+    pbounds = shapely.bounds(polys)
     try:
         # a plain CDT first: its triangles outside every piece give the hole points (the object's holes,
         # and the gaps the pieces leave where a sliver was dropped: a gap without a hole point would be
@@ -398,7 +462,7 @@ def refine_delaunay(
             holes = v0[t0_[a0 == 0]].mean(axis=1) if (a0 == 0).any() else np.zeros((0, 2))
             # a hole point inside a piece: an area between segments that no seed reached (a component the
             # segments split): seed every piece, as the zone does
-            if _attempt or not len(holes) or not len(pst.query(shapely.points(holes), predicate="within")[0]):
+            if _attempt or not len(holes) or not _any_within(holes, polys, pbounds, pst):
                 break
             seeds = np.column_stack([shapely.get_coordinates(shapely.point_on_surface(polys)), preg + 1.0,
                                      np.zeros(n_p)])
@@ -452,18 +516,20 @@ def refine_delaunay(
         same[known] = prev_same[pos[known]]
         idx = np.flatnonzero(inside & ~known)
         c = _centroids(tv, tt[idx])
-        # the pieces each centroid meets: the tree's candidates by envelope, then the exact predicate on the
-        # prepared pieces (the pairs and their order of ``pst.query(points, predicate="intersects")``, which
-        # tests every candidate against the unprepared piece: 1.5x the time on the turbine blade's leaf
-        # pieces, far more on large pieces)
-        qi, pj = pst.query(shapely.points(c))
-        if len(qi):
-            hit = shapely.intersects_xy(polys[pj], c[qi, 0], c[qi, 1])
-            qi, pj = qi[hit], pj[hit]
         if locate is None:
+            # the pieces each centroid meets: the tree's candidates by envelope, then the exact predicate on
+            # the prepared pieces (the pairs and their order of ``pst.query(points, predicate="intersects")``,
+            # which tests every candidate against the unprepared piece: 1.5x the time on the turbine blade's
+            # leaf pieces, far more on large pieces)
+            qi, pj = pst.query(shapely.points(c))
+            if len(qi):
+                hit = shapely.intersects_xy(polys[pj], c[qi, 0], c[qi, 1])
+                qi, pj = qi[hit], pj[hit]
             leaf[idx[qi[::-1]]] = pleaf[pj[::-1]]  # the first hit wins
         else:
             leaf[idx] = locate(c)
+            # only the region check below reads the hits: the pieces of each centroid's own region it meets
+            qi, pj = _own_region_hits(c, att[idx] - 1, polys, preg, pbounds, pst)
         # every element must lie in a piece of its own region (crossing chords of two curves, e.g. at a
         # tangency, can let a region's attribute flood the wrong side): else the caller falls back
         same[idx[qi[preg[pj] == att[idx[qi]] - 1]]] = True
