@@ -21,6 +21,7 @@ from meshing.protocol import MeshableModel
 from meshing.smooth import flip_edges, lattice_guard, region_lipschitz, smooth as _smooth
 from meshing.tree import MaterialQuadtree
 from meshing.triangulate import triangulate
+from meshing.verify import weighted_points
 
 __all__ = ["generate_mesh", "DUNAVANT7"]
 
@@ -47,23 +48,26 @@ TRIANGULATIONS = ("templates", "delaunay")
 def _element_composition(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64],
                          reg: NDArray[np.int64]) -> NDArray[np.float64]:
     """Mean composition over each element: 7-point Dunavant on triangles, 3x3 Gauss (Jacobian-weighted)
-    on bilinear quads; each point evaluated with the element's region."""
+    on bilinear quads; each point evaluated with the element's region (the Dunavant and Gauss points are
+    all inside the element: no point is shared with a neighbour). The points and the Jacobians'
+    derivatives by :func:`meshing.verify.weighted_points`, ``np.einsum("pc,mcd->mpd", ...)`` bit for bit
+    (turbine blade (4, 0.5), 8970 triangles: 2.9 -> 0.55 ms of the 12 ms here)."""
     k = model.n_materials
     if len(E) == 0:
         return np.zeros((0, k))
     X = P[E]
     if E.shape[1] == 3:
         bary, w = DUNAVANT7
-        pts = np.einsum("pc,mcd->mpd", bary, X)
+        pts = weighted_points(bary, X)
         wts = np.broadcast_to(w, (len(E), len(w)))
     else:
         u, v = (_GU + 1) / 2, (_GV + 1) / 2
         N = np.column_stack([(1 - u) * (1 - v), u * (1 - v), u * v, (1 - u) * v])
         dNu = np.column_stack([-(1 - v), 1 - v, v, -v])
         dNv = np.column_stack([-(1 - u), -u, u, 1 - u])
-        pts = np.einsum("pc,mcd->mpd", N, X)
-        xu = np.einsum("pc,mcd->mpd", dNu, X)
-        xv = np.einsum("pc,mcd->mpd", dNv, X)
+        pts = weighted_points(N, X)
+        xu = weighted_points(dNu, X)
+        xv = weighted_points(dNv, X)
         J = xu[..., 0] * xv[..., 1] - xu[..., 1] * xv[..., 0]
         wts = _GW[None, :] * J
         wts = wts / wts.sum(axis=1, keepdims=True)
