@@ -382,6 +382,12 @@ def _boxes_near(boxes: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray
     return out
 
 
+SPLIT_TABLE_MAX = 4_000_000
+"""Entries (long segments x their most samples) up to which the region rings' split test sums the
+samples of all long segments in one table (see ``_split_rings`` in :func:`triangulate`); above, one
+segment at a time."""
+
+
 DELAUNAY_WITHOUT_PIECES = True
 """With ``ring_layers=None`` and no size bound (``triangulation="delaunay"``): the pieces of the Triangle
 run are the region polygons themselves instead of the regions clipped with every cut leaf (an overlay
@@ -1241,7 +1247,20 @@ def triangulate(
                 hs = np.minimum(hs, np.where(lf >= 0, sides_all[np.maximum(lf, 0)], np.inf))
             hs = np.where(np.isfinite(hs), hs, fs)
             starts_ = np.cumsum(ns) - ns
-            for q, si in enumerate(long_.tolist()):
+            # the parts each long segment needs (F[-1] below) for all of them at once: the rows of a padded
+            # table summed along them by cumsum, the sequential sum of the loop's cumsum bit for bit (the
+            # padding 0.0 adds nothing); most need one part (the plate with holes (6, 0.1): 439 long
+            # segments, none split; 2.6 ms of Python per run in the loop over all of them)
+            wmax = int(ns.max())
+            if len(long_) * wmax <= SPLIT_TABLE_MAX:
+                tab = np.zeros((len(long_), wmax))
+                tab[own, np.arange(len(own)) - np.repeat(starts_, ns)] = L[long_][own] / hs / ns[own]
+                F_end = np.cumsum(tab, axis=1)[:, -1]
+                split_q = np.flatnonzero(np.ceil(F_end - 1e-9) > 1)
+            else:  # a very long segment: the loop over all
+                split_q = np.arange(len(long_))
+            for q in split_q.tolist():
+                si = int(long_[q])
                 h_ = hs[starts_[q]:starts_[q] + ns[q]]
                 F = np.concatenate([[0.0], np.cumsum(L[si] / h_ / ns[q])])  # parts needed up to each interval end
                 k = int(np.ceil(F[-1] - 1e-9))
