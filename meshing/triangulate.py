@@ -382,10 +382,9 @@ def _boxes_near(boxes: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray
     return out
 
 
-SPLIT_TABLE_MAX = 4_000_000
-"""Entries (long segments x their most samples) up to which the region rings' split test sums the
-samples of all long segments in one table (see ``_split_rings`` in :func:`triangulate`); above, one
-segment at a time."""
+SPLIT_TABLE_WIDTH = 64
+"""The region rings' long segments of at most this many samples have their parts summed in one table
+(see ``_split_rings`` in :func:`triangulate`), the others one segment at a time (0: all of them)."""
 
 
 DELAUNAY_WITHOUT_PIECES = True
@@ -1247,18 +1246,22 @@ def triangulate(
                 hs = np.minimum(hs, np.where(lf >= 0, sides_all[np.maximum(lf, 0)], np.inf))
             hs = np.where(np.isfinite(hs), hs, fs)
             starts_ = np.cumsum(ns) - ns
-            # the parts each long segment needs (F[-1] below) for all of them at once: the rows of a padded
-            # table summed along them by cumsum, the sequential sum of the loop's cumsum bit for bit (the
-            # padding 0.0 adds nothing); most need one part (the plate with holes (6, 0.1): 439 long
-            # segments, none split; 2.6 ms of Python per run in the loop over all of them)
-            wmax = int(ns.max())
-            if len(long_) * wmax <= SPLIT_TABLE_MAX:
-                tab = np.zeros((len(long_), wmax))
-                tab[own, np.arange(len(own)) - np.repeat(starts_, ns)] = L[long_][own] / hs / ns[own]
-                F_end = np.cumsum(tab, axis=1)[:, -1]
-                split_q = np.flatnonzero(np.ceil(F_end - 1e-9) > 1)
-            else:  # a very long segment: the loop over all
-                split_q = np.arange(len(long_))
+            # the parts each long segment needs (F[-1] below), for the segments of at most SPLIT_TABLE_WIDTH
+            # samples at once: the rows of a zero-padded table summed along them by cumsum, the sequential
+            # sum of the loop's cumsum bit for bit (the padding 0.0 adds nothing); most need one part (the
+            # plate with holes (6, 0.1): 439 long segments, none split: 2.6 ms of Python per run in the loop
+            # over all of them). The longer ones (paper example (7, 0.1): 286 long segments of up to 1781
+            # samples, 5903 in all; a table as wide as the widest would hold 509k entries) and those that
+            # split go through the loop.
+            narrow = np.flatnonzero(ns <= SPLIT_TABLE_WIDTH)
+            one_part = np.zeros(len(long_), bool)
+            if len(narrow):
+                sel = np.repeat(ns <= SPLIT_TABLE_WIDTH, ns)
+                rows = np.cumsum(ns <= SPLIT_TABLE_WIDTH)[own[sel]] - 1  # the table row of each sample
+                tab = np.zeros((len(narrow), int(ns[narrow].max())))
+                tab[rows, (np.arange(len(own)) - np.repeat(starts_, ns))[sel]] = (L[long_][own] / hs / ns[own])[sel]
+                one_part[narrow] = np.ceil(np.cumsum(tab, axis=1)[:, -1] - 1e-9) <= 1
+            split_q = np.flatnonzero(~one_part)
             for q in split_q.tolist():
                 si = int(long_[q])
                 h_ = hs[starts_[q]:starts_[q] + ns[q]]

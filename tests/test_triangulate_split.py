@@ -1,7 +1,8 @@
 """meshing/triangulate.py: the region rings' long segments, split by the local leaf sides. The parts each
-segment needs are summed for all segments in one table (``SPLIT_TABLE_MAX``) instead of one segment at a
-time: the same sums bit for bit, so the same split points and meshes (both ways compared, on an example
-with a segment split and on one without)."""
+segment needs are summed for the segments of few samples in one table (``SPLIT_TABLE_WIDTH``) instead of
+one segment at a time: the same sums bit for bit, so the same split points and meshes (the table of the
+default width and one holding every segment compared with the loop over all, on an example with a
+segment split and on one without)."""
 
 from __future__ import annotations
 
@@ -38,9 +39,11 @@ def test_row_cumsum_is_the_sequential_sum_of_each_row() -> None:
 
 
 @pytest.mark.parametrize("name,res,alpha,split", [("paper_h2", 5, 0.1, True), ("plate_holes_build123d", 4, 0.1, False)])
-@pytest.mark.parametrize("delaunay", [False, True])
+@pytest.mark.parametrize("delaunay,width", [(False, None), (True, None), (False, 10**6)])
 def test_split_table_gives_the_loops_mesh(monkeypatch: pytest.MonkeyPatch, name: str, res: int, alpha: float,
-                                          split: bool, delaunay: bool) -> None:
+                                          split: bool, delaunay: bool, width: int | None) -> None:
+    if width is not None:
+        monkeypatch.setattr(tr, "SPLIT_TABLE_WIDTH", width)  # every long segment in the table
     model = _model(name)
     tree = balanced(build_quadtree(model, res, alpha), model)
     opts = {"ring_layers": None, "zone_area": math.inf} if delaunay else {}
@@ -54,7 +57,7 @@ def test_split_table_gives_the_loops_mesh(monkeypatch: pytest.MonkeyPatch, name:
     monkeypatch.setattr(tr.np, "interp", counted)
     a = tr.triangulate(model, tree, **opts)
     n_table = len(n_interp)
-    monkeypatch.setattr(tr, "SPLIT_TABLE_MAX", 0)  # every long segment through the loop
+    monkeypatch.setattr(tr, "SPLIT_TABLE_WIDTH", 0)  # every long segment through the loop
     b = tr.triangulate(model, tree, **opts)
     assert (n_table > 0) == split  # a segment split (np.interp places its points) or none
     assert np.array_equal(a.points, b.points)
