@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from hetcad.errors import MeshingError
 from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
+from meshing.variation import variation_values
 from meshing.verify import weighted_points
 
 __all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets", "region_lipschitz", "lattice_guard"]
@@ -46,14 +47,6 @@ __all__ = ["smooth", "flip_edges", "independent_sets", "greedy_sets", "region_li
 log = logging.getLogger("hetcad")
 
 _S3 = float(np.sqrt(3.0))
-SMOOTH_DEDUP_MIN_COST = 1e-6
-"""Seconds per point of the model's values, as :class:`~meshing.pointmemo.PointEvaluator` measures them on
-its 2000-point probe, from which :func:`smooth` deduplicates its sample points (its ``min_cost``). The
-probe includes the model's fixed cost per call: the turbine blade's compositions cost ~0.2 ms a call plus
-0.14-0.18 us a point (its coating), so its probe reads 0.57-0.64 us (either side of the former 6e-7, run
-to run) while the hashing (0.1-0.15 us a point) of its ~28 % duplicates saves less than it costs (smooth
-146 ms direct against 152 ms deduplicated, interleaved); a model slow enough for it to pay (~0.5 us a
-point and more) probes at ~0.75 us and more."""
 _ANGLE_KEEP = float(np.radians(30.0))
 
 
@@ -215,99 +208,39 @@ def _comp_variation(comp: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.sqrt(best)
 
 
-class _SampleCache:
-    """The sampled values of each element at its last evaluation, with the corners they were sampled
-    with: a sample point whose weighted corners (weight != 0) are all bit-identical to the cached ones is
-    the same point, its value is reused (the compositions are a function of the point and its region
-    alone). In the smoothing one corner of an element moves at a time, so the points away from it (3 of
-    10 per triangle, 7 of 16 per quad) are not evaluated again, nor on the half step after the full one."""
+def _sample_variations(model: MeshableModel, reqs: list[tuple[int, NDArray[np.float64], NDArray[np.int64]]]
+                       ) -> list[NDArray[np.float64]]:
+    """d_max (as :func:`_variation`) of the elements of each request ``(kind, X, reg)`` (``kind`` 0
+    triangles, 1 quads; their corners ``X`` ``(m, c, 2)`` and regions ``reg`` ``(m,)``), the sample points
+    of all the requests in one call of the model (a costly model's calls have a fixed cost too).
 
-    def __init__(self, ev: PointEvaluator, sizes: tuple[int, int]) -> None:
-        self.ev = ev
-        self.sizes = sizes
-        self.X: list[NDArray[np.float64] | None] = [None, None]
-        self.C: list[NDArray[np.float64] | None] = [None, None]
-        # the bookkeeping costs about as much as evaluating a cheap model's points: the values are
-        # reused only when the evaluation measured on the first PROBE points costs at least MIN_COST a
-        # point (the turbine blade's B-spline distances, ~1 us; not the examples' closed-form fields,
-        # 0.05-0.25 us). Both ways give the same bits.
-        self.on: bool | None = None
-        self._t = 0.0
-        self._n = 0
-
-    PROBE = 2000
-    MIN_COST = 4e-7
-
-    def _eval(self, pts: NDArray[np.float64], reg: NDArray[np.int64]) -> NDArray[np.float64]:
-        if self.on is not None:
-            return self.ev(pts, reg)
-        t = time.perf_counter()
-        out = self.ev(pts, reg)
-        self._t += time.perf_counter() - t
-        self._n += len(pts)
-        if self._n >= self.PROBE:
-            self.on = self._t >= self.MIN_COST * self._n
-            if not self.on:
-                self.X = [None, None]
-                self.C = [None, None]
-        return out
-
-    def variation(self, kind: int, ids: NDArray[np.int64], X: NDArray[np.float64],
-                  reg: NDArray[np.int64]) -> NDArray[np.float64]:
-        """d_max (as :func:`_variation`) of the elements ``ids`` of ``kind`` (0 triangles, 1 quads) with
-        corners ``X`` ``(m, c, 2)`` and regions ``reg``; remembers their values."""
-        return self.variations([(kind, ids, X, reg)])[0]
-
-    def variations(self, reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]]
-                   ) -> list[NDArray[np.float64]]:
-        """:meth:`variation` of several requests ``(kind, ids, X, reg)`` with one evaluation of the
-        points (a costly model's calls have a fixed cost too); the cache is looked up before and
-        updated in order after (an element twice: its last corners are remembered)."""
-        out: list[NDArray[np.float64]] = []
-        todo = []  # per request: (sample points, which to evaluate or None for all)
-        pts_l, reg_l = [], []
-        for kind, ids, X, reg in reqs:
-            W = _BARY if kind == 0 else _BIL
-            p = W.shape[0]
-            pts = weighted_points(W, X)
-            Xc, Cc = self.X[kind], self.C[kind]
-            if self.on is False or Xc is None or Cc is None or len(ids) == 0:
-                need = None
-                pts_l.append(pts.reshape(-1, 2))
-                reg_l.append(np.repeat(reg, p))
-            else:
-                Xb = np.ascontiguousarray(X)
-                # (m, c) corners whose bits changed (all of them where never sampled: NaN)
-                stale = ~(Xc[ids].view(np.int64) == Xb.view(np.int64)).all(axis=2)
-                need = np.nonzero((stale.astype(np.uint8) @ _NZ[kind]) > 0)  # points with a changed corner
-                pts_l.append(pts[need])
-                reg_l.append(reg[need[0]])
-                base = Cc[ids]
-            todo.append((need, base if need is not None else None))
-        allp = np.concatenate(pts_l) if pts_l else np.zeros((0, 2))
-        # every point cached (no corner changed): nothing to evaluate, and no (0, -1) reshape
-        vals = self._eval(allp, np.concatenate(reg_l)).reshape(len(allp), -1) if len(allp) else np.zeros((0, 1))
-        lo = 0
-        for (kind, ids, X, reg), (need, base), pl in zip(reqs, todo, pts_l):
-            p = (_BARY if kind == 0 else _BIL).shape[0]
-            v = vals[lo:lo + len(pl)]
-            lo += len(pl)
-            if len(ids) == 0:
-                out.append(np.zeros(0))
-                continue
-            if need is None:
-                comp = v.reshape(len(ids), p, -1)
-            else:
-                comp = base
-                comp[need] = v
-            if self.on is not False:
-                if self.X[kind] is None:
-                    self.X[kind] = np.full((self.sizes[kind], X.shape[1], 2), np.nan)
-                    self.C[kind] = np.zeros((self.sizes[kind], p, comp.shape[2]))
-                self.X[kind][ids] = X  # type: ignore[index]
-                self.C[kind][ids] = comp  # type: ignore[index]
-            out.append(_comp_variation(comp))
-        return out
+    The points are evaluated as they are: nothing is deduplicated or remembered, so no timing decides
+    anything. A call's points are ~28 % duplicates (the moving node's fan shares its vertex and its
+    spokes' midpoints), but on the turbine blade (4, 0.5; 161,590 points in one smoothing, ~0.24 us a
+    point) none of three ways of sparing them paid (smooth best of 15, interleaved): finding them by the
+    topology (:func:`meshing.pointmemo.lattice_unique`: 115,329 points, 7.6 ms of its own) 98.6 against
+    94.3 ms; hashing them (the former ``PointEvaluator`` from ``SMOOTH_DEDUP_MIN_COST`` 1e-6 a point)
+    152 against 146 ms; and the former per-element memo of the values whose corners kept their bits
+    (``_SampleCache``, on from 4e-7 a point by its probe: 28k of 448k points spared in the stage) 163
+    against 155 ms. The timed switches of the last two could also decide differently from run to run."""
+    pts_l, reg_l, sizes = [], [], []
+    for kind, X, reg in reqs:
+        W = _BARY if kind == 0 else _BIL
+        p = W.shape[0]
+        pts_l.append(weighted_points(W, X).reshape(-1, 2))
+        reg_l.append(np.repeat(reg, p))
+        sizes.append((len(X), p))
+    allp = np.concatenate(pts_l) if pts_l else np.zeros((0, 2))
+    if len(allp) == 0:
+        return [np.zeros(0) for _ in reqs]
+    vals = np.asarray(variation_values(model, model.compositions(allp, np.concatenate(reg_l))),
+                      dtype=np.float64).reshape(len(allp), -1)
+    out: list[NDArray[np.float64]] = []
+    lo = 0
+    for m, p in sizes:
+        out.append(_comp_variation(vals[lo:lo + m * p].reshape(m, p, -1)) if m else np.zeros(0))
+        lo += m * p
+    return out
 
 
 _PAIRS = {p: np.triu_indices(p, 1) for p in (3, 4, len(_BARY), len(_BIL))}
@@ -322,7 +255,6 @@ def _move_growth() -> float:
 
 
 _MOVE_GROWTH = _move_growth()
-_NZ = [(_BARY != 0).T.astype(np.uint8), (_BIL != 0).T.astype(np.uint8)]  # (c, p) corner c weighs on point p
 
 
 def element_variations(model: MeshableModel, points: NDArray[np.float64], triangles: NDArray[np.int64],
@@ -455,10 +387,6 @@ def smooth(
                              "n_fixed_off_curve": int(off.sum()), "half_steps": 0, "half_after_fidelity": 0}
     starts = np.searchsorted(inc_node, np.arange(n + 1))
     all_E = [T, Q]
-    # a smoothing call's sample points are ~28 % duplicates (the moving node's fan shares its vertex and
-    # spokes), so hashing them (0.1-0.15 us a point) pays only for a costly model (SMOOTH_DEDUP_MIN_COST)
-    ev = PointEvaluator(model, min_cost=SMOOTH_DEDUP_MIN_COST)
-    cache = _SampleCache(ev, (len(T), len(Q)))
     # no cache given: every entry stale (NaN), computed when an element is first tested (the value it
     # had from the start: an element whose node moves gets its new value then)
     V = (np.full(len(T) + len(Q), np.nan) if variation is None
@@ -504,7 +432,7 @@ def smooth(
         own_k = (els_own[els < len(T)], els_own[els >= len(T)])
         # how far each node of S moves (only the accepted ones' are used)
         dS = np.hypot(*(cand - PS).T)
-        reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+        reqs: list[tuple[int, NDArray[np.float64], NDArray[np.int64]]] = []
         pnd: list[tuple[int, NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]] = []
         upd_e: list[NDArray[np.int64]] = []
         upd_v: list[NDArray[np.float64]] = []
@@ -551,22 +479,22 @@ def smooth(
             if not doubt.any():
                 continue
             ENd = EN.compress(doubt, axis=0)
-            reqs.append((kind, ids[doubt], Pw.take(ENd, axis=0), reg[doubt]))
+            reqs.append((kind, Pw.take(ENd, axis=0), reg[doubt]))
             pnd.append((kind, eo[doubt], gid[doubt], ENd, reg[doubt]))
         if reqs:
-            vals = cache.variations(reqs)
+            vals = _sample_variations(model, reqs)
             # the value before the move decides only where the new one exceeds alpha (the
             # move is refused if it exceeds max(alpha, old) too): known (V), at most alpha
             # (U <= alpha: the threshold is alpha), else sampled now
-            reqs_o: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]] = []
+            reqs_o: list[tuple[int, NDArray[np.float64], NDArray[np.int64]]] = []
             olds = []
             for (kind, eo, gidx, ENd, rd), v_new in zip(pnd, vals):
                 v_old = V[gidx]
                 need = np.flatnonzero((v_new > alpha + 1e-12) & np.isnan(v_old) & ~(U[gidx] <= alpha))
                 olds.append((v_old, need))
                 if len(need):
-                    reqs_o.append((kind, gidx[need] - (len(T) if kind else 0), P.take(ENd[need], axis=0), rd[need]))
-            vals_o = cache.variations(reqs_o) if reqs_o else []
+                    reqs_o.append((kind, P.take(ENd[need], axis=0), rd[need]))
+            vals_o = _sample_variations(model, reqs_o) if reqs_o else []
             j = 0
             for (kind, eo, gidx, ENd, rd), v_new, (v_old, need) in zip(pnd, vals, olds):
                 if len(need):

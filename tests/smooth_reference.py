@@ -15,9 +15,112 @@ from numpy.typing import NDArray
 from hetcad.errors import MeshingError
 from meshing.pointmemo import PointEvaluator
 from meshing.protocol import MeshableModel
-from meshing.smooth import (_ANGLE_KEEP, _MOVE_GROWTH, _PAIRS, SMOOTH_DEDUP_MIN_COST, _at_candidates, _bounds,
-                            _in_sorted, _mean_ratio_xy, _min_angle_xy, _SampleCache, _seg_min, _unique_edges,
-                            greedy_sets)
+from meshing.smooth import (_ANGLE_KEEP, _BARY, _BIL, _MOVE_GROWTH, _PAIRS, _at_candidates, _bounds, _comp_variation,
+                            _in_sorted, _mean_ratio_xy, _min_angle_xy, _seg_min, _unique_edges, greedy_sets)
+from meshing.verify import weighted_points
+
+SMOOTH_DEDUP_MIN_COST = 1e-6
+"""The smoothing's deduplication threshold (seconds a point, as the evaluator's probe measures it) and,
+below, its per-element memo of sampled values: meshing.smooth's own until session 10 (it evaluates its
+points directly since session 11); kept here with the reference that uses them."""
+
+_NZ = [(_BARY != 0).T.astype(np.uint8), (_BIL != 0).T.astype(np.uint8)]  # (c, p) corner c weighs on point p
+
+
+class _SampleCache:
+    """The sampled values of each element at its last evaluation, with the corners they were sampled
+    with: a sample point whose weighted corners (weight != 0) are all bit-identical to the cached ones is
+    the same point, its value is reused (the compositions are a function of the point and its region
+    alone). In the smoothing one corner of an element moves at a time, so the points away from it (3 of
+    10 per triangle, 7 of 16 per quad) are not evaluated again, nor on the half step after the full one."""
+
+    def __init__(self, ev: PointEvaluator, sizes: tuple[int, int]) -> None:
+        self.ev = ev
+        self.sizes = sizes
+        self.X: list[NDArray[np.float64] | None] = [None, None]
+        self.C: list[NDArray[np.float64] | None] = [None, None]
+        # the bookkeeping costs about as much as evaluating a cheap model's points: the values are
+        # reused only when the evaluation measured on the first PROBE points costs at least MIN_COST a
+        # point (the turbine blade's B-spline distances, ~1 us; not the examples' closed-form fields,
+        # 0.05-0.25 us). Both ways give the same bits.
+        self.on: bool | None = None
+        self._t = 0.0
+        self._n = 0
+
+    PROBE = 2000
+    MIN_COST = 4e-7
+
+    def _eval(self, pts: NDArray[np.float64], reg: NDArray[np.int64]) -> NDArray[np.float64]:
+        if self.on is not None:
+            return self.ev(pts, reg)
+        t = time.perf_counter()
+        out = self.ev(pts, reg)
+        self._t += time.perf_counter() - t
+        self._n += len(pts)
+        if self._n >= self.PROBE:
+            self.on = self._t >= self.MIN_COST * self._n
+            if not self.on:
+                self.X = [None, None]
+                self.C = [None, None]
+        return out
+
+    def variation(self, kind: int, ids: NDArray[np.int64], X: NDArray[np.float64],
+                  reg: NDArray[np.int64]) -> NDArray[np.float64]:
+        """d_max (as :func:`_variation`) of the elements ``ids`` of ``kind`` (0 triangles, 1 quads) with
+        corners ``X`` ``(m, c, 2)`` and regions ``reg``; remembers their values."""
+        return self.variations([(kind, ids, X, reg)])[0]
+
+    def variations(self, reqs: list[tuple[int, NDArray[np.int64], NDArray[np.float64], NDArray[np.int64]]]
+                   ) -> list[NDArray[np.float64]]:
+        """:meth:`variation` of several requests ``(kind, ids, X, reg)`` with one evaluation of the
+        points (a costly model's calls have a fixed cost too); the cache is looked up before and
+        updated in order after (an element twice: its last corners are remembered)."""
+        out: list[NDArray[np.float64]] = []
+        todo = []  # per request: (sample points, which to evaluate or None for all)
+        pts_l, reg_l = [], []
+        for kind, ids, X, reg in reqs:
+            W = _BARY if kind == 0 else _BIL
+            p = W.shape[0]
+            pts = weighted_points(W, X)
+            Xc, Cc = self.X[kind], self.C[kind]
+            if self.on is False or Xc is None or Cc is None or len(ids) == 0:
+                need = None
+                pts_l.append(pts.reshape(-1, 2))
+                reg_l.append(np.repeat(reg, p))
+            else:
+                Xb = np.ascontiguousarray(X)
+                # (m, c) corners whose bits changed (all of them where never sampled: NaN)
+                stale = ~(Xc[ids].view(np.int64) == Xb.view(np.int64)).all(axis=2)
+                need = np.nonzero((stale.astype(np.uint8) @ _NZ[kind]) > 0)  # points with a changed corner
+                pts_l.append(pts[need])
+                reg_l.append(reg[need[0]])
+                base = Cc[ids]
+            todo.append((need, base if need is not None else None))
+        allp = np.concatenate(pts_l) if pts_l else np.zeros((0, 2))
+        # every point cached (no corner changed): nothing to evaluate, and no (0, -1) reshape
+        vals = self._eval(allp, np.concatenate(reg_l)).reshape(len(allp), -1) if len(allp) else np.zeros((0, 1))
+        lo = 0
+        for (kind, ids, X, reg), (need, base), pl in zip(reqs, todo, pts_l):
+            p = (_BARY if kind == 0 else _BIL).shape[0]
+            v = vals[lo:lo + len(pl)]
+            lo += len(pl)
+            if len(ids) == 0:
+                out.append(np.zeros(0))
+                continue
+            if need is None:
+                comp = v.reshape(len(ids), p, -1)
+            else:
+                comp = base
+                comp[need] = v
+            if self.on is not False:
+                if self.X[kind] is None:
+                    self.X[kind] = np.full((self.sizes[kind], X.shape[1], 2), np.nan)
+                    self.C[kind] = np.zeros((self.sizes[kind], p, comp.shape[2]))
+                self.X[kind][ids] = X  # type: ignore[index]
+                self.C[kind][ids] = comp  # type: ignore[index]
+            out.append(_comp_variation(comp))
+        return out
+
 
 
 def smooth_reference(

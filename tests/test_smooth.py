@@ -173,10 +173,13 @@ def test_template_only_nodes_stay_put():
 
 def test_sample_cache_same_bits_as_fresh_sampling():
     """The per-element memo of sampled values (points whose weighted corners kept their bits are not
-    evaluated again) gives the bits of a fresh :func:`_variation`, for triangles and quads, one corner
-    moved at a time, a request twice in one batch, and with the memo off."""
+    evaluated again; the smoothing's until session 10, now tests/smooth_reference.py's) gives the bits of
+    a fresh :func:`_variation`, for triangles and quads, one corner moved at a time, a request twice in
+    one batch, and with the memo off."""
+    from smooth_reference import _SampleCache
+
     from meshing.pointmemo import PointEvaluator
-    from meshing.smooth import _SampleCache, _variation
+    from meshing.smooth import _variation
 
     model = unit_square_linear()
     rng = np.random.default_rng(3)

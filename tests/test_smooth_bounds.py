@@ -72,17 +72,14 @@ def test_bounds_change_no_decision(factory, alpha, monkeypatch):
     tri, kw = _smooth_args(model, 5, 0.3 if alpha < 0.05 else alpha)
     kw["alpha"] = alpha
     n_pts = [0]
-    direct = pm.PointEvaluator._direct
+    comp = model.compositions
 
-    def counting(self, pts, reg):
+    def counting(pts, reg):
         n_pts[0] += len(pts)
-        return direct(self, pts, reg)
+        return comp(pts, reg)
 
-    monkeypatch.setattr(pm.PointEvaluator, "_direct", counting)
-    # the point counts must not depend on the timing probes (the sample cache and the deduplication
-    # switch on by the measured cost per point: under load they could decide differently in the two runs)
-    monkeypatch.setattr(sm._SampleCache, "MIN_COST", 0.0)  # the cache always on
-    monkeypatch.setattr(sm, "SMOOTH_DEDUP_MIN_COST", math.inf)  # no deduplication: every point counted
+    # (the smoothing evaluates its points directly: no timed switch makes the counts of the two runs differ)
+    monkeypatch.setattr(model, "compositions", counting)
     args = (model, tri.points, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed)
     P1, s1 = smooth(*args, variation_bound=np.full(len(tri.triangles), np.inf), **kw)
     n1 = n_pts[0]
@@ -210,17 +207,66 @@ def test_half_step_projection_with_the_chords(factory, monkeypatch):
         assert c1 < counts[0] < counts[1]
 
 
-def test_smooth_dedup_threshold_same_bits(monkeypatch):
-    """The smoothing's evaluator deduplicates from SMOOTH_DEDUP_MIN_COST a point: with the threshold at
-    0 (always) and inf (never) the moves are the same bits."""
+def test_smooth_evaluations_do_not_depend_on_the_clock(monkeypatch):
+    """The smoothing evaluates its sample points directly (no timed switch: the former per-element memo
+    and deduplication turned on by a probe's measured cost a point): with a clock that makes every call
+    look slow, it evaluates the same points in the same calls and moves the nodes to the same bits."""
     model = disk_in_square()
-    tri, kw = _smooth_args(model, 5, 0.2)
+    tri, kw = _smooth_args(model, 5, 0.3)
+    kw["alpha"] = 0.02  # below the mesh's variations: most elements are sampled
     args = (model, tri.points, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed)
-    out = []
-    for mc in (0.0, math.inf):
-        monkeypatch.setattr(sm, "SMOOTH_DEDUP_MIN_COST", mc)
-        out.append(smooth(*args, **kw)[0].tobytes())
-    assert out[0] == out[1]
+    seen: list[tuple[int, bytes]] = []
+    comp = model.compositions
+
+    def recording(pts, reg):
+        seen.append((len(pts), np.asarray(pts).tobytes() + np.asarray(reg).tobytes()))
+        return comp(pts, reg)
+
+    monkeypatch.setattr(model, "compositions", recording)
+    P0 = smooth(*args, **kw)[0]
+    calls0, seen[:] = list(seen), []
+    ticks = iter(range(0, 10**9, 1000))  # 1000 s between two readings: every probe finds a slow model
+    monkeypatch.setattr(pm.time, "perf_counter", lambda: float(next(ticks)))  # (the time module's)
+    P1 = smooth(*args, **kw)[0]
+    assert len(calls0) > 3 and sum(n for n, _ in calls0) > 4000  # (well past a 2000-point probe)
+    assert seen == calls0
+    assert P1.tobytes() == P0.tobytes()
+
+
+def test_sample_variations_one_call_same_bits():
+    """:func:`meshing.smooth._sample_variations`: the variations of triangles and quads (and of an empty
+    request) from one call of the model, the bits of :func:`_variation` request by request."""
+    model = unit_square_linear()
+    rng = np.random.default_rng(5)
+    P = rng.random((40, 2)) * 0.8 + 0.1
+    T = np.array([rng.choice(40, 3, replace=False) for _ in range(30)])
+    Qd = np.array([rng.choice(40, 4, replace=False) for _ in range(20)])
+    n_calls = [0]
+    comp = model.compositions
+
+    def counting(pts, reg):
+        n_calls[0] += 1
+        return comp(pts, reg)
+
+    reqs = [(0, P[T[:12]], np.zeros(12, np.int64)), (1, P[Qd], np.zeros(20, np.int64)),
+            (0, P[T[:0]], np.zeros(0, np.int64)), (0, P[T[12:]], np.zeros(18, np.int64))]
+    model.compositions = counting
+    try:
+        got = sm._sample_variations(model, reqs)
+    finally:
+        del model.compositions
+    assert n_calls[0] == 1
+    assert [len(g) for g in got] == [12, 20, 0, 18]
+    for g, E in zip(got, (T[:12], Qd, T[:0], T[12:])):
+        assert g.tobytes() == sm._variation(model, P, E, np.zeros(len(E), np.int64)).tobytes()
+    assert (got[0] > 0).all()
+    assert sm._sample_variations(model, []) == []
+
+
+def test_point_evaluator_threshold_same_bits():
+    """:class:`meshing.pointmemo.PointEvaluator` with ``min_cost`` inf (never deduplicates) and 0 (always):
+    the same bits."""
+    model = disk_in_square()
     ev = pm.PointEvaluator(model, probe=10, min_cost=math.inf)
     pts = np.repeat(np.random.default_rng(0).uniform(0, 1, (20, 2)), 3, axis=0)
     reg = np.zeros(len(pts), np.int64)

@@ -1,5 +1,6 @@
-"""meshing.smooth._SampleCache: a request whose sample points are all cached (no corner changed since the
-last evaluation) evaluates nothing and returns the cached variations. It raised "cannot reshape array of
+"""meshing.smooth._SampleCache (tests/smooth_reference.py's since session 11): a request whose sample
+points are all cached (no corner changed since the last evaluation) evaluates nothing and returns the
+cached variations. It raised "cannot reshape array of
 size 0" before (np.zeros((0, 1)).reshape(0, -1)); the cache only turns on when the probe finds the model
 slow, so the fuzz hit it on a loaded machine only (helper-26, session 7)."""
 
@@ -7,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from meshing.smooth import _SampleCache
+from smooth_reference import _SampleCache
 
 
 def _field(pts: np.ndarray, reg: np.ndarray) -> np.ndarray:
