@@ -994,15 +994,31 @@ def lattice_guard(
     W = np.int64(max(n, 1))
 
     def tkeys(X: NDArray[np.int64]) -> NDArray[np.int64]:
-        s = np.sort(X, axis=1)
-        return (s[:, 0] * W + s[:, 1]) * W + s[:, 2]
+        # the sorted rows' key (lowest, middle, highest node): np.sort(X, axis=1)'s, without its sort
+        a, b, c = X[:, 0], X[:, 1], X[:, 2]
+        lo = np.minimum(np.minimum(a, b), c)
+        hi = np.maximum(np.maximum(a, b), c)
+        return ((lo * W + ((a + b + c) - lo - hi)) * W) + hi
 
-    new = ~np.isin(tkeys(T), tkeys(T0)) if len(T) else np.zeros(0, bool)
-    # before of a flipped triangle: the old triangles sharing one of its edges
-    e0 = np.sort(np.vstack([T0[:, [0, 1]], T0[:, [1, 2]], T0[:, [2, 0]]]), axis=1)
-    ek0 = e0[:, 0] * W + e0[:, 1]
-    eo = np.argsort(ek0, kind="stable")
-    ek0s, et0 = ek0[eo], np.tile(np.arange(len(T0)), 3)[eo]
+    # the triangles not in T0 (as node sets): only a row that changed can be one (a row as T0's at its
+    # index is in T0), looked up among all of T0
+    new = np.zeros(len(T), bool)
+    if len(T):
+        diff = np.flatnonzero((T != T0).any(axis=1)) if T.shape == T0.shape else np.arange(len(T))
+        if len(diff):
+            new[diff] = ~np.isin(tkeys(T[diff]), tkeys(T0))
+    # before of a flipped triangle: the old triangles sharing one of its edges (the sorted edge keys of
+    # T0 built on first use: only an element above alpha needs them)
+    edges0: list[tuple[NDArray[np.int64], NDArray[np.int64]]] = []
+
+    def old_edges() -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        if not edges0:
+            e0 = np.sort(np.vstack([T0[:, [0, 1]], T0[:, [1, 2]], T0[:, [2, 0]]]), axis=1)
+            ek0 = e0[:, 0] * W + e0[:, 1]
+            eo = np.argsort(ek0, kind="stable")
+            edges0.append((ek0[eo], np.tile(np.arange(len(T0)), 3)[eo]))
+        return edges0[0]
+
     before_t: dict[int, float] = {}
     before_q: dict[int, float] = {}
     pev = PointEvaluator(model)
@@ -1017,6 +1033,7 @@ def lattice_guard(
         return np.sqrt(d2)
 
     def old_tris(ti: int) -> NDArray[np.int64]:
+        ek0s, et0 = old_edges()
         a, b, c = T[ti]
         out = []
         for u, v in ((a, b), (b, c), (c, a)):

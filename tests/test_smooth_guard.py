@@ -148,3 +148,20 @@ def test_a_flip_above_alpha_undoes_the_smoothing():
     # the reverse flip lowers the variation: kept whatever alpha
     _, T3, st3 = lattice_guard(model, P, P, T_new, T_old, reg, alpha=0.1, lipschitz=inf)
     assert not st3["undone"] and np.array_equal(T3, T_old)
+
+
+def test_changed_rows_that_are_old_triangles_are_not_new():
+    """A row of T that differs from T0's at its index but is an old triangle as a node set (rotated, or
+    another index's: a flip undone by a later one) is not a changed element: with no node moved nothing
+    is checked; a real flip among them is (the triangles of the other diagonal)."""
+    model = unit_square_linear()
+    P = np.array([[0.4, 0.0], [0.6, 0.5], [0.4, 1.0], [0.2, 0.5], [0.9, 0.9]])
+    T_old = np.array([[0, 1, 2], [0, 2, 3], [1, 4, 2]])
+    reg = np.zeros(3, np.int64)
+    inf = np.full(1, np.inf)
+    T_same = np.array([[2, 3, 0], [1, 2, 0], [4, 2, 1]])  # the old triangles, rotated and at other rows
+    _, T1, st = lattice_guard(model, P, P, T_old, T_same, reg, alpha=0.01, lipschitz=inf)
+    assert st["checked"] == 0 and st["sampled"] == 0 and not st["undone"] and np.array_equal(T1, T_same)
+    T_flip = np.array([[0, 1, 3], [1, 2, 3], [4, 2, 1]])  # diagonal BD: two new triangles, the third rotated
+    _, _, st2 = lattice_guard(model, P, P, T_old, T_flip, reg, alpha=0.6, lipschitz=inf)
+    assert st2["checked"] == 2 and st2["sampled"] == 2
