@@ -1021,7 +1021,12 @@ def lattice_guard(
 
     before_t: dict[int, float] = {}
     before_q: dict[int, float] = {}
-    pev = PointEvaluator(model)
+    # the lattice points are evaluated directly (lattice_variation's default), not deduplicated: finding
+    # a call's shared points by the topology (PointEvaluator.element_values, on from its timed probe's
+    # 3e-7 s a point) spares a third of them but costs as much as it saves on the examples' models
+    # (guard CPU best of 25, interleaved, direct against probe: turbine blade (4, 0.5) 33.95 / 35.55 ms,
+    # 5466 elements, ~0.2 us a point; plate 1.52 / 1.65; paper_h2 2.13 / 2.40; fibre_cell 8.82 / 9.66;
+    # twin_part 1.14 / 1.19), and no timing decides anything
 
     def diam(X: NDArray[np.float64]) -> NDArray[np.float64]:
         c = X.shape[1]
@@ -1047,12 +1052,12 @@ def lattice_guard(
         if kind == 0:
             need = sorted({int(o) for i in ids for o in (old_tris(int(i)) if new[i] else [i]) if int(o) not in memo})
             if need:
-                memo.update(zip(need, lattice_variation(model, P0, T0[need], treg[need], values=pev).tolist()))
+                memo.update(zip(need, lattice_variation(model, P0, T0[need], treg[need]).tolist()))
             return np.array([max([memo[int(o)] for o in old_tris(int(i))], default=np.inf) if new[i] else memo[int(i)]
                              for i in ids])
         need = [int(i) for i in ids if int(i) not in memo]
         if need:
-            memo.update(zip(need, lattice_variation(model, P0, Q[need], qreg[need], values=pev).tolist()))
+            memo.update(zip(need, lattice_variation(model, P0, Q[need], qreg[need]).tolist()))
         return np.array([memo[int(i)] for i in ids])
 
     V = None if variation is None else np.asarray(variation, dtype=np.float64)
@@ -1084,7 +1089,7 @@ def lattice_guard(
             if len(s) == 0:
                 continue
             # bound=alpha: an element whose value ranges keep it within alpha skips the pairwise distances
-            v = lattice_variation(model, P, E[s], reg[s], bound=alpha, values=pev)
+            v = lattice_variation(model, P, E[s], reg[s], bound=alpha)
             stats["sampled"] += int(len(s))
             over = v > alpha
             if not over.any():

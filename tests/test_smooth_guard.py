@@ -165,3 +165,35 @@ def test_changed_rows_that_are_old_triangles_are_not_new():
     T_flip = np.array([[0, 1, 3], [1, 2, 3], [4, 2, 1]])  # diagonal BD: two new triangles, the third rotated
     _, _, st2 = lattice_guard(model, P, P, T_old, T_flip, reg, alpha=0.6, lipschitz=inf)
     assert st2["checked"] == 2 and st2["sampled"] == 2
+
+
+def test_guard_evaluations_do_not_depend_on_the_clock(monkeypatch):
+    """The guard evaluates the lattice points directly (no timed switch: the former evaluator's probe
+    turned the deduplication on from a measured cost a point): with a clock that makes every call look
+    slow, it evaluates the same points in the same calls, with the same result."""
+    import meshing.pointmemo as pm
+
+    model = disk_in_square()
+    tri = _mesh(model, 5, 0.2)
+    rng = np.random.default_rng(4)
+    Pn = tri.points.copy()
+    free = np.flatnonzero(~tri.fixed)
+    Pn[free] += rng.normal(0.0, 1e-3, (len(free), 2))
+    T, reg = tri.triangles, tri.tri_region
+    seen: list[tuple[int, bytes]] = []
+    comp = model.compositions
+
+    def recording(pts, rg):
+        seen.append((len(pts), np.asarray(pts).tobytes() + np.asarray(rg).tobytes()))
+        return comp(pts, rg)
+
+    monkeypatch.setattr(model, "compositions", recording)
+    kw = dict(alpha=0.05, lipschitz=np.full(model.n_regions, np.inf))
+    out0 = lattice_guard(model, tri.points, Pn, T, T, reg, **kw)
+    calls0, seen[:] = list(seen), []
+    ticks = iter(range(0, 10**9, 1000))  # 1000 s between two readings: every probe finds a slow model
+    monkeypatch.setattr(pm.time, "perf_counter", lambda: float(next(ticks)))  # (the time module's)
+    out1 = lattice_guard(model, tri.points, Pn, T, T, reg, **kw)
+    assert sum(n for n, _ in calls0) > 4000 and seen == calls0
+    assert out1[0].tobytes() == out0[0].tobytes() and out1[1].tobytes() == out0[1].tobytes()
+    assert out1[2] == out0[2] and out0[2]["sampled"] > 100
