@@ -217,12 +217,13 @@ def _sample_variations(model: MeshableModel, reqs: list[tuple[int, NDArray[np.fl
     The points are evaluated as they are: nothing is deduplicated or remembered, so no timing decides
     anything. A call's points are ~28 % duplicates (the moving node's fan shares its vertex and its
     spokes' midpoints), but on the turbine blade (4, 0.5; 161,590 points in one smoothing, ~0.24 us a
-    point) none of three ways of sparing them paid (smooth best of 15, interleaved): finding them by the
-    topology (:func:`meshing.pointmemo.lattice_unique`: 115,329 points, 7.6 ms of its own) 98.6 against
-    94.3 ms; hashing them (the former ``PointEvaluator`` from ``SMOOTH_DEDUP_MIN_COST`` 1e-6 a point)
-    152 against 146 ms; and the former per-element memo of the values whose corners kept their bits
-    (``_SampleCache``, on from 4e-7 a point by its probe: 28k of 448k points spared in the stage) 163
-    against 155 ms. The timed switches of the last two could also decide differently from run to run."""
+    point) none of three ways of sparing them paid: finding them by the topology
+    (:func:`meshing.pointmemo.lattice_unique`: 115,329 points left, 7.6 ms of its own) gave smooth 96.8
+    against 94.3 ms (best of 15, interleaved in one process); hashing them (the former ``PointEvaluator``
+    with ``SMOOTH_DEDUP_MIN_COST`` 1e-6 a point) 152 against 146 ms (session 10); the former per-element
+    memo of the values whose corners kept their bits (``_SampleCache``, on from 4e-7 a point by its
+    probe: 28k of 448k points spared in the stage) a stage of 161-176 against 153-159 ms (3 runs each).
+    The timed switches of the last two could also decide differently from run to run."""
     pts_l, reg_l, sizes = [], [], []
     for kind, X, reg in reqs:
         W = _BARY if kind == 0 else _BIL
