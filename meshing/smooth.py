@@ -903,8 +903,9 @@ def flip_edges(
         if doubt.any():
             dp = pick[doubt]
             rd = reg[doubt]
-            vn1 = _variation(model, points, new1[dp], rd)
-            vn2 = _variation(model, points, new2[dp], rd)
+            # both new triangles of every pair in one call of the model (the bits of _variation each)
+            vn1, vn2 = _sample_variations(model, [(0, points.take(new1[dp], axis=0), rd),
+                                                  (0, points.take(new2[dp], axis=0), rd)])
             vnew = np.maximum(vn1, vn2)
             # the old triangles' values decide only where a new one exceeds alpha: known (V), at most
             # alpha (U <= alpha: the threshold is alpha), else sampled now

@@ -126,6 +126,35 @@ def test_flip_edges_bounds_and_angles():
     assert (exact[fin] <= U[fin] + 1e-12).all()
 
 
+def test_flip_edges_samples_both_new_triangles_in_one_call(monkeypatch):
+    """The new triangles of the flips in doubt are sampled in one call of the model per pass (both of
+    each pair; the old ones' values only where a new one exceeds alpha, none here), with the variations
+    of sampling each triangle alone."""
+    model = lone_disk()
+    tree = _tree(model, 5)
+    tri = triangulate(model, tree, min_angle=0)
+    cons = np.vstack([np.column_stack([c[:-1], c[1:]]) for c in tri.curve_nodes])
+    P, T, R = tri.points, tri.triangles, tri.tri_region
+    calls = []
+    comp = model.compositions
+
+    def counting(pts, reg):
+        calls.append(len(pts))
+        return comp(pts, reg)
+
+    monkeypatch.setattr(model, "compositions", counting)
+    inf = np.full(model.n_regions, np.inf)  # no Lipschitz bound: every flip is sampled
+    T1, st = flip_edges(model, P, T, R, cons, alpha=10.0, lipschitz=inf)
+    flipping = [f for f in st["flips"] if f > 0]
+    assert len(flipping) >= 1 and len(calls) == len(flipping)
+    assert calls[0] == 2 * 10 * st["flips"][0]  # (every candidate of the first pass flips at alpha 10)
+    V = st["variation"]
+    known = np.flatnonzero(~np.isnan(V))
+    assert len(known) > 0
+    monkeypatch.setattr(model, "compositions", comp)
+    assert V[known].tobytes() == sm._variation(model, P, T1[known], R[known]).tobytes()
+
+
 def _gain(P, a, b, c, d):
     old = np.minimum(sm._min_angle(P, np.column_stack([a, b, c])), sm._min_angle(P, np.column_stack([b, a, d])))
     new = np.minimum(sm._min_angle(P, np.column_stack([a, d, c])), sm._min_angle(P, np.column_stack([d, b, c])))
