@@ -11,6 +11,12 @@ Measured on the turbine blade (4, 0.5): within one call the zone's 480k lattice 
 the smoothing's 266k are 191k; across calls a dict of points would save 70k and 43k evaluations more, but
 its lookups and inserts (about 0.3 us per point here) cost as much as those evaluations, so points are
 deduplicated per call only, and only for models slow enough for it to pay (:class:`PointEvaluator`).
+Who uses it (session 11): the zone refinement and the delaunay mode's smoothing check
+(:mod:`meshing.delaunay`). The templates smoothing, its flips and its lattice guard
+(:mod:`meshing.smooth`) evaluate their points directly (``smooth._variation``, which flip_edges uses
+for the few old triangles it re-samples, and ``element_variations`` still go through a PointEvaluator): at
+the examples' ~0.2 us a point, finding the shared ones cost as much as it spared (the measurements are in ``smooth._sample_variations`` and
+``smooth.lattice_guard``).
 
 The lattice points of a call of :func:`meshing.verify.lattice_variation` are deduplicated by the mesh's
 topology instead (:func:`lattice_unique`, through :meth:`PointEvaluator.element_values`: corners and
