@@ -48,7 +48,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 from numpy.typing import NDArray
 from OCP.BRep import BRep_Tool
-from OCP.GeomAbs import GeomAbs_BezierCurve, GeomAbs_BSplineCurve, GeomAbs_Circle, GeomAbs_Line
+from OCP.GeomAbs import GeomAbs_BezierCurve, GeomAbs_BSplineCurve, GeomAbs_C2, GeomAbs_Circle, GeomAbs_Line
 
 from features.geometry import curve_image, shape_bounds
 
@@ -80,6 +80,172 @@ def _bisect(E: "_Edge", axis: int, lo: NDArray[np.float64], hi: NDArray[np.float
         lo = np.where(left, lo, mid)
         flo = np.where(left, flo, fm)
     return 0.5 * (lo + hi)
+
+
+def _linspace(a: float, b: float, n: int) -> list[float]:
+    """``np.linspace(a, b, n).tolist()`` (n >= 2), bit for bit (``features.model._linspace``)."""
+    step = (b - a) / (n - 1)
+    if step == 0:
+        return [i / (n - 1) * (b - a) + a for i in range(n - 1)] + [b]
+    return [i * step + a for i in range(n - 1)] + [b]
+
+
+def _tidy_params(us: list[float], u0: float, u1: float, closed: bool) -> list[float]:
+    """What ``features.model._curve_param_list`` makes of ``GCPnts_UniformDeflection``'s parameters ``us``
+    (at least two): clamped to ``[u0, u1]``, the ends exactly ``u0`` and ``u1``, sorted, distinct, and a
+    ``linspace`` of 3 (closed: 5) when fewer are left."""
+    us = [min(max(u, u0), u1) for u in us]
+    us[0], us[-1] = u0, u1
+    us.sort()
+    us = [u for k, u in enumerate(us) if k == 0 or u != us[k - 1]]
+    minimum = 4 if closed else 2
+    if len(us) < minimum + 1:
+        us = _linspace(u0, u1, minimum + 1)
+    return us
+
+
+def _circle_gcpnts(u0: float, u1: float, deflection: float, radius: float) -> list[float] | None:
+    """``GCPnts_UniformDeflection``'s parameters on ``[u0, u1]`` of a circle of ``radius`` (OCCT's
+    ``PerformCircular`` and its final ``Controle``, replayed operation by operation: the same floats),
+    or ``None`` when the number of points is within rounding of the next integer (``ACos`` may round
+    otherwise than Python's ``math.acos``: only the count depends on it) or out of range."""
+    angle = 2.0 * math.acos(max(1.0 - deflection / radius, 0.0))
+    if not angle > 0.0:
+        return None
+    q = (u1 - u0) / angle
+    if not 0.0 <= q < 1e6 or abs(q - round(q)) <= 1e-9 * max(1.0, q):
+        return None
+    n = int(q) + 2
+    step = (u1 - u0) / (n - 1)
+    us = []
+    u = u0
+    for _ in range(n):
+        us.append(u)
+        u += step
+    if n > 2:  # GCPnts_UniformDeflection's control of the last points
+        ua, ub = us[n - 3], us[n - 2]
+        if u1 - ub < 0.33 * (u1 - ua):
+            us[n - 2] = (u1 + ua) * 0.5
+    return us
+
+
+_GCP_MARGIN = 1e-4
+"""The relative margin by which every comparison that :func:`_spline_two_points` replays must be decided
+(far more than the difference between the numpy image's values and OCCT's)."""
+
+
+def _xy_spline(img: Any) -> Any:
+    """The ``(x, y)`` of a polynomial :class:`features.splines.SplineImage` as one scipy ``BSpline``
+    (its homogeneous ``w`` is 1): C-contiguous ``(n, 2)`` values, read as complex ``x + iy``."""
+    from scipy.interpolate import BSpline
+
+    sp = img.spline
+    return BSpline(sp.t, np.ascontiguousarray(sp.c[:, :2]), sp.k, extrapolate=sp.extrapolate)
+
+
+_SPLINE_BATCH = 12
+"""Fewest open pieces of one B-spline edge in a :meth:`CellAssembler.cells_many` call for which
+:func:`_spline_two_points` is asked (it costs ~65 us for 5 pieces, ~360 us for 500; OCCT's discretisation
+~7 us a piece)."""
+
+
+def _spline_two_points(xy: Any, tol: float, u0: NDArray[np.float64], u1: NDArray[np.float64],
+                       d: NDArray[np.float64], eabs: float) -> NDArray[np.bool_]:
+    """``(n,)`` True where ``GCPnts_UniformDeflection(c, d, u0, u1)`` on a polynomial B-spline edge
+    (``img`` its :class:`features.splines.SplineImage`, ``tol`` the adaptor's ``Resolution(1e-7)``, no C2
+    break in any ``[u0, u1]``: OCCT's ``CPnts_UniformDeflection`` on the range) surely returns the two
+    ends alone (then ``_curve_param_list`` gives the ``linspace`` of 3): OCCT's steps are replayed on
+    the image, arrays over the pieces, and a piece is sure only when every comparison on its way is
+    decided by more than :data:`_GCP_MARGIN` of its threshold (``eabs`` more on the distances between
+    points: a bound of the image's error). The two ways to two points taken (turbine blade (4, 0.5):
+    996 of its 1293 pieces; the others go to OCCT):
+
+    - "C": the step from the curvature at ``u0`` (``sqrt(8 d |D1| / |D1 x D2|)``) reaches ``u1`` (clamped to
+      the span) and the control (the deviation of the middle point from the chord at most ``d / 5``, or a
+      chord shorter than ``d``) keeps it;
+    - "CRCZ": the first step reduced by the control, the second (from the curvature there) reaching ``u1``,
+      kept by its control, and the end correction removing the middle point (the whole chord shorter
+      than ``d``, or that point within ``d`` of it)."""
+    m = _GCP_MARGIN
+    n = len(u0)
+    sure = np.zeros(n, dtype=bool)
+    if n == 0:
+        return sure
+    s = u1 - u0
+
+    def pts(*us: NDArray[np.float64]) -> list[NDArray[np.complex128]]:
+        """The points at each parameter array of ``us`` (one evaluation)."""
+        z = xy(np.concatenate(us)).view(np.complex128).ravel()
+        k = len(us[0])
+        return [z[i * k:(i + 1) * k] for i in range(len(us))]
+
+    def step(a: NDArray[np.float64], d: NDArray[np.float64]
+             ) -> tuple[NDArray[np.complex128], NDArray[np.float64], NDArray[np.bool_]]:
+        """The point at ``a``, the curvature step there and whether it is decided (OCCT's third case: a
+        tangent and a curvature clear of the tolerance and of collinearity)."""
+        p = xy(a).view(np.complex128).ravel()
+        d1 = xy(a, 1).view(np.complex128).ravel()
+        d2 = xy(a, 2).view(np.complex128).ravel()
+        n1, nd2 = np.abs(d1), np.abs(d2)
+        n2 = np.abs((d1.conjugate() * d2).imag)
+        ok = (n1 > tol * (1 + m)) & (nd2 > tol * (1 + m)) & (n2 > n1 * d * (1 + m))
+        ok &= n2 > 1e-3 * n1 * nd2  # (D1 and D2 far from parallel: n2 is accurate)
+        du = np.sqrt(8.0 * d * n1 / np.maximum(n2, 1e-300))
+        return p, du, ok
+
+    def control(p0: NDArray[np.complex128], p: NDArray[np.complex128], p1: NDArray[np.complex128],
+                d: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_]]:
+        """The deviation of ``p1`` from the chord ``p0 p``, whether the control surely keeps the step
+        and whether it surely reduces it."""
+        v1 = p - p0
+        L = np.abs(v1)
+        dev = np.abs((v1.conjugate() * (p1 - p0)).imag) / np.maximum(L, 1e-300)
+        keep = (L < d * (1 - m) - eabs) | (dev < 0.2 * d * (1 - m) - 4 * eabs)
+        cut = (L > d * (1 + m) + eabs) & (dev > 0.2 * d * (1 + m) + 4 * eabs)
+        return dev, keep, cut
+
+    # the first step (from u0, OCCT's first du = s / 2 is not used by its third case)
+    ok = tol > 1e6 * np.spacing(np.maximum(np.abs(u0), np.abs(u1)))  # (OCCT's Epsilon(u) far below tol)
+    p0, duc, ok1 = step(u0, d)
+    ok &= ok1
+    clamp = duc > s * (1 + m)  # -> du = s exactly, as OCCT's Min(..., myDwmax)
+    free = (duc < s * (1 - m)) & (duc > tol * (1 + m))
+    ok &= clamp | free
+    du = np.where(clamp, s, duc)
+    dev, keep, cut = control(p0, *pts(u0 + du, u0 + du / 2.0), d)
+    ok &= keep | cut
+    # "C": clamped and kept: u0 + s, OCCT's own float, ends the walk (two points)
+    one = ok & clamp & keep & (u1 - (u0 + s) < tol)
+    sure |= one
+    # "CRCZ": reduced (OCCT: du * Sqrt(d / Max(dev, 1.1 d)), bounded by the tolerance and the span)
+    go = ok & cut & ~one
+    if not go.any():
+        return sure
+    du = np.minimum(np.maximum(du * np.sqrt(d / np.maximum(dev, 1.1 * d)), tol), s)
+    first = u0 + du
+    rem = u1 - first
+    go &= (du > tol * (1 + m)) & (rem > tol + m * s)  # (the walk goes on, surely)
+    idx = np.flatnonzero(go)
+    if idx.size == 0:
+        return sure
+    f1, r1, uu0, uu1, dd, ss = first[idx], rem[idx], u0[idx], u1[idx], d[idx], s[idx]
+    q0, du2, ok2 = step(f1, dd)
+    ok2 &= np.minimum(du2, ss) > r1 * (1 + m)  # the second step reaches u1: du = the rest (OCCT's own)
+    f2 = f1 + r1
+    fz = (uu1 * (f1 - uu0) + uu0 * r1) / (f2 - uu0)  # (f2 - uu0 > du > 0)
+    pq, pq1, pe, pz = pts(f2, f1 + r1 / 2.0, uu1, fz)
+    _dev2, keep2, _cut2 = control(q0, pq, pq1, dd)
+    ok2 &= keep2
+    # the end correction (nb == 1): the whole chord shorter than d, or the middle point removed
+    pa = p0[idx]
+    vv = pa - pe
+    n1 = np.abs(vv)
+    short = n1 < dd * (1 - m) - eabs
+    longer = n1 > dd * (1 + m) + eabs
+    dev3 = np.abs((vv.conjugate() * (pa - pz)).imag) / np.maximum(n1, 1e-300)
+    removed = longer & (dev3 < dd * (1 - m) - 4 * eabs) & (uu0 >= uu1 - (uu1 - uu0))
+    sure[idx[ok2 & (short | removed)]] = True
+    return sure
 
 
 class _Edge:
@@ -198,6 +364,13 @@ class CellAssembler:
         self._arc_memo: dict[tuple[int, int, float, float], tuple[list[float], list[float], list[float], list[float], bool]] = {}
         self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []
         self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
+        # within cells_many: the curved pieces whose interior points are still to be computed (key ->
+        # (edge, lo, hi, deflection, closed, the memo's list to fill)) and where they go in the rings'
+        # points (ring, position, that list, reversed), settled together by _resolve_pieces
+        self._todo: dict[tuple[int, float, float, float], tuple[int, float, float, float, bool, list[Any]]] = {}
+        self._splices: list[tuple[int, int, list[Any], bool]] = []
+        # per edge: what _resolve_pieces needs to replay OCCT's discretisation (read once)
+        self._gcp: dict[int, Any] = {}
         self.tangencies = 0
         """Tangency points of curves with box sides met so far (handled: a split point)."""
 
@@ -702,6 +875,7 @@ class CellAssembler:
         self._acc: list[float] = []  # per ring: its closed-form Green sum, then its total
         self._raw: list[tuple[list[tuple[float, float]], tuple[float, ...], bool]] = []  # per ring: see _cell
         self._piece_pts: dict[tuple[int, float, float, float], list[tuple[float, float]]] = {}
+        self._todo, self._splices = {}, []
         self._terms: dict[int, list[tuple[float, float, float, float, float, int]]] = {}
         out: list[Any] = []
         pending: list[list[tuple[int, float, float]]] = []  # per box: its regions' centre queries (in order)
@@ -731,7 +905,7 @@ class CellAssembler:
             for ring, g in zip(T[:, 5].astype(np.int64).tolist(), v.tolist()):
                 acc[ring] += g
         arrays = self._finish_rings()
-        self._raw, self._piece_pts = [], {}
+        self._raw, self._piece_pts, self._todo, self._splices = [], {}, {}, []
         final: list[Any] = []
         for got in out:
             if isinstance(got, str):
@@ -1170,6 +1344,9 @@ class CellAssembler:
                 continue
             key = (k, lo, hi, deflection)
             q0 = memo.get(key)
+            if key in self._todo:  # (deferred by _ring_points: computed now, the same list filled)
+                q0 = None
+                del self._todo[key]
             if q0 is None:
                 c = self._adaptors[k]
                 closed = E.closed and lo == E.u0 and hi == E.u1
@@ -1177,11 +1354,104 @@ class CellAssembler:
                 # and its end from the next piece (most pieces at the finest level: one interior point
                 # of three, two curve evaluations of three saved)
                 # (gp_Pnt.Coord(): the same floats as (X(), Y()), one call instead of two)
-                q0 = [g.Coord()[:2] for g in map(c.Value, self._curve_params(c, lo, hi, deflection, closed)[1:-1])]
-                memo[key] = q0
+                got = [g.Coord()[:2] for g in map(c.Value, self._curve_params(c, lo, hi, deflection, closed)[1:-1])]
+                q0 = memo.setdefault(key, got)
+                q0[:] = got
             pts.append(pa)
             pts.extend(reversed(q0) if rev else q0)
         return pts
+
+    def _ring_points(self, ring: list[Any], bx: tuple[float, ...], deflection: float) -> list[tuple[float, float]]:
+        """:meth:`_points` of a ring that :meth:`_cell` collects: the same points in the end, but the
+        interior points of a curved piece met for the first time in this :meth:`cells_many` call are left
+        to :meth:`_resolve_pieces` (all of the call's pieces at once; spliced into this list before
+        :meth:`_finish_rings` reads it)."""
+        pts: list[tuple[float, float]] = []
+        memo = self._piece_pts
+        todo = self._todo
+        for kind, item in ring:
+            if kind == "side":
+                pts.append(item[0])
+                continue
+            if kind == "box":
+                x0, y0, x1, y1 = bx
+                pts.extend([(x0, y0), (x1, y0), (x1, y1), (x0, y1)])
+                continue
+            k, lo, hi, rev, pa, pb = item[:6]
+            E = self._E[k]
+            pts.append(pa)
+            if E.kind == _LINE:
+                continue
+            key = (k, lo, hi, deflection)
+            q0 = memo.get(key)
+            if q0 is None:
+                q0 = memo[key] = []
+                todo[key] = (k, lo, hi, deflection, E.closed and lo == E.u0 and hi == E.u1, q0)
+            if key in todo:
+                self._splices.append((len(self._raw), len(pts), q0, rev))
+            else:
+                pts.extend(reversed(q0) if rev else q0)
+        return pts
+
+    def _edge_gcp(self, k: int) -> Any:
+        """How :meth:`_resolve_pieces` discretises edge ``k``'s pieces: ``("circle", radius)``, ``("spline",
+        image, resolution, error bound)`` (a polynomial B-spline / Bezier curve without C2 breaks), or
+        None (OCCT, piece by piece)."""
+        if k not in self._gcp:
+            E, c = self._E[k], self._adaptors[k]
+            got: Any = None
+            if E.kind == _CIRCLE:
+                got = ("circle", c.Circle().Radius())
+            elif E.kind == _BSPLINE and E.ok and c.NbIntervals(GeomAbs_C2) == 1:
+                img = curve_image(self._edges[k], self._images)
+                if img is not None and not img.rational:
+                    # (the image agrees with OCCT to 1e-12 of the curve's size: spline_image's check)
+                    got = ("spline", _xy_spline(img), c.Resolution(1e-7), 1e-10 * self._size)
+            self._gcp[k] = got
+        return self._gcp[k]
+
+    def _resolve_pieces(self) -> None:
+        """The interior points of the pieces :meth:`_ring_points` deferred, spliced into their rings: the
+        parameters of ``curve_params`` (``features.model._curve_param_list``: OCCT's
+        ``GCPnts_UniformDeflection``, tidied), found without OCCT where its result is certain, one edge at
+        a time: a circle's replayed (:func:`_circle_gcpnts`), a B-spline piece that surely gets the two
+        ends alone (:func:`_spline_two_points`) the ``linspace`` of 3; the others asked. The points are
+        OCCT's evaluations at those parameters, as in :meth:`_points` (turbine blade (4, 0.5): 996 of
+        the 1293 pieces of a mesh skip OCCT's discretisation, ~7 us each)."""
+        todo = self._todo
+        if not todo:
+            self._splices = []
+            return
+        by_edge: dict[int, list[tuple[int, float, float, float, bool, list[Any]]]] = {}
+        for t in todo.values():
+            by_edge.setdefault(t[0], []).append(t)
+        cp = self._curve_params
+        for k, items in by_edge.items():
+            c = self._adaptors[k]
+            how = self._edge_gcp(k)
+            params: list[list[float] | None] = [None] * len(items)
+            if how is not None and how[0] == "circle":
+                for i, (_k, lo, hi, d, closed, _q) in enumerate(items):
+                    us = _circle_gcpnts(lo, hi, d, how[1])
+                    if us is not None:
+                        params[i] = _tidy_params(us, lo, hi, closed)
+            elif how is not None:
+                _kind, img, tol, eabs = how
+                open_ = [i for i, t in enumerate(items) if not t[4]]
+                if len(open_) >= _SPLINE_BATCH:
+                    arr = np.array([items[i][1:4] for i in open_], dtype=float).reshape(-1, 3)
+                    sure = _spline_two_points(img, tol, arr[:, 0], arr[:, 1], arr[:, 2], eabs)
+                    for i in np.array(open_)[sure].tolist():
+                        params[i] = _linspace(items[i][1], items[i][2], 3)
+            for (_k, lo, hi, d, closed, q0), us in zip(items, params):
+                if us is None:
+                    us = cp(c, lo, hi, d, closed)
+                q0.extend(g.Coord()[:2] for g in map(c.Value, us[1:-1]))
+        todo.clear()
+        raw = self._raw
+        for ring, pos, q0, rev in reversed(self._splices):  # (the later positions of a ring first)
+            raw[ring][0][pos:pos] = reversed(q0) if rev else q0
+        self._splices = []
 
     def _finish_one(self, kept: NDArray[np.float64], bx: tuple[float, ...], outer: bool) -> NDArray[np.float64]:
         """One ring's array from its merged points ``kept`` ``(p, 2)`` in box ``bx``: model vertices and
@@ -1217,6 +1487,7 @@ class CellAssembler:
         twice the merge tolerance of a model vertex (Chebyshev distance), and those whose polygon area
         is too small for its sign to be certain, go through :meth:`_finish_one`; for the others no
         vertex moves a point and the sign of the shoelace sum, summed in another order, is the same."""
+        self._resolve_pieces()
         raw = self._raw
         if not raw:
             return []
@@ -1300,5 +1571,5 @@ class CellAssembler:
             # (merged, put on the model's vertices and oriented by :meth:`_finish_rings`, for all rings of
             # the call at once)
             rings.append(len(self._raw))
-            self._raw.append((self._points(ring, bx, deflection), bx, wi == 0))
+            self._raw.append((self._ring_points(ring, bx, deflection), bx, wi == 0))
         return ids, tuple(rings)

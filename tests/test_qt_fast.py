@@ -307,6 +307,8 @@ class _AllPoints(CellAssembler):
             pts.extend(q)
         return pts
 
+    _ring_points = _points  # (every piece evaluated at once, none deferred to _resolve_pieces)
+
 
 @pytest.mark.parametrize("name", NAMES)
 def test_ring_points_from_interior_evaluations(name):
@@ -470,3 +472,118 @@ def test_check_pieces_are_check_piece(name):
         want = [model._check_piece(r, tuple(b)) for r, b in zip(regs, boxes.tolist())]
         assert len(got) == len(want) and all(a is b for a, b in zip(got, want))
     assert len(model._check_pieces(np.zeros((0, 4)), [])) == 0
+
+
+# ------------------------------------------------------------------------------------------------------
+# the curved pieces' parameters without OCCT's discretisation (CellAssembler._resolve_pieces)
+
+
+def _pieces(model, rng, kind, n):
+    """``n`` random pieces ``(adaptor, edge, u0, u1, deflection)`` of the model's edges of ``kind``: spans
+    from 1e-4 to the whole edge, deflections 1e-4 to 1e-2 of the span's chord scale (the cells' range:
+    1e-3 of a box side, pieces of about a side), some at the ends of the edge."""
+    asm = _fresh(model)
+    edges = [e for e in asm._E if e.kind == kind]
+    out = []
+    for i in range(n):
+        E = edges[i % len(edges)]
+        L = E.u1 - E.u0
+        s = L * 10 ** rng.uniform(-4, 0)
+        u0 = E.u0 if i % 7 == 0 else rng.uniform(E.u0, E.u1 - s)
+        u1 = E.u1 if i % 11 == 0 else min(u0 + s, E.u1)
+        chord = float(np.hypot(*np.ptp(E.evaluate(np.linspace(u0, u1, 5)), axis=0)))
+        d = max(chord, 1e-9 * model._tol.size) * 10 ** rng.uniform(-4, -1.5)
+        out.append((model._adaptors[E.k], E, float(u0), float(u1), float(d)))
+    return asm, out
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "paper_h2", "plate_holes_cadquery", "fibre_cell"])
+def test_circle_params_replay_occt(name):
+    """A circle's parameters replayed (``_circle_gcpnts``, tidied) are ``_curve_param_list``'s, bit for
+    bit, on random pieces and on whole (closed) circles."""
+    from features.cells import _CIRCLE, _circle_gcpnts, _tidy_params
+
+    model = _example(name)
+    rng = np.random.default_rng(5)
+    _asm, pieces = _pieces(model, rng, _CIRCLE, 400)
+    replayed = 0
+    for c, E, u0, u1, d in pieces:
+        closed = E.closed and u0 == E.u0 and u1 == E.u1
+        us = _circle_gcpnts(u0, u1, d, c.Circle().Radius())
+        if us is None:
+            continue
+        replayed += 1
+        assert _tidy_params(us, u0, u1, closed) == fmodel._curve_param_list(c, u0, u1, d, closed)
+    assert replayed >= 390
+
+
+def test_spline_two_points_are_occt_two_points():
+    """Where ``_spline_two_points`` is sure, OCCT's ``GCPnts_UniformDeflection`` gives the two ends alone
+    (the tidied parameters: the linspace of 3), on random pieces of the turbine blade's B-spline edges
+    with deflections around every threshold it decides; and it is sure of most of the pieces the
+    quadtree meets (few OCCT calls left)."""
+    from OCP.GCPnts import GCPnts_UniformDeflection
+
+    from features.cells import _spline_two_points, _xy_spline
+    from features.geometry import curve_image
+
+    model = _example("turbine_blade")
+    rng = np.random.default_rng(9)
+    asm, pieces = _pieces(model, rng, _BSPLINE, 3000)
+    n_sure = 0
+    for E in {id(p[1]): p[1] for p in pieces}.values():
+        mine = [p for p in pieces if p[1] is E and not (E.closed and p[2] == E.u0 and p[3] == E.u1)]
+        c = model._adaptors[E.k]
+        xy = _xy_spline(curve_image(model._edges[E.k], model._curve_images))
+        u0, u1, d = (np.array([p[i] for p in mine]) for i in (2, 3, 4))
+        sure = _spline_two_points(xy, c.Resolution(1e-7), u0, u1, d, 1e-10 * model._tol.size)
+        for (_c, _E, a, b, dd), su in zip(mine, sure.tolist()):
+            if su:
+                g = GCPnts_UniformDeflection(c, dd, a, b)
+                assert g.NbPoints() == 2
+                assert fmodel._curve_param_list(c, a, b, dd, False) == fmodel._linspace(a, b, 3)
+        n_sure += int(sure.sum())
+    assert n_sure >= 300
+    # the pieces of a mesh: most are settled without OCCT
+    calls = []
+    asm = model._assembler_for()
+    ref = asm._curve_params
+    asm._curve_params = lambda *a: calls.append(a) or ref(*a)
+    try:
+        from meshing.quadtree import build_quadtree
+
+        with model.cell_cache():
+            build_quadtree(model, 4, 0.5)
+    finally:
+        asm._curve_params = ref
+    assert 0 < len(calls) < 500  # (of ~1200 pieces; 249 asked when measured)
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "paper_h2", "twin_part"])
+def test_resolved_pieces_equal_occt_pieces(name, monkeypatch):
+    """The cells with the pieces' parameters found without OCCT where certain (and B-spline edges with
+    any number of pieces batched) are the cells with every piece's parameters from OCCT, bit for bit
+    (boxes of several levels, on and off the grid)."""
+    import features.cells as fcells
+
+    model = _example(name)
+    rng = np.random.default_rng(23)
+    args = (model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
+            model._tol.merge, model._tol.size, fmodel._curve_param_list,
+            model._point_in, model._points_in)
+    new, old = CellAssembler(*args), CellAssembler(*args)
+    old._edge_gcp = lambda k: None  # (every piece asked of OCCT)
+    monkeypatch.setattr(fcells, "_SPLINE_BATCH", 1)
+    for boxes in _boxes(model, rng, (2, 3, 4, 6, 7, 8), 40) + _boxes(model, rng, (3, 5, 7), 40, mixed=True):
+        B = [tuple(x) for x in boxes.tolist()]
+        cands = [model._candidates(x) for x in B]
+        defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), model._tol.geometry) for b in B]
+        got, want = new.cells_many(B, cands, defl), old.cells_many(B, cands, defl)
+        for g, w in zip(got, want):
+            if isinstance(w, str):
+                assert g == w
+                continue
+            assert list(g) == list(w)
+            for r in w:
+                assert [(a, [x.tobytes() for x in rg]) for a, rg in g[r]] == \
+                    [(a, [x.tobytes() for x in rg]) for a, rg in w[r]]
