@@ -220,6 +220,20 @@ def _point_seg(px: NDArray[np.float64], py: NDArray[np.float64], ax: NDArray[np.
     return np.hypot(qx - t * dx, qy - t * dy)
 
 
+def _by_level(B: list[tuple[float, ...]], idx: list[int]) -> list[list[int]]:
+    """The indices ``idx`` of boxes ``B`` grouped by level (their side a power of 2 of the largest one),
+    each group in order, the groups in the order of their first box (:meth:`HetObject.box_cells_many`'s
+    Splitter takes one level at a time: its tolerances follow the largest side)."""
+    if not idx:
+        return []
+    w = [max(B[i][2] - B[i][0], B[i][3] - B[i][1]) for i in idx]
+    top = max(w)
+    groups: dict[int, list[int]] = {}
+    for i, wi in zip(idx, w):
+        groups.setdefault(round(math.log2(top / wi)) if wi > 0 else -1, []).append(i)
+    return list(groups.values())
+
+
 def _eval(c: BRepAdaptor_Curve, us: np.ndarray) -> np.ndarray:
     """Points ``(n, 2)`` of curve ``c`` at parameters ``us`` ``(n,)``."""
     return np.array([(p.X(), p.Y()) for p in map(c.Value, us.tolist())], dtype=float).reshape(-1, 2)
@@ -978,7 +992,8 @@ class HetObject:
         return cells
 
     def box_cells_many(self, boxes: NDArray[np.float64]) -> list[list[Cell]]:
-        """:meth:`box_cells` of every box ``(m, 4)`` (boxes of one level: disjoint interiors), with ONE
+        """:meth:`box_cells` of every box ``(m, 4)`` (disjoint interiors; of several levels, the boxes of
+        each level (side) go to the Splitter together, as one call per level), with ONE
         OCCT Common per region whose arguments are all the boxes that region may cut; each box's cells
         are the result faces its box face became (the Boolean's ``Modified`` history; the face itself when
         it lies inside). Same cells and the same polygon check as :meth:`box_cells` (measured 2.3x faster
@@ -993,11 +1008,13 @@ class HetObject:
         B = [tuple(x) for x in np.asarray(boxes, dtype=float).reshape(-1, 4).tolist()]  # (plain floats)
         cands = [self._candidates(b) for b in B]
         if self.cells != "assembled":
-            return self._splitter_cells(B, cands)
-        got = self._assembled(B, cands)
-        todo = [i for i, g in enumerate(got) if g is None]
-        if todo:
-            for i, cells in zip(todo, self._splitter_cells([B[i] for i in todo], [cands[i] for i in todo])):
+            got: list[list[Cell] | None] = [None] * len(B)
+            todo = list(range(len(B)))
+        else:
+            got = self._assembled(B, cands)  # (box by box: boxes of several levels are fine)
+            todo = [i for i, g in enumerate(got) if g is None]
+        for idx in _by_level(B, todo):
+            for i, cells in zip(idx, self._splitter_cells([B[i] for i in idx], [cands[i] for i in idx])):
                 got[i] = cells
         return got  # type: ignore[return-value]
 

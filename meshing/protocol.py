@@ -142,7 +142,8 @@ class MeshableModel(Protocol):
         """The cells of a cut box ``[x0, y0, x1, y1]``: OCCT Common of the box with each region.
 
         Optional companion: ``box_cells_many(boxes (m, 4)) -> list of m cell lists`` (the same cells for
-        many boxes of one level at once); the quadtree uses it when the model has it.
+        many boxes with disjoint interiors at once, of one level or of several: the balancing asks for
+        the children of every level of a round in one call); the quadtree uses it when the model has it.
 
         Optional certificates that let the quadtree split a cut box without its cells (the tree stays the
         same; see :func:`meshing.quadtree._sure_by_arcs` and :func:`meshing.quadtree._sure_split`):

@@ -383,17 +383,15 @@ def _evaluate(
         cut = cut[~sure[cut]]
     if need_cells:
         many = getattr(model, "box_cells_many", None)
-        # (box_cells_many takes boxes of one level: with ``sides``, one call per level)
-        runs = [cut] if sides is None else np.split(cut, np.flatnonzero(np.diff(np.asarray(sides)[cut]) != 0) + 1)
-        for run in runs:
-            if many is not None and len(run) > 1:
-                for i, c in zip(run.tolist(), many(boxes[run])):
-                    cells[i] = list(c)
-                st.box_cells_calls += len(run)
-            else:
-                for i in run.tolist():
-                    cells[i] = list(model.box_cells(boxes[i]))
-                    st.box_cells_calls += 1
+        # (one call for the boxes of every level of a balancing round: box_cells_many takes boxes of
+        # several levels, the cells one call per level gives; turbine blade (4, 0.5): ~2.5 ms of calls)
+        if many is not None and len(cut) > 1:
+            for i, c in zip(cut.tolist(), many(boxes[cut])):
+                cells[i] = list(c)
+        else:
+            for i in cut.tolist():
+                cells[i] = list(model.box_cells(boxes[i]))
+        st.box_cells_calls += len(cut)
     if sides is None:
         side = boxes[0, 2] - boxes[0, 0] if m else 0.0
         q_side = np.full(inside.size, side)

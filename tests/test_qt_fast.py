@@ -587,3 +587,48 @@ def test_resolved_pieces_equal_occt_pieces(name, monkeypatch):
             for r in w:
                 assert [(a, [x.tobytes() for x in rg]) for a, rg in g[r]] == \
                     [(a, [x.tobytes() for x in rg]) for a, rg in w[r]]
+
+
+def _two_levels(model, rng, la, lb, k):
+    """Cut boxes of levels ``la`` and ``lb > la`` with disjoint interiors (the finer ones in none of the
+    coarser ones), interleaved at random: (boxes, level index 0 / 1)."""
+    a = exload.cut_boxes(model, la)
+    b = exload.cut_boxes(model, lb)
+    a = a[rng.choice(len(a), size=min(k, len(a) // 2), replace=False)]
+    inside = ((b[:, None, 0] >= a[None, :, 0] - 1e-12) & (b[:, None, 2] <= a[None, :, 2] + 1e-12)
+              & (b[:, None, 1] >= a[None, :, 1] - 1e-12) & (b[:, None, 3] <= a[None, :, 3] + 1e-12)).any(axis=1)
+    b = b[~inside]
+    b = b[rng.choice(len(b), size=min(k, len(b)), replace=False)]
+    boxes = np.vstack([a, b])
+    lev = np.r_[np.zeros(len(a), int), np.ones(len(b), int)]
+    order = rng.permutation(len(boxes))
+    return boxes[order], lev[order]
+
+
+@pytest.mark.parametrize("mode", ["splitter", "fallback"])
+def test_box_cells_many_of_two_levels_is_one_call_per_level(mode, monkeypatch):
+    """``HetObject.box_cells_many`` of boxes of two levels (the balancing's rounds) gives the cells one call
+    per level gives, bit for bit, when the Splitter makes them: with ``cells="splitter"``, and for the
+    boxes the assembled cells leave to it (here: every other box); the levels are grouped by
+    ``_by_level``."""
+    model = _example("turbine_blade")
+    rng = np.random.default_rng(31)
+    boxes, lev = _two_levels(model, rng, 5, 6, 12)
+    assert fmodel._by_level([tuple(b) for b in boxes.tolist()], list(range(len(boxes)))) == \
+        [np.flatnonzero(lev == lev[0]).tolist(), np.flatnonzero(lev != lev[0]).tolist()]
+    if mode == "splitter":
+        monkeypatch.setattr(model, "cells", "splitter")
+    else:
+        real = fmodel.HetObject._assembled
+
+        def half(self, B, cands, rings=True):
+            got = real(self, B, cands, rings)
+            return [None if sum(b) * 1e6 % 2 < 1 else g for b, g in zip(B, got)]  # (by the box, not the call)
+
+        monkeypatch.setattr(fmodel.HetObject, "_assembled", half)
+    got = model.box_cells_many(boxes)
+    for lv in (0, 1):
+        idx = np.flatnonzero(lev == lv)
+        want = model.box_cells_many(boxes[idx])
+        for i, w in zip(idx.tolist(), want):
+            assert _cells_key(got[i]) == _cells_key(w)
