@@ -152,3 +152,71 @@ def test_balanced_tree_of_the_paper_example():
     out = balanced(tree, model)
     assert count_violations(out) == 0 and count_violations(tree) > 0
     assert area(out) == pytest.approx(area(tree), rel=1e-12)
+
+
+def _pairs_reference(level, anchor, max_level, corners):
+    """The neighbour pairs as ``meshing.balance._pairs`` found them before (one lookup per direction,
+    ``np.unique(axis=0)`` of the pairs)."""
+    from meshing.balance import _CORNER_DIRS, _EDGE_DIRS
+
+    n = level.shape[0]
+    lvl = level.astype(np.int64)
+    start = morton(anchor)
+    length = np.uint64(1) << (np.uint64(2) * (np.uint64(max_level) - lvl.astype(np.uint64)))
+    order = np.argsort(start, kind="stable")
+    s_sorted = start[order]
+    e_sorted = s_sorted + length[order]
+    side = np.int64(1) << (max_level - lvl)
+    limit = np.int64(1) << max_level
+    fine_all, coarse_all = [], []
+    for dx, dy in _EDGE_DIRS + (_CORNER_DIRS if corners else ()):
+        qx = np.where(dx > 0, anchor[:, 0] + side, anchor[:, 0] - 1) if dx else anchor[:, 0]
+        qy = np.where(dy > 0, anchor[:, 1] + side, anchor[:, 1] - 1) if dy else anchor[:, 1]
+        idx = np.flatnonzero((qx >= 0) & (qy >= 0) & (qx < limit) & (qy < limit) & (lvl >= 2))
+        code = morton(np.stack([qx[idx], qy[idx]], axis=1))
+        pos = np.searchsorted(s_sorted, code, side="right") - 1
+        valid = pos >= 0
+        pos = np.where(valid, pos, 0)
+        valid &= code < e_sorted[pos]
+        other = order[pos]
+        bad = valid & (lvl[other] < lvl[idx] - 1)
+        fine_all.append(idx[bad])
+        coarse_all.append(other[bad])
+    f, c = np.concatenate(fine_all), np.concatenate(coarse_all)
+    key = np.unique(np.stack([f, c], axis=1), axis=0) if f.size else np.zeros((0, 2), np.int64)
+    assert n >= 0
+    return key[:, 0], key[:, 1]
+
+
+def _random_tree(rng, max_level):
+    """Leaves ``(level, anchor)`` of a random quadtree (each quadrant split with probability 0.55 down to
+    ``max_level``), shuffled."""
+    out, stack = [], [(0, 0, 0)]
+    while stack:
+        lv, x, y = stack.pop()
+        if lv < max_level and (lv < 1 or rng.random() < 0.55):
+            h = 1 << (max_level - lv - 1)
+            stack.extend([(lv + 1, x, y), (lv + 1, x + h, y), (lv + 1, x, y + h), (lv + 1, x + h, y + h)])
+        else:
+            out.append((lv, x, y))
+    a = np.array(out, dtype=np.int64)[rng.permutation(len(out))]
+    return a[:, 0].astype(np.int8), a[:, 1:].copy()
+
+
+@pytest.mark.parametrize("corners", [False, True])
+def test_pairs_equal_one_lookup_per_direction(corners):
+    """``_pairs`` (all directions in one lookup, one integer key per pair) gives the pairs of one lookup
+    per direction with ``np.unique(axis=0)``: the same arrays, in the same order, on random trees."""
+    from meshing.balance import _pairs
+
+    rng = np.random.default_rng(3)
+    n_pairs = 0
+    for max_level in (2, 4, 6, 9):
+        for _ in range(6):
+            level, anchor = _random_tree(rng, max_level)
+            f, c = _pairs(level, anchor, max_level, corners)
+            rf, rc = _pairs_reference(level, anchor, max_level, corners)
+            assert f.dtype == rf.dtype == np.int64 and c.dtype == rc.dtype == np.int64
+            assert np.array_equal(f, rf) and np.array_equal(c, rc)
+            n_pairs += f.size
+    assert n_pairs > 100
