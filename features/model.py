@@ -116,6 +116,10 @@ _CHECK_REL = 1e-7
 _CHECK_TILES = 16
 """Tiles per side of the grid whose pieces of the check polygons the boxes are clipped from."""
 
+_DWITHIN_BATCH = 64
+"""Fewest boxes of a :meth:`HetObject.classify_boxes` call whose pairs near the fine segments come from the
+envelope query (:meth:`HetObject._dwithin_pairs`; its numpy costs more than it saves on a few boxes)."""
+
 _FALLBACK_REL = 1e-10
 """Chord error (relative to the model size) of the polygons whose cells replace a failed OCCT Common."""
 
@@ -804,6 +808,37 @@ class HetObject:
             out[fi[void]] = True
         return out
 
+    def _dwithin_pairs(self, b: NDArray[np.float64], geoms: NDArray[Any], margin: float) -> NDArray[np.int64]:
+        """``(2, q)`` the (box, fine segment) pairs of boxes ``b`` ``(m, 4)`` (``geoms`` their shapely boxes)
+        within ``margin`` of each other: the pairs, in the order, of the fine STRtree's
+        ``query(geoms, predicate="dwithin", distance=margin)``. From ``_DWITHIN_BATCH`` boxes on, from its
+        envelope query of the boxes grown by ``margin`` instead (the same candidates: the same envelopes),
+        GEOS's ``dwithin`` only for the candidates that no segment end settles (an end within
+        ``margin (1 - 1e-7)`` of the box: surely within). Measured on the quadtree and balancing's
+        classify calls (best of 7): turbine blade (4, 0.5) 5.9 -> 4.2 ms, fibre cell (5, 0.1) 27.8 ->
+        20.7 ms, the paper example and the plate with holes unchanged (settling the other candidates in
+        numpy too, by the segments' crossings and the corners' distances, cost more than GEOS saved)."""
+        _delta, _polys, tree, _straight = self._fine_data()
+        if len(b) < _DWITHIN_BATCH:
+            return tree.query(geoms, predicate="dwithin", distance=margin)
+        if self._fine_segs is None:
+            self._fine_segs = shapely.get_coordinates(tree.geometries).reshape(-1, 2, 2)
+        cand = tree.query(shapely.box(b[:, 0] - margin, b[:, 1] - margin, b[:, 2] + margin, b[:, 3] + margin))
+        bi, si = cand
+        if bi.size == 0:
+            return cand
+        B = b[bi]
+        S = self._fine_segs[si]
+        near = np.zeros(bi.size, dtype=bool)
+        for e in (0, 1):  # a segment end's distance to the box
+            dx = np.maximum(np.maximum(B[:, 0] - S[:, e, 0], S[:, e, 0] - B[:, 2]), 0.0)
+            dy = np.maximum(np.maximum(B[:, 1] - S[:, e, 1], S[:, e, 1] - B[:, 3]), 0.0)
+            near |= np.hypot(dx, dy) < margin * (1.0 - 1e-7)
+        rest = np.flatnonzero(~near)
+        if rest.size:
+            near[rest] = shapely.dwithin(geoms[bi[rest]], tree.geometries[si[rest]], margin)
+        return cand[:, near]
+
     def _classify(self, boxes: NDArray[np.float64], inside_only: bool) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
         """:meth:`classify_boxes`; with ``inside_only`` a box :meth:`_void_side` settles is reported CUT
         (only whether it is INSIDE is meant: it may be OUTSIDE)."""
@@ -820,7 +855,7 @@ class HetObject:
         delta, polys, tree, seg_straight = self._fine_data()
         margin = 2.0 * delta + 10 * self._tol.geometry
         geoms = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
-        near_pairs = tree.query(geoms, predicate="dwithin", distance=margin)
+        near_pairs = self._dwithin_pairs(b, geoms, margin)
         near = np.zeros(m, dtype=bool)
         near[near_pairs[0]] = True
         far = np.nonzero(~near)[0]

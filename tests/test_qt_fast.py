@@ -632,3 +632,68 @@ def test_box_cells_many_of_two_levels_is_one_call_per_level(mode, monkeypatch):
         want = model.box_cells_many(boxes[idx])
         for i, w in zip(idx.tolist(), want):
             assert _cells_key(got[i]) == _cells_key(w)
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "fibre_cell", "paper_h2", "twin_part"])
+def test_dwithin_pairs_are_the_strtree_query(name, monkeypatch):
+    """``HetObject._dwithin_pairs`` (the envelope query, segment ends, GEOS for the rest) gives the fine
+    STRtree's ``dwithin`` pairs, the same array in the same order: random boxes of several levels on and
+    off the grid, and boxes just within / beyond the margin of a segment's end (and of its middle)."""
+    import shapely
+
+    model = _example(name)
+    monkeypatch.setattr(fmodel, "_DWITHIN_BATCH", 1)
+    rng = np.random.default_rng(41)
+    delta, _polys, tree, _s = model._fine_data()
+    margin = 2.0 * delta + 10 * model._tol.geometry
+    segs = shapely.get_coordinates(tree.geometries).reshape(-1, 2, 2)
+    sets = _boxes(model, rng, (3, 5, 7, 8), 60) + _boxes(model, rng, (4, 6), 60, mixed=True)
+    # boxes beside a segment's end or middle, at the margin times (1 +- 1e-9), (1 +- 1e-6), 0.5, 2
+    k = rng.choice(len(segs), size=min(len(segs), 80), replace=False)
+    f = rng.choice([1 - 1e-9, 1 + 1e-9, 1 - 1e-6, 1 + 1e-6, 0.5, 2.0], size=len(k))
+    p = np.where(rng.random(len(k))[:, None] < 0.5, segs[k, 0], 0.5 * (segs[k, 0] + segs[k, 1]))
+    w = margin * rng.uniform(0.5, 50, size=len(k))
+    side = rng.integers(0, 2, size=len(k))
+    x0 = np.where(side == 0, p[:, 0] + f * margin, p[:, 0] - w / 2)
+    y0 = np.where(side == 1, p[:, 1] + f * margin, p[:, 1] - w / 2)
+    sets.append(np.column_stack([x0, y0, x0 + w, y0 + w]))
+    n_pairs = 0
+    for b in sets:
+        g = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
+        want = tree.query(g, predicate="dwithin", distance=margin)
+        got = model._dwithin_pairs(b, g, margin)
+        assert got.shape == want.shape and np.array_equal(got, want)
+        n_pairs += want.shape[1]
+    assert n_pairs > 100
+
+
+def test_dwithin_pairs_at_the_margin(monkeypatch):
+    """``_dwithin_pairs`` on isolated segments with boxes beyond an end, along the segment, at the margin
+    times (1 +- 1e-9), (1 +- 1e-6), (1 +- 1e-3): the STRtree's ``dwithin`` pairs exactly (an end nearer
+    than the margin settles a pair in numpy; the pairs at the margin are GEOS's)."""
+    import shapely
+
+    model = _example("paper_h2")
+    rng = np.random.default_rng(43)
+    n = 300
+    p = rng.uniform(0, 100, size=(n, 2))
+    ang = rng.uniform(0, 2 * np.pi, size=n)
+    u = np.column_stack([np.cos(ang), np.sin(ang)])
+    q = p + rng.uniform(0.5, 3, size=(n, 1)) * u
+    tree = shapely.STRtree(shapely.linestrings(np.stack([q, p], axis=1)))
+    margin = 0.01
+    monkeypatch.setattr(model, "_fine_data", lambda: (0.0, [], tree, np.zeros(n, bool)))
+    monkeypatch.setattr(model, "_fine_segs", None)
+    monkeypatch.setattr(fmodel, "_DWITHIN_BATCH", 1)
+    f = rng.choice([1 - 1e-9, 1 + 1e-9, 1 - 1e-6, 1 + 1e-6, 1 - 1e-3, 1 + 1e-3], size=n)
+    w = 0.002
+    # a small box whose nearest point to p lies beyond p (away from q) at f * margin
+    near_pt = p - u * (f * margin)[:, None]
+    x0 = np.where(u[:, 0] > 0, near_pt[:, 0] - w, near_pt[:, 0])
+    y0 = np.where(u[:, 1] > 0, near_pt[:, 1] - w, near_pt[:, 1])
+    b = np.column_stack([x0, y0, x0 + w, y0 + w])
+    g = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
+    want = tree.query(g, predicate="dwithin", distance=margin)
+    got = model._dwithin_pairs(b, g, margin)
+    assert got.shape == want.shape and np.array_equal(got, want)
+    assert 0.3 * n < want.shape[1] < 0.9 * n  # (about half the boxes within the margin)
