@@ -355,6 +355,9 @@ class CellAssembler:
         ends_xy = np.array([p for e in self._E for p in (e.a0, e.a1)], dtype=float).reshape(-1, 2)
         self._verts = np.unique(ends_xy, axis=0) if len(ends_xy) else ends_xy
         self._roots: dict[tuple[int, int, float, float], tuple[list[Any], list[Any], list[Any]]] = {}
+        # per (edge, axis, tolerance): the lines :meth:`prefetch` has seen (their keys are in _roots once it
+        # returns)
+        self._fetched: dict[tuple[int, int, float], set[float]] = {}
         # per key of _roots: its roots sorted by their other coordinate (and those coordinates), its
         # tangencies and dropped roots (for _split_params: the roots on a box side by two bisections)
         self._by_other: dict[tuple[int, int, float, float], tuple[list[float], list[Any], list[Any], list[Any]]] = {}
@@ -499,17 +502,25 @@ class CellAssembler:
                 if not m.any():
                     continue
                 vm, tm = v[m], t_[m]
+                # (the pairs prefetched before, all in _roots since, are skipped as one set difference:
+                # turbine blade, ~2500 pairs a mesh, nearly all known)
                 if tm.min() == tm.max():  # (one box size: the distinct lines)
                     t0 = float(tm[0])
-                    pairs = [(c, t0) for c in np.unique(vm).tolist()]
+                    per_t = {t0: set(np.unique(vm).tolist())}
                 else:
-                    pairs = list(set(zip(vm.tolist(), tm.tolist())))
+                    per_t = {}
+                    for c, t in set(zip(vm.tolist(), tm.tolist())):
+                        per_t.setdefault(t, set()).add(c)
                 want: dict[float, list[float]] = {}
-                for c, t in pairs:
-                    if (E.k, axis, c, t) not in roots:
-                        want.setdefault(t, []).append(c)
+                for t, cs in per_t.items():
+                    cs -= self._fetched.get((E.k, axis, t), set())
+                    for c in cs:
+                        if (E.k, axis, c, t) not in roots:
+                            want.setdefault(t, []).append(c)
                 for t, cs in want.items():
                     self._spline_batch(E, axis, sorted(cs), t)
+                for t, cs in per_t.items():  # (all in _roots now)
+                    self._fetched.setdefault((E.k, axis, t), set()).update(cs)
 
     # ----------------------------------------------------------------------------------------------
     # the box perimeter's arcs between consecutive boundary crossings (for the quadtree's certificate)

@@ -162,6 +162,7 @@ def test_prefetch_fills_the_same_cache(name):
     rng = np.random.default_rng(5)
     a, b = _fresh(model), _fresh(model)
     calls = _boxes(model, rng, (4, 5, 6), 60) + _boxes(model, rng, (5, 7), 40, mixed=True)
+    calls += [calls[0], calls[-1][::2]]  # (lines prefetched before: skipped by CellAssembler._fetched)
     for boxes in calls:
         B = [tuple(x) for x in boxes.tolist()]
         a.prefetch(B)
