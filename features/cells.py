@@ -1440,7 +1440,7 @@ class CellAssembler:
         for k, items in by_edge.items():
             c = self._adaptors[k]
             how = self._edge_gcp(k)
-            params: list[list[float] | None] = [None] * len(items)
+            params: list[Any] = [None] * len(items)  # (per piece: its parameters, () when its points are in)
             if how is not None and how[0] == "circle":
                 for i, (_k, lo, hi, d, closed, _q) in enumerate(items):
                     us = _circle_gcpnts(lo, hi, d, how[1])
@@ -1452,11 +1452,16 @@ class CellAssembler:
                 if len(open_) >= _SPLINE_BATCH:
                     arr = np.array([items[i][1:4] for i in open_], dtype=float).reshape(-1, 3)
                     sure = _spline_two_points(img, tol, arr[:, 0], arr[:, 1], arr[:, 2], eabs)
-                    for i in np.array(open_)[sure].tolist():
-                        params[i] = _linspace(items[i][1], items[i][2], 3)
+                    # the linspace of 3's middle, _linspace's (hi - lo) / 2 + lo (lo < hi), its one point
+                    mid = (arr[sure, 1] - arr[sure, 0]) / 2 + arr[sure, 0]
+                    for i, u in zip(np.array(open_)[sure].tolist(), mid.tolist()):
+                        items[i][5].append(c.Value(u).Coord()[:2])
+                        params[i] = ()
             for (_k, lo, hi, d, closed, q0), us in zip(items, params):
                 if us is None:
                     us = cp(c, lo, hi, d, closed)
+                elif not us:  # (done above)
+                    continue
                 q0.extend(g.Coord()[:2] for g in map(c.Value, us[1:-1]))
         todo.clear()
         raw = self._raw
