@@ -21,7 +21,8 @@ module (``cells="assembled"``, the default):
    loops (counter-clockwise: outer rings, clockwise: holes, given to the outer ring that contains them);
    a straight edge lying along a box side belongs to the box it has on its left;
 4. discretises the rings exactly as ``HetObject._face_cell`` does the Splitter's faces (a line's start, a
-   curve by ``_curve_params`` with the same deflection) and integrates the exact area by Green's theorem
+   curve by ``_curve_params`` with the same deflection: its parameters found without OCCT where they are
+   certain, :meth:`CellAssembler._resolve_pieces`) and integrates the exact area by Green's theorem
    on the pieces (:func:`features.geometry.edge_green`; box sides in closed form).
 
 For the quadtree's certificate that a cut box must split (``meshing.quadtree._sure_by_arcs``),
@@ -158,7 +159,7 @@ def _spline_two_points(xy: Any, tol: float, u0: NDArray[np.float64], u1: NDArray
     the image, arrays over the pieces, and a piece is sure only when every comparison on its way is
     decided by more than :data:`_GCP_MARGIN` of its threshold (``eabs`` more on the distances between
     points: a bound of the image's error). The two ways to two points taken (turbine blade (4, 0.5):
-    996 of its 1293 pieces; the others go to OCCT):
+    986 of the 1229 pieces of a mesh asked; the others go to OCCT):
 
     - "C": the step from the curvature at ``u0`` (``sqrt(8 d |D1| / |D1 x D2|)``) reaches ``u1`` (clamped to
       the span) and the control (the deviation of the middle point from the chord at most ``d / 5``, or a
@@ -1427,8 +1428,9 @@ class CellAssembler:
         ``GCPnts_UniformDeflection``, tidied), found without OCCT where its result is certain, one edge at
         a time: a circle's replayed (:func:`_circle_gcpnts`), a B-spline piece that surely gets the two
         ends alone (:func:`_spline_two_points`) the ``linspace`` of 3; the others asked. The points are
-        OCCT's evaluations at those parameters, as in :meth:`_points` (turbine blade (4, 0.5): 996 of
-        the 1293 pieces of a mesh skip OCCT's discretisation, ~7 us each)."""
+        OCCT's evaluations at those parameters, as in :meth:`_points` (turbine blade (4, 0.5): 1035 of
+        the 1293 pieces of a mesh skip OCCT's discretisation, ~7 us each: 986 B-spline pieces, 49 arcs;
+        ~2.5 ms a mesh less, measured in one process with and without)."""
         todo = self._todo
         if not todo:
             self._splices = []
