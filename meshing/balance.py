@@ -56,30 +56,30 @@ def _pairs(level: NDArray[np.int8], anchor: NDArray[np.int64], max_level: int, c
     e_sorted = s_sorted + length[order]
     side = np.int64(1) << (max_level - lvl)
     limit = np.int64(1) << max_level
-    # the finest cell just across each side (corner) of every leaf, all directions in one lookup
-    qxs, qys, idxs = [], [], []
+    fine_all, coarse_all = [], []
     dirs = _EDGE_DIRS + (_CORNER_DIRS if corners else ())
     for dx, dy in dirs:
         qx = np.where(dx > 0, anchor[:, 0] + side, anchor[:, 0] - 1) if dx else anchor[:, 0]
         qy = np.where(dy > 0, anchor[:, 1] + side, anchor[:, 1] - 1) if dy else anchor[:, 1]
         ok = (qx >= 0) & (qy >= 0) & (qx < limit) & (qy < limit) & (lvl >= 2)
         idx = np.flatnonzero(ok)
-        qxs.append(qx[idx])
-        qys.append(qy[idx])
-        idxs.append(idx)
-    idx = np.concatenate(idxs)
-    if idx.size == 0:
+        if idx.size == 0:
+            continue
+        code = morton(np.stack([qx[idx], qy[idx]], axis=1))
+        pos = np.searchsorted(s_sorted, code, side="right") - 1
+        valid = pos >= 0
+        pos = np.where(valid, pos, 0)
+        valid &= code < e_sorted[pos]
+        other = order[pos]
+        bad = valid & (lvl[other] < lvl[idx] - 1)
+        fine_all.append(idx[bad])
+        coarse_all.append(other[bad])
+    if not fine_all:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    code = morton(np.column_stack([np.concatenate(qxs), np.concatenate(qys)]))
-    pos = np.searchsorted(s_sorted, code, side="right") - 1
-    valid = pos >= 0
-    pos = np.where(valid, pos, 0)
-    valid &= code < e_sorted[pos]
-    other = order[pos]
-    bad = valid & (lvl[other] < lvl[idx] - 1)
-    # the distinct pairs sorted by (fine, coarse), as np.unique(axis=0) of the pairs sorts them (one
-    # integer key per pair: turbine blade, 2046 leaves: ~0.25 ms a call less)
-    key = np.unique(idx[bad] * np.int64(n) + other[bad])
+    # the distinct pairs sorted by (fine, coarse), as np.unique(axis=0) of the pairs sorts them, by one
+    # integer key per pair (turbine blade, 2046 leaves: 0.91 -> 0.67 ms a call; one lookup for all the
+    # directions instead of one each was slower on the fibre cell's 61351 leaves, 16 -> 18 ms)
+    key = np.unique(np.concatenate(fine_all) * np.int64(n) + np.concatenate(coarse_all))
     return key // n, key % n
 
 
