@@ -116,6 +116,10 @@ _CHECK_REL = 1e-7
 _CHECK_TILES = 16
 """Tiles per side of the grid whose pieces of the check polygons the boxes are clipped from."""
 
+_DWITHIN_BATCH = 64
+"""Fewest boxes of a :meth:`HetObject.classify_boxes` call whose pairs near the fine segments come from the
+envelope query (:meth:`HetObject._dwithin_pairs`; its numpy costs more than it saves on a few boxes)."""
+
 _FALLBACK_REL = 1e-10
 """Chord error (relative to the model size) of the polygons whose cells replace a failed OCCT Common."""
 
@@ -218,6 +222,20 @@ def _point_seg(px: NDArray[np.float64], py: NDArray[np.float64], ax: NDArray[np.
     qx, qy = px - ax, py - ay
     t = np.clip((qx * dx + qy * dy) / np.maximum(dx * dx + dy * dy, 1e-300), 0.0, 1.0)
     return np.hypot(qx - t * dx, qy - t * dy)
+
+
+def _by_level(B: list[tuple[float, ...]], idx: list[int]) -> list[list[int]]:
+    """The indices ``idx`` of boxes ``B`` grouped by level (their side a power of 2 of the largest one),
+    each group in order, the groups in the order of their first box (:meth:`HetObject.box_cells_many`'s
+    Splitter takes one level at a time: its tolerances follow the largest side)."""
+    if not idx:
+        return []
+    w = [max(B[i][2] - B[i][0], B[i][3] - B[i][1]) for i in idx]
+    top = max(w)
+    groups: dict[int, list[int]] = {}
+    for i, wi in zip(idx, w):
+        groups.setdefault(round(math.log2(top / wi)) if wi > 0 else -1, []).append(i)
+    return list(groups.values())
 
 
 def _eval(c: BRepAdaptor_Curve, us: np.ndarray) -> np.ndarray:
@@ -790,6 +808,37 @@ class HetObject:
             out[fi[void]] = True
         return out
 
+    def _dwithin_pairs(self, b: NDArray[np.float64], geoms: NDArray[Any], margin: float) -> NDArray[np.int64]:
+        """``(2, q)`` the (box, fine segment) pairs of boxes ``b`` ``(m, 4)`` (``geoms`` their shapely boxes)
+        within ``margin`` of each other: the pairs, in the order, of the fine STRtree's
+        ``query(geoms, predicate="dwithin", distance=margin)``. From ``_DWITHIN_BATCH`` boxes on, from its
+        envelope query of the boxes grown by ``margin`` instead (the same candidates: the same envelopes),
+        GEOS's ``dwithin`` only for the candidates that no segment end settles (an end within
+        ``margin (1 - 1e-7)`` of the box: surely within). Measured on the quadtree and balancing's
+        classify calls (best of 7): turbine blade (4, 0.5) 5.9 -> 4.2 ms, fibre cell (5, 0.1) 27.8 ->
+        20.7 ms, the paper example and the plate with holes unchanged (settling the other candidates in
+        numpy too, by the segments' crossings and the corners' distances, cost more than GEOS saved)."""
+        _delta, _polys, tree, _straight = self._fine_data()
+        if len(b) < _DWITHIN_BATCH:
+            return tree.query(geoms, predicate="dwithin", distance=margin)
+        if self._fine_segs is None:
+            self._fine_segs = shapely.get_coordinates(tree.geometries).reshape(-1, 2, 2)
+        cand = tree.query(shapely.box(b[:, 0] - margin, b[:, 1] - margin, b[:, 2] + margin, b[:, 3] + margin))
+        bi, si = cand
+        if bi.size == 0:
+            return cand
+        B = b[bi]
+        S = self._fine_segs[si]
+        near = np.zeros(bi.size, dtype=bool)
+        for e in (0, 1):  # a segment end's distance to the box
+            dx = np.maximum(np.maximum(B[:, 0] - S[:, e, 0], S[:, e, 0] - B[:, 2]), 0.0)
+            dy = np.maximum(np.maximum(B[:, 1] - S[:, e, 1], S[:, e, 1] - B[:, 3]), 0.0)
+            near |= np.hypot(dx, dy) < margin * (1.0 - 1e-7)
+        rest = np.flatnonzero(~near)
+        if rest.size:
+            near[rest] = shapely.dwithin(geoms[bi[rest]], tree.geometries[si[rest]], margin)
+        return cand[:, near]
+
     def _classify(self, boxes: NDArray[np.float64], inside_only: bool) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
         """:meth:`classify_boxes`; with ``inside_only`` a box :meth:`_void_side` settles is reported CUT
         (only whether it is INSIDE is meant: it may be OUTSIDE)."""
@@ -806,7 +855,7 @@ class HetObject:
         delta, polys, tree, seg_straight = self._fine_data()
         margin = 2.0 * delta + 10 * self._tol.geometry
         geoms = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
-        near_pairs = tree.query(geoms, predicate="dwithin", distance=margin)
+        near_pairs = self._dwithin_pairs(b, geoms, margin)
         near = np.zeros(m, dtype=bool)
         near[near_pairs[0]] = True
         far = np.nonzero(~near)[0]
@@ -978,7 +1027,8 @@ class HetObject:
         return cells
 
     def box_cells_many(self, boxes: NDArray[np.float64]) -> list[list[Cell]]:
-        """:meth:`box_cells` of every box ``(m, 4)`` (boxes of one level: disjoint interiors), with ONE
+        """:meth:`box_cells` of every box ``(m, 4)`` (disjoint interiors; of several levels, the boxes of
+        each level (side) go to the Splitter together, as one call per level), with ONE
         OCCT Common per region whose arguments are all the boxes that region may cut; each box's cells
         are the result faces its box face became (the Boolean's ``Modified`` history; the face itself when
         it lies inside). Same cells and the same polygon check as :meth:`box_cells` (measured 2.3x faster
@@ -993,11 +1043,13 @@ class HetObject:
         B = [tuple(x) for x in np.asarray(boxes, dtype=float).reshape(-1, 4).tolist()]  # (plain floats)
         cands = [self._candidates(b) for b in B]
         if self.cells != "assembled":
-            return self._splitter_cells(B, cands)
-        got = self._assembled(B, cands)
-        todo = [i for i, g in enumerate(got) if g is None]
-        if todo:
-            for i, cells in zip(todo, self._splitter_cells([B[i] for i in todo], [cands[i] for i in todo])):
+            got: list[list[Cell] | None] = [None] * len(B)
+            todo = list(range(len(B)))
+        else:
+            got = self._assembled(B, cands)  # (box by box: boxes of several levels are fine)
+            todo = [i for i, g in enumerate(got) if g is None]
+        for idx in _by_level(B, todo):
+            for i, cells in zip(idx, self._splitter_cells([B[i] for i in idx], [cands[i] for i in idx])):
                 got[i] = cells
         return got  # type: ignore[return-value]
 

@@ -76,10 +76,11 @@ def _pairs(level: NDArray[np.int8], anchor: NDArray[np.int64], max_level: int, c
         coarse_all.append(other[bad])
     if not fine_all:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    f = np.concatenate(fine_all)
-    c = np.concatenate(coarse_all)
-    key = np.unique(np.stack([f, c], axis=1), axis=0) if f.size else np.zeros((0, 2), np.int64)
-    return key[:, 0], key[:, 1]
+    # the distinct pairs sorted by (fine, coarse), as np.unique(axis=0) of the pairs sorts them, by one
+    # integer key per pair (turbine blade, 2046 leaves: 0.91 -> 0.67 ms a call; one lookup for all the
+    # directions instead of one each was slower on the fibre cell's 61351 leaves, 16 -> 18 ms)
+    key = np.unique(np.concatenate(fine_all) * np.int64(n) + np.concatenate(coarse_all))
+    return key // n, key % n
 
 
 def count_violations(tree: MaterialQuadtree, corners: bool = False) -> int:

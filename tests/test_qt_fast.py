@@ -162,6 +162,7 @@ def test_prefetch_fills_the_same_cache(name):
     rng = np.random.default_rng(5)
     a, b = _fresh(model), _fresh(model)
     calls = _boxes(model, rng, (4, 5, 6), 60) + _boxes(model, rng, (5, 7), 40, mixed=True)
+    calls += [calls[0], calls[-1][::2]]  # (lines prefetched before: skipped by CellAssembler._fetched)
     for boxes in calls:
         B = [tuple(x) for x in boxes.tolist()]
         a.prefetch(B)
@@ -306,6 +307,8 @@ class _AllPoints(CellAssembler):
             q.pop()
             pts.extend(q)
         return pts
+
+    _ring_points = _points  # (every piece evaluated at once, none deferred to _resolve_pieces)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -470,3 +473,228 @@ def test_check_pieces_are_check_piece(name):
         want = [model._check_piece(r, tuple(b)) for r, b in zip(regs, boxes.tolist())]
         assert len(got) == len(want) and all(a is b for a, b in zip(got, want))
     assert len(model._check_pieces(np.zeros((0, 4)), [])) == 0
+
+
+# ------------------------------------------------------------------------------------------------------
+# the curved pieces' parameters without OCCT's discretisation (CellAssembler._resolve_pieces)
+
+
+def _pieces(model, rng, kind, n):
+    """``n`` random pieces ``(adaptor, edge, u0, u1, deflection)`` of the model's edges of ``kind``: spans
+    from 1e-4 to the whole edge, deflections 1e-4 to 1e-2 of the span's chord scale (the cells' range:
+    1e-3 of a box side, pieces of about a side), some at the ends of the edge."""
+    asm = _fresh(model)
+    edges = [e for e in asm._E if e.kind == kind]
+    out = []
+    for i in range(n):
+        E = edges[i % len(edges)]
+        L = E.u1 - E.u0
+        s = L * 10 ** rng.uniform(-4, 0)
+        u0 = E.u0 if i % 7 == 0 else rng.uniform(E.u0, E.u1 - s)
+        u1 = E.u1 if i % 11 == 0 else min(u0 + s, E.u1)
+        chord = float(np.hypot(*np.ptp(E.evaluate(np.linspace(u0, u1, 5)), axis=0)))
+        d = max(chord, 1e-9 * model._tol.size) * 10 ** rng.uniform(-4, -1.5)
+        out.append((model._adaptors[E.k], E, float(u0), float(u1), float(d)))
+    return asm, out
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "paper_h2", "plate_holes_cadquery", "fibre_cell"])
+def test_circle_params_replay_occt(name):
+    """A circle's parameters replayed (``_circle_gcpnts``, tidied) are ``_curve_param_list``'s, bit for
+    bit, on random pieces and on whole (closed) circles."""
+    from features.cells import _CIRCLE, _circle_gcpnts, _tidy_params
+
+    model = _example(name)
+    rng = np.random.default_rng(5)
+    _asm, pieces = _pieces(model, rng, _CIRCLE, 400)
+    replayed = 0
+    for c, E, u0, u1, d in pieces:
+        closed = E.closed and u0 == E.u0 and u1 == E.u1
+        us = _circle_gcpnts(u0, u1, d, c.Circle().Radius())
+        if us is None:
+            continue
+        replayed += 1
+        assert _tidy_params(us, u0, u1, closed) == fmodel._curve_param_list(c, u0, u1, d, closed)
+    assert replayed >= 390
+
+
+def test_spline_two_points_are_occt_two_points():
+    """Where ``_spline_two_points`` is sure, OCCT's ``GCPnts_UniformDeflection`` gives the two ends alone
+    (the tidied parameters: the linspace of 3), on random pieces of the turbine blade's B-spline edges
+    with deflections around every threshold it decides; and it is sure of most of the pieces the
+    quadtree meets (few OCCT calls left)."""
+    from OCP.GCPnts import GCPnts_UniformDeflection
+
+    from features.cells import _spline_two_points, _xy_spline
+    from features.geometry import curve_image
+
+    model = _example("turbine_blade")
+    rng = np.random.default_rng(9)
+    asm, pieces = _pieces(model, rng, _BSPLINE, 3000)
+    n_sure = 0
+    for E in {id(p[1]): p[1] for p in pieces}.values():
+        mine = [p for p in pieces if p[1] is E and not (E.closed and p[2] == E.u0 and p[3] == E.u1)]
+        c = model._adaptors[E.k]
+        xy = _xy_spline(curve_image(model._edges[E.k], model._curve_images))
+        u0, u1, d = (np.array([p[i] for p in mine]) for i in (2, 3, 4))
+        sure = _spline_two_points(xy, c.Resolution(1e-7), u0, u1, d, 1e-10 * model._tol.size)
+        for (_c, _E, a, b, dd), su in zip(mine, sure.tolist()):
+            if su:
+                g = GCPnts_UniformDeflection(c, dd, a, b)
+                assert g.NbPoints() == 2
+                assert fmodel._curve_param_list(c, a, b, dd, False) == fmodel._linspace(a, b, 3)
+        n_sure += int(sure.sum())
+    assert n_sure >= 300
+    # the pieces of a mesh: most are settled without OCCT
+    calls = []
+    asm = model._assembler_for()
+    ref = asm._curve_params
+    asm._curve_params = lambda *a: calls.append(a) or ref(*a)
+    try:
+        from meshing.quadtree import build_quadtree
+
+        with model.cell_cache():
+            build_quadtree(model, 4, 0.5)
+    finally:
+        asm._curve_params = ref
+    assert 0 < len(calls) < 500  # (of ~1200 pieces; 249 asked when measured)
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "paper_h2", "twin_part"])
+def test_resolved_pieces_equal_occt_pieces(name, monkeypatch):
+    """The cells with the pieces' parameters found without OCCT where certain (and B-spline edges with
+    any number of pieces batched) are the cells with every piece's parameters from OCCT, bit for bit
+    (boxes of several levels, on and off the grid)."""
+    import features.cells as fcells
+
+    model = _example(name)
+    rng = np.random.default_rng(23)
+    args = (model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
+            model._tol.merge, model._tol.size, fmodel._curve_param_list,
+            model._point_in, model._points_in)
+    new, old = CellAssembler(*args), CellAssembler(*args)
+    old._edge_gcp = lambda k: None  # (every piece asked of OCCT)
+    monkeypatch.setattr(fcells, "_SPLINE_BATCH", 1)
+    for boxes in _boxes(model, rng, (2, 3, 4, 6, 7, 8), 40) + _boxes(model, rng, (3, 5, 7), 40, mixed=True):
+        B = [tuple(x) for x in boxes.tolist()]
+        cands = [model._candidates(x) for x in B]
+        defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), model._tol.geometry) for b in B]
+        got, want = new.cells_many(B, cands, defl), old.cells_many(B, cands, defl)
+        for g, w in zip(got, want):
+            if isinstance(w, str):
+                assert g == w
+                continue
+            assert list(g) == list(w)
+            for r in w:
+                assert [(a, [x.tobytes() for x in rg]) for a, rg in g[r]] == \
+                    [(a, [x.tobytes() for x in rg]) for a, rg in w[r]]
+
+
+def _two_levels(model, rng, la, lb, k):
+    """Cut boxes of levels ``la`` and ``lb > la`` with disjoint interiors (the finer ones in none of the
+    coarser ones), interleaved at random: (boxes, level index 0 / 1)."""
+    a = exload.cut_boxes(model, la)
+    b = exload.cut_boxes(model, lb)
+    a = a[rng.choice(len(a), size=min(k, len(a) // 2), replace=False)]
+    inside = ((b[:, None, 0] >= a[None, :, 0] - 1e-12) & (b[:, None, 2] <= a[None, :, 2] + 1e-12)
+              & (b[:, None, 1] >= a[None, :, 1] - 1e-12) & (b[:, None, 3] <= a[None, :, 3] + 1e-12)).any(axis=1)
+    b = b[~inside]
+    b = b[rng.choice(len(b), size=min(k, len(b)), replace=False)]
+    boxes = np.vstack([a, b])
+    lev = np.r_[np.zeros(len(a), int), np.ones(len(b), int)]
+    order = rng.permutation(len(boxes))
+    return boxes[order], lev[order]
+
+
+@pytest.mark.parametrize("mode", ["splitter", "fallback"])
+def test_box_cells_many_of_two_levels_is_one_call_per_level(mode, monkeypatch):
+    """``HetObject.box_cells_many`` of boxes of two levels (the balancing's rounds) gives the cells one call
+    per level gives, bit for bit, when the Splitter makes them: with ``cells="splitter"``, and for the
+    boxes the assembled cells leave to it (here: every other box); the levels are grouped by
+    ``_by_level``."""
+    model = _example("turbine_blade")
+    rng = np.random.default_rng(31)
+    boxes, lev = _two_levels(model, rng, 5, 6, 12)
+    assert fmodel._by_level([tuple(b) for b in boxes.tolist()], list(range(len(boxes)))) == \
+        [np.flatnonzero(lev == lev[0]).tolist(), np.flatnonzero(lev != lev[0]).tolist()]
+    if mode == "splitter":
+        monkeypatch.setattr(model, "cells", "splitter")
+    else:
+        real = fmodel.HetObject._assembled
+
+        def half(self, B, cands, rings=True):
+            got = real(self, B, cands, rings)
+            return [None if sum(b) * 1e6 % 2 < 1 else g for b, g in zip(B, got)]  # (by the box, not the call)
+
+        monkeypatch.setattr(fmodel.HetObject, "_assembled", half)
+    got = model.box_cells_many(boxes)
+    for lv in (0, 1):
+        idx = np.flatnonzero(lev == lv)
+        want = model.box_cells_many(boxes[idx])
+        for i, w in zip(idx.tolist(), want):
+            assert _cells_key(got[i]) == _cells_key(w)
+
+
+@pytest.mark.parametrize("name", ["turbine_blade", "fibre_cell", "paper_h2", "twin_part"])
+def test_dwithin_pairs_are_the_strtree_query(name, monkeypatch):
+    """``HetObject._dwithin_pairs`` (the envelope query, segment ends, GEOS for the rest) gives the fine
+    STRtree's ``dwithin`` pairs, the same array in the same order: random boxes of several levels on and
+    off the grid, and boxes just within / beyond the margin of a segment's end (and of its middle)."""
+    import shapely
+
+    model = _example(name)
+    monkeypatch.setattr(fmodel, "_DWITHIN_BATCH", 1)
+    rng = np.random.default_rng(41)
+    delta, _polys, tree, _s = model._fine_data()
+    margin = 2.0 * delta + 10 * model._tol.geometry
+    segs = shapely.get_coordinates(tree.geometries).reshape(-1, 2, 2)
+    sets = _boxes(model, rng, (3, 5, 7, 8), 60) + _boxes(model, rng, (4, 6), 60, mixed=True)
+    # boxes beside a segment's end or middle, at the margin times (1 +- 1e-9), (1 +- 1e-6), 0.5, 2
+    k = rng.choice(len(segs), size=min(len(segs), 80), replace=False)
+    f = rng.choice([1 - 1e-9, 1 + 1e-9, 1 - 1e-6, 1 + 1e-6, 0.5, 2.0], size=len(k))
+    p = np.where(rng.random(len(k))[:, None] < 0.5, segs[k, 0], 0.5 * (segs[k, 0] + segs[k, 1]))
+    w = margin * rng.uniform(0.5, 50, size=len(k))
+    side = rng.integers(0, 2, size=len(k))
+    x0 = np.where(side == 0, p[:, 0] + f * margin, p[:, 0] - w / 2)
+    y0 = np.where(side == 1, p[:, 1] + f * margin, p[:, 1] - w / 2)
+    sets.append(np.column_stack([x0, y0, x0 + w, y0 + w]))
+    n_pairs = 0
+    for b in sets:
+        g = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
+        want = tree.query(g, predicate="dwithin", distance=margin)
+        got = model._dwithin_pairs(b, g, margin)
+        assert got.shape == want.shape and np.array_equal(got, want)
+        n_pairs += want.shape[1]
+    assert n_pairs > 100
+
+
+def test_dwithin_pairs_at_the_margin(monkeypatch):
+    """``_dwithin_pairs`` on isolated segments with boxes beyond an end, along the segment, at the margin
+    times (1 +- 1e-9), (1 +- 1e-6), (1 +- 1e-3): the STRtree's ``dwithin`` pairs exactly (an end nearer
+    than the margin settles a pair in numpy; the pairs at the margin are GEOS's)."""
+    import shapely
+
+    model = _example("paper_h2")
+    rng = np.random.default_rng(43)
+    n = 300
+    p = rng.uniform(0, 100, size=(n, 2))
+    ang = rng.uniform(0, 2 * np.pi, size=n)
+    u = np.column_stack([np.cos(ang), np.sin(ang)])
+    q = p + rng.uniform(0.5, 3, size=(n, 1)) * u
+    tree = shapely.STRtree(shapely.linestrings(np.stack([q, p], axis=1)))
+    margin = 0.01
+    monkeypatch.setattr(model, "_fine_data", lambda: (0.0, [], tree, np.zeros(n, bool)))
+    monkeypatch.setattr(model, "_fine_segs", None)
+    monkeypatch.setattr(fmodel, "_DWITHIN_BATCH", 1)
+    f = rng.choice([1 - 1e-9, 1 + 1e-9, 1 - 1e-6, 1 + 1e-6, 1 - 1e-3, 1 + 1e-3], size=n)
+    w = 0.002
+    # a small box whose nearest point to p lies beyond p (away from q) at f * margin
+    near_pt = p - u * (f * margin)[:, None]
+    x0 = np.where(u[:, 0] > 0, near_pt[:, 0] - w, near_pt[:, 0])
+    y0 = np.where(u[:, 1] > 0, near_pt[:, 1] - w, near_pt[:, 1])
+    b = np.column_stack([x0, y0, x0 + w, y0 + w])
+    g = shapely.box(b[:, 0], b[:, 1], b[:, 2], b[:, 3])
+    want = tree.query(g, predicate="dwithin", distance=margin)
+    got = model._dwithin_pairs(b, g, margin)
+    assert got.shape == want.shape and np.array_equal(got, want)
+    assert 0.3 * n < want.shape[1] < 0.9 * n  # (about half the boxes within the margin)
