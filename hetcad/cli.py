@@ -218,6 +218,8 @@ def _cmd_mesh(args: argparse.Namespace, stderr: TextIO, stdout: TextIO) -> int:
         extra["element"] = args.element
     if args.triangulation:
         extra["triangulation"] = args.triangulation
+    if args.smooth:
+        extra["smooth"] = False if args.smooth == "none" else args.smooth
     if args.variation is not None:
         extra["variation"] = _check_variation(args.variation)
     if args.max_level is not None:
@@ -335,6 +337,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--triangulation", choices=["templates", "delaunay"], default=None,
                    help="templates (default, the paper's: template triangles in the Homo quadrants) or "
                    "delaunay (one quality Delaunay triangulation refined by alpha: fewer elements)")
+    p.add_argument("--smooth", choices=["full", "poorest", "none"], default=None,
+                   help="smoothing scope: full (the templates' default: every node of the quality zone, with "
+                   "edge flips), poorest (the delaunay mode's default: only the nodes of the elements below "
+                   "the quality bound; much faster, a lower mean angle) or none")
     p.add_argument("--max-level", metavar="M", default=None,
                    help="depth limit of the refinement by alpha: no quadrant is split past level M "
                    f"(resolution..{MAX_LEVEL_MAX}; default resolution + 4, at most {MAX_LEVEL_MAX})")

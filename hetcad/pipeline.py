@@ -168,7 +168,7 @@ def mesh_model(
     *,
     max_level: int | None = None,
     element: str = "triangle",
-    smooth: bool = True,
+    smooth: bool | str = True,
     certified: bool = False,
     balance_corners: bool = False,
     chord_tolerance: float | None = None,
@@ -193,7 +193,11 @@ def mesh_model(
         leaves keep their quads and report their elements above alpha); ``past_depth`` sets how far
     element : ``"triangle"`` (3-node), ``"triangle6"`` (6-node, mid-side nodes on the true curves) or
         ``"quad"`` (quad-dominant: Homo quadrants without hanging nodes as one 4-node quad)
-    smooth : relocate vertices to improve quality (refusing moves that break alpha)
+    smooth : relocate vertices to improve quality (refusing moves that break alpha): ``True`` the
+        triangulation's own scope, ``"full"`` (the templates' default: every node of the quality zone, with
+        edge flips and a lattice check) or ``"poorest"`` (the delaunay mode's default: the nodes of the
+        elements below the quality bound only; on the turbine blade ~6x cheaper than "full" for ~2.5
+        degrees less mean smallest angle, see :data:`meshing.generate.SMOOTHINGS`), ``False`` none
     certified : bound d_max with the laws' Lipschitz constants instead of trusting the samples
     balance_corners : also balance across corners
     chord_tolerance : largest distance of a boundary chord from the true curve (default: 1e-2 of the
@@ -229,6 +233,10 @@ def mesh_model(
     from meshing.triangulate import check_past_depth
 
     check_past_depth(past_depth, "mesh")
+    from meshing.generate import SMOOTHINGS
+
+    if not (isinstance(smooth, bool) or smooth in SMOOTHINGS):
+        raise MeshingError(f"mesh: smooth must be True, False or one of {SMOOTHINGS}, got {smooth!r}")
     metric = resolve_variation(model, variation)
     options = dict(resolution=resolution, alpha=alpha, max_level=max_level, element=element,
                    smooth=smooth, certified=certified, balance_corners=balance_corners,
@@ -245,7 +253,7 @@ def mesh_model(
 
 
 def _mesh_model(model: Any, resolution: int, alpha: float, *, options: dict[str, Any],
-                metric: VariationMetric | None, max_level: int | None, element: str, smooth: bool,
+                metric: VariationMetric | None, max_level: int | None, element: str, smooth: bool | str,
                 certified: bool, balance_corners: bool, chord_tolerance: float | None, refine_contact: bool,
                 min_angle: float, triangulation: str, progress: Progress | None,
                 past_depth: int | None = None) -> MeshingResult:

@@ -1,7 +1,7 @@
 """The JSON report of one meshing run (``hetcad mesh --report R.json``).
 
 Keys other tools rely on: ``n_nodes, n_elements, n_quadrants {void, homo, het_in, het_bound},
-n_cells {homo_c, het_c}, resolution, max_level, past_depth, alpha, max_element_variation, min_angle_deg,
+n_cells {homo_c, het_c}, resolution, max_level, past_depth, smoothing ("full", "poorest" or null), alpha, max_element_variation, min_angle_deg,
 max_aspect_ratio, area_model, area_mesh, conforming, seconds {model, quadtree, balance, triangulate,
 smooth, export, total}``. Every figure is measured on the mesh just made: the variation by dense sampling
 inside each element (:func:`meshing.verify.element_variation`), conformity by
@@ -51,6 +51,7 @@ def build_report(result: Any, model: MeshableModel, seconds: dict[str, float]) -
         "resolution": int(tree.resolution),
         "max_level": int(tree.max_level),
         "past_depth": _past_depth(result.options.get("past_depth")),
+        "smoothing": mesh.info.get("smooth_scope"),
         "alpha": float(tree.alpha),
         "max_element_variation": float(variation.max()) if variation.size else 0.0,
         "n_elements_above_alpha": int(np.count_nonzero(variation > tree.alpha + 1e-12)),

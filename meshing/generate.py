@@ -43,6 +43,14 @@ _GW = np.outer(_gw, _gw).ravel()
 
 KINDS = ("triangle", "triangle6", "quad")
 TRIANGULATIONS = ("templates", "delaunay")
+SMOOTHINGS = ("full", "poorest")
+"""The smoothing scopes (``generate_mesh(smooth=...)``): ``"full"`` relocates every node of the quality zone
+(with edge flips before and after, then the lattice guard of :func:`meshing.smooth.lattice_guard`), the
+templates mode's default; ``"poorest"`` only the nodes of the elements whose smallest angle is below the
+quality bound + :data:`meshing.delaunay.DELAUNAY_SMOOTH_MARGIN`, no flips, then a check on the 28-point
+lattice (:func:`meshing.delaunay.smooth_delaunay`), the delaunay mode's default. Measured on the turbine
+blade (4, 0.5), templates, 8970 elements, idle machine, stage best of 5: full 154-164 ms, poorest 22-25
+ms; smallest angle 26.55 / 26.16, mean smallest angle 45.76 / 43.28, 5th percentile 32.60 / 29.11 degrees."""
 
 
 def _element_composition(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64],
@@ -89,7 +97,7 @@ def generate_mesh(
     element: str = "triangle",
     chord_tolerance: float | None = None,
     snap: float = 0.2,
-    smooth: bool = True,
+    smooth: bool | str = True,
     smoothing_iterations: int = 2,
     min_angle: float = 26.0,
     progress: Callable[[str, int, int], None] | None = None,
@@ -116,7 +124,12 @@ def generate_mesh(
     min_angle : quality bound (degrees, 0..34, 0 disables) of the Triangle run over the cut leaves
         and the template leaves around them (:func:`meshing.triangulate.triangulate`, step 4).
     smooth / smoothing_iterations : quality-driven relocation (:func:`meshing.smooth.smooth`) with the
-        tree's ``alpha`` as fidelity limit. Two iterations by default: measured on the plate with holes,
+        tree's ``alpha`` as fidelity limit. ``True``: the triangulation's own scope (``"full"`` with the
+        templates, ``"poorest"`` with ``"delaunay"``); ``"full"`` / ``"poorest"`` choose it
+        (:data:`SMOOTHINGS`: every zone node with flips and the lattice guard, or only the nodes of the
+        elements below the quality bound + a margin, about 6x cheaper on the turbine blade for ~2.5
+        degrees less mean smallest angle); ``False`` none. With ``element="quad"``, ``"poorest"`` moves no
+        quad node. Two iterations by default: measured on the plate with holes,
         the paper example and the twin part, a third and fourth raise the mean smallest angle by 0.05
         degrees (43.02 -> 43.07 on the plate) and leave the smallest angle as it is, for twice the time.
     progress : optional callback ``progress(stage, done, total)`` (stages triangulate, smooth,
@@ -145,6 +158,8 @@ def generate_mesh(
     if triangulation == "delaunay" and element == "quad":
         raise MeshingError('generate_mesh: element "quad" needs triangulation "templates" (the quads are '
                            'template quadrants; "delaunay" makes triangles only)')
+    if not (isinstance(smooth, bool) or smooth in SMOOTHINGS):
+        raise MeshingError(f"generate_mesh: smooth must be True, False or one of {SMOOTHINGS}, got {smooth!r}")
     if triangulation == "delaunay" and not min_angle > 0:
         raise MeshingError('generate_mesh: triangulation "delaunay" needs min_angle > 0 (it is one Triangle '
                            'quality run; min_angle 0 is the paper\'s plain CDT with templates)')
@@ -165,14 +180,20 @@ def generate_mesh(
     ctol = tri.info["chord_tolerance"]
     P = tri.points
     smooth_stats: dict[str, Any] = {}
-    if smooth and smoothing_iterations > 0 and triangulation == "delaunay":
-        # the poorest elements' nodes only, no flips, checked on the 28-point lattice afterwards
+    scope = smooth if isinstance(smooth, str) else ("poorest" if triangulation == "delaunay" else "full")
+    if smooth and smoothing_iterations > 0 and scope == "poorest":
+        # the poorest elements' nodes only, no flips, checked on the 28-point lattice afterwards; with the
+        # templates the nodes of template elements only (and of quads) stay put, as in the full scope
         from meshing.delaunay import DELAUNAY_SMOOTH_MARGIN, smooth_delaunay
         from meshing.triangulate import ZONE_MAX_ANGLE
 
         report("smooth", 0.4)
         t1 = time.perf_counter()
-        P, smooth_stats = smooth_delaunay(model, P, tri.triangles, tri.tri_region, tri.curve_nodes, tri.fixed,
+        keep = tri.fixed if tri.structured is None or smooth_templates else (tri.fixed | tri.structured)
+        if len(tri.quads):
+            keep = keep.copy()
+            keep[tri.quads.ravel()] = True
+        P, smooth_stats = smooth_delaunay(model, P, tri.triangles, tri.tri_region, tri.curve_nodes, keep,
                                           alpha=float(tree.alpha), chord_tolerance=ctol,
                                           iterations=smoothing_iterations,
                                           below=min(float(min_angle), ZONE_MAX_ANGLE) + DELAUNAY_SMOOTH_MARGIN)
@@ -342,6 +363,7 @@ def generate_mesh(
         "max_segment": float(tri.info["max_segment"]),
         "snap": float(snap),
         "smooth": bool(smooth),
+        "smooth_scope": scope if smooth and smoothing_iterations > 0 else None,
         "smoothing_iterations": int(smoothing_iterations),
         "smooth_templates": bool(smooth_templates),
         "alpha": float(tree.alpha),

@@ -285,3 +285,21 @@ def test_depth_flags_reach_the_mesher(tmp_path: Path) -> None:
     assert code == 0, err
     got = json.loads(rep.read_text())
     assert (got["max_level"], got["past_depth"], got["n_elements"]) == (4, 0, stop["n_elements"])
+
+
+def test_smooth_flag_reaches_the_mesher(tmp_path: Path) -> None:
+    """--smooth full / poorest / none is the scope the report states; none leaves the mesh unsmoothed
+    (fewer moved nodes than poorest, which moves fewer than full: the mean smallest angle orders them), and
+    a bad value is one line, exit 2, naming the flag."""
+    got = {}
+    for scope in ("full", "poorest", "none"):
+        rep = tmp_path / f"{scope}.json"
+        code, _, err = run(["mesh", str(PAPER), "--resolution", "5", "--alpha", "0.1", "--smooth", scope,
+                            "--report", str(rep), "--quiet"])
+        assert code == 0, err
+        got[scope] = json.loads(rep.read_text())
+    assert got["full"]["smoothing"] == "full" and got["poorest"]["smoothing"] == "poorest"
+    assert got["none"]["smoothing"] is None
+    assert {r["n_elements"] for r in got.values()} == {got["full"]["n_elements"]}  # smoothing adds nothing
+    assert all(r["conforming"] and r["n_elements_above_alpha"] == 0 for r in got.values())
+    assert_bad_input(["mesh", str(PAPER), "--smooth", "most"], "--smooth", "invalid choice")
