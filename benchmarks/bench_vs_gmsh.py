@@ -209,7 +209,7 @@ def _row(label: str, mesher: str, mesh: Any, g: Guarantee, mesh_s: float, deck_s
     return {"model": label, "mesher": mesher, "elements": mesh.n_elements, "nodes": mesh.n_nodes,
             "load1": os.getloadavg()[0],
             "mesh_s": mesh_s, "deck_s": deck_s, "rss_mib": rss, "tracemalloc_mib": trace,
-            "min_angle": q["min_angle"], "p01_min_angle": q["p01_min_angle"],
+            "min_angle": q["min_angle"], "p01_min_angle": q["p01_min_angle"], "mean_min_angle": q["mean_min_angle"],
             "max_variation": g.max_variation, "max_boundary_edge": g.max_boundary_edge,
             "h_boundary": g.h_boundary, "alpha": g.alpha, "ok": g.ok, **extra}
 
@@ -323,6 +323,9 @@ def compare_model(name: str, label: str, resolution: int, alpha: float, work: Pa
 
     # hetcad with triangulation="delaunay" (one quality Delaunay run refined by alpha, no templates)
     variant("hetcad (delaunay)", "delaunay", {"triangulation": "delaunay"})
+    # the templates with the delaunay mode's smoothing scope (the nodes of the poorest elements only, no
+    # flips): the full smoothing's share of the default's time, and what it buys (the min angle column)
+    variant('hetcad (smooth="poorest")', "poorest", {"smooth": "poorest"})
     for lab, opts in EXTRA_HETCAD.get(name, []):
         variant(lab, "extra", opts, {"options": opts})
     if not peers:
@@ -495,18 +498,19 @@ def _verdict(r: dict[str, Any]) -> str:
 
 def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> str:
     head = ["model", "res", "alpha", "mesher", "elements", "nodes", "mesh s", "mesh+deck s",
-            "RSS delta MiB", "tracemalloc MiB", "min angle", "max variation", "max bnd edge / h_b",
+            "RSS delta MiB", "tracemalloc MiB", "min angle", "mean min angle", "max variation", "max bnd edge / h_b",
             "bnd deviation / h_b", "guarantee", "tuning s (runs)", "load avg"]
     body = []
     for r in rows:
         if "elements" not in r:
             body.append([r["model"], r.get("resolution"), r.get("alpha"), r["mesher"], "-", "-", "-", "-",
-                         "-", "-", "-", "-", "-", "-", "not met: " + r.get("note", "no passing parameter"),
+                         "-", "-", "-", "-", "-", "-", "-", "not met: " + r.get("note", "no passing parameter"),
                          f"{r.get('tuning_s', float('nan')):.1f} ({r.get('attempts', 0)})", "-"])
             continue
         body.append([r["model"], r["resolution"], r["alpha"], r["mesher"], r["elements"], r["nodes"],
                      float(r["mesh_s"]), float(r["deck_s"]), _mib(r["rss_mib"]), _mib(r["tracemalloc_mib"]),
-                     float(r["min_angle"]), float(r["max_variation"]),
+                     float(r["min_angle"]), float(r["mean_min_angle"]) if "mean_min_angle" in r else "-",
+                     float(r["max_variation"]),
                      float(r["max_boundary_edge"] / r["h_boundary"]),
                      float(r["boundary_deviation"] / r["h_boundary"]) if "boundary_deviation" in r else "-",
                      _verdict(r),
@@ -517,7 +521,8 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
     for r in rows:
         by_model.setdefault(r["model"], {})[r["mesher"]] = r
     for model, d in by_model.items():
-        for hk in ["hetcad", "hetcad (delaunay)", "hetcad (chord tolerance = Gmsh's deviation)",
+        for hk in ["hetcad", "hetcad (delaunay)", 'hetcad (smooth="poorest")',
+                   "hetcad (chord tolerance = Gmsh's deviation)",
                    "hetcad (delaunay, chord tolerance = Gmsh's deviation)"] + [
                        k for k in d if k.startswith(("hetcad (max_level", "hetcad (delaunay, max_level"))]:
             h = d.get(hk)

@@ -403,7 +403,7 @@ def min_angles(mesh: Any) -> NDArray[np.float64]:
 
 def quality_figures(mesh: Any) -> dict[str, Any]:
     """``min_angle`` (degrees, smallest over all elements), ``p01_min_angle`` (1st percentile of the
-    elements' minimum angles) and ``source``: meshing.quality's summary when it is importable (H4), else
+    elements' minimum angles), ``mean_min_angle`` (their mean) and ``source``: meshing.quality's summary when it is importable (H4), else
     :func:`min_angles` here (the same definition)."""
     try:
         from meshing.quality import quality_summary
@@ -411,11 +411,11 @@ def quality_figures(mesh: Any) -> dict[str, Any]:
         q = quality_summary(mesh)
         ma = q["min_angle"]
         return {"min_angle": float(ma["min"]), "p01_min_angle": float(ma["p01"]),
-                "source": "meshing.quality"}
+                "mean_min_angle": float(ma["mean"]), "source": "meshing.quality"}
     except ImportError:
         a = min_angles(mesh)
         return {"min_angle": float(a.min()), "p01_min_angle": float(np.percentile(a, 1)),
-                "source": "benchmarks.common"}
+                "mean_min_angle": float(a.mean()), "source": "benchmarks.common"}
 
 
 # ---------------------------------------------------------------------------------------------------

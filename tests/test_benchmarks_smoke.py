@@ -182,14 +182,16 @@ def test_compare_and_scaling_code_paths(plate, tmp_path):
     rows = bench_vs_gmsh.compare_model("vm305_plate", "VM305", 3, 0.3, tmp_path, steps=1, grid=32,
                                        uniform_cap=20_000, example=SimpleNamespace(model=model),
                                        log=lambda *_: None)
-    assert [r["mesher"] for r in rows][:3] == ["hetcad", "hetcad (delaunay)", "gmsh (size field)"] and rows[-1]["mesher"] == "uniform"
+    assert [r["mesher"] for r in rows][:4] == ["hetcad", "hetcad (delaunay)", 'hetcad (smooth="poorest")',
+                                               "gmsh (size field)"] and rows[-1]["mesher"] == "uniform"
+    assert all(r["mean_min_angle"] >= r["min_angle"] for r in rows)
     for r in rows:
         assert r["elements"] > 0 and r["mesh_s"] > 0 and r["deck_s"] >= r["mesh_s"]
         assert r["boundary_deviation"] < 1e-9  # the unit plate has straight boundaries only
     assert all(r["ok"] for r in rows[1:])
     assert (tmp_path / "vm305_plate_hetcad.inp").exists() and (tmp_path / "vm305_plate_gmsh.inp").exists()
     text = bench_vs_gmsh.report_compare(rows, "cmd", 1.0)
-    assert "| VM305 |" in text and "Ratios" in text
+    assert "| VM305 |" in text and "Ratios" in text and "| mean min angle |" in text
     pt = bench_scaling.run_point("heat_plate", 3, 0.3, trace_limit=60, model_object=model)
     assert pt["elements"] > 0 and pt["tracemalloc_mib"] is not None
     rep = bench_scaling.report([pt, {**pt, "elements": 2 * pt["elements"], "seconds": 2 * pt["seconds"]}],
