@@ -50,7 +50,9 @@ templates mode's default; ``"poorest"`` only the nodes of the elements whose sma
 quality bound + :data:`meshing.delaunay.DELAUNAY_SMOOTH_MARGIN`, no flips, then a check on the 28-point
 lattice (:func:`meshing.delaunay.smooth_delaunay`), the delaunay mode's default. Measured on the turbine
 blade (4, 0.5), templates, 8970 elements, idle machine, stage best of 5: full 154-164 ms, poorest 22-25
-ms; smallest angle 26.55 / 26.16, mean smallest angle 45.76 / 43.28, 5th percentile 32.60 / 29.11 degrees."""
+ms; smallest angle 26.55 / 26.16, mean smallest angle 45.76 / 43.28, 5th percentile 32.60 / 29.11 degrees.
+"poorest" makes no flips: with ``min_angle=0`` (the plain CDT pieces) a sliver between fixed nodes stays
+(plate with holes (6, 0.1): smallest angle 0.12 degrees, against 11.77 with "full")."""
 
 
 def _element_composition(model: MeshableModel, P: NDArray[np.float64], E: NDArray[np.int64],
@@ -190,13 +192,19 @@ def generate_mesh(
         report("smooth", 0.4)
         t1 = time.perf_counter()
         keep = tri.fixed if tri.structured is None or smooth_templates else (tri.fixed | tri.structured)
+        # the elements below the quality bound; without one (min_angle 0: the templates' plain CDT pieces,
+        # whose angles go down to a few degrees) below the default bound, 26 degrees: a bound of 0 would
+        # smooth next to nothing (plate with holes (6, 0.1), min_angle 0: mean smallest angle 38.58
+        # unsmoothed, 38.58 with the bound 0, 38.70 with 26; its 0.12-degree sliver between fixed nodes
+        # stays either way: only the full scope's flips mend it, to 11.77)
+        bound = min(float(min_angle), ZONE_MAX_ANGLE) if min_angle > 0 else 26.0
         if len(tri.quads):
             keep = keep.copy()
             keep[tri.quads.ravel()] = True
         P, smooth_stats = smooth_delaunay(model, P, tri.triangles, tri.tri_region, tri.curve_nodes, keep,
                                           alpha=float(tree.alpha), chord_tolerance=ctol,
                                           iterations=smoothing_iterations,
-                                          below=min(float(min_angle), ZONE_MAX_ANGLE) + DELAUNAY_SMOOTH_MARGIN)
+                                          below=bound + DELAUNAY_SMOOTH_MARGIN)
         timings["smooth"] = time.perf_counter() - t1
     elif smooth and smoothing_iterations > 0:
         report("smooth", 0.4)

@@ -84,3 +84,17 @@ def test_poorest_leaves_template_and_quad_nodes(model) -> None:
 def test_bad_scope_is_refused_before_any_work(model, bad) -> None:
     with pytest.raises(HetcadError, match="smooth must be True, False or one of"):
         mesh_model(model, 5, ALPHA, smooth=bad)
+
+
+def test_poorest_without_a_quality_bound_still_smooths(model) -> None:
+    """With ``min_angle=0`` (the templates' plain CDT pieces, no Triangle) "poorest" smooths the elements
+    below the default 26 degrees, not below 0 + margin (at this resolution the smallest angle is 1.02: that
+    would move nothing); no changed element loses angle below min(its angle before, 26), so the smallest
+    angle does not drop; "full" (with flips) lifts it further (7.8 degrees here). The mean smallest angle
+    may drop slightly (36.60 -> 36.49 here: the moves serve the poorest elements)."""
+    raw = _run(model, min_angle=0, smooth=False)
+    poor = _run(model, min_angle=0, smooth="poorest")
+    full = _run(model, min_angle=0, smooth="full")
+    a_raw, a_p, a_f = (_min_angles(m) for m in (raw, poor, full))
+    assert np.any(poor.points != raw.points, axis=1).sum() > 10
+    assert a_p.min() >= a_raw.min() - 1e-9 and a_f.min() > a_p.min()
