@@ -565,7 +565,10 @@ def report_compare(rows: list[dict[str, Any]], command: str, seconds: float) -> 
         "so memory freed by an earlier run and kept by the allocator is reused and not counted: 0 means "
         "no growth; bench_scaling.py runs each point in a fresh process); 'tracemalloc' = peak of "
         "Python allocations in a second, traced run (does not see OCCT/Gmsh C++ memory). Min angle in "
-        "degrees (meshing.quality). 'load avg' = 1-minute load average after the run (2 CPUs here).",
+        "degrees (meshing.quality); 'mean min angle' = the mean over the elements of each one's smallest "
+        "angle. 'hetcad (smooth=\"poorest\")' = the default templates with the delaunay mode's smoothing "
+        "scope (the nodes of the elements below the quality bound only, no flips). 'load avg' = 1-minute "
+        "load average after the run (2 CPUs here).",
         "",
         table(head, body),
     ]
