@@ -311,18 +311,16 @@ class _AllPoints(CellAssembler):
     _ring_points = _points  # (every piece evaluated at once, none deferred to _resolve_pieces)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_ring_points_from_interior_evaluations(name):
-    """The cells' rings, areas and regions, bit for bit, with the curved pieces' interior points alone
-    evaluated and with every point evaluated (boxes of several levels, on and off the grid, both
-    orders of the calls)."""
-    model = _example(name)
-    rng = np.random.default_rng(17)
-    args = (model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
-            model._tol.merge, model._tol.size, fmodel._curve_param_list,
-            model._point_in, model._points_in)
-    new, old = CellAssembler(*args), _AllPoints(*args)
-    for boxes in _boxes(model, rng, (3, 5, 7, 8), 30) + _boxes(model, rng, (4, 6), 30, mixed=True):
+def _assembler_args(model):
+    """The arguments ``HetObject`` builds its :class:`CellAssembler` with."""
+    return (model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
+            model._tol.merge, model._tol.size, fmodel._curve_param_list, model._point_in, model._points_in)
+
+
+def _assert_same_cells(model, new, old, box_sets):
+    """``new.cells_many`` equals ``old.cells_many`` on every box set: the same results, regions, cell
+    order and ring points bit for bit (deflections as ``HetObject`` passes them)."""
+    for boxes in box_sets:
         B = [tuple(x) for x in boxes.tolist()]
         cands = [model._candidates(x) for x in B]
         defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), model._tol.geometry) for b in B]
@@ -336,6 +334,19 @@ def test_ring_points_from_interior_evaluations(name):
             for r in w:
                 assert [(a, [x.tobytes() for x in rg]) for a, rg in g[r]] == \
                     [(a, [x.tobytes() for x in rg]) for a, rg in w[r]]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_ring_points_from_interior_evaluations(name):
+    """The cells' rings, areas and regions, bit for bit, with the curved pieces' interior points alone
+    evaluated and with every point evaluated (boxes of several levels, on and off the grid, both
+    orders of the calls)."""
+    model = _example(name)
+    rng = np.random.default_rng(17)
+    args = _assembler_args(model)
+    new, old = CellAssembler(*args), _AllPoints(*args)
+    _assert_same_cells(model, new, old,
+                       _boxes(model, rng, (3, 5, 7, 8), 30) + _boxes(model, rng, (4, 6), 30, mixed=True))
 
 
 def test_lipschitz_asked_once_per_region_and_build():
@@ -569,25 +580,12 @@ def test_resolved_pieces_equal_occt_pieces(name, monkeypatch):
 
     model = _example(name)
     rng = np.random.default_rng(23)
-    args = (model._edges, model._adaptors, model._ends, model._edge_regions, model._curve_images,
-            model._tol.merge, model._tol.size, fmodel._curve_param_list,
-            model._point_in, model._points_in)
+    args = _assembler_args(model)
     new, old = CellAssembler(*args), CellAssembler(*args)
     old._edge_gcp = lambda k: None  # (every piece asked of OCCT)
     monkeypatch.setattr(fcells, "_SPLINE_BATCH", 1)
-    for boxes in _boxes(model, rng, (2, 3, 4, 6, 7, 8), 40) + _boxes(model, rng, (3, 5, 7), 40, mixed=True):
-        B = [tuple(x) for x in boxes.tolist()]
-        cands = [model._candidates(x) for x in B]
-        defl = [max(1e-3 * max(b[2] - b[0], b[3] - b[1]), model._tol.geometry) for b in B]
-        got, want = new.cells_many(B, cands, defl), old.cells_many(B, cands, defl)
-        for g, w in zip(got, want):
-            if isinstance(w, str):
-                assert g == w
-                continue
-            assert list(g) == list(w)
-            for r in w:
-                assert [(a, [x.tobytes() for x in rg]) for a, rg in g[r]] == \
-                    [(a, [x.tobytes() for x in rg]) for a, rg in w[r]]
+    _assert_same_cells(model, new, old,
+                       _boxes(model, rng, (2, 3, 4, 6, 7, 8), 40) + _boxes(model, rng, (3, 5, 7), 40, mixed=True))
 
 
 def _two_levels(model, rng, la, lb, k):
