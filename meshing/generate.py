@@ -49,8 +49,9 @@ SMOOTHINGS = ("full", "poorest")
 templates mode's default; ``"poorest"`` only the nodes of the elements whose smallest angle is below the
 quality bound + :data:`meshing.delaunay.DELAUNAY_SMOOTH_MARGIN`, no flips, then a check on the 28-point
 lattice (:func:`meshing.delaunay.smooth_delaunay`), the delaunay mode's default. Measured on the turbine
-blade (4, 0.5), templates, 8970 elements, idle machine, stage best of 5: full 154-164 ms, poorest 22-25
-ms; smallest angle 26.55 / 26.16, mean smallest angle 45.76 / 43.28, 5th percentile 32.60 / 29.11 degrees.
+blade (4, 0.5), templates, 8970 elements, idle machine, stage best of 5, three runs each on the session-10
+code with this branch added (the session-11 speed-ups make "full" ~4 % faster): full 154-164 ms, poorest
+22-25 ms; smallest angle 26.55 / 26.16, mean smallest angle 45.76 / 43.28, 5th percentile 32.60 / 29.11 degrees.
 "poorest" makes no flips: with ``min_angle=0`` (the plain CDT pieces) a sliver between fixed nodes stays
 (plate with holes (6, 0.1): smallest angle 0.12 degrees, against 11.77 with "full")."""
 
@@ -195,8 +196,9 @@ def generate_mesh(
         # the elements below the quality bound; without one (min_angle 0: the templates' plain CDT pieces,
         # whose angles go down to a few degrees) below the default bound, 26 degrees: a bound of 0 would
         # smooth next to nothing (plate with holes (6, 0.1), min_angle 0: mean smallest angle 38.58
-        # unsmoothed, 38.58 with the bound 0, 38.70 with 26; its 0.12-degree sliver between fixed nodes
-        # stays either way: only the full scope's flips mend it, to 11.77)
+        # unsmoothed, 38.58 with the bound 0 (elements below 0 + 1 degree), 38.70 with 26; its
+        # 0.12-degree sliver between fixed nodes stays either way: only the full scope's flips mend it,
+        # to 11.77)
         bound = min(float(min_angle), ZONE_MAX_ANGLE) if min_angle > 0 else 26.0
         if len(tri.quads):
             keep = keep.copy()
